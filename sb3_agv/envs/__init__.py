@@ -1,0 +1,36 @@
+"""The warehouse world: maps, tasks, the A*-distance oracle, the conflict rule pool and the
+PettingZoo env. Nothing here imports torch."""
+
+from sb3_agv.envs.actions import ACTION_NAMES, MOVES, N_ACTIONS
+from sb3_agv.envs.conflicts import Resolution, fallback_scores, resolve_conflicts
+from sb3_agv.envs.distance import DistanceOracle, distance_field, manhattan
+from sb3_agv.envs.errors import MapFormatError, TaskError, UnreachableGoalError
+from sb3_agv.envs.grid import GridMap
+from sb3_agv.envs.layouts import LAYOUTS, Layout, load_layout
+from sb3_agv.envs.scenarios import Scenario, read_scen, sample_task, write_scen
+from sb3_agv.envs.warehouse import WarehouseEnv, make_env
+
+__all__ = [
+    "ACTION_NAMES",
+    "MOVES",
+    "N_ACTIONS",
+    "DistanceOracle",
+    "GridMap",
+    "LAYOUTS",
+    "Layout",
+    "MapFormatError",
+    "Resolution",
+    "Scenario",
+    "TaskError",
+    "UnreachableGoalError",
+    "WarehouseEnv",
+    "distance_field",
+    "fallback_scores",
+    "load_layout",
+    "make_env",
+    "manhattan",
+    "read_scen",
+    "resolve_conflicts",
+    "sample_task",
+    "write_scen",
+]

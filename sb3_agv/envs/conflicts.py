@@ -1,0 +1,145 @@
+"""The priority-based conflict-resolution rule pool (paper section 3.1.5), as a pure function.
+
+Conflict model (shared with the planners and validators): after a step no two AGVs occupy one
+cell (node / occupancy conflict) and no two AGVs swapped cells (head-on conflict). Moving into
+a cell that its occupant leaves in the same step (following) is allowed, and so is a rotation
+of three or more AGVs along a cycle.
+
+Rules, applied to the AGVs in priority order (highest first):
+
+1. A move off the map or into an obstacle is never executed; the AGV takes its best valid
+   alternative.
+2. An AGV may not take a cell already claimed by a higher-priority AGV (node conflict), nor
+   swap with one (head-on conflict); it takes its best-scored action that is safe.
+3. If an AGV moved into a cell whose occupant, after all choices, cannot leave it (occupancy
+   conflict), the move is withdrawn and the AGV stops; withdrawals cascade along the chain
+   of followers.
+
+So the higher-priority AGV keeps its intended action whenever that is feasible, and a
+lower-priority AGV re-selects its best-scored safe action, which need not be stop.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Optional, Sequence
+
+import numpy as np
+
+from sb3_agv.envs.actions import N_ACTIONS, STOP
+
+#: Event flags, per AGV, describing what its *intended* action ran into.
+OBSTACLE = 1  #: the intended move leaves the map or enters an obstacle
+HEAD_ON = 2  #: the intended move swaps cells with a higher-priority AGV
+NODE = 4  #: the intended cell is already claimed by a higher-priority AGV
+OCCUPANCY = 8  #: the intended cell is held by an AGV that cannot leave it
+EVENT_NAMES = {OBSTACLE: "obstacle", HEAD_ON: "head_on", NODE: "node", OCCUPANCY: "occupancy"}
+
+
+class Resolution(NamedTuple):
+    """Result of :func:`resolve_conflicts`; every array has shape ``(n,)``."""
+
+    actions: np.ndarray  #: executed actions, int64
+    intended: np.ndarray  #: best-scored action of each AGV, int64
+    events: np.ndarray  #: bitwise OR of the event flags, uint8; 0 means no conflict
+
+    @property
+    def intervened(self) -> np.ndarray:
+        """Boolean ``(n,)``: the rule pool replaced the AGV's intended action."""
+        return self.actions != self.intended
+
+
+def fallback_scores(actions: np.ndarray) -> np.ndarray:
+    """Preference scores for AGVs that give one action instead of scores.
+
+    The intended action ranks first, then stop, then the remaining moves in action order
+    (up, down, left, right).
+
+    Args:
+        actions: int array ``(n,)`` with values in ``0..4``.
+
+    Returns:
+        float64 array ``(n, 5)``.
+    """
+    actions = np.asarray(actions, dtype=np.int64)
+    scores = np.zeros((actions.size, N_ACTIONS))
+    scores[:, STOP] = 1.0
+    scores[np.arange(actions.size), actions] = 2.0
+    return scores
+
+
+def resolve_conflicts(
+    move_table: np.ndarray,
+    positions: np.ndarray,
+    scores: np.ndarray,
+    priority: Optional[Sequence[int]] = None,
+) -> Resolution:
+    """Turn every AGV's preferences into a joint move with no node and no head-on conflict.
+
+    Total (any input gives a valid joint move) and deterministic: score ties go to the lower
+    action index.
+
+    Args:
+        move_table: ``GridMap.move_table``, shape ``(cells, 5)``: destination flat index of
+            each action from each cell, -1 for an invalid move.
+        positions: distinct flat cell indices of the AGVs, shape ``(n,)``.
+        scores: preference scores, shape ``(n, 5)``, higher is better; the intended action
+            is each row's argmax.
+        priority: agent indices from highest to lowest priority; default ``0, 1, ..., n-1``
+            (AGV i outranks AGV j when i < j).
+
+    Returns:
+        :class:`Resolution` with executed actions, intended actions and event flags.
+    """
+    positions = np.asarray(positions, dtype=np.int64)
+    n = positions.size
+    prefs = np.argsort(-np.asarray(scores, dtype=np.float64), axis=1, kind="stable")
+    intended = prefs[:, 0].copy()
+    options = move_table[positions].tolist()
+    pos = positions.tolist()
+    prefs_list = prefs.tolist()
+    occupant = {cell: agent for agent, cell in enumerate(pos)}
+    claimed: dict[int, int] = {}
+    dest = [-1] * n
+    chosen = [STOP] * n
+    events = [0] * n
+    forced: list[int] = []
+
+    for agent in range(n) if priority is None else priority:
+        here = pos[agent]
+        row = options[agent]
+        first = True
+        for action in prefs_list[agent]:
+            target = row[action]
+            flag = 0
+            if target < 0:
+                flag = OBSTACLE
+            elif target in claimed:
+                flag = NODE
+            else:
+                other = occupant.get(target)
+                if other is not None and other != agent and dest[other] == here:
+                    flag = HEAD_ON
+            if flag:
+                if first:
+                    events[agent] |= flag
+                first = False
+                continue
+            dest[agent], chosen[agent] = target, action
+            claimed[target] = agent
+            break
+        else:
+            # Boxed in with its own cell claimed by a mover: it stays, and the mover withdraws.
+            dest[agent], chosen[agent] = here, STOP
+            forced.append(agent)
+
+    # Rule 3: withdraw every move into a cell whose occupant stays, cascading backwards.
+    while forced:
+        stayer = forced.pop()
+        mover = claimed.get(pos[stayer])
+        if mover is None or mover == stayer:
+            continue
+        if chosen[mover] == intended[mover]:
+            events[mover] |= OCCUPANCY
+        dest[mover], chosen[mover] = pos[mover], STOP
+        forced.append(mover)
+    return Resolution(np.array(chosen, dtype=np.int64), intended, np.array(events, dtype=np.uint8))

@@ -1,0 +1,221 @@
+"""The A*-distance oracle: exact obstacle-aware shortest-path lengths.
+
+The paper runs A* for every distance it needs (millions of calls per training run). On a
+static map with unit costs, a reverse breadth-first search from a goal gives the exact A*
+result for every cell at once, so mode ``"field"`` builds one such distance field per goal,
+caches it, and answers each query by an array lookup. Mode ``"astar"`` runs one A* search per
+query, as the paper does, and exists to reproduce its "A* calls" and to cross-check the fields.
+"""
+
+from __future__ import annotations
+
+import heapq
+from typing import Literal
+
+import numpy as np
+
+from sb3_agv.envs.actions import N_ACTIONS
+from sb3_agv.envs.errors import TaskError, UnreachableGoalError
+from sb3_agv.envs.grid import Cell, GridMap
+
+#: Distance-field value of a cell from which the goal cannot be reached.
+UNREACHABLE = -1
+
+
+def manhattan(cell: Cell, goal: Cell) -> int:
+    """Obstacle-agnostic ``|d_row| + |d_col|`` between two cells."""
+    return abs(cell[0] - goal[0]) + abs(cell[1] - goal[1])
+
+
+def distance_field(grid: GridMap, goal: Cell) -> np.ndarray:
+    """Shortest 4-connected path length from every cell to ``goal``, by breadth-first search.
+
+    Returns:
+        int64 array of shape ``(height * width,)`` indexed by flat cell index, with
+        :data:`UNREACHABLE` on obstacles and on cells with no path to ``goal``.
+
+    Raises:
+        TaskError: if ``goal`` is off the map or on an obstacle.
+    """
+    _check_free(grid, goal, "goal")
+    field = np.full(grid.height * grid.width, UNREACHABLE, dtype=np.int64)
+    frontier = np.array([grid.index(goal)])
+    field[frontier] = 0
+    moves = grid.move_table[:, :4]
+    depth = 0
+    while frontier.size:
+        depth += 1
+        nxt = moves[frontier].ravel()
+        nxt = nxt[nxt >= 0]
+        nxt = np.unique(nxt[field[nxt] == UNREACHABLE])
+        field[nxt] = depth
+        frontier = nxt
+    return field
+
+
+class DistanceOracle:
+    """Exact A*-distance between cells of one static map.
+
+    Args:
+        grid: the map.
+        mode: ``"field"`` (default) caches one BFS distance field per goal and answers by
+            lookup; ``"astar"`` runs one A* search (Manhattan heuristic) per query.
+
+    Attributes:
+        fields_built: distance fields built so far (field mode).
+        queries: distances answered so far, in either mode; this is the number of A* calls
+            the paper's implementation would have made for the same work.
+        astar_calls: A* searches actually run (astar mode).
+    """
+
+    def __init__(self, grid: GridMap, mode: Literal["field", "astar"] = "field"):
+        if mode not in ("field", "astar"):
+            raise ValueError(f"unknown oracle mode {mode!r}; expected 'field' or 'astar'")
+        self.grid = grid
+        self.mode = mode
+        self.fields_built = 0
+        self.queries = 0
+        self.astar_calls = 0
+        self._fields: dict[int, np.ndarray] = {}
+        self._stacks: dict[bytes, np.ndarray] = {}
+
+    def reset_counters(self) -> None:
+        """Set ``fields_built``, ``queries`` and ``astar_calls`` back to zero (caches stay)."""
+        self.fields_built = self.queries = self.astar_calls = 0
+
+    # ----------------------------------------------------------------------- single queries
+    def field(self, goal: Cell) -> np.ndarray:
+        """The cached distance field of ``goal`` (see :func:`distance_field`), read-only."""
+        key = self.grid.index(goal) if self.grid.in_bounds(goal) else -1
+        field = self._fields.get(key)
+        if field is None:
+            field = distance_field(self.grid, goal)
+            field.setflags(write=False)
+            self._fields[key] = field
+            self.fields_built += 1
+        return field
+
+    def distance(self, cell: Cell, goal: Cell) -> int:
+        """Exact shortest-path length from ``cell`` to ``goal``.
+
+        Raises:
+            TaskError: if either cell is off the map or on an obstacle.
+            UnreachableGoalError: if no path joins them.
+        """
+        _check_free(self.grid, cell, "cell")
+        self.queries += 1
+        if self.mode == "astar":
+            _check_free(self.grid, goal, "goal")
+            value = self._astar(self.grid.index(cell), self.grid.index(goal))
+        else:
+            value = int(self.field(goal)[self.grid.index(cell)])
+        if value == UNREACHABLE:
+            raise UnreachableGoalError(f"goal {tuple(goal)} is unreachable from cell {tuple(cell)}")
+        return value
+
+    # ------------------------------------------------------------------------ batch queries
+    def distances(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Distance from ``positions[i]`` to ``goals[i]`` for every agent ``i``.
+
+        Args:
+            positions: flat cell indices, shape ``(n,)``.
+            goals: flat cell indices, shape ``(n,)``.
+
+        Returns:
+            int64 array ``(n,)``.
+
+        Raises:
+            UnreachableGoalError: naming the first agent whose goal cannot be reached.
+        """
+        positions = np.asarray(positions, dtype=np.int64)
+        self.queries += positions.size
+        if self.mode == "astar":
+            result = np.array([self._astar(p, g) for p, g in zip(positions.tolist(), np.asarray(goals).tolist())],
+                              dtype=np.int64)
+        else:
+            result = self._stack(goals)[np.arange(positions.size), positions]
+        self._check_reachable(result, positions, goals)
+        return result
+
+    def action_distances(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Distance to each agent's goal from the cell each of the five actions leads to.
+
+        A move off the map or into an obstacle leaves the AGV where it is, so its entry equals
+        the stop entry. This is the one lookup per step that the guided action selection and
+        the env's distance reward need for all agents and actions.
+
+        Args:
+            positions: flat cell indices, shape ``(n,)``.
+            goals: flat cell indices, shape ``(n,)``.
+
+        Returns:
+            int64 array ``(n, 5)`` in action order.
+        """
+        positions = np.asarray(positions, dtype=np.int64)
+        dest = self.grid.move_table[positions]
+        dest = np.where(dest >= 0, dest, positions[:, None])
+        self.queries += dest.size
+        if self.mode == "astar":
+            goal_list = np.asarray(goals).tolist()
+            result = np.array(
+                [[self._astar(d, goal_list[i]) for d in row] for i, row in enumerate(dest.tolist())], dtype=np.int64
+            )
+        else:
+            result = self._stack(goals)[np.arange(positions.size)[:, None], dest]
+        self._check_reachable(result[:, N_ACTIONS - 1], positions, goals)
+        return result
+
+    # ----------------------------------------------------------------------------- internal
+    def _stack(self, goals: np.ndarray) -> np.ndarray:
+        """Fields of ``goals`` stacked as ``(n, cells)``; cached per goal tuple because an
+        episode asks for the same goals every step."""
+        goals = np.asarray(goals, dtype=np.int64)
+        key = goals.tobytes()
+        stack = self._stacks.get(key)
+        if stack is None:
+            if len(self._stacks) > 256:
+                self._stacks.clear()
+            stack = np.stack([self.field(self.grid.cell(g)) for g in goals.tolist()])
+            self._stacks[key] = stack
+        return stack
+
+    def _check_reachable(self, values: np.ndarray, positions: np.ndarray, goals: np.ndarray) -> None:
+        bad = np.flatnonzero(values == UNREACHABLE)
+        if bad.size:
+            agent = int(bad[0])
+            raise UnreachableGoalError(
+                f"agent {agent}: goal {self.grid.cell(np.asarray(goals)[agent])} is unreachable "
+                f"from cell {self.grid.cell(positions[agent])}"
+            )
+
+    def _astar(self, start: int, goal: int) -> int:
+        """One A* search with the Manhattan heuristic over flat indices; UNREACHABLE if none."""
+        self.astar_calls += 1
+        width = self.grid.width
+        goal_row, goal_col = divmod(goal, width)
+
+        def heuristic(index: int) -> int:
+            row, col = divmod(index, width)
+            return abs(row - goal_row) + abs(col - goal_col)
+
+        moves = self.grid.move_table
+        best = {start: 0}
+        heap = [(heuristic(start), 0, start)]
+        while heap:
+            _, cost, current = heapq.heappop(heap)
+            if current == goal:
+                return cost
+            if cost > best[current]:
+                continue
+            for nxt in moves[current, :4].tolist():
+                if nxt >= 0 and cost + 1 < best.get(nxt, 1 << 62):
+                    best[nxt] = cost + 1
+                    heapq.heappush(heap, (cost + 1 + heuristic(nxt), cost + 1, nxt))
+        return UNREACHABLE
+
+
+def _check_free(grid: GridMap, cell: Cell, what: str) -> None:
+    if not grid.in_bounds(cell):
+        raise TaskError(f"{what} {tuple(cell)} is outside the {grid.height}x{grid.width} map")
+    if grid.obstacles[cell[0], cell[1]]:
+        raise TaskError(f"{what} {tuple(cell)} is on an obstacle")

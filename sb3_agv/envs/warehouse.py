@@ -1,0 +1,543 @@
+"""WarehouseEnv: the paper's multi-AGV warehouse (sections 2.1, 3.1, 3.2) as a PettingZoo
+ParallelEnv.
+
+Every step, each AGV's intended action goes through the priority-based rule pool
+(:func:`sb3_agv.envs.conflicts.resolve_conflicts`), so the executed joint move never puts two
+AGVs in one cell and never swaps two AGVs.
+
+Reward of AGV i per step (section 3.2), summed:
+
+* r1 = -0.5 when its intended action would hit an obstacle or another AGV, that is, when the
+  rule pool replaced it;
+* r2 = +1 the first time it reaches its goal;
+* r3 = -0.01 on every step it starts away from its goal (waiting included). An AGV resting on
+  its goal is not charged: its reward then depends on its own conduct, not on how long its
+  slowest teammate takes; r4 still charges it -1 for leaving the goal;
+* r4 = d_t - d_{t+1}, with d the A*-distance (``reward_distance="astar"``) or the Manhattan
+  distance (``"manhattan"``) from its cell to its goal.
+"""
+
+from __future__ import annotations
+
+from os import PathLike
+from pathlib import Path
+from typing import Any, Literal, Optional, Union
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from sb3_agv.envs.actions import N_ACTIONS, STOP
+from sb3_agv.envs.conflicts import fallback_scores, resolve_conflicts
+from sb3_agv.envs.distance import DistanceOracle
+from sb3_agv.envs.errors import TaskError
+from sb3_agv.envs.grid import Cell, GridMap
+from sb3_agv.envs.layouts import LAYOUTS, Layout, load_layout
+from sb3_agv.envs.render import render_ansi, render_rgb
+from sb3_agv.envs.scenarios import Scenario, as_scenario, read_scen, sample_task
+
+R_COLLISION = -0.5
+R_ARRIVAL = 1.0
+R_STEP = -0.01
+
+FOV = 5  #: side of the square field of view
+N_CHANNELS = 5  #: obstacles, own goal, higher-priority AGVs, lower-priority AGVs, other goals
+_HALF = FOV // 2
+#: Keys of :meth:`WarehouseEnv.episode_summary`, added to every info at episode end.
+SUMMARY_KEYS = ("success", "arrivals", "makespan", "sum_of_costs", "length")
+
+
+class WarehouseEnv(ParallelEnv):
+    """Multi-AGV path finding on a static grid, PettingZoo parallel API.
+
+    Args:
+        grid: the map.
+        task: a :class:`Scenario` (or list of ``(start, goal)`` pairs) used every episode, or
+            ``"random"`` to sample a new task at every reset.
+        n_agents: number of AGVs; with a fixed task, its first ``n_agents`` (default: all).
+            Required with ``task="random"``.
+        reward_distance: ``"astar"`` (obstacle-aware, default) or ``"manhattan"`` for r4.
+        max_steps: episode length limit (truncation). Default: three times the longest
+            start-to-goal A*-distance of the episode's task.
+        on_target: ``"nothing"`` (default) keeps arrived AGVs in play, as classical MAPF;
+            ``"finish"`` removes an AGV from the map and from ``agents`` once it arrives.
+        seed: seed of the task sampler (used at the first reset without a seed).
+        render_mode: ``None``, ``"ansi"`` or ``"rgb_array"``.
+        oracle_mode: ``"field"`` (default) or ``"astar"``, see :class:`DistanceOracle`.
+        name: a label for the map, shown in ``repr`` and used by the experiment tools.
+
+    Observation of each AGV (flat float32, length ``5 * 5 * 5 + 7``): the 5x5 field of view
+    centred on it with five channels (obstacles, where outside the map counts as obstacle;
+    its own goal; higher-priority AGVs; lower-priority AGVs; other AGVs' goals), then its
+    current, start and goal ``(row, col)`` scaled to [0, 1], then its priority ``i / (n - 1)``
+    (0 is the highest).
+
+    Global state (:meth:`state`, for the QMIX mixer): every AGV's scaled position, scaled
+    goal and at-goal flag, then the elapsed fraction of ``max_steps``; length ``5 n + 1``.
+    """
+
+    metadata = {"name": "sb3_agv_warehouse_v0", "render_modes": ["ansi", "rgb_array"], "is_parallelizable": True}
+
+    def __init__(
+        self,
+        grid: GridMap,
+        task: Union[Scenario, list, Literal["random"]],
+        *,
+        n_agents: Optional[int] = None,
+        reward_distance: Literal["astar", "manhattan"] = "astar",
+        max_steps: Optional[int] = None,
+        on_target: Literal["nothing", "finish"] = "nothing",
+        seed: Optional[int] = None,
+        render_mode: Optional[str] = None,
+        oracle_mode: Literal["field", "astar"] = "field",
+        name: str = "custom",
+    ):
+        if reward_distance not in ("astar", "manhattan"):
+            raise ValueError(f"reward_distance must be 'astar' or 'manhattan', got {reward_distance!r}")
+        if on_target not in ("nothing", "finish"):
+            raise ValueError(f"on_target must be 'nothing' or 'finish', got {on_target!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be one of None, 'ansi', 'rgb_array', got {render_mode!r}")
+        if max_steps is not None and max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps}")
+        self.grid = grid
+        self.name = name
+        self.oracle = DistanceOracle(grid, mode=oracle_mode)
+        self.reward_distance = reward_distance
+        self.on_target = on_target
+        self.render_mode = render_mode
+        self._max_steps_arg = max_steps
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        if isinstance(task, str):
+            if task != "random":
+                raise ValueError(f"task must be a Scenario, a list of (start, goal) pairs or 'random', got {task!r}")
+            if n_agents is None:
+                raise ValueError("task='random' needs n_agents")
+            self._fixed_task = None
+            self._n = int(n_agents)
+            if not 1 <= self._n <= grid.n_free:
+                raise TaskError(f"n_agents={self._n} does not fit a map with {grid.n_free} free cells")
+        else:
+            fixed = as_scenario(task)
+            if n_agents is not None:
+                fixed = fixed.head(n_agents)
+            fixed.validate(grid)
+            self._fixed_task = fixed
+            self._n = fixed.n_agents
+
+        self.possible_agents = [f"agv_{i}" for i in range(self._n)]
+        self.agent_name_mapping = {agent: i for i, agent in enumerate(self.possible_agents)}
+        self.obs_dim = FOV * FOV * N_CHANNELS + 7
+        self.state_dim = 5 * self._n + 1
+        box = spaces.Box(0.0, 1.0, shape=(self.obs_dim,), dtype=np.float32)
+        self.observation_spaces = {agent: box for agent in self.possible_agents}
+        self.action_spaces = {agent: spaces.Discrete(N_ACTIONS) for agent in self.possible_agents}
+        self.state_space = spaces.Box(0.0, 1.0, shape=(self.state_dim,), dtype=np.float32)
+
+        # Static lookups for the hot path.
+        h, w = grid.shape
+        self._scale = np.array([max(h - 1, 1), max(w - 1, 1)], dtype=np.float32)
+        self._obstacle_pad = np.pad(grid.obstacles, _HALF, constant_values=True).astype(np.float32)
+        self._fov_rows, self._fov_cols = np.meshgrid(np.arange(FOV), np.arange(FOV), indexing="ij")
+        self._priority = (np.arange(self._n) / max(self._n - 1, 1)).astype(np.float32)
+        self._agent_ids = np.arange(self._n)
+        self.agents: list[str] = []
+        self._task: Optional[Scenario] = None
+
+    # ------------------------------------------------------------------ PettingZoo API
+    def observation_space(self, agent: str) -> spaces.Box:
+        """Observation space of ``agent`` (all AGVs share one Box)."""
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        """``Discrete(5)``: 0 up, 1 down, 2 left, 3 right, 4 stop."""
+        return self.action_spaces[agent]
+
+    def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
+        """Start an episode.
+
+        Args:
+            seed: reseeds the task sampler (only matters with ``task="random"``).
+            options: ``{"task": Scenario}`` runs this episode on the given task instead.
+
+        Returns:
+            ``(observations, infos)`` dicts keyed by agent name.
+        """
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        task = (options or {}).get("task")
+        if task is not None:
+            task = as_scenario(task)
+            if task.n_agents != self._n:
+                raise TaskError(f"options['task'] has {task.n_agents} agents, the env has {self._n}")
+            task.validate(self.grid)
+        elif self._fixed_task is not None:
+            task = self._fixed_task
+        else:
+            task = sample_task(self.grid, self._n, self._rng)
+        self._task = task
+        index = self.grid.index
+        self._start = np.array([index(c) for c in task.starts], dtype=np.int64)
+        self._goal = np.array([index(c) for c in task.goals], dtype=np.int64)
+        self._goal_cells = np.array(task.goals, dtype=np.int64)
+        self._start_cells = np.array(task.starts, dtype=np.int64)
+        self._pos = self._start.copy()
+        self._dist = self._distances(self._pos)
+        if self._max_steps_arg is not None:
+            self.max_steps = self._max_steps_arg
+        else:
+            self.max_steps = max(1, 3 * int(self.oracle.distances(self._start, self._goal).max()))
+        self._t = 0
+        self._active = np.ones(self._n, dtype=bool)
+        self._at_goal = self._pos == self._goal
+        self._reached = self._at_goal.copy()
+        self._arrival = np.where(self._at_goal, 0, -1)
+        self.agents = list(self.possible_agents)
+        observations = self._observations()
+        infos = {agent: {"at_goal": bool(self._at_goal[i])} for i, agent in enumerate(self.possible_agents)}
+        return {agent: observations[i] for i, agent in enumerate(self.possible_agents)}, infos
+
+    def step(self, actions: dict[str, int], action_scores: Optional[dict[str, np.ndarray]] = None):
+        """Advance one time step.
+
+        Args:
+            actions: intended action of every live AGV, keyed by agent name.
+            action_scores: optional preference scores per live AGV, shape ``(5,)`` each
+                (higher is better), e.g. Q-values from a value-based learner. When an AGV's
+                intended action is infeasible, the rule pool re-selects its best-scored safe
+                action. Without scores the fallback order is: intended action, stop, then the
+                rest in action order.
+
+        Returns:
+            ``(observations, rewards, terminations, truncations, infos)`` dicts for the AGVs
+            that were live before the step. Each info holds the executed ``action``, the
+            ``intended`` one, conflict ``events`` (bit flags, see ``conflicts``), whether the
+            rule pool ``intervened``, and ``at_goal``; at episode end also ``success``,
+            ``arrivals``, ``makespan``, ``sum_of_costs`` (None unless every AGV arrived) and
+            ``length``, see :meth:`episode_summary`.
+
+        Raises:
+            ValueError: an action for an unknown or finished agent, a missing action, or an
+                action that is not an integer in 0..4 (the agent is named).
+        """
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        live = self.agents
+        for agent in actions:
+            if agent not in self.agent_name_mapping:
+                raise ValueError(f"action given for unknown agent {agent!r}")
+        action_array = np.full(self._n, STOP, dtype=np.int64)
+        for agent in live:
+            if agent not in actions:
+                raise ValueError(f"no action given for live agent {agent!r}")
+            action_array[self.agent_name_mapping[agent]] = _check_action(agent, actions[agent])
+        for agent in actions:
+            if agent not in live:
+                raise ValueError(f"action given for agent {agent!r}, which has already finished")
+        score_array = None
+        if action_scores is not None:
+            score_array = np.zeros((self._n, N_ACTIONS))
+            for agent in live:
+                if agent not in action_scores:
+                    raise ValueError(f"action_scores has no entry for live agent {agent!r}")
+                score_array[self.agent_name_mapping[agent]] = action_scores[agent]
+        obs, rewards, terminated, truncated, info = self.step_arrays(action_array, score_array)
+        live_ids = [self.agent_name_mapping[a] for a in live]
+        done_by_goal = terminated if self.on_target == "finish" else np.full(self._n, terminated.all())
+        observations = {self.possible_agents[i]: obs[i] for i in live_ids}
+        reward_dict = {self.possible_agents[i]: float(rewards[i]) for i in live_ids}
+        terminations = {self.possible_agents[i]: bool(done_by_goal[i]) for i in live_ids}
+        truncations = {self.possible_agents[i]: bool(truncated) and not bool(done_by_goal[i]) for i in live_ids}
+        infos = {}
+        for i in live_ids:
+            entry = {
+                "action": int(info["actions"][i]),
+                "intended": int(info["intended"][i]),
+                "events": int(info["events"][i]),
+                "intervened": bool(info["intervened"][i]),
+                "at_goal": bool(self._at_goal[i]),
+            }
+            if "success" in info:
+                entry.update({key: info[key] for key in SUMMARY_KEYS})
+            infos[self.possible_agents[i]] = entry
+        return observations, reward_dict, terminations, truncations, infos
+
+    # -------------------------------------------------------------- array API (hot path)
+    def step_arrays(self, actions: np.ndarray, action_scores: Optional[np.ndarray] = None):
+        """The step of :meth:`step` on arrays over all ``n`` AGVs, for learners that batch.
+
+        Entries of AGVs that already finished (``on_target="finish"``) are ignored.
+
+        Args:
+            actions: int array ``(n,)``, intended actions.
+            action_scores: optional float array ``(n, 5)``, preference scores.
+
+        Returns:
+            ``(observations (n, obs_dim) float32, rewards (n,) float32, terminated (n,) bool,
+            truncated bool, info dict of arrays)``. ``terminated[i]`` is True when AGV i is on
+            its goal and the episode (on_target="nothing") or the AGV (on_target="finish") is
+            over; for on_target="nothing" the episode terminates when every entry is True.
+        """
+        if not self.agents:
+            raise RuntimeError("step_arrays() called on a finished episode; call reset() first")
+        actions = np.asarray(actions, dtype=np.int64)
+        if actions.shape != (self._n,) or (actions < 0).any() or (actions >= N_ACTIONS).any():
+            raise ValueError(f"actions must be {self._n} integers in 0..4, got {actions.tolist()}")
+        scores = fallback_scores(actions)
+        if action_scores is not None:
+            scores = np.array(action_scores, dtype=np.float64)
+            if scores.shape != (self._n, N_ACTIONS) or not np.isfinite(scores).all():
+                raise ValueError(f"action_scores must be a finite ({self._n}, 5) array, got shape {scores.shape}")
+            scores[self._agent_ids, actions] = np.inf  # the intended action ranks first
+        active = np.flatnonzero(self._active)
+        resolution = resolve_conflicts(self.grid.move_table, self._pos[active], scores[active])
+        executed = np.full(self._n, STOP, dtype=np.int64)
+        executed[active] = resolution.actions
+        intended = actions.copy()
+        events = np.zeros(self._n, dtype=np.uint8)
+        events[active] = resolution.events
+        intervened = np.zeros(self._n, dtype=bool)
+        intervened[active] = resolution.intervened
+
+        was_at_goal = self._at_goal
+        self._pos = np.where(self._active, self.grid.move_table[self._pos, executed], self._pos)
+        self._t += 1
+        new_dist = self._distances(self._pos)
+        self._at_goal = self._pos == self._goal
+        first_arrival = self._at_goal & ~self._reached
+        self._reached |= self._at_goal
+        entered = self._at_goal & ~was_at_goal
+        self._arrival = np.where(entered, self._t, np.where(self._at_goal, self._arrival, -1))
+
+        rewards = (
+            R_COLLISION * intervened
+            + R_ARRIVAL * first_arrival
+            + R_STEP * ~was_at_goal
+            + (self._dist - new_dist)
+        ).astype(np.float32)
+        rewards[~self._active] = 0.0
+        self._dist = new_dist
+
+        if self.on_target == "finish":
+            terminated = self._at_goal.copy()
+            self._active &= ~self._at_goal
+            episode_over = not self._active.any()
+        else:
+            terminated = np.full(self._n, bool(self._at_goal.all()))
+            episode_over = bool(terminated[0])
+        truncated = self._t >= self.max_steps and not episode_over
+        info: dict[str, Any] = {"actions": executed, "intended": intended, "events": events, "intervened": intervened}
+        if episode_over or truncated:
+            info.update(self.episode_summary())
+            self.agents = []
+        elif self.on_target == "finish":
+            self.agents = [self.possible_agents[i] for i in np.flatnonzero(self._active)]
+        return self._observations(), rewards, terminated, truncated, info
+
+    def episode_summary(self) -> dict[str, Any]:
+        """``success`` (every AGV on its goal), ``arrivals`` (how many are), ``makespan`` and
+        ``sum_of_costs`` (each AGV's cost is the time it last reached its goal and stayed;
+        both None unless every AGV arrived), ``length`` (steps taken)."""
+        arrived = self._at_goal if self.on_target == "nothing" else ~self._active | self._at_goal
+        success = bool(arrived.all())
+        return {
+            "success": success,
+            "arrivals": int(arrived.sum()),
+            "makespan": int(self._arrival.max()) if success else None,
+            "sum_of_costs": int(self._arrival.sum()) if success else None,
+            "length": self._t,
+        }
+
+    # ------------------------------------------------------------------ views of the state
+    def state(self) -> np.ndarray:
+        """Global state for the mixer, float32 ``(5 n + 1,)``, see the class docstring."""
+        cells = np.stack(np.divmod(self._pos, self.grid.width), axis=1).astype(np.float32) / self._scale
+        goals = self._goal_cells.astype(np.float32) / self._scale
+        return np.concatenate(
+            [cells.ravel(), goals.ravel(), self._at_goal.astype(np.float32), [self._t / self.max_steps]]
+        ).astype(np.float32)
+
+    @property
+    def task(self) -> Scenario:
+        """The current episode's task."""
+        self._require_reset()
+        return self._task
+
+    @property
+    def starts(self) -> list[Cell]:
+        """Start cells of the current task, in agent order."""
+        return list(self.task.starts)
+
+    @property
+    def goals(self) -> list[Cell]:
+        """Goal cells of the current task, in agent order."""
+        return list(self.task.goals)
+
+    @property
+    def positions(self) -> list[Cell]:
+        """Current cell of every AGV (a finished AGV keeps its goal cell)."""
+        self._require_reset()
+        return [self.grid.cell(i) for i in self._pos.tolist()]
+
+    @property
+    def position_indices(self) -> np.ndarray:
+        """Current flat cell index of every AGV, int64 ``(n,)`` (a copy)."""
+        self._require_reset()
+        return self._pos.copy()
+
+    @property
+    def goal_indices(self) -> np.ndarray:
+        """Flat goal index of every AGV, int64 ``(n,)`` (a copy)."""
+        self._require_reset()
+        return self._goal.copy()
+
+    @property
+    def active_mask(self) -> np.ndarray:
+        """Boolean ``(n,)``: the AGV is still on the map (always all True for on_target='nothing')."""
+        return self._active.copy()
+
+    @property
+    def time(self) -> int:
+        """Steps taken in the current episode."""
+        return self._t
+
+    @property
+    def n_agents(self) -> int:
+        """Number of AGVs."""
+        return self._n
+
+    def render(self):
+        """The current frame: a string (``"ansi"``) or a uint8 RGB array (``"rgb_array"``)."""
+        if self.render_mode is None:
+            return None
+        self._require_reset()
+        args = (self.grid, self.positions, self.goals, self._active)
+        return render_ansi(*args) if self.render_mode == "ansi" else render_rgb(*args)
+
+    def close(self):
+        """Nothing to release."""
+
+    def __repr__(self) -> str:
+        task = "random" if self._fixed_task is None else "fixed"
+        return f"WarehouseEnv({self.name}, {self.grid!r}, n_agents={self._n}, task={task}, reward_distance={self.reward_distance})"
+
+    # -------------------------------------------------------------------------- internals
+    def _require_reset(self) -> None:
+        if self._task is None:
+            raise RuntimeError("the env has no episode yet; call reset() first")
+
+    def _distances(self, positions: np.ndarray) -> np.ndarray:
+        if self.reward_distance == "astar":
+            return self.oracle.distances(positions, self._goal)
+        rows, cols = np.divmod(positions, self.grid.width)
+        return np.abs(rows - self._goal_cells[:, 0]) + np.abs(cols - self._goal_cells[:, 1])
+
+    def _observations(self) -> np.ndarray:
+        """Observations of all AGVs, float32 ``(n, obs_dim)``; zeros for finished AGVs."""
+        n, h, w = self._n, self.grid.height, self.grid.width
+        rows, cols = np.divmod(self._pos, w)
+        occupant = np.full((h + 2 * _HALF, w + 2 * _HALF), -1, dtype=np.int64)
+        goal_of = np.full_like(occupant, -1)
+        live = np.flatnonzero(self._active)
+        occupant[rows[live] + _HALF, cols[live] + _HALF] = live
+        goal_of[self._goal_cells[live, 0] + _HALF, self._goal_cells[live, 1] + _HALF] = live
+        win_r = rows[:, None, None] + self._fov_rows[None]
+        win_c = cols[:, None, None] + self._fov_cols[None]
+        occ = occupant[win_r, win_c]
+        gl = goal_of[win_r, win_c]
+        ids = self._agent_ids[:, None, None]
+        fov = np.stack(
+            [self._obstacle_pad[win_r, win_c], gl == ids, (occ >= 0) & (occ < ids), occ > ids, (gl >= 0) & (gl != ids)],
+            axis=1,
+        ).reshape(n, -1)
+        here = np.stack([rows, cols], axis=1).astype(np.float32) / self._scale
+        obs = np.concatenate(
+            [
+                fov.astype(np.float32),
+                here,
+                self._start_cells.astype(np.float32) / self._scale,
+                self._goal_cells.astype(np.float32) / self._scale,
+                self._priority[:, None],
+            ],
+            axis=1,
+        )
+        obs[~self._active] = 0.0
+        return obs
+
+
+def _check_action(agent: str, action) -> int:
+    try:
+        value = int(action)
+    except (TypeError, ValueError):
+        raise ValueError(f"agent {agent!r}: action {action!r} is not an integer in 0..4") from None
+    if value != action or not 0 <= value < N_ACTIONS:
+        raise ValueError(f"agent {agent!r}: action {action!r} is not an integer in 0..4")
+    return value
+
+
+def make_env(
+    layout_or_grid: Union[str, PathLike, GridMap, Layout],
+    *,
+    task: Union[str, PathLike, Scenario, list] = "default",
+    n_agents: Optional[int] = None,
+    reward_distance: Literal["astar", "manhattan"] = "astar",
+    max_steps: Optional[int] = None,
+    on_target: Literal["nothing", "finish"] = "nothing",
+    seed: Optional[int] = None,
+    render_mode: Optional[str] = None,
+    oracle_mode: Literal["field", "astar"] = "field",
+) -> WarehouseEnv:
+    """Build a :class:`WarehouseEnv`.
+
+    Args:
+        layout_or_grid: a layout name from :data:`LAYOUTS`, a path to a MovingAI ``.map`` (or
+            ASCII) file, a :class:`GridMap`, or a :class:`Layout`.
+        task: ``"default"`` (the layout's task; a ``.map`` path looks for a ``.scen`` file
+            of the same name beside it), ``"random"`` (a new task every reset), a path to a
+            ``.scen`` file, a :class:`Scenario`, or a list of ``(start, goal)`` pairs.
+        n_agents: number of AGVs (the first ``n_agents`` of a fixed task; required for
+            ``"random"`` on a map without a default task).
+        reward_distance, max_steps, on_target, seed, render_mode, oracle_mode: see
+            :class:`WarehouseEnv`.
+
+    Raises:
+        ValueError: unknown layout, a ``"default"`` task on a map that has none, or any bad
+            map or task (the offending cell or agent is named).
+    """
+    name, default_task = "custom", None
+    if isinstance(layout_or_grid, Layout):
+        name, grid, default_task = layout_or_grid.name, layout_or_grid.grid, layout_or_grid.task
+    elif isinstance(layout_or_grid, GridMap):
+        grid = layout_or_grid
+    elif isinstance(layout_or_grid, str) and layout_or_grid in LAYOUTS:
+        layout = load_layout(layout_or_grid)
+        name, grid, default_task = layout.name, layout.grid, layout.task
+    else:
+        path = Path(layout_or_grid)
+        if not path.exists():
+            raise ValueError(f"{layout_or_grid!r} is neither a layout ({', '.join(LAYOUTS)}) nor an existing map file")
+        grid, name = GridMap.load(path), path.stem
+        if path.with_suffix(".scen").exists():
+            default_task = read_scen(path.with_suffix(".scen"))
+
+    if isinstance(task, (str, PathLike)) and str(task) == "default":
+        if default_task is None:
+            raise ValueError(f"map {name!r} has no default task; pass task='random', a .scen path or a Scenario")
+        task = default_task
+    elif isinstance(task, (str, PathLike)) and str(task) != "random":
+        task = read_scen(task, n_agents)
+    elif task == "random" and n_agents is None:
+        n_agents = default_task.n_agents if default_task is not None else None
+    return WarehouseEnv(
+        grid,
+        task,
+        n_agents=n_agents,
+        reward_distance=reward_distance,
+        max_steps=max_steps,
+        on_target=on_target,
+        seed=seed,
+        render_mode=render_mode,
+        oracle_mode=oracle_mode,
+        name=name,
+    )
