@@ -1,0 +1,30 @@
+"""The ``sb3-agv`` command. Each package that offers subcommands has a ``cli`` module with a
+``register(subparsers)`` function; this file only gathers them."""
+
+from __future__ import annotations
+
+import argparse
+from importlib import import_module
+from typing import Optional, Sequence
+
+#: Modules whose ``register(subparsers)`` adds subcommands, in help order.
+COMMAND_MODULES: list[str] = []
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(prog="sb3-agv", description="Multi-AGV path planning in warehouses.")
+    subparsers = parser.add_subparsers(dest="command", required=True)
+    for module in COMMAND_MODULES:
+        import_module(module).register(subparsers)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run ``sb3-agv``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
