@@ -8,7 +8,7 @@ from sb3_agv.envs.errors import MapFormatError, TaskError, UnreachableGoalError
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import LAYOUTS, Layout, load_layout
 from sb3_agv.envs.scenarios import Scenario, read_scen, sample_task, write_scen
-from sb3_agv.envs.warehouse import WarehouseEnv, make_env
+from sb3_agv.envs.warehouse import WarehouseEnv, make_env, observation_cells
 
 __all__ = [
     "ACTION_NAMES",
@@ -29,6 +29,7 @@ __all__ = [
     "load_layout",
     "make_env",
     "manhattan",
+    "observation_cells",
     "read_scen",
     "resolve_conflicts",
     "sample_task",

@@ -466,6 +466,27 @@ class WarehouseEnv(ParallelEnv):
         return obs
 
 
+def observation_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:
+    """Recover each AGV's current cell and goal cell from its observation.
+
+    The observation carries both, scaled to [0, 1]; a decentralised policy (such as the
+    guided action selection) can use them with the static map and nothing else.
+
+    Args:
+        observations: float array ``(n, obs_dim)`` as returned by the env.
+        grid: the map the observations come from.
+
+    Returns:
+        ``(positions, goals)``: flat cell indices, int64 arrays ``(n,)``.
+    """
+    observations = np.asarray(observations, dtype=np.float64)
+    base = FOV * FOV * N_CHANNELS
+    scale = np.array([max(grid.height - 1, 1), max(grid.width - 1, 1)])
+    here = np.rint(observations[:, base : base + 2] * scale).astype(np.int64)
+    goal = np.rint(observations[:, base + 4 : base + 6] * scale).astype(np.int64)
+    return here[:, 0] * grid.width + here[:, 1], goal[:, 0] * grid.width + goal[:, 1]
+
+
 def _check_action(agent: str, action) -> int:
     try:
         value = int(action)
