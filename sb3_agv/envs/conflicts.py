@@ -27,7 +27,7 @@ import numpy as np
 
 from sb3_agv.envs.actions import N_ACTIONS, STOP
 
-#: Event flags, per AGV, describing what its *intended* action ran into.
+#: Event flags, per AGV: what its *intended* action ran into when the pool replaced it.
 OBSTACLE = 1  #: the intended move leaves the map or enters an obstacle
 HEAD_ON = 2  #: the intended move swaps cells with a higher-priority AGV
 NODE = 4  #: the intended cell is already claimed by a higher-priority AGV
@@ -142,4 +142,8 @@ def resolve_conflicts(
             events[mover] |= OCCUPANCY
         dest[mover], chosen[mover] = pos[mover], STOP
         forced.append(mover)
-    return Resolution(np.array(chosen, dtype=np.int64), intended, np.array(events, dtype=np.uint8))
+    actions = np.array(chosen, dtype=np.int64)
+    events = np.array(events, dtype=np.uint8)
+    # An AGV that ends up doing what it intended (a stay kept after withdrawals) met no conflict.
+    events[actions == intended] = 0
+    return Resolution(actions, intended, events)

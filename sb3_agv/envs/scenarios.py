@@ -138,40 +138,36 @@ def sample_task(
     grid: GridMap,
     n_agents: int,
     rng: Union[np.random.Generator, int, None] = None,
-    exclude_start_as_goal: bool = True,
+    max_tries: int = 100,
 ) -> Scenario:
-    """Sample a random task: distinct starts, distinct goals, each goal reachable from its start.
+    """Sample a random task in the largest connected free region of ``grid``: distinct starts,
+    distinct goals, no AGV's goal equal to its own start, so every goal is reachable.
 
     Args:
         grid: the map.
         n_agents: number of AGVs.
         rng: a numpy Generator or a seed.
-        exclude_start_as_goal: if True (default), no AGV's goal equals its own start.
+        max_tries: goal draws before giving up (only a region barely larger than the fleet
+            needs more than one).
 
     Raises:
-        TaskError: if the map cannot hold ``n_agents`` such pairs.
+        TaskError: if the largest region cannot hold ``n_agents`` such pairs.
     """
     rng = np.random.default_rng(rng)
     if n_agents < 1:
         raise TaskError(f"n_agents must be at least 1, got {n_agents}")
-    labels = grid.components()
-    free = np.flatnonzero(labels.ravel() >= 0)
-    if n_agents > free.size:
-        raise TaskError(f"cannot place {n_agents} agents on a map with {free.size} free cells")
-    flat_labels = labels.ravel()
-    starts = rng.choice(free, size=n_agents, replace=False)
-    goals: list[int] = []
-    used: set[int] = set()
-    for agent, start in enumerate(starts.tolist()):
-        candidates = free[flat_labels[free] == flat_labels[start]]
-        mask = np.array([c not in used and not (exclude_start_as_goal and c == start) for c in candidates.tolist()])
-        candidates = candidates[mask] if candidates.size else candidates
-        if candidates.size == 0:
-            raise TaskError(f"agent {agent}: no free goal left in the region of start {grid.cell(start)}")
-        goal = int(rng.choice(candidates))
-        used.add(goal)
-        goals.append(goal)
-    return Scenario(tuple(grid.cell(s) for s in starts.tolist()), tuple(grid.cell(g) for g in goals))
+    labels = grid.components().ravel()
+    if grid.n_free == 0:
+        raise TaskError("the map has no free cell")
+    region = np.flatnonzero(labels == np.bincount(labels[labels >= 0]).argmax())
+    if region.size < max(n_agents, 2):
+        raise TaskError(f"cannot place {n_agents} agents in the largest free region ({region.size} cells)")
+    starts = rng.choice(region, size=n_agents, replace=False)
+    for _ in range(max_tries):
+        goals = rng.choice(region, size=n_agents, replace=False)
+        if not (goals == starts).any():
+            return Scenario(tuple(grid.cell(s) for s in starts.tolist()), tuple(grid.cell(g) for g in goals.tolist()))
+    raise TaskError(f"no goal assignment without an AGV starting on its own goal in {max_tries} tries")
 
 
 def as_scenario(task: Union[Scenario, Sequence[tuple[Cell, Cell]]]) -> Scenario:

@@ -1,0 +1,110 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sb3_agv.envs import DistanceOracle, GridMap, TaskError, UnreachableGoalError, manhattan, read_scen
+from sb3_agv.envs.distance import UNREACHABLE
+
+
+@st.composite
+def random_maps(draw, max_side=9):
+    height = draw(st.integers(1, max_side))
+    width = draw(st.integers(1, max_side))
+    density = draw(st.floats(0.0, 0.5))
+    seed = draw(st.integers(0, 2**31 - 1))
+    obstacles = np.random.default_rng(seed).random((height, width)) < density
+    if obstacles.all():
+        obstacles[0, 0] = False
+    return GridMap(obstacles)
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_maps(), st.integers(0, 2**31 - 1))
+def test_field_and_astar_agree_on_every_query(grid, seed):
+    rng = np.random.default_rng(seed)
+    free = grid.free_cells()
+    goal = free[rng.integers(len(free))]
+    field_oracle, astar_oracle = DistanceOracle(grid), DistanceOracle(grid, mode="astar")
+    field = field_oracle.field(goal)
+    labels = grid.components()
+    for cell in free:
+        if labels[cell] == labels[goal]:
+            assert field_oracle.distance(cell, goal) == astar_oracle.distance(cell, goal)
+            assert field_oracle.distance(cell, goal) >= manhattan(cell, goal)
+        else:
+            assert field[grid.index(cell)] == UNREACHABLE
+            with pytest.raises(UnreachableGoalError):
+                astar_oracle.distance(cell, goal)
+    assert astar_oracle.astar_calls == astar_oracle.queries > 0
+
+
+def test_field_matches_astar_on_movingai_maps(movingai):
+    for name in ("random-32-32-10", "warehouse-10-20-10-2-1"):
+        grid = GridMap.from_movingai(movingai / f"{name}.map")
+        task = read_scen(movingai / f"{name}-random-1.scen", n_agents=25)
+        field_oracle, astar_oracle = DistanceOracle(grid), DistanceOracle(grid, mode="astar")
+        for start, goal in task.pairs:
+            assert field_oracle.distance(start, goal) == astar_oracle.distance(start, goal)
+        assert field_oracle.fields_built == 25
+
+
+def test_known_detour_distance():
+    grid = GridMap.from_ascii(
+        """
+        .....
+        .@@@.
+        ..@..
+        """.replace(" ", "")
+    )
+    oracle = DistanceOracle(grid)
+    assert manhattan((2, 1), (2, 3)) == 2
+    assert oracle.distance((2, 1), (2, 3)) == 10
+    assert oracle.distance((2, 3), (2, 3)) == 0
+
+
+def test_fields_are_cached_and_counted():
+    grid = GridMap(np.zeros((6, 6), dtype=bool))
+    oracle = DistanceOracle(grid)
+    for _ in range(3):
+        oracle.distance((0, 0), (5, 5))
+    assert oracle.fields_built == 1 and oracle.queries == 3 and oracle.astar_calls == 0
+    oracle.reset_counters()
+    assert (oracle.fields_built, oracle.queries) == (0, 0)
+
+
+def test_action_distances_in_both_modes():
+    grid = GridMap.from_ascii("...\n.@.\n...")
+    positions = np.array([grid.index((0, 0)), grid.index((2, 1))])
+    goals = np.array([grid.index((2, 2)), grid.index((0, 1))])
+    expected = np.array(
+        [
+            # up (blocked: stays), down, left (blocked), right, stop
+            [4, 3, 4, 3, 4],
+            [4, 4, 3, 3, 4],
+        ]
+    )
+    for mode in ("field", "astar"):
+        oracle = DistanceOracle(grid, mode=mode)
+        result = oracle.action_distances(positions, goals)
+        np.testing.assert_array_equal(result, expected)
+        assert oracle.queries == 10
+        np.testing.assert_array_equal(oracle.distances(positions, goals), [4, 4])
+
+
+def test_unreachable_batch_names_the_agent():
+    grid = GridMap.from_ascii("..@..")
+    oracle = DistanceOracle(grid)
+    with pytest.raises(UnreachableGoalError, match=r"agent 1: goal \(0, 4\) is unreachable from cell \(0, 1\)"):
+        oracle.distances(np.array([0, 1]), np.array([1, 4]))
+
+
+def test_bad_cells_are_named():
+    grid = GridMap.from_ascii("..@")
+    oracle = DistanceOracle(grid)
+    with pytest.raises(TaskError, match=r"goal \(0, 2\) is on an obstacle"):
+        oracle.distance((0, 0), (0, 2))
+    with pytest.raises(TaskError, match=r"cell \(5, 0\) is outside the 1x3 map"):
+        oracle.distance((5, 0), (0, 0))
+    with pytest.raises(ValueError, match="unknown oracle mode"):
+        DistanceOracle(grid, mode="dijkstra")

@@ -1,0 +1,305 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pettingzoo.test import parallel_api_test
+
+from sb3_agv.envs import LAYOUTS, GridMap, Scenario, TaskError, UnreachableGoalError, load_layout, make_env
+from sb3_agv.envs.actions import DOWN, LEFT, RIGHT, STOP, UP
+from sb3_agv.envs.warehouse import R_ARRIVAL, R_COLLISION, R_STEP
+
+CORRIDOR = GridMap.from_ascii(
+    """
+.....
+.@@@.
+.....
+""")
+
+
+def names(env):
+    return env.possible_agents
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_parallel_api(layout):
+    parallel_api_test(make_env(layout, seed=0), num_cycles=200)
+
+
+def test_parallel_api_random_tasks_and_finish_mode():
+    parallel_api_test(make_env("simple", task="random", on_target="finish", seed=1), num_cycles=200)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_layouts_match_the_paper(layout):
+    sizes = {"simple": (20, 96, 5), "complex": (20, 96, 5), "large": (30, 216, 16), "congested": (31, 480, 16)}
+    side, obstacles, agents = sizes[layout]
+    loaded = load_layout(layout)
+    assert loaded.grid.shape == (side, side)
+    assert int(loaded.grid.obstacles.sum()) == obstacles
+    assert loaded.n_agents == agents
+    assert loaded.grid.is_connected()
+    starts, goals = loaded.task.starts, loaded.task.goals
+    assert len(set(starts)) == len(set(goals)) == agents
+    # Starts on the left half, goals on the right half: paths have to cross the map.
+    assert max(c for _, c in starts) < side / 2 < min(c for _, c in goals)
+
+
+def test_congested_construction():
+    grid = load_layout("congested").grid
+    rows, cols = np.mgrid[0:31, 0:31]
+    np.testing.assert_array_equal(grid.obstacles, (rows % 3 != 0) & (cols % 5 != 0))
+
+
+def test_rewards_follow_section_3_2():
+    # AGV 0 at (0,1) goal (0,3); AGV 1 at (0,4) goal (2,4).
+    env = make_env(CORRIDOR, task=[((0, 1), (0, 3)), ((0, 4), (2, 4))])
+    env.reset()
+    a0, a1 = names(env)
+    _, rewards, *_ = env.step({a0: RIGHT, a1: UP})  # AGV 1 runs off the map: r1, no progress
+    assert rewards[a0] == pytest.approx(R_STEP + 1)
+    assert rewards[a1] == pytest.approx(R_COLLISION + R_STEP + 0)
+    _, rewards, *_ = env.step({a0: RIGHT, a1: DOWN})  # AGV 0 arrives: r2 once
+    assert rewards[a0] == pytest.approx(R_STEP + 1 + R_ARRIVAL)
+    assert rewards[a1] == pytest.approx(R_STEP + 1)
+    _, rewards, *_ = env.step({a0: STOP, a1: STOP})  # resting on the goal costs nothing
+    assert rewards[a0] == 0.0
+    _, rewards, *_ = env.step({a0: LEFT, a1: STOP})  # leaving it costs the distance, no new r2
+    assert rewards[a0] == pytest.approx(-1.0)
+    _, rewards, *_ = env.step({a0: RIGHT, a1: STOP})
+    assert rewards[a0] == pytest.approx(R_STEP + 1)
+
+
+def test_astar_and_manhattan_rewards_differ_at_a_detour():
+    # From (2,1) to (2,3) the wall forces a detour: moving left is progress for A*, not Manhattan.
+    grid = GridMap.from_ascii(".....\n.@@@.\n..@..")
+    task = [((2, 1), (2, 3))]
+    rewards = {}
+    for metric in ("astar", "manhattan"):
+        env = make_env(grid, task=task, reward_distance=metric)
+        env.reset()
+        _, r, *_ = env.step({"agv_0": LEFT})
+        rewards[metric] = r["agv_0"]
+    assert rewards["astar"] == pytest.approx(R_STEP + 1)
+    assert rewards["manhattan"] == pytest.approx(R_STEP - 1)
+
+
+def test_termination_success_makespan_and_sum_of_costs():
+    env = make_env(CORRIDOR, task=[((0, 0), (0, 2)), ((2, 0), (2, 1))])
+    env.reset()
+    _, _, term, trunc, infos = env.step({"agv_0": RIGHT, "agv_1": RIGHT})
+    assert not any(term.values()) and "success" not in infos["agv_0"]
+    _, _, term, trunc, infos = env.step({"agv_0": RIGHT, "agv_1": STOP})
+    assert all(term.values()) and not any(trunc.values())
+    assert infos["agv_0"]["success"] and infos["agv_0"]["makespan"] == 2
+    assert infos["agv_0"]["sum_of_costs"] == 3 and infos["agv_0"]["arrivals"] == 2
+    assert env.agents == []
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+
+
+def test_truncation_is_not_termination():
+    env = make_env(CORRIDOR, task=[((0, 0), (2, 4))], max_steps=3)
+    env.reset()
+    for _ in range(2):
+        _, _, term, trunc, _ = env.step({"agv_0": STOP})
+        assert not term["agv_0"] and not trunc["agv_0"]
+    _, _, term, trunc, infos = env.step({"agv_0": STOP})
+    assert trunc["agv_0"] and not term["agv_0"]
+    assert infos["agv_0"]["success"] is False and infos["agv_0"]["makespan"] is None
+
+
+def test_default_max_steps_is_three_times_longest_distance():
+    env = make_env("large")
+    env.reset()
+    longest = max(env.oracle.distance(s, g) for s, g in zip(env.starts, env.goals))
+    assert env.max_steps == 3 * longest
+
+
+def test_finish_mode_removes_arrived_agvs_from_the_map():
+    env = make_env(GridMap.from_ascii("...."), task=[((0, 0), (0, 1)), ((0, 3), (0, 0))], on_target="finish")
+    env.reset()
+    _, _, term, _, _ = env.step({"agv_0": RIGHT, "agv_1": LEFT})
+    assert term == {"agv_0": True, "agv_1": False}
+    assert env.agents == ["agv_1"]
+    # AGV 1 may now drive through the cell where AGV 0 finished.
+    for _ in range(2):
+        _, _, term, _, infos = env.step({"agv_1": LEFT})
+    assert term == {"agv_1": True} and infos["agv_1"]["success"]
+    with pytest.raises(ValueError, match="already finished"):
+        env.reset()
+        env.step({"agv_0": RIGHT, "agv_1": LEFT})
+        env.step({"agv_0": STOP, "agv_1": LEFT})
+
+
+def test_observation_channels():
+    grid = GridMap.from_ascii("@....\n.....\n.....")
+    env = make_env(grid, task=[((1, 1), (1, 2)), ((1, 3), (2, 1)), ((0, 1), (0, 4))])
+    obs, _ = env.reset()
+    fov = obs["agv_1"][:125].reshape(5, 5, 5)  # AGV 1 at (1,3): fov cell (i,j) is (i-1, j+1)
+    obstacles, own_goal, higher, lower, other_goals = fov
+    assert obstacles[0].all() and obstacles[4].all()  # rows -1 and 3 are outside the map
+    assert obstacles[:, 4].all()  # column 5 is outside the map
+    assert obstacles[1, 0] == 0 and obstacles[2, 2] == 0
+    assert own_goal[3, 0] == 1 and own_goal.sum() == 1  # goal (2,1)
+    assert higher[2, 0] == 1 and higher.sum() == 1  # AGV 0 at (1,1)
+    assert lower[1, 0] == 1 and lower.sum() == 1  # AGV 2 at (0,1)
+    assert other_goals[2, 1] == 1 and other_goals[1, 3] == 1  # goals (1,2) and (0,4)
+    vector = obs["agv_1"][125:]
+    np.testing.assert_allclose(vector, [0.5, 0.75, 0.5, 0.75, 1.0, 0.25, 0.5], rtol=1e-6)
+    assert env.observation_space("agv_1").contains(obs["agv_1"])
+
+
+def test_state_layout():
+    env = make_env(CORRIDOR, task=[((0, 0), (2, 4)), ((2, 0), (0, 4))])
+    env.reset()
+    env.step({"agv_0": RIGHT, "agv_1": STOP})
+    state = env.state()
+    assert state.shape == (env.state_dim,) == (11,)
+    np.testing.assert_allclose(state[:4], [0, 0.25, 1, 0])
+    np.testing.assert_allclose(state[4:8], [1, 1, 0, 1])
+    assert state[8:10].tolist() == [0, 0] and state[10] == pytest.approx(1 / env.max_steps)
+
+
+def test_random_tasks_are_seeded_and_valid():
+    first = make_env("congested", task="random", seed=3)
+    second = make_env("congested", task="random", seed=3)
+    for _ in range(3):
+        first.reset()
+        second.reset()
+        assert first.task == second.task
+        first.task.validate(first.grid)
+    first.reset(seed=9)
+    tasks = {first.task}
+    first.reset(seed=9)
+    assert first.task in tasks
+
+
+def test_reset_with_a_given_task():
+    env = make_env("simple")
+    task = Scenario(((0, 0), (0, 1), (0, 2), (0, 3), (0, 4)), ((19, 0), (19, 1), (19, 2), (19, 3), (19, 4)))
+    env.reset(options={"task": task})
+    assert env.starts == list(task.starts)
+    with pytest.raises(TaskError, match="2 agents"):
+        env.reset(options={"task": task.head(2)})
+
+
+@pytest.mark.parametrize(
+    ("task", "error", "message"),
+    [
+        ([((0, 0), (9, 9))], TaskError, r"agent 0: goal \(9, 9\) is outside the 3x5 map"),
+        ([((1, 1), (0, 0))], TaskError, r"agent 0: start \(1, 1\) is on an obstacle"),
+        ([((0, 0), (2, 4)), ((0, 0), (2, 3))], TaskError, r"agents 0 and 1 share the start \(0, 0\)"),
+        ([((0, 0), (2, 4)), ((0, 1), (2, 4))], TaskError, r"agents 0 and 1 share the goal \(2, 4\)"),
+    ],
+)
+def test_bad_tasks_are_named(task, error, message):
+    with pytest.raises(error, match=message):
+        make_env(CORRIDOR, task=task)
+
+
+def test_unreachable_goal_and_overfull_map():
+    grid = GridMap.from_ascii("..@..")
+    with pytest.raises(UnreachableGoalError, match=r"agent 0: goal \(0, 4\) is unreachable from start \(0, 0\)"):
+        make_env(grid, task=[((0, 0), (0, 4))])
+    with pytest.raises(TaskError, match="4 free cells"):
+        make_env(grid, task="random", n_agents=5)
+
+
+def test_bad_actions_are_named():
+    env = make_env(CORRIDOR, task=[((0, 0), (2, 4)), ((2, 0), (0, 4))])
+    env.reset()
+    with pytest.raises(ValueError, match=r"agent 'agv_1': action 7 is not an integer in 0..4"):
+        env.step({"agv_0": 0, "agv_1": 7})
+    with pytest.raises(ValueError, match=r"agent 'agv_0': action 1.5"):
+        env.step({"agv_0": 1.5, "agv_1": 0})
+    with pytest.raises(ValueError, match="no action given for live agent 'agv_1'"):
+        env.step({"agv_0": 0})
+    with pytest.raises(ValueError, match="unknown agent 'agv_9'"):
+        env.step({"agv_0": 0, "agv_1": 0, "agv_9": 0})
+    with pytest.raises(ValueError, match=r"\(2, 5\) array"):
+        env.step_arrays(np.array([0, 0]), np.zeros((2, 4)))
+
+
+def test_bad_layout_and_options():
+    with pytest.raises(ValueError, match="neither a layout"):
+        make_env("warehouse")
+    with pytest.raises(ValueError, match="no default task"):
+        make_env(CORRIDOR)
+    with pytest.raises(ValueError, match="reward_distance"):
+        make_env("simple", reward_distance="euclid")
+
+
+def test_movingai_map_and_scenario(movingai):
+    env = make_env(movingai / "warehouse-10-20-10-2-1.map", task=movingai / "warehouse-10-20-10-2-1-random-1.scen",
+                   n_agents=100)
+    obs, _ = env.reset()
+    assert len(obs) == 100
+    assert env.starts[0] == (57, 143)  # x=143 is the column, y=57 the row
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        env.step_arrays(rng.integers(0, 5, 100))
+    assert len(set(env.positions)) == 100
+
+
+def test_scores_steer_the_rule_pool():
+    # AGV 1 wants to swap with AGV 0; stop is impossible because AGV 0 takes its cell.
+    task = [((0, 0), (0, 2)), ((0, 1), (1, 2))]
+    env = make_env(GridMap.from_ascii("...\n..."), task=task)
+    env.reset()
+    _, _, _, _, info = env.step_arrays(np.array([RIGHT, LEFT]))
+    assert info["actions"].tolist() == [RIGHT, DOWN]  # fallback order: stop, up, down
+    env.reset()
+    scores = np.array([[0, 0, 0, 5, 0], [0, 1, 5, 2, 3.0]])  # right ranks above down
+    _, _, _, _, info = env.step_arrays(np.array([RIGHT, LEFT]), scores)
+    assert info["actions"].tolist() == [RIGHT, RIGHT]
+    assert info["intervened"].tolist() == [False, True]
+
+
+def test_render_modes():
+    env = make_env("simple", render_mode="ansi")
+    env.reset()
+    text = env.render()
+    assert len(text.splitlines()) == 20 and " 0 " in text and "g4" in text
+    env = make_env("simple", render_mode="rgb_array")
+    env.reset()
+    frame = env.render()
+    assert frame.shape == (320, 320, 3) and frame.dtype == np.uint8
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 12), st.sampled_from(["nothing", "finish"]))
+def test_no_two_agvs_ever_share_a_cell_or_swap(seed, n_agents, on_target):
+    rng = np.random.default_rng(seed)
+    height, width = rng.integers(3, 9, size=2)
+    obstacles = rng.random((height, width)) < 0.25
+    grid = GridMap(obstacles)
+    if grid.n_free == 0 or np.bincount(grid.components()[~obstacles]).max() < max(n_agents, 2):
+        return
+    env = make_env(grid, task="random", n_agents=n_agents, on_target=on_target, seed=seed, max_steps=30)
+    env.reset()
+    while env.agents:
+        before = env.position_indices
+        active = env.active_mask
+        scores = rng.normal(size=(n_agents, 5)) if rng.random() < 0.5 else None
+        env.step_arrays(rng.integers(0, 5, n_agents), scores)
+        after = env.position_indices
+        live_after = after[active]
+        assert len(set(live_after.tolist())) == live_after.size
+        for i in np.flatnonzero(active):
+            for j in np.flatnonzero(active):
+                assert not (i != j and after[i] == before[j] and after[j] == before[i]), "swap"
+            assert after[i] == before[i] or after[i] in grid.move_table[before[i], :4]
+
+
+def test_supersuit_vector_env_runs_sb3_ppo():
+    import supersuit as ss
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    env = make_env("simple", seed=0)
+    vec = ss.pettingzoo_env_to_vec_env_v1(env)
+    vec = ss.concat_vec_envs_v1(vec, 2, num_cpus=0, base_class="stable_baselines3")
+    model = PPO("MlpPolicy", vec, n_steps=32, batch_size=64, n_epochs=1, device="cpu")
+    model.learn(total_timesteps=320)
+    assert model.num_timesteps >= 320
