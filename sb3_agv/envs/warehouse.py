@@ -422,6 +422,8 @@ class WarehouseEnv(ParallelEnv):
         task = "random" if self._fixed_task is None else "fixed"
         return f"WarehouseEnv({self.name}, {self.grid!r}, n_agents={self._n}, task={task}, reward_distance={self.reward_distance})"
 
+    __str__ = __repr__  # PettingZoo's __str__ would print only the metadata name
+
     # -------------------------------------------------------------------------- internals
     def _require_reset(self) -> None:
         if self._task is None:
