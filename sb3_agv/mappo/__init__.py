@@ -1,0 +1,31 @@
+"""MAPPO baseline: SB3 PPO with one policy shared by every AGV over SuperSuit vector envs,
+with a centralised critic (``critic="central"``) or a local one (``critic="local"``, IPPO)."""
+
+from sb3_agv.mappo.mappo import MAPPO, PAPER_EPISODES, PRESETS, MAPPOPreset, StopAfterEpisodes
+from sb3_agv.mappo.policies import LocalActorCentralCritic, MAPPOPolicy
+from sb3_agv.mappo.vec_env import (
+    CentralisedObservations,
+    EpisodeEndInfos,
+    FleetAttributes,
+    SeededVecEnv,
+    TeamReward,
+    centralised_observations,
+    make_vec_env,
+)
+
+__all__ = [
+    "MAPPO",
+    "MAPPOPolicy",
+    "MAPPOPreset",
+    "PAPER_EPISODES",
+    "PRESETS",
+    "CentralisedObservations",
+    "EpisodeEndInfos",
+    "FleetAttributes",
+    "LocalActorCentralCritic",
+    "SeededVecEnv",
+    "StopAfterEpisodes",
+    "TeamReward",
+    "centralised_observations",
+    "make_vec_env",
+]

@@ -1,0 +1,313 @@
+"""The warehouse as an SB3 vector env with one shared policy for every AGV.
+
+Pipeline built by :func:`make_vec_env`, innermost first::
+
+    WarehouseEnv
+      -> TeamReward            (only with reward="team")
+      -> EpisodeEndInfos       TimeLimit.truncated and is_success, the info keys SB3 reads
+      -> CentralisedObservations   local observation + global state + one-hot agent id
+      -> supersuit.pettingzoo_env_to_vec_env_v1   one vector entry per AGV
+      -> supersuit.concat_vec_envs_v1(..., base_class="stable_baselines3")   n copies
+      -> FleetAttributes       get_attr / set_attr / env_method reach each copy's env
+      -> SeededVecEnv          seed() and seeded resets
+      -> VecMonitor            episode return and length per AGV
+
+One SB3 "env" is one AGV of one copy: ``num_envs = n_copies * n_agents``, ordered copy by
+copy (the AGVs of copy 0 first, in agent order).
+
+SuperSuit 3.x with SB3 2.x and Gymnasium 1.x leaves gaps that the small wrappers above close:
+its SB3 wrapper forwards ``seed()`` to a Gymnasium vector env that has none (so
+``PPO(seed=...)`` raises), its ``reset()`` drops the seed (and the copies, cloned from one env,
+would then replay the same task sequence), it merges truncation into ``done`` without setting
+``TimeLimit.truncated`` (so SB3 would treat time-outs as terminal and never bootstrap them),
+its ``get_attr`` raises, and it keeps no episode statistics.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Literal, Optional, Sequence, Union
+
+import numpy as np
+import supersuit
+from gymnasium import spaces
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices
+from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+from sb3_agv.envs import WarehouseEnv, make_env
+
+EnvSource = Union[str, WarehouseEnv, Callable[[], WarehouseEnv]]
+
+
+def centralised_observations(local_observations: np.ndarray, state: np.ndarray) -> np.ndarray:
+    """Append the global state and a one-hot agent id to every AGV's local observation.
+
+    Args:
+        local_observations: float array ``(n, obs_dim)``, the env's per-AGV observations.
+        state: float array ``(state_dim,)``, ``env.state()``.
+
+    Returns:
+        float32 array ``(n, obs_dim + state_dim + n)``; row i is
+        ``[local_observations[i], state, one_hot(i)]``.
+    """
+    local_observations = np.asarray(local_observations, dtype=np.float32)
+    n = local_observations.shape[0]
+    states = np.broadcast_to(np.asarray(state, dtype=np.float32), (n, np.size(state)))
+    return np.concatenate([local_observations, states, np.eye(n, dtype=np.float32)], axis=1)
+
+
+class CentralisedObservations(BaseParallelWrapper):
+    """Gives each AGV the observation ``[local | global state | one-hot id]``.
+
+    The first ``local_obs_dim`` entries are the AGV's own observation, all a decentralised
+    actor may read; the centralised critic reads everything. All entries lie in [0, 1].
+
+    Args:
+        env: the warehouse env (possibly wrapped); it must offer ``state()``.
+    """
+
+    def __init__(self, env):
+        super().__init__(env)
+        agents = env.possible_agents
+        self.local_obs_dim = int(env.observation_space(agents[0]).shape[0])
+        self.critic_obs_dim = self.local_obs_dim + int(env.state_space.shape[0]) + len(agents)
+        box = spaces.Box(0.0, 1.0, shape=(self.critic_obs_dim,), dtype=np.float32)
+        self.observation_spaces = {agent: box for agent in agents}
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        """``Box(0, 1, (local_obs_dim + state_dim + n_agents,))``, the same for every AGV."""
+        return self.observation_spaces[agent]
+
+    def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
+        """Reset the wrapped env; observations as described in the class docstring."""
+        observations, infos = self.env.reset(seed=seed, options=options)
+        return self._centralise(observations), infos
+
+    def step(self, actions: dict):
+        """Step the wrapped env; observations as described in the class docstring."""
+        observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        return self._centralise(observations), rewards, terminations, truncations, infos
+
+    def _centralise(self, observations: dict) -> dict:
+        agents = self.possible_agents
+        local = np.stack([observations[agent] for agent in agents])
+        full = centralised_observations(local, self.env.state())
+        return {agent: full[i] for i, agent in enumerate(agents) if agent in observations}
+
+
+class EpisodeEndInfos(BaseParallelWrapper):
+    """Writes the two episode-end flags SB3 reads from infos into every AGV's info.
+
+    * ``"TimeLimit.truncated"``: True when the episode hit the time limit (truncation, not
+      termination), so SB3's PPO bootstraps the return with the value of the last state;
+    * ``"is_success"``: the env's ``success`` flag at episode end, so SB3 logs
+      ``rollout/success_rate``.
+    """
+
+    def step(self, actions: dict):
+        """Step the wrapped env and add the two flags to each info."""
+        observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        for agent, info in infos.items():
+            info["TimeLimit.truncated"] = bool(truncations[agent]) and not bool(terminations[agent])
+            if "success" in info:
+                info["is_success"] = info["success"]
+        return observations, rewards, terminations, truncations, infos
+
+
+class TeamReward(BaseParallelWrapper):
+    """Gives every AGV the team reward, the sum of all AGVs' rewards (what QMIX maximises)."""
+
+    def step(self, actions: dict):
+        """Step the wrapped env and replace each AGV's reward by the team's."""
+        observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        team = float(sum(rewards.values()))
+        return observations, {agent: team for agent in rewards}, terminations, truncations, infos
+
+
+class FleetAttributes(VecEnvWrapper):
+    """``get_attr``, ``set_attr`` and ``env_method`` for SuperSuit's SB3 vector env.
+
+    SuperSuit's wrapper forwards these to a Gymnasium vector env that lacks them (SB3 then
+    warns that ``render_mode`` is undefined, and nothing can read the envs). Here vector
+    entry ``i`` maps to copy ``i // n_agents``: its outermost PettingZoo env, which forwards
+    unknown names to the :class:`WarehouseEnv`.
+
+    Args:
+        venv: the result of ``supersuit.concat_vec_envs_v1(..., base_class="stable_baselines3")``
+            over ``pettingzoo_env_to_vec_env_v1``.
+    """
+
+    def __init__(self, venv: SB3VecEnvWrapper):
+        if not isinstance(venv, SB3VecEnvWrapper):
+            raise TypeError(f"FleetAttributes wraps SuperSuit's SB3VecEnvWrapper, got {type(venv).__name__}")
+        self.copies = [markov.par_env for markov in venv.venv.vec_envs]
+        self.n_agents = venv.num_envs // len(self.copies)
+        super().__init__(venv)
+
+    @property
+    def n_copies(self) -> int:
+        """Number of env copies."""
+        return len(self.copies)
+
+    def reset(self):
+        """Reset every copy (unseeded); see :class:`SeededVecEnv` for seeded resets."""
+        return self.venv.reset()
+
+    def step_wait(self):
+        """Results of the pending step."""
+        return self.venv.step_wait()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """``attr_name`` of the copy behind each requested vector entry."""
+        return [getattr(self._copy_of(i), attr_name) for i in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set ``attr_name`` on the copies behind the requested entries (on the unwrapped env)."""
+        for i in self._get_indices(indices):
+            setattr(self._copy_of(i).unwrapped, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        """Call ``method_name`` on the copy behind each requested entry (once per entry)."""
+        return [getattr(self._copy_of(i), method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)]
+
+    def _copy_of(self, index: int):
+        if not 0 <= index < self.num_envs:
+            raise IndexError(f"vector env index {index} out of range 0..{self.num_envs - 1}")
+        return self.copies[index // self.n_agents]
+
+
+class SeededVecEnv(VecEnvWrapper):
+    """``seed()`` and seeded resets for SuperSuit's SB3 vector env.
+
+    ``seed(s)`` (which ``PPO(seed=s)`` calls) takes effect at the next ``reset()``: copy k is
+    reset with seed ``s + k`` (SuperSuit's convention), so each copy samples its own task
+    sequence and the same seed replays the same episodes. Later automatic resets continue
+    each copy's seeded random stream.
+
+    Args:
+        venv: a :class:`FleetAttributes` over SuperSuit's SB3 vector env.
+        seed: seed of the first reset; None draws one at random (the copies must never share
+            their sampler state, which they would, being clones of one env).
+    """
+
+    def __init__(self, venv: FleetAttributes, seed: Optional[int] = None):
+        if not isinstance(venv, FleetAttributes):
+            raise TypeError(f"SeededVecEnv wraps a FleetAttributes vector env, got {type(venv).__name__}")
+        super().__init__(venv)
+        self._pending_seed: Optional[int] = None
+        self.seed(seed)
+
+    def seed(self, seed: Optional[int] = None) -> Sequence[Optional[int]]:
+        """Seed of each vector entry's copy, used at the next ``reset()``.
+
+        Args:
+            seed: base seed; None draws one at random.
+
+        Returns:
+            per vector entry, the seed its copy will be reset with.
+        """
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max - self.venv.n_copies, dtype=np.int64))
+        self._pending_seed = int(seed)
+        return [self._pending_seed + i // self.venv.n_agents for i in range(self.num_envs)]
+
+    def reset(self):
+        """Reset every copy, with the pending seed if ``seed()`` was called since the last reset."""
+        if self._pending_seed is None:
+            return self.venv.reset()
+        supersuit_sb3 = self.venv.venv
+        # SuperSuit's SB3 wrapper drops the seed, so reset the vector env underneath it.
+        observations, infos = supersuit_sb3.venv.reset(seed=self._pending_seed)
+        supersuit_sb3.reset_infos = infos
+        self.reset_infos = infos
+        self._pending_seed = None
+        return observations
+
+    def step_wait(self):
+        """Results of the pending step."""
+        return self.venv.step_wait()
+
+
+def make_vec_env(
+    layout_or_env_factory: EnvSource,
+    n_copies: int = 8,
+    seed: Optional[int] = None,
+    reward: Literal["individual", "team"] = "individual",
+    **env_kwargs,
+) -> VecMonitor:
+    """The warehouse as an SB3 vector env for one policy shared by all AGVs.
+
+    Args:
+        layout_or_env_factory: a layout name or map path (built with
+            :func:`sb3_agv.make_env` and ``env_kwargs``), a :class:`WarehouseEnv`, or a
+            zero-argument callable returning one. The env is cloned ``n_copies`` times; the
+            object passed in is never stepped.
+        n_copies: number of env copies stepped in lockstep (default 8).
+        seed: seed of the copies' first reset (copy k gets ``seed + k``); None draws one.
+            Only tasks sampled with ``task="random"`` depend on it; the env is otherwise
+            deterministic.
+        reward: ``"individual"`` (default): each AGV learns from its own reward;
+            ``"team"``: each AGV gets the sum over the fleet (the signal QMIX learns from).
+        env_kwargs: keyword arguments of :func:`sb3_agv.make_env`, only with a layout name or path.
+
+    Returns:
+        a ``VecMonitor`` with ``num_envs = n_copies * n_agents``, observations
+        ``(num_envs, obs_dim + state_dim + n_agents)`` float32 (see
+        :class:`CentralisedObservations`), actions ``Discrete(5)`` per entry, ordered copy by
+        copy and AGV by AGV within a copy. Each AGV gives one action and no scores, so the
+        env's rule pool resolves conflicts with its fallback order (intended action, stop,
+        then the remaining moves in action order).
+
+    Raises:
+        ValueError: ``n_copies`` below 1, an unknown ``reward``, ``env_kwargs`` with an env or
+            factory, a factory that does not return a :class:`WarehouseEnv`, or an env with
+            ``on_target="finish"`` (AGVs leave the fleet, which SuperSuit's vector env does
+            not support).
+    """
+    if not isinstance(n_copies, (int, np.integer)) or n_copies < 1:
+        raise ValueError(f"n_copies must be a positive integer, got {n_copies!r}")
+    if reward not in ("individual", "team"):
+        raise ValueError(f"reward must be 'individual' or 'team', got {reward!r}")
+    env = as_warehouse_env(layout_or_env_factory, **env_kwargs)
+    if env.on_target != "nothing":
+        raise ValueError(f"MAPPO needs on_target='nothing' (every AGV stays in play), got on_target={env.on_target!r}")
+    wrapped = TeamReward(env) if reward == "team" else env
+    wrapped = CentralisedObservations(EpisodeEndInfos(wrapped))
+    per_agent = supersuit.pettingzoo_env_to_vec_env_v1(wrapped)
+    copies = supersuit.concat_vec_envs_v1(per_agent, int(n_copies), base_class="stable_baselines3")
+    return VecMonitor(SeededVecEnv(FleetAttributes(copies), seed=seed))
+
+
+def as_warehouse_env(layout_or_env_factory: EnvSource, **env_kwargs) -> WarehouseEnv:
+    """Resolve a layout name / map path, a :class:`WarehouseEnv` or a factory to an env.
+
+    Raises:
+        ValueError: ``env_kwargs`` with an env or factory, or a factory that does not return
+            a :class:`WarehouseEnv`.
+    """
+    if isinstance(layout_or_env_factory, WarehouseEnv):
+        env = layout_or_env_factory
+    elif callable(layout_or_env_factory):
+        env = layout_or_env_factory()
+        if not isinstance(env, WarehouseEnv):
+            raise ValueError(f"the env factory must return a WarehouseEnv, got {type(env).__name__}")
+    else:
+        return make_env(layout_or_env_factory, **env_kwargs)
+    if env_kwargs:
+        raise ValueError(f"env keyword arguments {sorted(env_kwargs)} only apply to a layout name or map path")
+    return env
+
+
+def fleet_copies(venv: VecEnv) -> FleetAttributes:
+    """The :class:`FleetAttributes` layer of a vector env built by :func:`make_vec_env`.
+
+    Raises:
+        ValueError: if ``venv`` was not built by :func:`make_vec_env`.
+    """
+    layer = venv
+    while isinstance(layer, VecEnvWrapper):
+        if isinstance(layer, FleetAttributes):
+            return layer
+        layer = layer.venv
+    raise ValueError(f"{type(venv).__name__} is not a fleet vector env from sb3_agv.mappo.make_vec_env")

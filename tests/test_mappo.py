@@ -1,0 +1,302 @@
+"""MAPPO: the SuperSuit vector env and its gap fixes, the split actor-critic, save/load,
+budgets, the fleet-policy protocol, and a short training run that beats the random policy."""
+
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+
+from sb3_agv import MAPPO, make_env
+from sb3_agv.envs import GridMap, Scenario
+from sb3_agv.envs.actions import RIGHT, STOP
+from sb3_agv.mappo import PAPER_EPISODES, PRESETS, MAPPOPolicy, centralised_observations, make_vec_env
+
+torch.set_num_threads(1)
+
+# Two AGVs that must pass each other in a 3-row room: random play rarely solves it.
+ROOM = GridMap.from_ascii(".....\n.....\n.....")
+CROSSING = Scenario(((1, 0), (1, 4)), ((1, 4), (1, 0)))
+SMALL = {"n_copies": 4, "n_steps": 32, "batch_size": 64}
+
+
+def room_env(**kwargs):
+    return make_env(ROOM, task=CROSSING, **kwargs)
+
+
+def team_return(policy, episodes=1):
+    """Mean team reward per episode of ``policy(observations, state) -> actions`` on the room."""
+    env = room_env()
+    totals = []
+    for _ in range(episodes):
+        observations, _ = env.reset()
+        observations = np.stack([observations[agent] for agent in env.possible_agents])
+        total = 0.0
+        while env.agents:
+            observations, rewards, *_ = env.step_arrays(policy(observations, env.state()))
+            total += float(rewards.sum())
+        totals.append(total)
+    return float(np.mean(totals))
+
+
+def rollout_observations(venv, n_steps, seed=None):
+    if seed is not None:
+        venv.seed(seed)
+    observations = [venv.reset()]
+    actions = np.full(venv.num_envs, RIGHT)
+    for _ in range(n_steps):
+        observations.append(venv.step(actions)[0])
+    return np.stack(observations)
+
+
+# ----------------------------------------------------------------------------- vector env
+def test_vector_env_shapes_and_layout():
+    env = make_env("simple")
+    venv = make_vec_env(env, n_copies=3, seed=0)
+    n = env.n_agents
+    assert venv.num_envs == 3 * n
+    assert venv.observation_space.shape == (env.obs_dim + env.state_dim + n,)
+    observations = venv.reset()
+    assert observations.shape == (3 * n, env.obs_dim + env.state_dim + n)
+    assert observations.dtype == np.float32
+
+    reference = make_env("simple")
+    local, _ = reference.reset()
+    local = np.stack([local[agent] for agent in reference.possible_agents])
+    expected = centralised_observations(local, reference.state())
+    for copy in range(3):
+        np.testing.assert_array_equal(observations[copy * n : (copy + 1) * n], expected)
+    ids = observations[:, env.obs_dim + env.state_dim :]
+    np.testing.assert_array_equal(ids, np.tile(np.eye(n), (3, 1)))
+
+
+def test_vector_env_steps_each_agv_with_its_own_entry():
+    venv = make_vec_env(room_env, n_copies=2, seed=0)
+    venv.reset()
+    # Copy 0: AGV 0 moves right, AGV 1 stops; copy 1: both stop.
+    _, rewards, dones, _ = venv.step(np.array([RIGHT, STOP, STOP, STOP]))
+    assert rewards[0] == pytest.approx(1.0 - 0.01)  # one step closer, charged one step
+    np.testing.assert_allclose(rewards[1:], -0.01)
+    assert not dones.any()
+    assert venv.get_attr("positions") == [[(1, 1), (1, 4)]] * 2 + [[(1, 0), (1, 4)]] * 2
+
+
+def test_seeded_resets_are_reproducible_and_copies_differ():
+    def random_task_vec_env(seed):
+        return make_vec_env("simple", n_copies=2, seed=seed, task="random", max_steps=4)
+
+    first = rollout_observations(random_task_vec_env(7), 9)  # crosses two auto-resets
+    again = rollout_observations(random_task_vec_env(7), 9)
+    other = rollout_observations(random_task_vec_env(8), 9)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
+    n = make_env("simple").n_agents
+    assert not np.array_equal(first[:, :n], first[:, n:]), "the two copies replay the same tasks"
+
+    venv = random_task_vec_env(None)
+    assert venv.seed(7) == [7] * n + [8] * n
+    np.testing.assert_array_equal(rollout_observations(venv, 9), first)
+
+
+def test_sb3_ppo_accepts_a_seed():
+    # SuperSuit alone: PPO(seed=...) calls venv.seed(), which SuperSuit's wrapper lacks.
+    model = PPO("MlpPolicy", make_vec_env(room_env, n_copies=2), seed=3, n_steps=8, batch_size=32)
+    model.learn(total_timesteps=32)
+    assert model.num_timesteps == 32
+
+
+def test_no_render_mode_warning_and_attributes_reach_each_copy():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        venv = make_vec_env(room_env, n_copies=2, seed=0)
+    venv.reset()
+    assert venv.get_attr("max_steps") == [12] * 4
+    assert venv.get_attr("n_agents", indices=3) == [2]
+    assert venv.env_method("state", indices=[0])[0].shape == (11,)
+
+
+def test_time_limit_truncation_is_marked_for_bootstrapping():
+    venv = make_vec_env(lambda: room_env(max_steps=2), n_copies=1, seed=0)
+    venv.reset()
+    _, _, dones, infos = venv.step(np.array([STOP, STOP]))
+    assert not dones.any() and not infos[0]["TimeLimit.truncated"]
+    _, _, dones, infos = venv.step(np.array([STOP, STOP]))
+    assert dones.all()
+    for info in infos:
+        assert info["TimeLimit.truncated"] is True
+        assert info["is_success"] is False
+        assert info["terminal_observation"].shape == venv.observation_space.shape
+        assert info["episode"]["l"] == 2
+
+
+def test_termination_is_not_marked_as_truncation():
+    line = GridMap.from_ascii("...")
+    task = Scenario(((0, 0), (0, 2)), ((0, 1), (0, 2)))  # AGV 1 starts on its goal
+    venv = make_vec_env(lambda: make_env(line, task=task), n_copies=1, seed=0)
+    venv.reset()
+    _, rewards, dones, infos = venv.step(np.array([RIGHT, STOP]))
+    assert dones.all()
+    assert [info["TimeLimit.truncated"] for info in infos] == [False, False]
+    assert [info["is_success"] for info in infos] == [True, True]
+    # VecMonitor's episode statistics are per AGV.
+    assert [info["episode"]["r"] for info in infos] == pytest.approx(rewards.tolist())
+
+
+def test_team_reward_gives_each_agv_the_fleet_sum():
+    individual = make_vec_env(room_env, n_copies=1, seed=0)
+    team = make_vec_env(room_env, n_copies=1, seed=0, reward="team")
+    individual.reset()
+    team.reset()
+    actions = np.array([RIGHT, STOP])
+    own = individual.step(actions)[1]
+    shared = team.step(actions)[1]
+    np.testing.assert_allclose(shared, [own.sum(), own.sum()])
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"n_copies": 0}, "n_copies"),
+        ({"reward": "mean"}, "reward"),
+        ({"on_target": "finish"}, "on_target"),
+    ],
+)
+def test_vector_env_bad_input(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make_vec_env("simple", **kwargs)
+
+
+def test_env_kwargs_only_with_a_layout():
+    with pytest.raises(ValueError, match="max_steps"):
+        make_vec_env(room_env(), max_steps=3)
+    with pytest.raises(ValueError, match="WarehouseEnv"):
+        make_vec_env(lambda: "not an env")
+
+
+# ---------------------------------------------------------------------------------- policy
+@pytest.mark.parametrize("critic", ["central", "local"])
+def test_actor_reads_only_the_local_observation(critic):
+    env = room_env()
+    model = MAPPO("MAPPOPolicy", env, critic=critic, seed=0, **SMALL)
+    extractor = model.policy.mlp_extractor
+    full_dim = model.observation_space.shape[0]
+    assert extractor.policy_net[0].in_features == env.obs_dim
+    assert extractor.value_net[0].in_features == (full_dim if critic == "central" else env.obs_dim)
+
+    observations = torch.rand(6, full_dim)
+    changed = observations.clone()
+    changed[:, env.obs_dim :] = torch.rand(6, full_dim - env.obs_dim)
+    with torch.no_grad():
+        logits = model.policy.get_distribution(observations).distribution.logits
+        logits_changed = model.policy.get_distribution(changed).distribution.logits
+        values = model.policy.predict_values(observations)
+        values_changed = model.policy.predict_values(changed)
+    torch.testing.assert_close(logits, logits_changed)
+    assert torch.equal(values, values_changed) == (critic == "local")
+
+
+def test_policy_bad_input():
+    env = room_env()
+    with pytest.raises(ValueError, match="critic"):
+        MAPPO("MAPPOPolicy", env, critic="global")
+    with pytest.raises(ValueError, match="local_obs_dim"):
+        MAPPO("MAPPOPolicy", env, policy_kwargs={"local_obs_dim": 3})
+    with pytest.raises(ValueError, match="pass the WarehouseEnv"):
+        MAPPO("MAPPOPolicy", make_vec_env(env))
+    space = make_vec_env(env).observation_space
+    with pytest.raises(ValueError, match="local_obs_dim"):
+        MAPPOPolicy(space, make_env("simple").action_space("agv_0"), lambda _: 3e-4, local_obs_dim=space.shape[0] + 1)
+
+
+# --------------------------------------------------------------------------------- training
+def test_total_timesteps_counts_fleet_env_steps():
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    model.learn(total_timesteps=200)
+    rollout = SMALL["n_steps"] * SMALL["n_copies"]  # fleet env steps per rollout
+    assert model.env_steps == 256 == 2 * rollout
+    assert model.num_timesteps == 256 * 2  # SB3 counts AGV-steps
+
+
+def test_total_episodes_stops_at_the_episode_count():
+    model = MAPPO("MAPPOPolicy", lambda: room_env(max_steps=2), seed=0, **SMALL)
+    model.learn(total_episodes=10)
+    # No AGV can arrive in 2 steps: 4 copies end an episode every 2 steps, 10 episodes by step 6.
+    assert model.env_steps == 6 * 4
+    with pytest.raises(ValueError, match="exactly one"):
+        model.learn()
+    with pytest.raises(ValueError, match="exactly one"):
+        model.learn(total_timesteps=10, total_episodes=1)
+    with pytest.raises(ValueError, match="total_episodes"):
+        model.learn(total_episodes=0)
+
+
+def test_training_is_reproducible_with_a_seed():
+    def trained():
+        model = MAPPO("MAPPOPolicy", room_env, seed=5, **SMALL)
+        model.learn(total_timesteps=256)
+        return model.policy.state_dict()
+
+    first, second = trained(), trained()
+    for name, tensor in first.items():
+        torch.testing.assert_close(tensor, second[name], msg=name)
+
+
+def test_short_training_beats_the_random_policy():
+    rng = np.random.default_rng(0)
+    random_return = team_return(lambda observations, state: rng.integers(0, 5, 2), episodes=100)
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    model.learn(total_timesteps=1500)
+    learned_return = team_return(lambda observations, state: model.act(observations, state)[0])
+    assert learned_return > random_return + 5.0, (learned_return, random_return)
+
+
+# ------------------------------------------------------------------- protocol, save / load
+def test_act_follows_the_fleet_policy_protocol():
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    env = room_env()
+    observations, _ = env.reset()
+    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    actions, scores, hidden = model.act(observations, env.state(), None, True)
+    assert actions.dtype == np.int64 and actions.shape == (2,)
+    assert scores is None and hidden is None
+    np.testing.assert_array_equal(model.act(observations, env.state())[0], actions)  # deterministic
+    with pytest.raises(ValueError, match="observations"):
+        model.act(observations[:1], env.state())
+    with pytest.raises(ValueError, match="env_state"):
+        model.act(observations, env.state()[:-1])
+
+
+def test_save_load_round_trip(tmp_path):
+    model = MAPPO("MAPPOPolicy", room_env, critic="local", reward="team", seed=0, **SMALL)
+    model.learn(total_timesteps=128)
+    model.save(tmp_path / "mappo")
+
+    env = room_env()
+    observations, _ = env.reset()
+    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    with pytest.raises(ValueError, match="drives 2 AGVs"):
+        MAPPO.load(tmp_path / "mappo", env=make_env("simple"))
+    loaded = MAPPO.load(tmp_path / "mappo", env=room_env())
+    assert (loaded.critic, loaded.reward, loaded.n_copies, loaded.n_agents) == ("local", "team", 4, 2)
+    assert loaded.policy.critic == "local"
+    for name, tensor in model.policy.state_dict().items():
+        torch.testing.assert_close(loaded.policy.state_dict()[name], tensor, msg=name)
+    np.testing.assert_array_equal(loaded.act(observations, env.state())[0], model.act(observations, env.state())[0])
+    loaded.learn(total_timesteps=128)
+    assert loaded.env_steps == 128
+
+    without_env = MAPPO.load(tmp_path / "mappo")
+    np.testing.assert_array_equal(without_env.act(observations, env.state())[0], model.act(observations, env.state())[0])
+    with pytest.raises(ValueError, match="no env"):
+        without_env.learn(total_timesteps=10)
+
+
+def test_mappo_preset_matches_the_papers_budget():
+    preset = PRESETS["mappo"]
+    env = make_env("simple")
+    assert preset.total_timesteps(env) == PAPER_EPISODES * 81  # 3 x the longest distance, 27
+    assert preset.model_kwargs["critic"] == "central" and preset.model_kwargs["gamma"] == 0.95
+    assert PRESETS["ippo"].model_kwargs["critic"] == "local"
+    model = preset.make_model(env, seed=1)
+    assert (model.critic, model.gamma, model.n_epochs, model.ent_coef, model.seed) == ("central", 0.95, 4, 0.001, 1)
