@@ -1,0 +1,377 @@
+"""Networks of QMIX and VDN: the shared agent network, the mixers and the policy that holds them.
+
+Shapes used throughout: ``B`` episodes in a batch, ``T`` time steps, ``n`` agents, ``A = 5``
+actions, ``H`` the agent network's hidden size.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal, Optional
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+from torch.nn import functional as F
+from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
+
+#: Index of the "no previous action" entry (the first step of an episode).
+NO_ACTION = 5
+MIXERS = ("qmix", "vdn")
+
+
+class AgentNetwork(nn.Module):
+    """The agent network shared by all AGVs (parameter sharing): MLP -> GRU -> Q-values.
+
+    The input of AGV i at time t is its observation, optionally with the one-hot of its
+    previous executed action and the one-hot of its agent id. The first layer is one linear
+    map over that concatenation, stored as a ``Linear`` on the observation plus one embedding
+    row per previous action and per agent id (a linear map of a one-hot vector is a row
+    lookup), so the one-hot inputs are never built. It is initialised as a single ``Linear``
+    over the whole input would be.
+
+    Args:
+        obs_dim: length of one AGV's observation.
+        n_agents: number of AGVs (size of the id one-hot).
+        n_actions: number of actions (5).
+        hidden_dim: width of the MLP layer and of the GRU (64).
+        use_rnn: ``True`` for the GRU; ``False`` replaces it by a ``Linear`` + ReLU layer, a
+            feed-forward agent that ignores history.
+        obs_last_action: feed the previous executed action.
+        obs_agent_id: feed the agent id.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        n_agents: int,
+        n_actions: int = 5,
+        hidden_dim: int = 64,
+        use_rnn: bool = True,
+        obs_last_action: bool = True,
+        obs_agent_id: bool = True,
+    ):
+        super().__init__()
+        self.obs_dim, self.n_agents, self.n_actions, self.hidden_dim = obs_dim, n_agents, n_actions, hidden_dim
+        self.use_rnn, self.obs_last_action, self.obs_agent_id = use_rnn, obs_last_action, obs_agent_id
+        self.obs_in = nn.Linear(obs_dim, hidden_dim)
+        self.last_action_in = nn.Embedding(n_actions + 1, hidden_dim, padding_idx=NO_ACTION) if obs_last_action else None
+        self.agent_id_in = nn.Embedding(n_agents, hidden_dim) if obs_agent_id else None
+        fan_in = obs_dim + (n_actions if obs_last_action else 0) + (n_agents if obs_agent_id else 0)
+        bound = 1.0 / math.sqrt(fan_in)
+        for table in (self.obs_in.weight, self.obs_in.bias, self.last_action_in, self.agent_id_in):
+            if table is not None:
+                weight = table.weight if isinstance(table, nn.Embedding) else table
+                nn.init.uniform_(weight, -bound, bound)
+        if self.last_action_in is not None:
+            with th.no_grad():
+                self.last_action_in.weight[NO_ACTION].zero_()
+        self.rnn = nn.GRU(hidden_dim, hidden_dim, batch_first=True) if use_rnn else nn.Linear(hidden_dim, hidden_dim)
+        self.q_out = nn.Linear(hidden_dim, n_actions)
+
+    def _embed(self, obs: th.Tensor, last_actions: Optional[th.Tensor], agent_ids: Optional[th.Tensor]) -> th.Tensor:
+        x = self.obs_in(obs)
+        if self.last_action_in is not None:
+            x = x + self.last_action_in(last_actions)
+        if self.agent_id_in is not None:
+            x = x + self.agent_id_in(agent_ids)
+        return F.relu(x)
+
+    def initial_hidden(self, batch: int, device: th.device) -> th.Tensor:
+        """Zero recurrent state for ``batch`` agent rows, ``(batch, H)``."""
+        return th.zeros(batch, self.hidden_dim, device=device)
+
+    def step(self, obs: th.Tensor, last_actions: th.Tensor, agent_ids: th.Tensor, hidden: th.Tensor):
+        """One decision step for a flat batch of agent rows.
+
+        Args:
+            obs: ``(N, obs_dim)`` float.
+            last_actions: ``(N,)`` long, previous executed action or :data:`NO_ACTION`.
+            agent_ids: ``(N,)`` long.
+            hidden: ``(N, H)`` recurrent state.
+
+        Returns:
+            ``(q_values (N, A), next_hidden (N, H))``; the feed-forward agent returns
+            ``hidden`` unchanged.
+        """
+        x = self._embed(obs, last_actions, agent_ids)
+        if self.use_rnn:
+            out, next_hidden = self.rnn(x[:, None], hidden[None].contiguous())
+            return self.q_out(out[:, 0]), next_hidden[0]
+        return self.q_out(F.relu(self.rnn(x))), hidden
+
+    def sequence(self, obs: th.Tensor, last_actions: th.Tensor, lengths: Optional[th.Tensor] = None) -> th.Tensor:
+        """Q-values of whole episodes from their first step, for training.
+
+        Args:
+            obs: ``(B, T, n, obs_dim)``.
+            last_actions: ``(B, T, n)`` long.
+            lengths: optional ``(B,)`` number of real steps of each episode; the GRU then skips
+                the padding (packed sequences), which saves most of the work on batches of
+                episodes of very different length. Values past an episode's length are
+                then meaningless and must be masked by the caller.
+
+        Returns:
+            ``(B, T, n, A)`` Q-values.
+        """
+        b, t, n, _ = obs.shape
+        agent_ids = th.arange(n, device=obs.device)
+        x = self._embed(obs, last_actions, agent_ids)  # (B, T, n, H)
+        if not self.use_rnn:
+            return self.q_out(F.relu(self.rnn(x)))
+        x = x.permute(0, 2, 1, 3).reshape(b * n, t, self.hidden_dim)
+        if lengths is not None and int(lengths.min()) < t:
+            packed = pack_padded_sequence(
+                x, lengths.repeat_interleave(n).cpu(), batch_first=True, enforce_sorted=False
+            )
+            out, _ = self.rnn(packed)
+            out, _ = pad_packed_sequence(out, batch_first=True, total_length=t)
+        else:
+            out, _ = self.rnn(x)
+        return self.q_out(out).reshape(b, n, t, self.n_actions).permute(0, 2, 1, 3)
+
+
+class QMixer(nn.Module):
+    """QMIX's monotonic mixing network (Rashid et al. 2018).
+
+    Hypernetworks of two layers map the global state to the weights of a two-layer mixing
+    network over the agents' chosen Q-values; the weights pass through ``abs`` so that
+    ``dQ_tot / dQ_i >= 0`` for every agent, and a state value ``V(s)`` gives the final bias.
+
+    Args:
+        n_agents: number of agents.
+        state_dim: length of the global state.
+        mixing_embed_dim: width of the mixing network's hidden layer (32).
+        hypernet_embed: width of the hypernetworks' hidden layer (64).
+    """
+
+    def __init__(self, n_agents: int, state_dim: int, mixing_embed_dim: int = 32, hypernet_embed: int = 64):
+        super().__init__()
+        self.n_agents, self.state_dim, self.embed_dim = n_agents, state_dim, mixing_embed_dim
+        self.hyper_w1 = nn.Sequential(
+            nn.Linear(state_dim, hypernet_embed), nn.ReLU(), nn.Linear(hypernet_embed, mixing_embed_dim * n_agents)
+        )
+        self.hyper_b1 = nn.Linear(state_dim, mixing_embed_dim)
+        self.hyper_w2 = nn.Sequential(
+            nn.Linear(state_dim, hypernet_embed), nn.ReLU(), nn.Linear(hypernet_embed, mixing_embed_dim)
+        )
+        self.state_value = nn.Sequential(
+            nn.Linear(state_dim, mixing_embed_dim), nn.ReLU(), nn.Linear(mixing_embed_dim, 1)
+        )
+
+    def forward(self, agent_qs: th.Tensor, states: th.Tensor) -> th.Tensor:
+        """Mix ``agent_qs (..., n)`` under ``states (..., state_dim)`` into ``Q_tot (...)``."""
+        lead = agent_qs.shape[:-1]
+        qs = agent_qs.reshape(-1, 1, self.n_agents)
+        s = states.reshape(-1, self.state_dim)
+        w1 = th.abs(self.hyper_w1(s)).view(-1, self.n_agents, self.embed_dim)
+        b1 = self.hyper_b1(s).view(-1, 1, self.embed_dim)
+        hidden = F.elu(th.bmm(qs, w1) + b1)
+        w2 = th.abs(self.hyper_w2(s)).view(-1, self.embed_dim, 1)
+        value = self.state_value(s).view(-1, 1, 1)
+        return (th.bmm(hidden, w2) + value).view(lead)
+
+
+class VDNMixer(nn.Module):
+    """VDN's mixer (Sunehag et al. 2018): ``Q_tot`` is the sum of the agents' Q-values."""
+
+    def forward(self, agent_qs: th.Tensor, states: th.Tensor) -> th.Tensor:
+        """Sum ``agent_qs (..., n)`` over agents; ``states`` is ignored."""
+        return agent_qs.sum(dim=-1)
+
+
+class QMixPolicy(BasePolicy):
+    """Agent network, mixer, their target copies and the optimizer of QMIX / VDN.
+
+    Args:
+        observation_space: one AGV's observation space (a ``Box`` of shape ``(obs_dim,)``).
+        action_space: one AGV's action space, ``Discrete(5)``.
+        lr_schedule: learning-rate schedule; ``lr_schedule(1)`` is the initial rate.
+        n_agents: number of AGVs.
+        state_dim: length of the global state fed to the mixer.
+        mixer: ``"qmix"`` (monotonic hypernetwork mixer) or ``"vdn"`` (sum).
+        hidden_dim: agent network width (64).
+        use_rnn: GRU agent (``True``) or feed-forward agent.
+        obs_last_action: feed each agent its previous executed action.
+        obs_agent_id: feed each agent its id.
+        mixing_embed_dim: QMIX mixing width (32).
+        hypernet_embed: QMIX hypernetwork width (64).
+        optimizer_class: optimizer (Adam).
+        optimizer_kwargs: extra optimizer arguments, learning rate excluded.
+
+    Raises:
+        ValueError: on an unknown mixer, a non-``Discrete`` action space, a non-flat
+            observation space or non-positive sizes.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Discrete,
+        lr_schedule: Schedule,
+        n_agents: int,
+        state_dim: int,
+        mixer: Literal["qmix", "vdn"] = "qmix",
+        hidden_dim: int = 64,
+        use_rnn: bool = True,
+        obs_last_action: bool = True,
+        obs_agent_id: bool = True,
+        mixing_embed_dim: int = 32,
+        hypernet_embed: int = 64,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: Optional[dict[str, Any]] = None,
+    ):
+        super().__init__(
+            observation_space, action_space, optimizer_class=optimizer_class, optimizer_kwargs=optimizer_kwargs
+        )
+        if mixer not in MIXERS:
+            raise ValueError(f"mixer must be one of {MIXERS}, got {mixer!r}")
+        if not isinstance(action_space, spaces.Discrete):
+            raise ValueError(f"QMixPolicy needs a Discrete action space, got {action_space}")
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(f"QMixPolicy needs a flat Box observation space, got {observation_space}")
+        for name, value in (("n_agents", n_agents), ("state_dim", state_dim), ("hidden_dim", hidden_dim),
+                            ("mixing_embed_dim", mixing_embed_dim), ("hypernet_embed", hypernet_embed)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value}")
+        self.n_agents, self.state_dim = int(n_agents), int(state_dim)
+        self.net_kwargs = dict(
+            mixer=mixer,
+            hidden_dim=int(hidden_dim),
+            use_rnn=bool(use_rnn),
+            obs_last_action=bool(obs_last_action),
+            obs_agent_id=bool(obs_agent_id),
+            mixing_embed_dim=int(mixing_embed_dim),
+            hypernet_embed=int(hypernet_embed),
+        )
+        self._build(lr_schedule)
+
+    def _make_agent(self) -> AgentNetwork:
+        k = self.net_kwargs
+        return AgentNetwork(
+            int(self.observation_space.shape[0]),
+            self.n_agents,
+            int(self.action_space.n),
+            k["hidden_dim"],
+            k["use_rnn"],
+            k["obs_last_action"],
+            k["obs_agent_id"],
+        )
+
+    def _make_mixer(self) -> nn.Module:
+        k = self.net_kwargs
+        if k["mixer"] == "vdn":
+            return VDNMixer()
+        return QMixer(self.n_agents, self.state_dim, k["mixing_embed_dim"], k["hypernet_embed"])
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.agent, self.mixer = self._make_agent(), self._make_mixer()
+        self.agent_target, self.mixer_target = self._make_agent(), self._make_mixer()
+        self.update_target()
+        for param in [*self.agent_target.parameters(), *self.mixer_target.parameters()]:
+            param.requires_grad_(False)
+        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
+            self.trainable_parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def trainable_parameters(self) -> list[nn.Parameter]:
+        """Parameters of the online agent network and mixer (what the optimizer updates)."""
+        return [*self.agent.parameters(), *self.mixer.parameters()]
+
+    def update_target(self) -> None:
+        """Hard update: copy the online agent network and mixer into the target copies."""
+        self.agent_target.load_state_dict(self.agent.state_dict())
+        self.mixer_target.load_state_dict(self.mixer.state_dict())
+
+    def initial_hidden(self, batch: int) -> th.Tensor:
+        """Zero recurrent state for ``batch`` agent rows, ``(batch, H)``, on the policy's device."""
+        return self.agent.initial_hidden(batch, self.device)
+
+    def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
+        """Greedy actions, see :meth:`_predict`."""
+        return self._predict(obs, deterministic)
+
+    def _predict(self, observation: th.Tensor, deterministic: bool = True) -> th.Tensor:
+        """Greedy actions of a fleet at the first step of an episode (no history, no previous action).
+
+        Args:
+            observation: ``(n_agents, obs_dim)``, one row per AGV in agent order.
+
+        Returns:
+            ``(n_agents,)`` long. Recurrent driving over a whole episode goes through
+            :meth:`sb3_agv.qmix.QMIX.predict`, which carries the hidden state.
+        """
+        obs = observation.reshape(-1, self.n_agents, observation.shape[-1])
+        rows = obs.shape[0] * self.n_agents
+        last = th.full((rows,), NO_ACTION, dtype=th.long, device=obs.device)
+        ids = th.arange(self.n_agents, device=obs.device).repeat(obs.shape[0])
+        q, _ = self.agent.step(obs.reshape(rows, -1).float(), last, ids, self.initial_hidden(rows))
+        return q.argmax(dim=-1)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                lr_schedule=self._dummy_schedule,
+                n_agents=self.n_agents,
+                state_dim=self.state_dim,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                **self.net_kwargs,
+            )
+        )
+        data.pop("normalize_images", None)
+        return data
+
+    def set_training_mode(self, mode: bool) -> None:
+        """Train or eval mode for the online networks (the targets stay in eval mode)."""
+        self.agent.train(mode)
+        self.mixer.train(mode)
+        self.training = mode
+
+
+def one_step_targets(rewards: th.Tensor, terminated: th.Tensor, next_values: th.Tensor, gamma: float) -> th.Tensor:
+    """One-step TD targets ``r_t + gamma * (1 - terminal_t) * V_{t+1}``, all ``(B, T)``.
+
+    ``next_values[:, t]`` is the target network's value of the state after transition t; it
+    is used for truncated episodes too (a time limit is not a terminal state).
+    """
+    return rewards + gamma * (1.0 - terminated) * next_values
+
+
+def td_lambda_targets(
+    rewards: th.Tensor, terminated: th.Tensor, mask: th.Tensor, next_values: th.Tensor, gamma: float, lam: float
+) -> th.Tensor:
+    """TD(lambda) targets over padded episodes, all arrays ``(B, T)``.
+
+    ``G_t = r_t + gamma (1 - terminal_t) [(1 - lam) V_{t+1} + lam G'_{t+1}]`` with
+    ``G'_{t+1} = G_{t+1}`` while transition ``t+1`` exists and ``V_{t+1}`` after an episode's
+    last transition, so a truncated episode bootstraps from the value of its final state.
+    ``lam = 0`` gives :func:`one_step_targets`.
+    """
+    if not 0.0 <= lam <= 1.0:
+        raise ValueError(f"td_lambda must be in [0, 1], got {lam}")
+    if lam == 0.0:
+        return one_step_targets(rewards, terminated, next_values, gamma)
+    steps = rewards.shape[1]
+    returns = th.zeros_like(rewards)
+    following = next_values[:, -1]
+    for t in range(steps - 1, -1, -1):
+        blended = (1.0 - lam) * next_values[:, t] + lam * following
+        returns[:, t] = rewards[:, t] + gamma * (1.0 - terminated[:, t]) * blended
+        if t > 0:
+            following = th.where(mask[:, t] > 0, returns[:, t], next_values[:, t - 1])
+    return returns
+
+
+def chosen_q(q_values: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    """``q_values (..., A)`` at ``actions (...)``, shape ``(...)``."""
+    return th.gather(q_values, dim=-1, index=actions.unsqueeze(-1)).squeeze(-1)
+
+
+def as_long_tensor(array: np.ndarray, device: th.device) -> th.Tensor:
+    """A numpy int array as a long tensor on ``device`` (no copy on the CPU)."""
+    return th.as_tensor(np.asarray(array, dtype=np.int64), device=device)
