@@ -1,0 +1,107 @@
+"""``sb3-agv sweep`` and ``sb3-agv report``.
+
+Examples::
+
+    sb3-agv sweep --preset smoke --out runs/ --workers 2
+    sb3-agv sweep --preset paper --out runs/ --workers 8 --layouts simple complex
+    sb3-agv sweep --preset paper --out runs/ --backend ray --ray-address auto
+    sb3-agv report runs/ --out docs/results
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from sb3_agv.envs.layouts import LAYOUTS
+from sb3_agv.experiments.presets import PRESETS, get_preset
+from sb3_agv.experiments.runs import METHODS
+
+
+def register(subparsers) -> None:
+    """Add the ``sweep`` and ``report`` subcommands to ``sb3-agv``."""
+    sweep = subparsers.add_parser(
+        "sweep",
+        help="run every missing run of an experiment preset (resumable)",
+        description="Run every run of a preset that is not complete in --out: complete runs are skipped, "
+        "interrupted ones redone, so a killed sweep resumes.",
+    )
+    sweep.add_argument("--preset", choices=sorted(PRESETS), default="smoke", help="experiment plan (default: smoke)")
+    sweep.add_argument("--out", type=Path, required=True, help="sweep root; runs go to OUT/<layout>/<method>/seed_<seed>")
+    sweep.add_argument("--workers", type=int, default=1, help="runs at the same time (default 1; one core each)")
+    sweep.add_argument("--backend", choices=("local", "ray"), default="local", help="local processes (default) or Ray tasks")
+    sweep.add_argument("--ray-address", default=None, help="join this Ray cluster (e.g. auto); default: start a local Ray")
+    sweep.add_argument("--layouts", nargs="+", choices=LAYOUTS, help="only these layouts")
+    sweep.add_argument("--methods", nargs="+", choices=METHODS, help="only these methods")
+    sweep.add_argument("--seeds", nargs="+", type=int, help="these seeds instead of the preset's")
+    sweep.add_argument("--dry-run", action="store_true", help="list the runs and their status, run nothing")
+    sweep.set_defaults(func=sweep_command)
+
+    report = subparsers.add_parser(
+        "report",
+        help="tables, figures and the paper-claims check of a sweep",
+        description="Training metrics with Welch p-values against QMIX, Tables 2 and 3 (Markdown, CSV, "
+        "printed), figures (PNG) and which of the paper's claims the runs support.",
+    )
+    report.add_argument("runs", type=Path, help="the sweep root (the --out of sb3-agv sweep)")
+    report.add_argument("--out", type=Path, default=None, help="output folder (default: RUNS/report)")
+    report.add_argument("--no-figures", action="store_true", help="skip the figures")
+    report.add_argument("--command", default=None, help="the command that made the runs, quoted in report.md")
+    report.set_defaults(func=report_command)
+
+
+def sweep_command(args: argparse.Namespace) -> int:
+    """Run ``sb3-agv sweep``; exit status 1 when a run failed, 2 when the backend is unavailable."""
+    from sb3_agv.experiments.sweep import BackendUnavailable, plan_sweep, run_sweep
+
+    console = Console()
+    preset = get_preset(args.preset)
+    if args.dry_run:
+        planned = plan_sweep(preset, args.out, args.layouts, args.methods, args.seeds)
+        table = Table(title=f"preset {preset.name}: {len(planned)} runs in {args.out}")
+        for column in ("layout", "method", "seed", "episodes", "status"):
+            table.add_column(column)
+        for run in planned:
+            table.add_row(run.spec.layout, run.spec.method, str(run.spec.seed), str(run.spec.episodes), run.status)
+        console.print(table)
+        return 0
+    console.print(f"[bold]preset {preset.name}[/bold]: {preset.description}")
+    try:
+        result = run_sweep(
+            preset,
+            args.out,
+            workers=args.workers,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            layouts=args.layouts,
+            methods=args.methods,
+            seeds=args.seeds,
+            console=console,
+        )
+    except BackendUnavailable as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        return 2
+    console.print(
+        f"{len(result.completed)} runs done, {len(result.skipped)} already complete, "
+        f"{len(result.failed)} failed, in {result.seconds:.1f} s"
+    )
+    for folder, error in result.failed:
+        console.print(f"[red]failed[/red] {folder}: {error}")
+    return 1 if result.failed else 0
+
+
+def report_command(args: argparse.Namespace) -> int:
+    """Run ``sb3-agv report``."""
+    from sb3_agv.experiments.report import build_report, print_report, write_report
+
+    console = Console()
+    report = build_report(args.runs)
+    written = write_report(report, args.out, figures=not args.no_figures, command=args.command)
+    print_report(report, console)
+    if report.interrupted:
+        console.print(f"[yellow]{len(report.interrupted)} interrupted runs left out[/yellow] (rerun the sweep to redo them)")
+    console.print(f"wrote {len(written)} files to {written[0].parent}")
+    return 0

@@ -1,0 +1,263 @@
+"""The report's figures (matplotlib with the Agg backend: no display needed), as PNG files.
+
+* ``training_<layout>.png`` (the paper's Figures 8, 13, 18, 23): four panels (team reward,
+  loss, success rate, exploration rate) of the ablation configurations, the mean over seeds
+  with a band of +- 1 standard deviation.
+* ``comparison_<layout>.png`` (Figures 28-31): reward and success rate of A*-QMIX, QMIX, VDN
+  and MAPPO.
+* ``routes_<layout>_<method>.png`` (Figures 9-12 and the like): the greedy test episode of a
+  representative run as a 2D route map and as a 3D space-time trajectory.
+* ``layouts.png``: the four layouts with their default tasks.
+
+Curves: the reward and loss panels show a trailing mean over :data:`SMOOTHING` episodes, the
+success panel the window-100 success rate used by "episodes to 90%".
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Optional, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")  # before pyplot: files only, no display
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
+from sb3_agv.envs.grid import GridMap  # noqa: E402
+from sb3_agv.envs.layouts import LAYOUTS, load_layout  # noqa: E402
+from sb3_agv.envs.render import agent_colors  # noqa: E402
+from sb3_agv.experiments.metrics import WINDOW, rolling_rate  # noqa: E402
+from sb3_agv.experiments.runs import ABLATION_METHODS, COMPARISON_METHODS, METHOD_LABELS, METHODS, RunRecord  # noqa: E402
+
+if TYPE_CHECKING:
+    from sb3_agv.experiments.report import Report
+
+#: Episodes in the trailing mean of the reward and loss curves.
+SMOOTHING = 20
+#: One colour per method, the same in every figure.
+METHOD_COLORS = dict(zip(METHODS, plt.get_cmap("tab10").colors))
+#: The panels of a training figure: (progress column, y label, trailing window).
+PANELS = (
+    ("team_reward", f"team reward ({SMOOTHING}-episode mean)", SMOOTHING),
+    ("loss", f"TD loss ({SMOOTHING}-episode mean)", SMOOTHING),
+    ("success", f"success rate ({WINDOW}-episode window)", WINDOW),
+    ("epsilon", "exploration rate ε", 1),
+)
+_DPI = 120
+
+
+def seed_band(curves: Sequence[np.ndarray], window: int) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Mean and standard deviation across seeds of trailing-mean curves.
+
+    Args:
+        curves: one float array per seed (NaN where a value is missing, such as the loss
+            before learning starts); they are cut to the shortest.
+        window: trailing-mean window in episodes (1: raw values).
+
+    Returns:
+        ``(episodes 1..T, mean (T,), std (T,))``, NaN where no seed has a value; None when no
+        curve holds any value.
+    """
+    curves = [np.asarray(c, dtype=np.float64) for c in curves]
+    if not curves or all(np.isnan(c).all() for c in curves):
+        return None
+    length = min(len(c) for c in curves)
+    smoothed = np.stack([_trailing_nanmean(c[:length], window) for c in curves])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns are expected (loss before training)
+        mean = np.nanmean(smoothed, axis=0)
+        std = np.nanstd(smoothed, axis=0)
+    return np.arange(1, length + 1), mean, std
+
+
+def _trailing_nanmean(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean that skips NaN (NaN where the whole window is NaN)."""
+    present = ~np.isnan(values)
+    sums = rolling_rate(np.where(present, values, 0.0), window)
+    counts = rolling_rate(present.astype(np.float64), window)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(counts > 0, sums / counts, np.nan)
+
+
+def plot_training_panels(
+    runs_by_method: dict[str, list[RunRecord]],
+    title: str,
+    path: Path,
+    panels: Sequence[tuple[str, str, int]] = PANELS,
+) -> Path:
+    """A row or grid of training-curve panels, one line and band per method.
+
+    Args:
+        runs_by_method: the runs of one layout, by method; their ``progress`` is plotted.
+        title: the figure title.
+        path: the PNG file to write.
+        panels: ``(column, y label, window)`` per panel, see :data:`PANELS`.
+
+    Returns:
+        ``path``.
+    """
+    n_cols = 2
+    n_rows = (len(panels) + 1) // 2
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(11, 3.6 * n_rows), squeeze=False)
+    for ax, (column, label, window) in zip(axes.flat, panels):
+        for method, runs in runs_by_method.items():
+            band = seed_band([r.progress[column] for r in runs], window)
+            if band is None:
+                continue
+            episodes, mean, std = band
+            color = METHOD_COLORS[method]
+            ax.plot(episodes, mean, color=color, lw=1.4, label=f"{METHOD_LABELS[method]} ({len(runs)} seeds)")
+            ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.2, lw=0)
+        ax.set_xlabel("training episode")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        if column in ("success", "epsilon"):
+            ax.set_ylim(-0.03, 1.03)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="best")
+        else:
+            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="gray")
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    fig.suptitle(title + " (mean ± 1 std over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
+
+
+def _draw_map(ax, grid: GridMap) -> None:
+    ax.imshow(grid.obstacles, cmap="Greys", vmin=0, vmax=1.4, origin="upper", interpolation="nearest")
+    ax.set_xticks(np.arange(-0.5, grid.width, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, grid.height, 1), minor=True)
+    ax.grid(which="minor", color="lightgray", lw=0.3)
+    ax.tick_params(which="minor", length=0)
+    ax.set_xlabel("column")
+    ax.set_ylabel("row")
+
+
+def _draw_task(ax, starts, goals, colors) -> None:
+    for agent, ((sr, sc), (gr, gc)) in enumerate(zip(starts, goals)):
+        ax.plot(sc, sr, "o", ms=7, color=colors[agent], mec="black", mew=0.6)
+        ax.plot(gc, gr, "*", ms=11, color=colors[agent], mec="black", mew=0.6)
+
+
+def plot_routes(grid: GridMap, rollout: dict, title: str, path: Path) -> Path:
+    """2D route map and 3D space-time trajectory of one episode.
+
+    Args:
+        grid: the map.
+        rollout: ``starts``, ``goals`` and ``paths`` (one list of ``[row, col]`` per AGV and
+            time step), as in a run's ``rollout.json``.
+        title: the figure title.
+        path: the PNG file to write.
+
+    Returns:
+        ``path``.
+    """
+    paths = [np.asarray(p, dtype=np.float64) for p in rollout["paths"]]
+    colors = agent_colors(len(paths)) / 255.0
+    fig = plt.figure(figsize=(13, 6))
+    ax2d = fig.add_subplot(1, 2, 1)
+    _draw_map(ax2d, grid)
+    for agent, cells in enumerate(paths):
+        # Small per-AGV offsets keep overlapping routes apart.
+        offset = (agent - (len(paths) - 1) / 2) * min(0.35 / max(len(paths), 1), 0.08)
+        ax2d.plot(cells[:, 1] + offset, cells[:, 0] + offset, "-", color=colors[agent], lw=2, alpha=0.9)
+    _draw_task(ax2d, rollout["starts"], rollout["goals"], colors)
+    ax2d.set_title("2D routes (○ start, ★ goal)")
+    ax2d.legend(
+        handles=[Patch(color=colors[a], label=f"AGV {a}") for a in range(len(paths))],
+        fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), ncol=1 + len(paths) // 17,
+    )
+
+    ax3d = fig.add_subplot(1, 2, 2, projection="3d")
+    rows, cols = np.nonzero(grid.obstacles)
+    ax3d.scatter(cols, rows, np.zeros(rows.size), marker="s", s=12, color="dimgray", alpha=0.5, depthshade=False)
+    for agent, cells in enumerate(paths):
+        times = np.arange(len(cells))
+        ax3d.plot(cells[:, 1], cells[:, 0], times, color=colors[agent], lw=1.8)
+        ax3d.scatter([cells[-1, 1]], [cells[-1, 0]], [times[-1]], marker="*", s=50, color=colors[agent], edgecolor="black")
+    ax3d.set_xlim(-0.5, grid.width - 0.5)
+    ax3d.set_ylim(grid.height - 0.5, -0.5)  # row 0 at the back, as on the map
+    ax3d.set_xlabel("column")
+    ax3d.set_ylabel("row")
+    ax3d.set_zlabel("time step")
+    ax3d.set_title("3D space-time trajectories")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
+
+
+def plot_layouts(path: Path, layouts: Sequence[str] = LAYOUTS) -> Path:
+    """The layouts side by side with their default tasks (○ start, ★ goal of each AGV).
+
+    Returns:
+        ``path``.
+    """
+    fig, axes = plt.subplots(1, len(layouts), figsize=(4.2 * len(layouts), 4.6), squeeze=False)
+    for ax, name in zip(axes.flat, layouts):
+        layout = load_layout(name)
+        _draw_map(ax, layout.grid)
+        _draw_task(ax, layout.task.starts, layout.task.goals, agent_colors(layout.n_agents) / 255.0)
+        density = layout.grid.obstacles.mean()
+        ax.set_title(f"{name}: {layout.grid.height}x{layout.grid.width}, {layout.n_agents} AGVs, {density:.0%} obstacles", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
+
+
+def representative_run(runs: Sequence[RunRecord]) -> Optional[RunRecord]:
+    """The run whose rollout a route figure shows: among runs whose greedy test succeeded,
+    the one with the median makespan (lowest seed on ties); otherwise the run with the most
+    arrivals; None when no run has a rollout."""
+    with_rollout = [r for r in runs if r.rollout is not None]
+    if not with_rollout:
+        return None
+    solved = sorted(
+        (r for r in with_rollout if r.evaluation.get("success_rate", 0) > 0),
+        key=lambda r: (r.evaluation["makespan"], r.spec.seed),
+    )
+    if solved:
+        return solved[(len(solved) - 1) // 2]
+    return max(with_rollout, key=lambda r: (r.evaluation.get("arrival_rate", 0.0), -r.spec.seed))
+
+
+def write_figures(report: "Report", folder: Path) -> list[Path]:
+    """Draw every figure of the report into ``folder`` (created).
+
+    Returns:
+        the PNG paths, in drawing order.
+    """
+    from sb3_agv.experiments.report import group_runs
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    groups = group_runs(report.records)
+    written = [plot_layouts(folder / "layouts.png")]
+    for layout in LAYOUTS:
+        learned = {m: groups[(layout, m)] for m in METHODS if (layout, m) in groups and groups[(layout, m)][0].progress is not None}
+        size = f"{load_layout(layout).grid.height}x{load_layout(layout).grid.width}"
+        ablation = {m: runs for m, runs in learned.items() if m in ABLATION_METHODS}
+        if ablation:
+            title = f"Training on {layout} ({size}), ablation"
+            written.append(plot_training_panels(ablation, title, folder / f"training_{layout}.png"))
+        comparison = {m: learned[m] for m in COMPARISON_METHODS if m in learned}
+        if comparison:
+            title = f"Training on {layout} ({size}), comparison"
+            written.append(plot_training_panels(comparison, title, folder / f"comparison_{layout}.png", PANELS[::2]))
+        grid = load_layout(layout).grid
+        for method in METHODS:
+            run = representative_run(groups.get((layout, method), []))
+            if run is None:
+                continue
+            outcome = "success" if run.evaluation.get("success_rate", 0) > 0 else "failed"
+            title = f"{METHOD_LABELS[method]} on {layout}, seed {run.spec.seed}: greedy test ({outcome})"
+            written.append(plot_routes(grid, run.rollout, title, folder / f"routes_{layout}_{method}.png"))
+    return written

@@ -1,0 +1,305 @@
+"""Sweeps: every missing run of a preset, on local processes or on Ray.
+
+A sweep looks at each run folder below the output root: a complete run (its marker exists)
+is skipped, an interrupted one is redone from scratch, a missing one is done. So a killed
+sweep resumes where it stopped, and a sweep can be spread over several sittings.
+
+Backends:
+
+* ``"local"``: one fresh process per run (``spawn``), at most ``workers`` at a time, torch and
+  its BLAS limited to one thread each so that parallel runs do not fight for cores.
+* ``"ray"``: one Ray task per run (one CPU each, a fresh worker process per task), at most
+  ``workers`` in flight. ``ray_address`` joins a running cluster; without it a local Ray
+  starts with ``workers`` CPUs. A task runs in a scratch folder on its worker and returns the
+  files, which the driver writes, so the workers need not share a file system with it.
+
+Both backends call the same run function with the same spec, so the same seeds give the
+same results (up to the recorded wall times).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any, Literal, Optional, Sequence, Union
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+from sb3_agv.experiments.presets import Preset, get_preset
+from sb3_agv.experiments.runs import RunSpec, execute_run, execute_run_to_files, run_status, write_run_files
+
+BACKENDS = ("local", "ray")
+#: Environment variables that cap the thread pools of torch's math libraries in a run process.
+SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+_REFRESH_SECONDS = 0.5
+
+
+class BackendUnavailable(RuntimeError):
+    """The requested backend cannot run here (for example Ray is not installed)."""
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """A run of a sweep and where it stands.
+
+    Attributes:
+        spec: the run.
+        folder: its folder below the sweep root.
+        status: ``"complete"``, ``"interrupted"`` or ``"missing"`` before the sweep.
+    """
+
+    spec: RunSpec
+    folder: Path
+    status: str
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did.
+
+    Attributes:
+        completed: folders of the runs this sweep did.
+        skipped: folders of runs that were already complete.
+        failed: ``(folder, error message)`` of runs that raised; they stay incomplete and the
+            next sweep redoes them.
+        seconds: wall time of the sweep.
+    """
+
+    completed: list[Path] = field(default_factory=list)
+    skipped: list[Path] = field(default_factory=list)
+    failed: list[tuple[Path, str]] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def plan_sweep(
+    preset: Union[str, Preset],
+    out: Union[str, PathLike],
+    layouts: Optional[Sequence[str]] = None,
+    methods: Optional[Sequence[str]] = None,
+    seeds: Optional[Sequence[int]] = None,
+) -> list[PlannedRun]:
+    """The runs of ``preset`` (restricted to ``layouts`` / ``methods`` / ``seeds``) with their
+    folder below ``out`` and their current status.
+
+    Raises:
+        ValueError: an unknown preset, layout or method; RunConflictError when a complete run
+            in ``out`` was made with other settings.
+    """
+    preset = get_preset(preset) if isinstance(preset, str) else preset
+    root = Path(out)
+    planned = []
+    for spec in preset.runs(layouts, methods, seeds):
+        folder = root / spec.relative_path
+        planned.append(PlannedRun(spec, folder, run_status(folder, spec)))
+    return planned
+
+
+def run_sweep(
+    preset: Union[str, Preset],
+    out: Union[str, PathLike],
+    *,
+    workers: int = 1,
+    backend: Literal["local", "ray"] = "local",
+    ray_address: Optional[str] = None,
+    layouts: Optional[Sequence[str]] = None,
+    methods: Optional[Sequence[str]] = None,
+    seeds: Optional[Sequence[int]] = None,
+    console: Optional[Console] = None,
+) -> SweepResult:
+    """Do every run of the preset that is not complete yet.
+
+    Args:
+        preset: a preset name (``"paper"``, ``"smoke"``) or a :class:`Preset`.
+        out: the sweep root; run folders go to ``out/<layout>/<method>/seed_<seed>``.
+        workers: runs at the same time (local processes, or Ray tasks in flight).
+        backend: ``"local"`` or ``"ray"``.
+        ray_address: address of a running Ray cluster (``"auto"``, ``"ray://host:10001"``);
+            only with ``backend="ray"``.
+        layouts, methods, seeds: restrict the preset's runs.
+        console: where the progress display goes (default: a rich console on stdout); a
+            console that is not a terminal gets one line per finished run.
+
+    Returns:
+        A :class:`SweepResult`.
+
+    Raises:
+        ValueError: bad ``workers``, backend, preset or selection.
+        BackendUnavailable: ``backend="ray"`` without Ray installed.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if ray_address is not None and backend != "ray":
+        raise ValueError("ray_address needs backend='ray'")
+    planned = plan_sweep(preset, out, layouts, methods, seeds)
+    result = SweepResult(skipped=[p.folder for p in planned if p.status == "complete"])
+    todo = [p for p in planned if p.status != "complete"]
+    console = console or Console()
+    start = time.perf_counter()
+    if todo:
+        runner = _LocalBackend(workers) if backend == "local" else _RayBackend(workers, ray_address)
+        try:
+            _drive(runner, todo, workers, result, len(planned), console)
+        finally:
+            runner.close()
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+def _drive(runner, todo: list[PlannedRun], workers: int, result: SweepResult, total: int, console: Console) -> None:
+    """Keep ``workers`` runs in flight until all are done, updating the display."""
+    queue = list(todo)
+    in_flight: dict[Any, PlannedRun] = {}
+    display = _SweepDisplay(console, total, len(result.skipped))
+    with display:
+        while queue or in_flight:
+            while queue and len(in_flight) < workers:
+                run = queue.pop(0)
+                in_flight[runner.submit(run.spec, run.folder)] = run
+                display.update(result, len(in_flight), len(queue))
+            for handle, error in runner.wait(list(in_flight), _REFRESH_SECONDS):
+                run = in_flight.pop(handle)
+                if error is None:
+                    result.completed.append(run.folder)
+                else:
+                    result.failed.append((run.folder, error))
+                display.finished(run, error)
+            display.update(result, len(in_flight), len(queue))
+
+
+class _SweepDisplay:
+    """Rich progress bar: runs done / running / left, elapsed time and estimated time left.
+
+    The estimate is the time left at this sweep's pace so far (runs finished per second,
+    with all workers), which is rough while run lengths differ by layout.
+    """
+
+    def __init__(self, console: Console, total: int, already_done: int):
+        self.console = console
+        self.already_done = already_done
+        self.start = time.perf_counter()
+        self.progress = Progress(
+            TextColumn("[bold]sweep"),
+            BarColumn(),
+            TaskProgressColumn(),
+            TextColumn("{task.fields[counts]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA {task.fields[eta]}"),
+            console=console,
+            disable=not console.is_terminal,
+        )
+        self.task = self.progress.add_task("runs", total=total, completed=already_done, counts="", eta="?")
+
+    def __enter__(self):
+        self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.progress.__exit__(*exc)
+
+    def update(self, result: SweepResult, running: int, queued: int) -> None:
+        finished = len(result.completed) + len(result.failed)
+        done = self.already_done + len(result.completed)
+        counts = f"{done} done, {running} running, {running + queued} left"
+        if result.failed:
+            counts += f", {len(result.failed)} failed"
+        elapsed = time.perf_counter() - self.start
+        eta = _format_seconds(elapsed / finished * (running + queued)) if finished else "?"
+        self.progress.update(self.task, completed=done + len(result.failed), counts=counts, eta=eta)
+
+    def finished(self, run: PlannedRun, error: Optional[str]) -> None:
+        name = f"{run.spec.layout}/{run.spec.method}/seed {run.spec.seed}"
+        if error is None:
+            self.console.print(f"done   {name}")
+        else:
+            self.console.print(f"[red]failed {name}[/red]: {error}")
+
+
+def _format_seconds(seconds: float) -> str:
+    minutes, secs = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}"
+
+
+def limit_threads() -> None:
+    """Cap the run process at one compute thread (set before torch is imported)."""
+    os.environ.update(SINGLE_THREAD_ENV)
+
+
+class _LocalBackend:
+    """One spawned process per run (``max_tasks_per_child=1``), ``workers`` at a time."""
+
+    def __init__(self, workers: int):
+        self.pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=limit_threads,
+            max_tasks_per_child=1,
+        )
+
+    def submit(self, spec: RunSpec, folder: Path):
+        return self.pool.submit(execute_run, spec, folder)
+
+    def wait(self, handles: list, timeout: float) -> list[tuple[Any, Optional[str]]]:
+        done, _ = concurrent.futures.wait(handles, timeout=timeout, return_when=concurrent.futures.FIRST_COMPLETED)
+        return [(future, _error_text(future.exception())) for future in done]
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _RayBackend:
+    """One Ray task per run; the driver writes the files each task returns."""
+
+    def __init__(self, workers: int, address: Optional[str]):
+        try:
+            import ray
+        except ImportError:
+            raise BackendUnavailable(
+                "the ray backend needs Ray, which is not installed; install it with "
+                "`pip install 'sb3-agv[distributed]'` (or `pip install ray`), or use --backend local"
+            ) from None
+        self.ray = ray
+        self.started_here = not ray.is_initialized()
+        if self.started_here:
+            options: dict[str, Any] = {"runtime_env": {"env_vars": dict(SINGLE_THREAD_ENV)}, "log_to_driver": False}
+            if address is None:
+                options["num_cpus"] = workers
+            else:
+                options["address"] = address
+            ray.init(**options)
+        # max_calls=1: a fresh worker process per run, as in the local backend.
+        self.task = ray.remote(num_cpus=1, max_calls=1)(execute_run_to_files)
+        self.folders: dict[Any, Path] = {}
+
+    def submit(self, spec: RunSpec, folder: Path):
+        handle = self.task.remote(spec)
+        self.folders[handle] = folder
+        return handle
+
+    def wait(self, handles: list, timeout: float) -> list[tuple[Any, Optional[str]]]:
+        ready, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
+        finished = []
+        for handle in ready:
+            folder = self.folders.pop(handle)
+            try:
+                write_run_files(folder, self.ray.get(handle))
+                finished.append((handle, None))
+            except Exception as exc:  # a failed task raises here; report it, keep the sweep going
+                finished.append((handle, _error_text(exc)))
+        return finished
+
+    def close(self) -> None:
+        if self.started_here:
+            self.ray.shutdown()
+
+
+def _error_text(exc: Optional[BaseException]) -> Optional[str]:
+    return None if exc is None else f"{type(exc).__name__}: {exc}"

@@ -1,0 +1,301 @@
+"""How a run trains, records and evaluates each method, through the methods' own APIs.
+
+* QMIX, its ablation arms and VDN: ``QMIX.from_preset(method, layout, seed=..., **overrides)``
+  with ``learn(total_episodes=..., log_interval=1)``; the model's SB3 logger writes one row of
+  ``progress.csv`` per episode through :class:`ProgressFormat` (the logger keys
+  ``rollout/team_reward``, ``rollout/success``, ... that QMIX records per episode).
+* MAPPO: the ``"mappo"`` preset of :mod:`sb3_agv.mappo` with ``learn(total_episodes=...)``;
+  :class:`MAPPOProgress` turns the per-AGV episode ends of its vector env into one row per
+  fleet episode.
+* CBS and LaCAM: constructed with the run's hyperparameters (``time_limit``).
+
+Every method is then evaluated by :func:`sb3_agv.evaluation.evaluate` on the layout's default
+task, greedy; the env used there records each AGV's cells, which become ``rollout.json``.
+
+Reward distance: the ablation arms fix it (their presets); MAPPO, like QMIX and VDN, gets the
+conventional Manhattan distance (it has none of the paper's A* components).
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import KVWriter, Logger
+
+from sb3_agv.envs.layouts import load_layout
+from sb3_agv.envs.warehouse import WarehouseEnv
+from sb3_agv.experiments.metrics import PROGRESS_COLUMNS
+from sb3_agv.experiments.runs import EVAL_FILE, MODEL_FILE, PROGRESS_FILE, ROLLOUT_FILE, RunSpec
+
+#: MAPPO's reward distance (see the module docstring).
+MAPPO_REWARD_DISTANCE = "manhattan"
+
+#: ``progress.csv`` column for each QMIX logger key.
+_QMIX_KEYS = {
+    "time/episodes": "episode",
+    "rollout/team_reward": "team_reward",
+    "rollout/success": "success",
+    "rollout/arrivals": "arrivals",
+    "rollout/ep_length": "length",
+    "rollout/epsilon": "epsilon",
+    "train/loss": "loss",
+    "rollout/oracle_queries": "oracle_queries",
+    "time/time_elapsed": "wall_time",
+}
+
+
+class ProgressWriter:
+    """Appends rows to a ``progress.csv`` (header first; flushed per row so a killed run
+    leaves every finished episode on disk).
+
+    Args:
+        path: the file to create.
+    """
+
+    def __init__(self, path: Path):
+        self.handle = open(path, "w", newline="")
+        self.writer = csv.DictWriter(self.handle, fieldnames=PROGRESS_COLUMNS)
+        self.writer.writeheader()
+        self.rows = 0
+
+    def write(self, row: dict[str, Any]) -> None:
+        """Write one episode; missing or None values become empty cells.
+
+        Raises:
+            ValueError: a key that is not a progress column.
+        """
+        unknown = set(row) - set(PROGRESS_COLUMNS)
+        if unknown:
+            raise ValueError(f"progress row has unknown column(s) {', '.join(sorted(unknown))}")
+        self.writer.writerow({name: _cell(row.get(name)) for name in PROGRESS_COLUMNS})
+        self.handle.flush()
+        self.rows += 1
+
+    def close(self) -> None:
+        """Close the file."""
+        self.handle.close()
+
+
+def _cell(value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return str(int(value))
+    return repr(float(value)) if isinstance(value, (float, np.floating)) else str(value)
+
+
+class ProgressFormat(KVWriter):
+    """An SB3 logger output format that writes each dump of a QMIX model's logger as a row
+    of ``progress.csv``; with ``learn(log_interval=1)`` there is one dump per episode.
+
+    Args:
+        writer: the progress file.
+    """
+
+    def __init__(self, writer: ProgressWriter):
+        self.progress = writer
+
+    def write(self, key_values: dict[str, Any], key_excluded: dict[str, tuple[str, ...]], step: int = 0) -> None:
+        """Write the episode's row from the logger's key-values."""
+        self.progress.write({column: key_values.get(key) for key, column in _QMIX_KEYS.items()})
+
+    def close(self) -> None:
+        """Close the progress file."""
+        self.progress.close()
+
+
+class MAPPOProgress(BaseCallback):
+    """Records MAPPO's fleet episodes as rows of ``progress.csv``.
+
+    One SB3 env entry is one AGV of one env copy; a copy's episode ends when its entries are
+    done together. The row's team reward is the sum of the AGVs' episode returns (VecMonitor's
+    ``info["episode"]["r"]``), success, arrivals and length come from the warehouse env's
+    episode-end info, the loss is PPO's ``train/loss`` of the latest update (empty before the
+    first), the oracle queries are the copy's lookups since its previous episode ended.
+
+    Args:
+        writer: the progress file.
+        total_episodes: rows to write at most (the training budget).
+    """
+
+    def __init__(self, writer: ProgressWriter, total_episodes: int):
+        super().__init__()
+        self.progress = writer
+        self.total_episodes = int(total_episodes)
+
+    def _on_training_start(self) -> None:
+        from sb3_agv.mappo.vec_env import fleet_copies
+
+        self.fleet = fleet_copies(self.model.env)
+        self.queries = np.array([entry.unwrapped.oracle.queries for entry in self.fleet.copies], dtype=np.int64)
+        self.reset_queries = _reset_queries(self.fleet.copies[0].unwrapped)
+        self.start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        n_agents = self.fleet.n_agents
+        dones = np.asarray(self.locals["dones"]).reshape(-1, n_agents)
+        infos = self.locals["infos"]
+        for index in np.flatnonzero(dones[:, 0]):
+            if self.progress.rows >= self.total_episodes:
+                break
+            first = index * n_agents
+            agent_infos = infos[first : first + n_agents]
+            summary = agent_infos[0]
+            queries = self.fleet.copies[index].unwrapped.oracle.queries
+            self.progress.write(
+                {
+                    "episode": self.progress.rows + 1,
+                    "team_reward": float(sum(info["episode"]["r"] for info in agent_infos)),
+                    "success": bool(summary["success"]),
+                    "arrivals": int(summary["arrivals"]),
+                    "length": int(summary["length"]),
+                    "loss": self.model.logger.name_to_value.get("train/loss"),
+                    "oracle_queries": int(queries - self.queries[index] - self.reset_queries),
+                    "wall_time": time.perf_counter() - self.start,
+                }
+            )
+            self.queries[index] = queries
+        return True
+
+
+def _reset_queries(env: WarehouseEnv) -> int:
+    """Oracle lookups one ``reset`` of ``env`` makes (its default time limit is a distance).
+
+    SuperSuit resets a copy inside the step that ends its episode, so the lookups counted
+    between two episode ends include one reset; QMIX counts from after the reset, and so
+    does :class:`MAPPOProgress` by subtracting this.
+    """
+    probe = copy.deepcopy(env)
+    before = probe.oracle.queries
+    probe.reset()
+    return probe.oracle.queries - before
+
+
+def train_and_record(spec: RunSpec, folder: Path):
+    """Train the run's learned method, writing ``progress.csv`` and ``model.zip`` to ``folder``.
+
+    Returns:
+        the trained model.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    writer = ProgressWriter(folder / PROGRESS_FILE)
+    try:
+        if spec.method == "mappo":
+            model = _train_mappo(spec, writer)
+        else:
+            model = _train_qmix(spec, writer)
+    finally:
+        writer.close()
+    if writer.rows != spec.episodes:
+        raise RuntimeError(f"{spec.method} on {spec.layout}: recorded {writer.rows} episodes, expected {spec.episodes}")
+    model.save(folder / MODEL_FILE)
+    return model
+
+
+def _train_qmix(spec: RunSpec, writer: ProgressWriter):
+    from sb3_agv.qmix import QMIX
+
+    model = QMIX.from_preset(spec.method, spec.layout, seed=spec.seed, device="cpu", **spec.hyperparameters)
+    model.set_logger(Logger(folder=None, output_formats=[ProgressFormat(writer)]))
+    model.learn(total_episodes=spec.episodes, log_interval=1)
+    return model
+
+
+def _train_mappo(spec: RunSpec, writer: ProgressWriter):
+    from sb3_agv.envs.warehouse import make_env
+    from sb3_agv.mappo import PRESETS
+
+    env = make_env(spec.layout, reward_distance=MAPPO_REWARD_DISTANCE, seed=spec.seed)
+    model = PRESETS["mappo"].make_model(env, seed=spec.seed, device="cpu", **spec.hyperparameters)
+    model.learn(total_episodes=spec.episodes, callback=MAPPOProgress(writer, spec.episodes))
+    return model
+
+
+class RecordingWarehouseEnv(WarehouseEnv):
+    """A :class:`WarehouseEnv` that keeps the cells of every AGV over the current episode.
+
+    Attributes:
+        paths: after ``reset``, one list of ``(row, col)`` per AGV, from time 0; each step
+            appends the cells after the move.
+    """
+
+    def reset(self, seed=None, options=None):
+        """Reset as :meth:`WarehouseEnv.reset` and start new paths."""
+        result = super().reset(seed=seed, options=options)
+        self.paths = [[cell] for cell in self.positions]
+        return result
+
+    def step_arrays(self, actions, action_scores=None):
+        """Step as :meth:`WarehouseEnv.step_arrays` and extend the paths."""
+        result = super().step_arrays(actions, action_scores)
+        for path, cell in zip(self.paths, self.positions):
+            path.append(cell)
+        return result
+
+
+def evaluation_env(spec: RunSpec) -> RecordingWarehouseEnv:
+    """The env a run is evaluated on: the layout's default task, the method's reward distance."""
+    layout = load_layout(spec.layout)
+    return RecordingWarehouseEnv(
+        layout.grid, layout.task, reward_distance=_reward_distance(spec.method), seed=spec.seed, name=layout.name
+    )
+
+
+def _reward_distance(method: str) -> str:
+    if method == "mappo":
+        return MAPPO_REWARD_DISTANCE
+    from sb3_agv.qmix import PRESETS
+
+    return PRESETS[method].reward_distance if method in PRESETS else "astar"
+
+
+def make_planner(spec: RunSpec):
+    """The run's planner (``"cbs"`` or ``"lacam"``) built with its hyperparameters."""
+    from sb3_agv.planners import CBS, LaCAM
+
+    return {"cbs": CBS, "lacam": LaCAM}[spec.method](**spec.hyperparameters)
+
+
+def evaluate_and_record(spec: RunSpec, folder: Path, model: Optional[Any]) -> dict:
+    """Evaluate the trained model (or the run's planner) and write ``eval.json`` and
+    ``rollout.json`` (the AGVs' cells in the last evaluation episode).
+
+    Returns:
+        the evaluation metrics as a dict.
+    """
+    from sb3_agv.evaluation import evaluate
+
+    method = make_planner(spec) if model is None else model
+    env = evaluation_env(spec)
+    metrics = evaluate(method, env, n_episodes=spec.eval_episodes, seed=spec.seed)
+    values = dataclasses.asdict(metrics) if dataclasses.is_dataclass(metrics) else dict(metrics)
+    (folder / EVAL_FILE).write_text(json.dumps(values, indent=2, sort_keys=True, default=_json_value) + "\n")
+    rollout = {
+        "layout": spec.layout,
+        "method": spec.method,
+        "seed": spec.seed,
+        "starts": [list(cell) for cell in env.starts],
+        "goals": [list(cell) for cell in env.goals],
+        "paths": [[list(cell) for cell in path] for path in env.paths],
+    }
+    (folder / ROLLOUT_FILE).write_text(json.dumps(rollout) + "\n")
+    return values
+
+
+def _json_value(value: Any):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"evaluation metric of type {type(value).__name__} is not JSON-serialisable")
