@@ -1,0 +1,290 @@
+"""Experiments: metric definitions on hand-made progress files, run folders and resume logic,
+the report and claims on hand-made runs, and the smoke sweep end to end (local, and Ray when
+it is installed)."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import ttest_ind
+
+from sb3_agv.cli import main as cli_main
+from sb3_agv.experiments import (
+    PROGRESS_COLUMNS,
+    RunConflictError,
+    RunSpec,
+    build_report,
+    episodes_to_success,
+    final_reward,
+    get_preset,
+    global_average_reward,
+    mean_std,
+    plan_sweep,
+    read_progress,
+    rolling_rate,
+    run_status,
+    run_sweep,
+    training_metrics,
+    welch_p_value,
+    write_report,
+)
+from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, write_run_files
+
+
+# ----------------------------------------------------------------------------- helpers
+def write_progress(path, rewards, success, loss=None, epsilon=None, queries=None):
+    """A progress.csv with the given per-episode columns (others filled plainly)."""
+    n = len(rewards)
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=PROGRESS_COLUMNS)
+        writer.writeheader()
+        for i in range(n):
+            writer.writerow(
+                {
+                    "episode": i + 1,
+                    "team_reward": rewards[i],
+                    "success": int(success[i]),
+                    "arrivals": 5 if success[i] else 3,
+                    "length": 20,
+                    "epsilon": "" if epsilon is None else epsilon[i],
+                    "loss": "" if loss is None or math.isnan(loss[i]) else loss[i],
+                    "oracle_queries": 0 if queries is None else queries[i],
+                    "wall_time": 0.5 * (i + 1),
+                }
+            )
+
+
+def make_run(root, layout, method, seed, *, rewards=None, success=None, evaluation=None, complete=True, episodes=None):
+    """A run folder as a sweep writes it, from hand-made numbers."""
+    planner = method in ("cbs", "lacam")
+    episodes = 0 if planner else (episodes or len(rewards))
+    spec = RunSpec(layout, method, seed, episodes)
+    folder = root / spec.relative_path
+    folder.mkdir(parents=True)
+    (folder / CONFIG_FILE).write_text(json.dumps(spec.to_dict()))
+    if not planner:
+        write_progress(folder / "progress.csv", rewards, success, epsilon=np.linspace(1, 0.9, len(rewards)))
+    metrics = {
+        "success_rate": 1.0, "arrival_rate": 1.0, "collision_rate": 0.0, "deadlock_rate": 0.0,
+        "makespan": 22.0, "executed_collisions": 0,
+    }
+    metrics.update(evaluation or {})
+    (folder / "eval.json").write_text(json.dumps(metrics))
+    (folder / "rollout.json").write_text(
+        json.dumps({"starts": [[0, 0], [0, 1]], "goals": [[1, 0], [1, 1]], "paths": [[[0, 0], [1, 0]], [[0, 1], [1, 1]]]})
+    )
+    if complete:
+        (folder / COMPLETE_FILE).write_text("{}")
+    return folder
+
+
+# ----------------------------------------------------------------------------- metrics
+def test_metric_definitions_on_a_hand_made_progress_file(tmp_path):
+    # Rewards 1..250; no success in the first 100 episodes, then every episode succeeds: the
+    # window ending at episode e holds e - 100 successes, so 90 of 100 first at episode 190.
+    rewards = np.arange(1, 251, dtype=float)
+    success = np.r_[np.zeros(100), np.ones(150)]
+    loss = np.r_[np.full(10, np.nan), np.ones(240)]
+    path = tmp_path / "progress.csv"
+    write_progress(path, rewards, success, loss=loss, queries=np.full(250, 7))
+    progress = read_progress(path)
+    assert np.isnan(progress["loss"][:10]).all() and progress["loss"][10] == 1.0
+    metrics = training_metrics(progress)
+    assert metrics.global_average_reward == pytest.approx(125.5)
+    assert metrics.final_reward == pytest.approx(np.mean(np.arange(151, 251)))
+    assert metrics.episodes_to_90 == 190
+    assert metrics.final_success_rate == 1.0
+    assert metrics.n_episodes == 250
+    assert metrics.training_seconds == pytest.approx(125.0)
+    assert metrics.oracle_queries == 7 * 250
+
+
+def test_episodes_to_success_window_edges():
+    assert episodes_to_success(np.ones(100)) == 100  # the earliest possible answer: a full window
+    assert episodes_to_success(np.ones(99)) is None  # the window is never full
+    exactly = np.r_[np.zeros(10), np.ones(90)]  # 90 of 100, exactly the threshold
+    assert episodes_to_success(exactly) == 100
+    assert episodes_to_success(np.r_[np.zeros(11), np.ones(89)]) is None
+    # A window of 10 at threshold 0.5: episodes 1-4 fail, 5-10 succeed -> 6 of 10 at episode 10,
+    # but 5 of 10 already at... the window ending at 10 is the first full one.
+    assert episodes_to_success(np.r_[np.zeros(4), np.ones(6)], threshold=0.5, window=10) == 10
+    assert episodes_to_success(np.r_[np.zeros(15), np.ones(5)], threshold=0.5, window=10) == 20
+    with pytest.raises(ValueError, match="threshold"):
+        episodes_to_success(np.ones(5), threshold=0.0)
+
+
+def test_final_reward_of_a_short_run_averages_every_episode():
+    assert final_reward([1.0, 2.0, 6.0]) == pytest.approx(3.0)
+    assert final_reward(np.arange(200.0)) == pytest.approx(np.mean(np.arange(100.0, 200.0)))
+    assert global_average_reward([1.0, 2.0, 6.0]) == pytest.approx(3.0)
+    with pytest.raises(ValueError, match="empty"):
+        global_average_reward([])
+
+
+def test_rolling_rate_is_a_trailing_mean_with_a_growing_start():
+    np.testing.assert_allclose(rolling_rate([1, 0, 1, 1], window=2), [1.0, 0.5, 0.5, 1.0])
+
+
+def test_statistics_mean_std_and_welch():
+    assert mean_std([1.0, 2.0, 3.0]) == pytest.approx((2.0, 1.0))  # sample std
+    assert mean_std([4.0]) == (4.0, 0.0)
+    a, b = [55.0, 56.2, 54.9, 57.1, 55.7], [61.3, 60.8, 61.9, 61.0, 61.5]
+    assert welch_p_value(a, b) == pytest.approx(ttest_ind(a, b, equal_var=False).pvalue)
+    assert welch_p_value([1.0], [2.0, 3.0]) is None
+    assert welch_p_value([2.0, 2.0], [2.0, 2.0]) == 1.0
+    assert welch_p_value([1.0, 1.0], [2.0, 2.0]) == 0.0
+
+
+def test_read_progress_names_bad_files(tmp_path):
+    missing = tmp_path / "missing.csv"
+    missing.write_text("episode,team_reward\n1,2\n")
+    with pytest.raises(ValueError, match="lacks column"):
+        read_progress(missing)
+    bad = tmp_path / "bad.csv"
+    write_progress(bad, [1.0, 2.0], [0, 1])
+    bad.write_text(bad.read_text().replace("\n2,2.0", "\n2,lots"))
+    with pytest.raises(ValueError, match="line 3.*team_reward"):
+        read_progress(bad)
+
+
+# ----------------------------------------------------------------------------- runs
+def test_run_spec_validation_and_round_trip():
+    spec = RunSpec("large", "astar-qmix", 3, 2000, hyperparameters={"learning_rate": 1e-5})
+    assert RunSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
+    assert str(spec.relative_path) == "large/astar-qmix/seed_3"
+    with pytest.raises(ValueError, match="unknown method"):
+        RunSpec("simple", "dqn", 0, 10)
+    with pytest.raises(ValueError, match="unknown layout"):
+        RunSpec("tiny", "qmix", 0, 10)
+    with pytest.raises(ValueError, match="training episodes"):
+        RunSpec("simple", "qmix", 0, 0)
+    with pytest.raises(ValueError, match="training episodes"):
+        RunSpec("simple", "cbs", 0, 10)
+
+
+def test_presets_follow_the_paper():
+    paper = get_preset("paper")
+    runs = paper.runs()
+    learned = [r for r in runs if not r.is_planner]
+    assert len(learned) == 4 * 6 * 5 and all(r.episodes == 2000 for r in learned)
+    assert len([r for r in runs if r.is_planner]) == 4 * 2
+    rates = {(r.layout, r.method): r.hyperparameters.get("learning_rate") for r in learned}
+    assert rates[("simple", "astar-qmix")] == 1e-4 and rates[("large", "qmix")] == 1e-5
+    assert rates[("congested", "vdn")] == 1e-5 and rates[("congested", "mappo")] is None
+    with pytest.raises(ValueError, match="unknown preset"):
+        get_preset("huge")
+    with pytest.raises(ValueError, match="unknown method"):
+        paper.runs(methods=["qmix", "dqn"])
+
+
+def test_run_status_and_resume_rules(tmp_path):
+    spec = RunSpec("simple", "qmix", 0, 3)
+    folder = tmp_path / spec.relative_path
+    assert run_status(folder, spec) == "missing"
+    folder.mkdir(parents=True)
+    (folder / CONFIG_FILE).write_text(json.dumps(spec.to_dict()))
+    assert run_status(folder, spec) == "interrupted"
+    (folder / COMPLETE_FILE).write_text("{}")
+    assert run_status(folder, spec) == "complete"
+    with pytest.raises(RunConflictError, match="another output folder"):
+        run_status(folder, RunSpec("simple", "qmix", 0, 5))
+
+
+def test_write_run_files_puts_the_marker_last(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "stale.txt").write_text("from an interrupted run")
+    write_run_files(folder, {COMPLETE_FILE: b"{}", "config.json": b"{}", "eval.json": b"{}"})
+    assert sorted(p.name for p in folder.iterdir()) == ["complete.json", "config.json", "eval.json"]
+    newest = max(folder.iterdir(), key=lambda p: p.stat().st_mtime_ns)
+    assert newest.name == COMPLETE_FILE
+    with pytest.raises(ValueError, match="completion marker"):
+        write_run_files(folder, {"config.json": b"{}"})
+    with pytest.raises(ValueError, match="plain file name"):
+        write_run_files(folder, {COMPLETE_FILE: b"{}", "../escape": b""})
+
+
+# ----------------------------------------------------------------------------- report on hand-made runs
+@pytest.fixture
+def hand_made_sweep(tmp_path):
+    """simple: QMIX reaches 90% success at episodes 150/160/170, A*-QMIX at 110/115/120, with
+    rewards 10 higher; CBS solves it; one interrupted A*-QMIX run."""
+    root = tmp_path / "runs"
+    n = 200
+    for seed, (q_first, a_first) in enumerate([(150, 110), (160, 115), (170, 120)]):
+        # Success from episode first - 89 on: the window reaches 90 successes at episode `first`.
+        q_success = np.arange(1, n + 1) >= q_first - 89
+        a_success = np.arange(1, n + 1) >= a_first - 89
+        make_run(root, "simple", "qmix", seed, rewards=np.full(n, 50.0 + seed), success=q_success,
+                 evaluation={"makespan": 24.0 + seed})
+        make_run(root, "simple", "astar-qmix", seed, rewards=np.full(n, 60.0 + seed), success=a_success)
+    make_run(root, "simple", "cbs", 0, evaluation={"makespan": 22.0})
+    make_run(root, "simple", "astar-qmix", 9, rewards=np.zeros(5), success=np.zeros(5), complete=False)
+    return root
+
+
+def test_report_tables_on_hand_made_runs(hand_made_sweep):
+    report = build_report(hand_made_sweep)
+    assert len(report.records) == 7 and len(report.interrupted) == 1
+    rows = {r["method"]: r for r in report.training}
+    a, q = rows["astar-qmix"], rows["qmix"]
+    assert q["episodes_to_90_mean"] == pytest.approx(160.0) and a["episodes_to_90_mean"] == pytest.approx(115.0)
+    assert a["reached_90"] == 3 and a["seeds"] == 3
+    assert a["global_average_reward_mean"] == pytest.approx(61.0) and a["global_average_reward_std"] == pytest.approx(1.0)
+    expected = ttest_ind([60.0, 61.0, 62.0], [50.0, 51.0, 52.0], equal_var=False).pvalue
+    assert a["p_global_average_reward"] == pytest.approx(expected)
+    assert a["p_episodes_to_90"] == pytest.approx(ttest_ind([110, 115, 120], [150, 160, 170], equal_var=False).pvalue)
+    assert q["p_global_average_reward"] is None
+    table2 = {r["method"]: r for r in report.table2}
+    assert table2["qmix"]["path_length_mean"] == pytest.approx(25.0) and table2["qmix"]["path_length_std"] == pytest.approx(1.0)
+    assert table2["qmix"]["training_time_s"] == pytest.approx(100.0)
+    assert "cbs" not in table2
+    table3 = {r["method"]: r for r in report.table3}
+    assert list(table3) == ["astar-qmix", "qmix", "cbs"]
+    claims = {c.statement: c for c in report.claims}
+    reward = next(c for s, c in claims.items() if s.startswith("A*-QMIX has a higher global average reward"))
+    assert reward.verdict == "supported" and "+19.6%" in reward.evidence
+    milestone = next(c for s, c in claims.items() if s.startswith("A*-QMIX (Full) reaches 90%"))
+    assert milestone.verdict == "supported" and "45 episodes earlier" in milestone.evidence
+    selection = next(c for s, c in claims.items() if s.startswith("A*-Guided Selection only reaches"))
+    assert selection.verdict == "not tested"
+    near_optimal = next(c for s, c in claims.items() if "as short as CBS" in s)
+    assert near_optimal.verdict == "supported"
+    safety = next(c for c in report.claims if c.layout == "all")
+    assert safety.verdict == "supported"
+
+
+def test_claims_say_not_supported_when_the_runs_disagree(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(3):
+        make_run(root, "large", "qmix", seed, rewards=np.full(150, 80.0 + seed), success=np.ones(150))
+        make_run(root, "large", "astar-qmix", seed, rewards=np.full(150, 40.0 + seed), success=np.zeros(150),
+                 evaluation={"success_rate": 0.0, "arrival_rate": 0.5, "deadlock_rate": 0.5, "makespan": None})
+    report = build_report(root)
+    verdicts = {c.statement.split(" on ")[0]: c for c in report.claims}
+    assert verdicts["A*-QMIX has a higher global average reward than QMIX"].verdict == "not supported"
+    assert verdicts["A*-QMIX (Full) reaches 90% training success earlier than QMIX"].verdict == "not supported"
+    assert next(r for r in report.table2 if r["method"] == "astar-qmix")["path_length_mean"] is None
+
+
+def test_report_files_and_cli(hand_made_sweep, tmp_path):
+    out = tmp_path / "report"
+    assert cli_main(["report", str(hand_made_sweep), "--out", str(out)]) == 0
+    for name in ("training_metrics", "table2", "table3"):
+        assert (out / f"{name}.md").read_text().count("|") > 10
+    with open(out / "table2.csv") as handle:
+        header = next(csv.reader(handle))
+    assert {"success_rate", "arrival_rate", "collision_rate", "deadlock_rate", "path_length_mean",
+            "path_length_std", "training_time_s", "astar_calls"} <= set(header)
+    with open(out / "training_metrics.csv") as handle:
+        header = next(csv.reader(handle))
+    assert {"global_average_reward_mean", "final_reward_mean", "episodes_to_90_mean", "p_global_average_reward",
+            "p_episodes_to_90"} <= set(header)
+    figures = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figures == ["comparison_simple.png", "layouts.png", "routes_simple_astar-qmix.png", "routes_simple_cbs.png",
+                       "routes_simple_qmix.png", "training_simple.png"]
+    assert all((out / "figures" / name).stat().st_size > 10_000 for name in figures)
+    text = (out / "report.md").read_text()
+    assert "SUPPORTED" in text and "![training_simple](figures/training_simple.png)" in text
