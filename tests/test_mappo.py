@@ -114,6 +114,9 @@ def test_no_render_mode_warning_and_attributes_reach_each_copy():
     assert venv.get_attr("max_steps") == [12] * 4
     assert venv.get_attr("n_agents", indices=3) == [2]
     assert venv.env_method("state", indices=[0])[0].shape == (11,)
+    # A method runs once per copy, not once per AGV: one step moves AGV 0 of copy 0 once.
+    venv.env_method("step_arrays", np.array([RIGHT, STOP]), indices=[0, 1])
+    assert venv.get_attr("positions") == [[(1, 1), (1, 4)]] * 2 + [[(1, 0), (1, 4)]] * 2
 
 
 def test_time_limit_truncation_is_marked_for_bootstrapping():

@@ -10,6 +10,7 @@ from sb3_agv.mappo.vec_env import (
     SeededVecEnv,
     TeamReward,
     centralised_observations,
+    fleet_copies,
     make_vec_env,
 )
 
@@ -27,5 +28,6 @@ __all__ = [
     "StopAfterEpisodes",
     "TeamReward",
     "centralised_observations",
+    "fleet_copies",
     "make_vec_env",
 ]

@@ -272,7 +272,6 @@ class MAPPO(PPO):
         tb_log_name: str = "MAPPO",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
-        *,
         total_episodes: Optional[int] = None,
     ) -> SelfMAPPO:
         """Train for a budget of fleet env steps or of episodes (give exactly one).
@@ -337,7 +336,7 @@ class MAPPO(PPO):
         observations: np.ndarray,
         env_state: np.ndarray,
         hidden: None = None,
-        episode_start: bool = True,
+        episode_start: bool = False,
     ) -> tuple[np.ndarray, None, None]:
         """Greedy actions of the whole fleet (the fleet-policy protocol used by ``evaluate``).
 

@@ -168,8 +168,14 @@ class FleetAttributes(VecEnvWrapper):
             setattr(self._copy_of(i).unwrapped, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
-        """Call ``method_name`` on the copy behind each requested entry (once per entry)."""
-        return [getattr(self._copy_of(i), method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)]
+        """Call ``method_name`` once on each copy behind the requested entries; every entry
+        gets its copy's result (the AGVs of one copy share it)."""
+        results: dict[int, Any] = {}
+        for i in self._get_indices(indices):
+            copy = i // self.n_agents
+            if copy not in results:
+                results[copy] = getattr(self._copy_of(i), method_name)(*method_args, **method_kwargs)
+        return [results[i // self.n_agents] for i in self._get_indices(indices)]
 
     def _copy_of(self, index: int):
         if not 0 <= index < self.num_envs:
