@@ -8,7 +8,7 @@ from importlib import import_module
 from typing import Optional, Sequence
 
 #: Modules whose ``register(subparsers)`` adds subcommands, in help order.
-COMMAND_MODULES: list[str] = ["sb3_agv.experiments.cli"]
+COMMAND_MODULES: list[str] = ["sb3_agv.experiments.cli", "sb3_agv.evaluation.cli"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,395 @@
+"""One evaluation path for every method: learned fleets, random fleets, plain callables and
+search-based planners all run through the same env and are measured the same way.
+
+Metrics (the paper's Table 2, section 4.5), per episode and then averaged:
+
+* **success**: every AGV is on its goal when the episode ends (before the time limit).
+* **arrival**: the fraction of AGVs on their goal at the end.
+* **collision**: the fraction of AGVs whose intended action, at least once in the episode,
+  would have hit an obstacle or another AGV, so that the env's rule pool had to replace it
+  (the steps where the paper's collision penalty r1 fires). The paper reports the same
+  per-AGV rate; because the rule pool intercepts every such action, none of them is executed.
+* **deadlock**: the fraction of AGVs that are not on their goal at the end and did not move
+  during the last ``deadlock_window`` steps. The paper counts every AGV that fails to arrive as
+  deadlocked (its deadlock rate is 1 - arrival rate); here an AGV that still wanders at the
+  end (a livelock) is not counted, so deadlock rate <= 1 - arrival rate.
+* **executed collisions**: checked independently of the env's own bookkeeping, from the AGVs'
+  cells before and after every step: two AGVs in one cell, or two AGVs that swapped cells.
+  The conflict model guarantees zero for every method; a non-zero count is a bug.
+* **makespan** (the paper's path length): the time the last AGV arrives, averaged over the
+  successful episodes only (None when there are none); **sum of costs** likewise, each AGV's
+  cost being the time it last arrives at its goal and stays.
+* **wall time**: seconds for the whole evaluation, planning included.
+* **oracle work**: ``oracle_queries``, the distance lookups answered by the env's oracle and
+  by the method's own (a QMIX model's ``oracle``), which is the number of A* calls the paper's
+  implementation would make for the same work; ``fields_built``, the distance fields (one
+  reverse search each) those oracles built, which is how the planners read distances.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+from rich.table import Table
+
+from sb3_agv.envs.actions import N_ACTIONS, STOP, action_between
+from sb3_agv.envs.distance import DistanceOracle
+from sb3_agv.envs.warehouse import WarehouseEnv
+from sb3_agv.planners.base import PlanningFailed
+from sb3_agv.planners.validation import validate_paths
+
+#: Steps without moving after which an AGV that has not arrived counts as deadlocked.
+DEADLOCK_WINDOW = 5
+
+#: Column headers of :meth:`EvaluationResult.row`, in order.
+TABLE2_COLUMNS = (
+    "Method", "Layout", "Success", "Arrival", "Collision", "Deadlock", "Path length", "Sum of costs",
+    "Wall time (s)", "A* calls", "Executed collisions",
+)
+
+
+@dataclass
+class EpisodeRecord:
+    """What happened in one evaluation episode.
+
+    Attributes:
+        success: every AGV on its goal at the end.
+        arrivals: AGVs on their goal at the end.
+        collided: AGVs whose intended action the rule pool had to replace at least once.
+        deadlocked: AGVs off their goal that did not move in the last ``deadlock_window`` steps.
+        executed_collisions: node or swap conflicts actually executed (must be 0).
+        length: steps taken.
+        makespan, sum_of_costs: as the env reports them (None unless ``success``).
+        planned_makespan: a planner's makespan (None for policies and failed plans).
+        planning_failure: the planner's :class:`PlanningFailed` message, or None.
+        wall_time: seconds, planning included.
+    """
+
+    success: bool
+    arrivals: int
+    collided: int
+    deadlocked: int
+    executed_collisions: int
+    length: int
+    makespan: Optional[int]
+    sum_of_costs: Optional[int]
+    planned_makespan: Optional[int]
+    planning_failure: Optional[str]
+    wall_time: float
+
+
+@dataclass
+class EvaluationResult:
+    """The paper's Table 2 metrics of one method on one env (see the module docstring).
+
+    Rates are fractions in [0, 1]; the per-AGV rates average over episodes and AGVs.
+    ``makespan`` is the paper's path length.
+    """
+
+    method: str
+    layout: str
+    n_agents: int
+    n_episodes: int
+    success_rate: float
+    arrival_rate: float
+    collision_rate: float
+    deadlock_rate: float
+    makespan: Optional[float]
+    makespan_std: Optional[float]
+    sum_of_costs: Optional[float]
+    wall_time: float
+    oracle_queries: int
+    fields_built: int
+    executed_collisions: int
+    planning_failures: int
+    episodes: list[EpisodeRecord] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """All fields as plain Python values (episodes as a list of dicts), JSON-ready."""
+        return dataclasses.asdict(self)
+
+    def row(self) -> list[str]:
+        """The result formatted for a table, one string per :data:`TABLE2_COLUMNS` entry."""
+        path_length = "N/A" if self.makespan is None else f"{self.makespan:.1f} ± {self.makespan_std:.1f}"
+        soc = "N/A" if self.sum_of_costs is None else f"{self.sum_of_costs:.1f}"
+        return [
+            self.method,
+            self.layout,
+            _percent(self.success_rate),
+            _percent(self.arrival_rate),
+            _percent(self.collision_rate),
+            _percent(self.deadlock_rate),
+            path_length,
+            soc,
+            f"{self.wall_time:.2f}",
+            str(self.oracle_queries),
+            str(self.executed_collisions),
+        ]
+
+
+def results_table(results: Sequence[EvaluationResult], title: str = "Evaluation (paper Table 2 metrics)") -> Table:
+    """A ``rich`` table with one :meth:`EvaluationResult.row` per result."""
+    table = Table(title=title)
+    for index, header in enumerate(TABLE2_COLUMNS):
+        table.add_column(header, justify="left" if index < 2 else "right")
+    for result in results:
+        table.add_row(*result.row())
+    return table
+
+
+class RandomPolicy:
+    """A fleet that picks every AGV's action uniformly at random (the fleet-policy protocol).
+
+    Args:
+        seed: seed of its random generator.
+    """
+
+    def __init__(self, seed: Optional[int] = None):
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, observations: np.ndarray, env_state: np.ndarray, hidden: Any = None, episode_start: bool = False):
+        """Random actions for the ``(n, obs_dim)`` observations.
+
+        Returns:
+            ``(actions int64 (n,), None, None)``: no scores, so the rule pool uses its
+            fallback order; no recurrent state.
+        """
+        return self.rng.integers(0, N_ACTIONS, size=len(observations), dtype=np.int64), None, None
+
+
+def evaluate(
+    method: Any,
+    env: WarehouseEnv,
+    n_episodes: int = 1,
+    seed: Optional[int] = 0,
+    deadlock_window: int = DEADLOCK_WINDOW,
+    name: Optional[str] = None,
+) -> EvaluationResult:
+    """Run ``method`` for ``n_episodes`` on ``env`` and measure it.
+
+    Args:
+        method: one of
+            * a planner (anything with ``solve(env) -> paths``, e.g. ``CBS``, ``LaCAM``): each
+              episode it plans the env's task, and the plan is replayed through
+              ``env.step_arrays`` one step at a time with the actions that join consecutive
+              cells; after the plan ends the AGVs stop. The plan is checked with
+              :func:`validate_paths` first; a valid plan replays unchanged and succeeds with
+              exactly its makespan (unless that exceeds ``env.max_steps``). A
+              :class:`PlanningFailed` counts as a failed episode in which no AGV moves.
+            * a fleet policy (anything with ``act(observations, env_state, hidden,
+              episode_start) -> (actions, scores, hidden)``: QMIX, VDN, MAPPO models,
+              :class:`RandomPolicy`), run greedily;
+            * a plain callable ``f(observations (n, obs_dim)) -> actions (n,)``.
+        env: the env; it is reset before every episode.
+        n_episodes: episodes to run (a fixed task gives the same episode each time for a
+            deterministic method; every planner episode plans again).
+        seed: episode ``k`` resets with ``seed + k`` (matters for ``task="random"``); None
+            resets without a seed.
+        deadlock_window: steps without moving that make a stuck AGV deadlocked.
+        name: the method's name in the result (default: its class or function name).
+
+    Returns:
+        :class:`EvaluationResult`.
+
+    Raises:
+        ValueError: ``method`` is none of the above, or bad arguments.
+        InvalidPlanError: a planner returned a plan that breaks the conflict model.
+    """
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
+    if deadlock_window < 1:
+        raise ValueError(f"deadlock_window must be at least 1, got {deadlock_window}")
+    run_episode = _episode_runner(method)
+    oracles = _oracles(method, env)
+    queries_before = sum(oracle.queries for oracle in oracles)
+    fields_before = sum(oracle.fields_built for oracle in oracles)
+    started = time.perf_counter()
+    episodes = []
+    for episode in range(n_episodes):
+        episode_start = time.perf_counter()
+        observations, _ = env.reset(seed=None if seed is None else seed + episode)
+        tracker = _Tracker(env, np.stack([observations[agent] for agent in env.possible_agents]), deadlock_window)
+        record = run_episode(method, tracker)
+        record.wall_time = time.perf_counter() - episode_start
+        episodes.append(record)
+    wall_time = time.perf_counter() - started
+    return _summarise(
+        name or getattr(method, "__name__", type(method).__name__),
+        env,
+        episodes,
+        wall_time,
+        sum(oracle.queries for oracle in oracles) - queries_before,
+        sum(oracle.fields_built for oracle in oracles) - fields_before,
+    )
+
+
+# ------------------------------------------------------------------------------ episodes
+def _episode_runner(method: Any) -> Callable[[Any, "_Tracker"], EpisodeRecord]:
+    if callable(getattr(method, "solve", None)):
+        return _planner_episode
+    if callable(getattr(method, "act", None)):
+        return _policy_episode
+    if callable(method):
+        return _callable_episode
+    raise ValueError(
+        f"cannot evaluate a {type(method).__name__}: expected a planner (solve), a fleet policy (act) "
+        "or a callable observations -> actions"
+    )
+
+
+def _oracles(method: Any, env: WarehouseEnv) -> list[DistanceOracle]:
+    own = getattr(method, "oracle", None) if callable(getattr(method, "act", None)) else None
+    return [env.oracle] + ([own] if isinstance(own, DistanceOracle) and own is not env.oracle else [])
+
+
+def _policy_episode(policy: Any, tracker: "_Tracker") -> EpisodeRecord:
+    env = tracker.env
+    observations = tracker.observations
+    hidden, episode_start = None, True
+    while env.agents:
+        actions, scores, hidden = policy.act(observations, env.state(), hidden, episode_start)
+        episode_start = False
+        observations = tracker.step(actions, scores)
+    return tracker.record()
+
+
+def _callable_episode(function: Callable, tracker: "_Tracker") -> EpisodeRecord:
+    observations = tracker.observations
+    while tracker.env.agents:
+        observations = tracker.step(function(observations), None)
+    return tracker.record()
+
+
+def _planner_episode(planner: Any, tracker: "_Tracker") -> EpisodeRecord:
+    env = tracker.env
+    try:
+        plan = planner.solve(env)
+    except PlanningFailed as failure:
+        return tracker.record(planning_failure=str(failure))
+    planned_makespan = validate_paths(env.grid, env.starts, env.goals, plan).makespan
+    horizon = max(len(path) for path in plan)
+    for t in range(horizon - 1):
+        if not env.agents:
+            break
+        actions = np.array([action_between(path[t], path[t + 1]) if t + 1 < len(path) else STOP for path in plan])
+        tracker.step(actions, None)
+    while env.agents:
+        tracker.step(np.full(env.n_agents, STOP, dtype=np.int64), None)
+    return tracker.record(planned_makespan=planned_makespan)
+
+
+class _Tracker:
+    """Steps the env and keeps the per-AGV tallies of one episode."""
+
+    def __init__(self, env: WarehouseEnv, observations: np.ndarray, deadlock_window: int):
+        self.env = env
+        self.deadlock_window = deadlock_window
+        n = env.n_agents
+        self.observations = observations
+        self.collided = np.zeros(n, dtype=bool)
+        self.last_move = np.zeros(n, dtype=np.int64)
+        self.executed_collisions = 0
+        self.summary: Optional[dict] = None
+
+    def step(self, actions, scores) -> np.ndarray:
+        env = self.env
+        before = env.position_indices
+        active = env.active_mask
+        observations, _, _, _, info = env.step_arrays(np.asarray(actions, dtype=np.int64), scores)
+        after = env.position_indices
+        self.executed_collisions += executed_collisions(before, after, active)
+        self.collided |= info["intervened"]
+        self.last_move[before != after] = env.time
+        if "success" in info:
+            self.summary = info
+        self.observations = observations
+        return observations
+
+    def record(self, planned_makespan: Optional[int] = None, planning_failure: Optional[str] = None) -> EpisodeRecord:
+        env = self.env
+        on_goal = env.position_indices == env.goal_indices
+        if self.summary is None:  # no step was taken: a planner failed
+            summary = {"success": False, "arrivals": int(on_goal.sum()), "makespan": None, "sum_of_costs": None,
+                       "length": 0}
+            deadlocked = int((~on_goal).sum())
+        else:
+            summary = self.summary
+            arrived = on_goal | ~env.active_mask
+            stuck = env.time - self.last_move >= min(self.deadlock_window, env.time)
+            deadlocked = int((~arrived & stuck).sum())
+        return EpisodeRecord(
+            success=bool(summary["success"]),
+            arrivals=int(summary["arrivals"]),
+            collided=int(self.collided.sum()),
+            deadlocked=deadlocked,
+            executed_collisions=self.executed_collisions,
+            length=int(summary["length"]),
+            makespan=summary["makespan"],
+            sum_of_costs=summary["sum_of_costs"],
+            planned_makespan=planned_makespan,
+            planning_failure=planning_failure,
+            wall_time=0.0,
+        )
+
+
+def executed_collisions(before: np.ndarray, after: np.ndarray, active: np.ndarray) -> int:
+    """Node and swap conflicts in one executed step, counted from cells alone.
+
+    Args:
+        before: flat cell of every AGV before the step, int ``(n,)``.
+        after: flat cell of every AGV after the step, int ``(n,)``.
+        active: boolean ``(n,)``: the AGVs on the map during the step.
+
+    Returns:
+        The number of AGV pairs that share a cell after the step plus the number of pairs
+        that swapped cells.
+    """
+    agents = np.flatnonzero(active)
+    cells_after = after[agents]
+    _, counts = np.unique(cells_after, return_counts=True)
+    node = int((counts * (counts - 1) // 2).sum())
+    owner_before = {int(before[i]): int(i) for i in agents}
+    swaps = 0
+    for i in agents.tolist():
+        if before[i] == after[i]:
+            continue
+        j = owner_before.get(int(after[i]))
+        if j is not None and j > i and after[j] == before[i]:
+            swaps += 1
+    return node + swaps
+
+
+def _summarise(name: str, env: WarehouseEnv, episodes: list[EpisodeRecord], wall_time: float, queries: int,
+               fields_built: int) -> EvaluationResult:
+    n_agents = env.n_agents
+    agent_episodes = n_agents * len(episodes)
+    solved = [e for e in episodes if e.success]
+    makespans = np.array([e.makespan for e in solved], dtype=np.float64)
+    return EvaluationResult(
+        method=name,
+        layout=getattr(env, "name", "custom"),
+        n_agents=n_agents,
+        n_episodes=len(episodes),
+        success_rate=len(solved) / len(episodes),
+        arrival_rate=sum(e.arrivals for e in episodes) / agent_episodes,
+        collision_rate=sum(e.collided for e in episodes) / agent_episodes,
+        deadlock_rate=sum(e.deadlocked for e in episodes) / agent_episodes,
+        makespan=float(makespans.mean()) if solved else None,
+        makespan_std=float(makespans.std()) if solved else None,
+        sum_of_costs=float(np.mean([e.sum_of_costs for e in solved])) if solved else None,
+        wall_time=wall_time,
+        oracle_queries=int(queries),
+        fields_built=int(fields_built),
+        executed_collisions=sum(e.executed_collisions for e in episodes),
+        planning_failures=sum(e.planning_failure is not None for e in episodes),
+        episodes=episodes,
+    )
+
+
+def _percent(value: float) -> str:
+    return f"{100 * value:.1f}%"

@@ -1,0 +1,167 @@
+"""What every search-based planner shares: the input forms it accepts, the flat-index problem
+it searches, the deadline, and the output form (one ``(row, col)`` path per AGV, padded to the
+makespan)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Optional, Sequence, Union
+
+import numpy as np
+
+from sb3_agv.envs.distance import DistanceOracle
+from sb3_agv.envs.grid import Cell, GridMap
+from sb3_agv.envs.scenarios import Scenario
+from sb3_agv.envs.warehouse import WarehouseEnv
+
+
+class PlanningFailed(RuntimeError):
+    """A planner found no plan.
+
+    Attributes:
+        reason: ``"time_limit"``, ``"node_limit"`` or ``"unsolvable"`` (the search proved
+            that no plan exists).
+    """
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A task in the flat-index form the planners search.
+
+    Attributes:
+        grid: the map.
+        oracle: the distance oracle whose fields serve as exact heuristics.
+        starts: flat start index of each AGV.
+        goals: flat goal index of each AGV.
+        successors: ``successors[v]``: the cells reachable from cell ``v`` in one step, the
+            wait (``v`` itself) first, then the moves in action order.
+    """
+
+    grid: GridMap
+    oracle: DistanceOracle
+    starts: tuple[int, ...]
+    goals: tuple[int, ...]
+    successors: list[list[int]]
+
+    @property
+    def n_agents(self) -> int:
+        """Number of AGVs."""
+        return len(self.starts)
+
+    def distance_fields(self) -> np.ndarray:
+        """Distance of every cell to each AGV's goal, int64 ``(n_agents, cells)``."""
+        return np.stack([self.oracle.field(self.grid.cell(g)) for g in self.goals])
+
+
+class Deadline:
+    """Wall-clock limit of one search, in seconds; ``None`` means no limit."""
+
+    def __init__(self, seconds: Optional[float]):
+        if seconds is not None and not seconds > 0:
+            raise ValueError(f"time_limit must be a positive number of seconds or None, got {seconds!r}")
+        self.start = time.perf_counter()
+        self.end = None if seconds is None else self.start + seconds
+
+    @property
+    def expired(self) -> bool:
+        """Whether the limit has passed."""
+        return self.end is not None and time.perf_counter() >= self.end
+
+    @property
+    def elapsed(self) -> float:
+        """Seconds since the search started."""
+        return time.perf_counter() - self.start
+
+
+class Planner:
+    """Base of the search-based planners.
+
+    Subclasses implement :meth:`_search`. After each :meth:`solve`, :attr:`last_info` holds
+    ``time`` (seconds), ``makespan``, ``sum_of_costs`` and the subclass's search counters.
+
+    Args:
+        time_limit: seconds per :meth:`solve` call, or None for no limit.
+    """
+
+    def __init__(self, time_limit: Optional[float] = 60.0):
+        Deadline(time_limit)  # validates the value now rather than at the first solve
+        self.time_limit = time_limit
+        self.last_info: dict[str, Any] = {}
+        self._oracle: Optional[DistanceOracle] = None
+
+    def solve(
+        self,
+        grid_or_env: Union[GridMap, WarehouseEnv],
+        starts: Optional[Sequence[Cell]] = None,
+        goals: Optional[Sequence[Cell]] = None,
+    ) -> list[list[Cell]]:
+        """Plan collision-free paths.
+
+        Args:
+            grid_or_env: a :class:`GridMap` (then ``starts`` and ``goals`` are required), or
+                a reset :class:`WarehouseEnv`, whose map, current task and oracle are used.
+            starts: start cell of each AGV, ``(row, col)``.
+            goals: goal cell of each AGV, ``(row, col)``.
+
+        Returns:
+            One path per AGV, each a list of ``(row, col)`` cells from time 0 to the makespan
+            (all paths have length makespan + 1; an AGV that arrived early waits on its goal).
+
+        Raises:
+            TaskError: a start or goal off the map, on an obstacle, duplicated, or a goal
+                unreachable from its start.
+            PlanningFailed: the time or node limit ran out, or no plan exists.
+        """
+        problem = self._problem(grid_or_env, starts, goals)
+        deadline = Deadline(self.time_limit)
+        self.last_info = {}
+        flat_paths = self._search(problem, deadline)
+        horizon = max(len(path) for path in flat_paths)
+        padded = [path + [path[-1]] * (horizon - len(path)) for path in flat_paths]
+        cell = problem.grid.cell
+        plan = [[cell(v) for v in path] for path in padded]
+        costs = [_path_cost(path, goal) for path, goal in zip(padded, problem.goals)]
+        self.last_info.update(time=deadline.elapsed, makespan=max(costs), sum_of_costs=sum(costs))
+        return plan
+
+    def _search(self, problem: Problem, deadline: Deadline) -> list[list[int]]:
+        """Flat-index paths, one per AGV, each ending on its goal (lengths may differ)."""
+        raise NotImplementedError
+
+    def _problem(self, grid_or_env, starts, goals) -> Problem:
+        if isinstance(grid_or_env, WarehouseEnv):
+            if starts is not None or goals is not None:
+                raise ValueError("pass either an env or a grid with starts and goals, not both")
+            grid, task, oracle = grid_or_env.grid, grid_or_env.task, grid_or_env.oracle
+        elif isinstance(grid_or_env, GridMap):
+            if starts is None or goals is None:
+                raise ValueError("solve(grid, starts, goals) needs starts and goals")
+            grid, task = grid_or_env, Scenario(tuple(starts), tuple(goals))
+            if self._oracle is None or self._oracle.grid != grid:
+                self._oracle = DistanceOracle(grid)
+            oracle = self._oracle
+        else:
+            raise ValueError(f"solve() takes a GridMap or a WarehouseEnv, got {type(grid_or_env).__name__}")
+        task.validate(grid)
+        moves = grid.move_table
+        successors = [[v] + [u for u in moves[v, :4].tolist() if u >= 0] for v in range(grid.height * grid.width)]
+        return Problem(
+            grid=grid,
+            oracle=oracle,
+            starts=tuple(grid.index(c) for c in task.starts),
+            goals=tuple(grid.index(c) for c in task.goals),
+            successors=successors,
+        )
+
+
+def _path_cost(path: list[int], goal: int) -> int:
+    """Time of the last arrival at ``goal`` (the path ends there)."""
+    cost = len(path) - 1
+    while cost > 0 and path[cost - 1] == goal:
+        cost -= 1
+    return cost

@@ -1,0 +1,581 @@
+"""Conflict-Based Search (Sharon et al., AIJ 2015), optimal in sum of costs.
+
+The high level searches a tree of constraint sets best-first on a lower bound of the sum of
+costs; each node holds one path per AGV that respects its constraints, and a node whose paths
+have no conflict is an optimal plan. The low level is a space-time A* with the exact distance
+field of the AGV's goal as heuristic. The improvements of ICBS (Boyarski et al., IJCAI 2015)
+and CBSH (Felner et al., ICAPS 2018; Li et al., IJCAI 2019) keep the tree small:
+
+* conflicts are classified with multi-valued decision diagrams (MDDs, the cells an AGV can be
+  in at each time on some optimal path): a cardinal conflict (both AGVs' costs must rise) is
+  split first, then semi-cardinal, then the rest;
+* an admissible heuristic is added to each node's bound: ``"cg"``, the minimum vertex cover
+  of the graph of cardinal conflicts, or ``"wdg"`` (default), the minimum weighted vertex
+  cover of the pairwise dependency graph, each edge weighted by the extra cost that AGV pair
+  needs to resolve its conflicts alone (solved by a small two-agent CBS, cached);
+* bypassing (Boyarski et al., SoCS 2015): a child with the same cost and fewer conflicts
+  replaces its parent's path instead of branching;
+* target reasoning (Li et al., AAAI 2020): when an AGV runs into another resting on its goal
+  at time t, one branch makes the resting AGV arrive after t and the other forbids the goal
+  cell to the runner from time t on, so the conflict is not re-split time step by time step;
+* the low level breaks ties towards fewer conflicts with the other AGVs' paths.
+
+The cost of an AGV is the time it last arrives at its goal and stays there. An AGV may pass
+through its goal before that; once it rests there, any AGV that enters the cell conflicts with
+it.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+from itertools import count
+from typing import Literal, NamedTuple, Optional
+
+from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
+
+VERTEX, EDGE, TARGET = "vertex", "edge", "target"
+CARDINAL, SEMI_CARDINAL, NON_CARDINAL = 0, 1, 2  # split order: lower first
+HEURISTICS = ("wdg", "cg", "none")
+#: High-level nodes a two-agent CBS may generate when weighting one WDG edge; when it runs
+#: out, its lower bound (still admissible) is used as the weight.
+PAIR_NODE_LIMIT = 64
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """The constraints on one AGV; immutable and hashable so nodes and caches share them.
+
+    Attributes:
+        vertex: ``(cell, time)`` pairs the AGV may not occupy.
+        edge: ``(from_cell, to_cell, arrival_time)`` moves the AGV may not make.
+        forbidden_from: ``(cell, time)`` pairs: the cell is forbidden at that time and after.
+    """
+
+    vertex: frozenset = frozenset()
+    edge: frozenset = frozenset()
+    forbidden_from: frozenset = frozenset()
+
+    def adding(self, kind: str, item: tuple) -> "Constraints":
+        """A copy with one more constraint of ``kind`` (a field name)."""
+        fields = {"vertex": self.vertex, "edge": self.edge, "forbidden_from": self.forbidden_from}
+        fields[kind] = fields[kind] | {item}
+        return Constraints(**fields)
+
+    @property
+    def horizon(self) -> int:
+        """The latest time any constraint names; after it the AGV's world no longer changes."""
+        times = [t for _, t in self.vertex] + [t for *_, t in self.edge] + [t for _, t in self.forbidden_from]
+        return max(times, default=0)
+
+    def earliest_rest(self, goal: int) -> int:
+        """The earliest time the AGV can arrive at ``goal`` and stay: after its last vertex
+        constraint on the goal."""
+        return max((t + 1 for cell, t in self.vertex if cell == goal), default=0)
+
+
+class Conflict(NamedTuple):
+    """The earliest conflict of two AGVs' paths (local AGV indices of the search).
+
+    For ``VERTEX``: both at ``cell`` at ``time``. For ``EDGE``: ``first`` moves ``cell`` ->
+    ``other_cell`` while ``second`` moves back, arriving at ``time``. For ``TARGET``:
+    ``first`` rests on its goal ``cell`` when ``second`` enters it at ``time``.
+    """
+
+    kind: str
+    first: int
+    second: int
+    cell: int
+    other_cell: int
+    time: int
+
+
+class CBS(Planner):
+    """Conflict-Based Search, optimal in sum of costs (see the module docstring).
+
+    Args:
+        time_limit: seconds per :meth:`solve`, or None for no limit (default 60).
+        max_nodes: high-level nodes the search may generate before it gives up, or None.
+        heuristic: ``"wdg"`` (default), ``"cg"`` or ``"none"``: the admissible high-level
+            heuristic; all three return an optimal plan, they differ in speed.
+
+    :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``,
+    ``nodes_generated``, ``nodes_expanded``, ``low_level_searches``, ``root_bound``.
+    """
+
+    def __init__(
+        self,
+        time_limit: Optional[float] = 60.0,
+        max_nodes: Optional[int] = 200_000,
+        heuristic: Literal["wdg", "cg", "none"] = "wdg",
+    ):
+        super().__init__(time_limit)
+        if max_nodes is not None and max_nodes < 1:
+            raise ValueError(f"max_nodes must be a positive integer or None, got {max_nodes!r}")
+        if heuristic not in HEURISTICS:
+            raise ValueError(f"heuristic must be one of {', '.join(HEURISTICS)}, got {heuristic!r}")
+        self.max_nodes = max_nodes
+        self.heuristic = heuristic
+
+    def _search(self, problem: Problem, deadline: Deadline) -> list[list[int]]:
+        single = _SingleAgentSearch(problem, deadline)
+        search = _ConstraintTreeSearch(single, list(range(problem.n_agents)), self.heuristic, self.max_nodes)
+        try:
+            return search.run()
+        except PlanningFailed as failure:
+            if failure.reason == "time_limit":
+                raise PlanningFailed("time_limit", f"CBS ran out of time ({self.time_limit} s) after "
+                                                   f"{search.generated} nodes; best lower bound {search.best_bound}") from None
+            raise
+        finally:
+            self.last_info.update(nodes_generated=search.generated, nodes_expanded=search.expanded,
+                                  low_level_searches=single.searches, root_bound=search.root_bound)
+
+
+class _SingleAgentSearch:
+    """The low level: paths and MDDs of single AGVs under constraints, shared by the main
+    search and the pairwise searches of the WDG heuristic."""
+
+    def __init__(self, problem: Problem, deadline: Deadline):
+        self.problem = problem
+        self.deadline = deadline
+        self.h = [row.tolist() for row in problem.distance_fields()]
+        self.n_cells = problem.grid.height * problem.grid.width
+        self.searches = 0
+        self._mdds: dict[tuple, list[int]] = {}
+
+    def check_time(self) -> None:
+        """Raise ``PlanningFailed("time_limit")`` once the deadline has passed."""
+        if self.deadline.expired:
+            raise PlanningFailed("time_limit", "out of time")
+
+    def path(self, agent: int, constraints: Constraints, others: list[list[int]]) -> Optional[list[int]]:
+        """Space-time A* for ``agent``: a cheapest path under ``constraints`` and, among those,
+        one with the fewest conflicts with the ``others`` paths; None if there is none."""
+        self.searches += 1
+        n_cells = self.n_cells
+        h = self.h[agent]
+        start, goal = self.problem.starts[agent], self.problem.goals[agent]
+        successors = self.problem.successors
+        horizon = constraints.horizon
+        rest_from = constraints.earliest_rest(goal)
+        blocked = {t * n_cells + v for v, t in constraints.vertex}
+        edges = constraints.edge
+        forbidden_from = dict(constraints.forbidden_from)
+        occupancy, resting = _avoidance_table(others, n_cells)
+
+        came_from: dict[int, int] = {}
+        # Entries: (f, conflicts, -t, cell, t, parent key); ties favour fewer conflicts, then depth.
+        # Keys are t * n_cells + cell, with t capped after the last constraint, where time no
+        # longer matters.
+        heap = [(h[start], 0, 0, start, 0, -1)]
+        last_layer = (horizon + 1) * n_cells
+        pops = 0
+        while heap:
+            _, n_conflicts, _, v, t, parent = heapq.heappop(heap)
+            layer = t * n_cells
+            key = (layer if layer < last_layer else last_layer) + v
+            if key in came_from:
+                continue
+            came_from[key] = parent
+            if v == goal and t >= rest_from:
+                return _reconstruct(came_from, key, n_cells)
+            pops += 1
+            if pops % 4096 == 0:
+                self.check_time()
+            t_next = t + 1
+            layer += n_cells
+            if layer > last_layer:
+                layer = last_layer
+            for u in successors[v]:
+                if layer + u in came_from or t_next * n_cells + u in blocked:
+                    continue
+                if u in forbidden_from and t_next >= forbidden_from[u]:
+                    continue
+                if edges and (v, u, t_next) in edges:
+                    continue
+                extra = occupancy.get(t_next * n_cells + u, 0) + (t_next >= resting.get(u, t_next + 1))
+                heapq.heappush(heap, (t_next + h[u], n_conflicts + extra, -t_next, u, t_next, key))
+        return None
+
+    def mdd(self, agent: int, constraints: Constraints, cost: int) -> list[int]:
+        """The single cell of each level of ``agent``'s MDD for its optimal ``cost`` under
+        ``constraints`` (-1 where the level holds several cells), for times 0..cost."""
+        key = (agent, constraints, cost)
+        cached = self._mdds.get(key)
+        if cached is not None:
+            return cached
+        h = self.h[agent]
+        start, goal = self.problem.starts[agent], self.problem.goals[agent]
+        successors = self.problem.successors
+        blocked = constraints.vertex
+        edges = constraints.edge
+        forbidden_from = dict(constraints.forbidden_from)
+        levels = [{start}]
+        for t in range(1, cost + 1):
+            slack = cost - t
+            reach = set()
+            for v in levels[-1]:
+                for u in successors[v]:
+                    if h[u] > slack or (u, t) in blocked or (edges and (v, u, t) in edges):
+                        continue
+                    if u in forbidden_from and t >= forbidden_from[u]:
+                        continue
+                    reach.add(u)
+            levels.append(reach)
+        levels[cost] &= {goal}
+        for t in range(cost - 1, -1, -1):
+            later = levels[t + 1]
+            levels[t] = {v for v in levels[t]
+                         if any(u in later and not (edges and (v, u, t + 1) in edges) for u in successors[v])}
+        singles = [next(iter(level)) if len(level) == 1 else -1 for level in levels]
+        self._mdds[key] = singles
+        return singles
+
+
+class _Node:
+    """A high-level node: constraints, paths and their conflicts (indexed by local AGV)."""
+
+    __slots__ = ("constraints", "paths", "costs", "conflicts", "cost", "bound")
+
+    def __init__(self, constraints, paths, costs, conflicts):
+        self.constraints: list[Constraints] = constraints
+        self.paths: list[list[int]] = paths
+        self.costs: list[int] = costs
+        self.conflicts: dict[tuple[int, int], tuple[Conflict, int]] = conflicts  # pair -> (conflict, class)
+        self.cost = sum(costs)
+        self.bound = self.cost
+
+
+class _ConstraintTreeSearch:
+    """The high level of CBS over a subset of the AGVs.
+
+    Args:
+        single: the shared low level.
+        agents: global indices of the AGVs this search plans for (local index = position).
+        heuristic: ``"wdg"``, ``"cg"`` or ``"none"``.
+        max_nodes: generated-node limit, or None.
+        root_constraints, root_paths: start from these (local order) instead of from scratch;
+            the paths must be optimal under the constraints.
+    """
+
+    def __init__(self, single: _SingleAgentSearch, agents: list[int], heuristic: str, max_nodes: Optional[int],
+                 root_constraints: Optional[list[Constraints]] = None,
+                 root_paths: Optional[list[list[int]]] = None):
+        self.single = single
+        self.agents = agents
+        self.goals = [single.problem.goals[a] for a in agents]
+        self.heuristic = heuristic
+        self.max_nodes = max_nodes
+        self.root_constraints = root_constraints or [Constraints()] * len(agents)
+        self.root_paths = root_paths
+        self.generated = 0
+        self.expanded = 0
+        self.root_bound = None
+        self.best_bound = None
+        self._pair_costs: dict[tuple, Optional[int]] = {}
+
+    # --------------------------------------------------------------------------- search
+    def run(self) -> list[list[int]]:
+        """The optimal paths (local order).
+
+        Raises:
+            PlanningFailed: time or node limit, or an exhausted tree (no plan).
+        """
+        root = self._root()
+        self.root_bound = self.best_bound = root.bound
+        tie = count()
+        open_list = [(root.bound, len(root.conflicts), next(tie), root)]
+        self.generated = 1
+        while open_list:
+            self.single.check_time()
+            bound, _, _, node = heapq.heappop(open_list)
+            self.best_bound = bound
+            if not node.conflicts:
+                return node.paths
+            self.expanded += 1
+            for child in self._expand(node):
+                if not child.conflicts and child.cost == node.bound:
+                    return child.paths  # no cheaper plan can exist below this bound
+                heapq.heappush(open_list, (child.bound, len(child.conflicts), next(tie), child))
+                self.generated += 1
+            if not node.conflicts:  # a bypass removed the last conflict
+                return node.paths
+            if self.max_nodes is not None and self.generated >= self.max_nodes:
+                self.best_bound = min(open_list)[0] if open_list else bound
+                raise PlanningFailed("node_limit", f"CBS generated {self.generated} nodes (max_nodes={self.max_nodes})")
+        raise PlanningFailed("unsolvable", "CBS exhausted its search tree: no plan exists")
+
+    def _root(self) -> _Node:
+        constraints = list(self.root_constraints)
+        paths = self.root_paths
+        if paths is None:
+            paths = []
+            for local, agent in enumerate(self.agents):
+                path = self.single.path(agent, constraints[local], paths)
+                if path is None:
+                    raise PlanningFailed("unsolvable", f"agent {agent} has no path to its goal")
+                paths.append(path)
+        costs = [_cost(path, goal) for path, goal in zip(paths, self.goals)]
+        root = _Node(constraints, list(paths), costs, {})
+        n = len(self.agents)
+        for a in range(n):
+            for b in range(a + 1, n):
+                self._record_conflict(root, a, b)
+        extra = self._heuristic(root)
+        if extra is None:
+            raise PlanningFailed("unsolvable", "two AGVs cannot both reach their goals")
+        root.bound = root.cost + extra
+        return root
+
+    def _expand(self, node: _Node) -> list[_Node]:
+        """Split ``node`` on its most constraining conflict, bypassing where possible.
+
+        Returns the children to queue; empty when a bypass left ``node`` conflict-free."""
+        while node.conflicts:
+            conflict = min(node.conflicts.values(), key=lambda item: (item[1], item[0].time))[0]
+            children = []
+            for local, kind, item in _branches(conflict):
+                child = self._child(node, local, node.constraints[local].adding(kind, item))
+                if child is None:
+                    continue
+                if child.costs[local] == node.costs[local] and len(child.conflicts) < len(node.conflicts):
+                    self._bypass(node, local, child.paths[local])
+                    break
+                children.append(child)
+            else:
+                kept = []
+                for child in children:
+                    extra = self._heuristic(child)
+                    if extra is not None:
+                        child.bound = max(child.cost + extra, node.bound)
+                        kept.append(child)
+                return kept
+        return []
+
+    def _child(self, parent: _Node, local: int, constraints: Constraints) -> Optional[_Node]:
+        others = parent.paths[:local] + parent.paths[local + 1:]
+        path = self.single.path(self.agents[local], constraints, others)
+        if path is None:
+            return None
+        paths = list(parent.paths)
+        paths[local] = path
+        costs = list(parent.costs)
+        costs[local] = _cost(path, self.goals[local])
+        all_constraints = list(parent.constraints)
+        all_constraints[local] = constraints
+        conflicts = {pair: value for pair, value in parent.conflicts.items() if local not in pair}
+        child = _Node(all_constraints, paths, costs, conflicts)
+        for other in range(len(paths)):
+            if other != local:
+                self._record_conflict(child, min(local, other), max(local, other))
+        return child
+
+    def _bypass(self, node: _Node, local: int, path: list[int]) -> None:
+        """Adopt an equally cheap path with fewer conflicts; the node's constraints stay valid."""
+        node.paths[local] = path
+        for pair in [pair for pair in node.conflicts if local in pair]:
+            del node.conflicts[pair]
+        for other in range(len(node.paths)):
+            if other != local:
+                self._record_conflict(node, min(local, other), max(local, other))
+
+    # ------------------------------------------------------------------------ conflicts
+    def _record_conflict(self, node: _Node, a: int, b: int) -> None:
+        conflict = _first_conflict(node.paths[a], node.paths[b], a, b, node.costs, self.goals)
+        if conflict is not None:
+            node.conflicts[(a, b)] = (conflict, self._classify(node, conflict))
+
+    def _classify(self, node: _Node, conflict: Conflict) -> int:
+        first, second = self._must_rise(node, conflict)
+        return CARDINAL if first and second else SEMI_CARDINAL if first or second else NON_CARDINAL
+
+    def _must_rise(self, node: _Node, conflict: Conflict) -> tuple[bool, bool]:
+        """Whether each AGV's cost must rise under its branch's constraint, by its MDD."""
+        kind, a, b, cell, other_cell, t = conflict
+        single_a = self.single.mdd(self.agents[a], node.constraints[a], node.costs[a])
+        single_b = self.single.mdd(self.agents[b], node.constraints[b], node.costs[b])
+        if kind == VERTEX:
+            return single_a[t] == cell, single_b[t] == cell
+        if kind == EDGE:
+            return (single_a[t - 1] == cell and single_a[t] == other_cell,
+                    single_b[t - 1] == other_cell and single_b[t] == cell)
+        # TARGET: the resting AGV must now arrive after t; the runner must avoid its goal from t on.
+        return True, any(single_b[k] == cell for k in range(t, len(single_b)))
+
+    # ------------------------------------------------------------------------ heuristic
+    def _heuristic(self, node: _Node) -> Optional[int]:
+        """Admissible extra cost over ``node.cost``; None when some AGV pair has no plan."""
+        if self.heuristic == "none":
+            return 0
+        if self.heuristic == "cg":
+            return _min_vertex_cover([pair for pair, (_, klass) in node.conflicts.items() if klass == CARDINAL])
+        weights = {}
+        for (a, b), (_, klass) in node.conflicts.items():
+            weight = self._pair_cost(node, a, b, klass)
+            if weight is None:
+                return None
+            if weight > 0:
+                weights[(a, b)] = weight
+        return _min_weighted_vertex_cover(weights)
+
+    def _pair_cost(self, node: _Node, a: int, b: int, klass: int) -> Optional[int]:
+        """Extra cost AGVs ``a`` and ``b`` need to resolve their conflicts between themselves
+        (a lower bound when the two-agent search hits its node limit); None if impossible."""
+        key = (self.agents[a], self.agents[b], node.constraints[a], node.constraints[b])
+        if key in self._pair_costs:
+            return self._pair_costs[key]
+        pair = _ConstraintTreeSearch(self.single, [self.agents[a], self.agents[b]], "cg", PAIR_NODE_LIMIT,
+                                     [node.constraints[a], node.constraints[b]], [node.paths[a], node.paths[b]])
+        base = node.costs[a] + node.costs[b]
+        try:
+            pair_paths = pair.run()
+            weight = sum(_cost(p, g) for p, g in zip(pair_paths, pair.goals)) - base
+        except PlanningFailed as failure:
+            if failure.reason == "unsolvable":
+                weight = None
+            elif failure.reason == "node_limit":
+                weight = max(pair.best_bound - base, 1 if klass == CARDINAL else 0)
+            else:
+                raise
+        self._pair_costs[key] = weight
+        return weight
+
+
+# ---------------------------------------------------------------------------- helpers
+def _branches(conflict: Conflict) -> list[tuple[int, str, tuple]]:
+    """The two children's ``(local agent, constraint kind, constraint)``."""
+    kind, a, b, cell, other_cell, t = conflict
+    if kind == VERTEX:
+        return [(a, "vertex", (cell, t)), (b, "vertex", (cell, t))]
+    if kind == EDGE:
+        return [(a, "edge", (cell, other_cell, t)), (b, "edge", (other_cell, cell, t))]
+    return [(a, "vertex", (cell, t)), (b, "forbidden_from", (cell, t))]
+
+
+def _first_conflict(path_a, path_b, a, b, costs, goals) -> Optional[Conflict]:
+    """The earliest conflict of two paths, each extended by resting on its last cell."""
+    if set(path_a).isdisjoint(path_b):
+        return None  # every conflict puts both AGVs in a common cell
+    len_a, len_b = len(path_a), len(path_b)
+    last_a, last_b = path_a[-1], path_b[-1]
+    horizon = max(len_a, len_b)
+    for t in range(horizon):
+        va = path_a[t] if t < len_a else last_a
+        vb = path_b[t] if t < len_b else last_b
+        if va == vb:
+            if t >= costs[a] and va == goals[a]:
+                return Conflict(TARGET, a, b, va, -1, t)
+            if t >= costs[b] and vb == goals[b]:
+                return Conflict(TARGET, b, a, vb, -1, t)
+            return Conflict(VERTEX, a, b, va, -1, t)
+        if t + 1 < horizon:
+            na = path_a[t + 1] if t + 1 < len_a else last_a
+            nb = path_b[t + 1] if t + 1 < len_b else last_b
+            if na == vb and nb == va:
+                return Conflict(EDGE, a, b, va, na, t + 1)
+    return None
+
+
+def _avoidance_table(paths: list[list[int]], n_cells: int) -> tuple[dict[int, int], dict[int, int]]:
+    """Occupancy counts of ``paths``, keyed ``t * n_cells + cell``, and the time from which
+    each path rests on its last cell."""
+    occupancy: dict[int, int] = {}
+    resting: dict[int, int] = {}
+    for path in paths:
+        for t, cell in enumerate(path):
+            key = t * n_cells + cell
+            occupancy[key] = occupancy.get(key, 0) + 1
+        resting[path[-1]] = len(path)
+    return occupancy, resting
+
+
+def _reconstruct(came_from: dict[int, int], key: int, n_cells: int) -> list[int]:
+    path = []
+    while key >= 0:
+        path.append(key % n_cells)
+        key = came_from[key]
+    path.reverse()
+    return path
+
+
+def _cost(path: list[int], goal: int) -> int:
+    cost = len(path) - 1
+    while cost > 0 and path[cost - 1] == goal:
+        cost -= 1
+    return cost
+
+
+def _min_vertex_cover(edges: list[tuple[int, int]]) -> int:
+    """Size of a minimum vertex cover, by branching on an edge's endpoints."""
+    if not edges:
+        return 0
+    a, b = edges[0]
+    without_a = [e for e in edges if a not in e]
+    without_b = [e for e in edges if b not in e]
+    return 1 + min(_min_vertex_cover(without_a), _min_vertex_cover(without_b))
+
+
+def _min_weighted_vertex_cover(weights: dict[tuple[int, int], int]) -> int:
+    """Minimum of ``sum(x)`` over non-negative integers ``x`` with ``x[a] + x[b] >= w`` for
+    every edge ``(a, b)`` of weight ``w``, by depth-first branch and bound per component."""
+    neighbours: dict[int, dict[int, int]] = {}
+    for (a, b), w in weights.items():
+        neighbours.setdefault(a, {})[b] = w
+        neighbours.setdefault(b, {})[a] = w
+    total = 0
+    unseen = set(neighbours)
+    while unseen:
+        component = [unseen.pop()]
+        frontier = list(component)
+        while frontier:
+            for u in neighbours[frontier.pop()]:
+                if u in unseen:
+                    unseen.remove(u)
+                    component.append(u)
+                    frontier.append(u)
+        component.sort(key=lambda v: -len(neighbours[v]))
+        total += _component_cover(component, neighbours)
+    return total
+
+
+def _component_cover(order: list[int], neighbours: dict[int, dict[int, int]]) -> int:
+    """Exact weighted cover of one connected component, vertices assigned in ``order``."""
+    best = sum(max(neighbours[v].values()) for v in order)  # every vertex at its heaviest edge
+    values: dict[int, int] = {}
+
+    def need(v: int) -> int:
+        """What ``v`` must take, given its assigned neighbours."""
+        return max([w - values[u] for u, w in neighbours[v].items() if u in values] + [0])
+
+    def lower_bound(depth: int) -> int:
+        """Each unassigned vertex takes at least its need; disjoint unassigned edges at
+        least their weight."""
+        bound, matched = 0, set()
+        for v in order[depth:]:
+            if v in matched:
+                continue
+            partner = next((u for u in neighbours[v] if u not in values and u not in matched and u != v), None)
+            if partner is None:
+                bound += need(v)
+            else:
+                matched.update((v, partner))
+                bound += max(neighbours[v][partner], need(v) + need(partner))
+        return bound
+
+    def search(depth: int, spent: int) -> None:
+        nonlocal best
+        if depth == len(order):
+            best = min(best, spent)
+            return
+        if spent + lower_bound(depth) >= best:
+            return
+        v = order[depth]
+        least = need(v)
+        for value in range(least, max(least, max(neighbours[v].values())) + 1):
+            values[v] = value
+            search(depth + 1, spent + value)
+        del values[v]
+
+    search(0, 0)
+    return best

@@ -1,0 +1,339 @@
+"""LaCAM (Okumura, AAAI 2023) with PIBT as configuration generator, and its anytime form LaCAM*
+(Okumura, IJCAI 2023).
+
+LaCAM searches the space of configurations (one cell per AGV) depth-first. Each high-level
+node is a configuration; its successors are generated lazily: a low-level search tree of
+constraints ("AGV i goes to cell v next") is expanded one constraint node at a time, and PIBT
+(Okumura et al., AIJ 2022) completes each constraint set into a full next configuration.
+Because the constraint tree eventually enumerates every successor of every configuration
+reached, LaCAM is complete: it finds a plan whenever one exists and reports an unsolvable
+instance once the configuration space is exhausted. LaCAM* keeps searching after the first
+plan, rewires the explored configuration graph Dijkstra-style when a cheaper way to a known
+configuration appears, and prunes nodes whose lower bound cannot beat the incumbent; given
+time it converges to a plan optimal in its cost (sum of loss: each step an AGV is not
+resting on its goal costs 1, which equals the sum of costs unless an AGV leaves its goal
+after waiting there).
+
+PIBT itself: AGVs pick their next cell in priority order, preferring cells closer to their
+goal (exact distance fields; random tie-breaking); an AGV whose preferred cell is occupied
+asks the occupant to move first (priority inheritance) and backtracks to its next choice
+when the occupant cannot. Priorities grow each step an AGV is away from its goal, which is
+what lets every AGV eventually arrive.
+"""
+
+from __future__ import annotations
+
+import random
+from array import array
+from collections import deque
+from typing import Optional
+
+from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
+
+_FREE = -1  # no AGV in a cell / no next cell yet
+
+
+class _Constraint:
+    """A low-level node: the constraint ``agent -> cell`` on top of its parent's, at ``depth``."""
+
+    __slots__ = ("parent", "agent", "cell", "depth")
+
+    def __init__(self, parent: Optional["_Constraint"], agent: int, cell: int):
+        self.parent = parent
+        self.agent = agent
+        self.cell = cell
+        self.depth = 0 if parent is None else parent.depth + 1
+
+
+class _Node:
+    """A high-level node: a configuration with its lazily expanded constraint tree."""
+
+    __slots__ = ("config", "priorities", "order", "tree", "parent", "neighbors", "g", "h")
+
+    def __init__(self, config, priorities, parent, g, h):
+        self.config: tuple[int, ...] = config
+        self.priorities: list[float] = priorities
+        self.order = sorted(range(len(config)), key=priorities.__getitem__, reverse=True)
+        self.tree: deque = deque([_Constraint(None, -1, -1)])
+        self.parent: Optional[_Node] = parent
+        self.neighbors: dict[tuple[int, ...], _Node] = {}
+        self.g = g
+        self.h = h
+
+    @property
+    def f(self) -> int:
+        """Lower bound on the cost of a plan through this configuration."""
+        return self.g + self.h
+
+
+class LaCAM(Planner):
+    """LaCAM with PIBT; with ``anytime=True``, LaCAM* (see the module docstring).
+
+    Args:
+        time_limit: seconds per :meth:`solve`, or None for no limit (default 60). LaCAM
+            stops at its first plan; LaCAM* returns its best plan when the limit runs out
+            (it fails only if it found none).
+        anytime: keep improving the plan until the time limit or until it is proven optimal.
+        seed: seed of the tie-breaking and successor-order randomness.
+
+    :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``,
+    ``nodes_generated`` (configurations), ``low_level_nodes``, ``optimal`` (LaCAM* proved
+    its plan optimal in sum of loss), ``first_solution_time``.
+    """
+
+    def __init__(self, time_limit: Optional[float] = 60.0, anytime: bool = False, seed: int = 0):
+        super().__init__(time_limit)
+        self.anytime = anytime
+        self.seed = seed
+
+    def _search(self, problem: Problem, deadline: Deadline) -> list[list[int]]:
+        search = _LaCAMSearch(problem, random.Random(self.seed))
+        goal_node = search.run(deadline, self.anytime)
+        self.last_info.update(search.info)
+        if goal_node is None:
+            if search.exhausted:
+                raise PlanningFailed("unsolvable", "LaCAM explored every reachable configuration: no plan exists")
+            raise PlanningFailed("time_limit", f"LaCAM found no plan within {self.time_limit} s "
+                                               f"({search.info['nodes_generated']} configurations)")
+        configs = []
+        node = goal_node
+        while node is not None:
+            configs.append(node.config)
+            node = node.parent
+        configs.reverse()
+        return [list(path) for path in zip(*configs)]
+
+
+class _LaCAMSearch:
+    """The state of one LaCAM search."""
+
+    def __init__(self, problem: Problem, rng: random.Random):
+        self.n = problem.n_agents
+        self.starts = problem.starts
+        self.goals = problem.goals
+        self.successors = problem.successors
+        self.rng = rng
+        self.dist = [array("q", row.tobytes()) for row in problem.distance_fields()]
+        n_cells = problem.grid.height * problem.grid.width
+        self.occupied_now = [_FREE] * n_cells
+        self.occupied_next = [_FREE] * n_cells
+        self.exhausted = False
+        self.info: dict = {}
+
+    # ----------------------------------------------------------------------- high level
+    def run(self, deadline: Deadline, anytime: bool) -> Optional[_Node]:
+        """Search until the first plan (or, anytime, until optimal or out of time); returns
+        the goal node or None."""
+        starts = self.starts
+        priorities = [self.dist[i][v] / self.n for i, v in enumerate(starts)]
+        root = _Node(starts, priorities, None, 0, self.heuristic(starts))
+        explored = {starts: root}
+        open_stack = [root]
+        goal_node: Optional[_Node] = None
+        low_level_nodes = 0
+        first_solution_time = None
+        while open_stack and not deadline.expired:
+            node = open_stack[-1]
+            if goal_node is None and node.config == self.goals:
+                goal_node = node
+                first_solution_time = deadline.elapsed
+                if not anytime:
+                    break
+            if goal_node is not None and goal_node.g <= node.f:
+                open_stack.pop()
+                continue
+            if not node.tree:
+                open_stack.pop()
+                continue
+            constraint = node.tree.popleft()
+            if constraint.depth < self.n:
+                agent = node.order[constraint.depth]
+                cells = list(self.successors[node.config[agent]])
+                self.rng.shuffle(cells)
+                node.tree.extend(_Constraint(constraint, agent, cell) for cell in cells)
+                low_level_nodes += len(cells)
+            config = self.next_config(node, constraint)
+            if config is None:
+                continue
+            known = explored.get(config)
+            if known is not None:
+                node.neighbors[config] = known
+                open_stack.append(known)  # revisiting a known configuration helps escape dead ends
+                if anytime:
+                    self.rewire(node, goal_node, open_stack)
+                continue
+            child = _Node(config, self.child_priorities(node, config), node,
+                          node.g + self.edge_cost(node.config, config), self.heuristic(config))
+            node.neighbors[config] = child
+            explored[config] = child
+            open_stack.append(child)
+        self.exhausted = not open_stack
+        self.info = {
+            "nodes_generated": len(explored),
+            "low_level_nodes": low_level_nodes,
+            "optimal": anytime and goal_node is not None and not open_stack,
+            "first_solution_time": first_solution_time,
+        }
+        return goal_node
+
+    def rewire(self, start: _Node, goal_node: Optional[_Node], open_stack: list) -> None:
+        """Propagate a cheaper cost from ``start`` through the explored graph (LaCAM*)."""
+        queue = deque([start])
+        while queue:
+            node = queue.popleft()
+            for neighbor in node.neighbors.values():
+                g = node.g + self.edge_cost(node.config, neighbor.config)
+                if g < neighbor.g:
+                    neighbor.g = g
+                    neighbor.parent = node
+                    queue.append(neighbor)
+                    if goal_node is not None and neighbor.f < goal_node.g:
+                        open_stack.append(neighbor)
+
+    def edge_cost(self, config_from: tuple[int, ...], config_to: tuple[int, ...]) -> int:
+        """Sum of loss of one step: AGVs not staying on their goal."""
+        goals = self.goals
+        return sum(1 for a, b, g in zip(config_from, config_to, goals) if not a == b == g)
+
+    def heuristic(self, config: tuple[int, ...]) -> int:
+        """Sum of the AGVs' distances to their goals."""
+        return sum(dist[v] for dist, v in zip(self.dist, config))
+
+    def child_priorities(self, node: _Node, config: tuple[int, ...]) -> list[float]:
+        """PIBT priorities: +1 for each step away from the goal, reset to the fractional
+        tie-breaker on arrival."""
+        return [p + 1 if self.dist[i][v] != 0 else p - int(p)
+                for i, (p, v) in enumerate(zip(node.priorities, config))]
+
+    # ------------------------------------------------------------------------ low level
+    def next_config(self, node: _Node, constraint: _Constraint) -> Optional[tuple[int, ...]]:
+        """The configuration that follows ``node`` under ``constraint`` (completed by PIBT),
+        or None when the constraints conflict or PIBT cannot complete them."""
+        config_from = node.config
+        config_to = [_FREE] * self.n
+        occupied_now, occupied_next = self.occupied_now, self.occupied_next
+        for agent, cell in enumerate(config_from):
+            occupied_now[cell] = agent
+        valid = True
+        link = constraint
+        while link.parent is not None:
+            agent, cell = link.agent, link.cell
+            other = occupied_now[cell]
+            if occupied_next[cell] != _FREE or (other != _FREE and other != agent
+                                                and config_to[other] == config_from[agent]):
+                valid = False
+                break
+            config_to[agent] = cell
+            occupied_next[cell] = agent
+            link = link.parent
+        if valid:
+            for agent in node.order:
+                if config_to[agent] == _FREE and not self.pibt(agent, config_from, config_to):
+                    valid = False
+                    break
+        for cell in config_from:
+            occupied_now[cell] = _FREE
+        for cell in config_to:
+            if cell != _FREE:
+                occupied_next[cell] = _FREE
+        return tuple(config_to) if valid else None
+
+    def pibt(self, agent: int, config_from: list, config_to: list) -> bool:
+        """Assign ``agent`` a next cell, pushing the occupant of its choice first.
+
+        With the swap operation of LaCAM2 (Okumura, IJCAI 2023): when ``agent`` and a
+        neighbour must pass each other in a corridor, ``agent`` backs out towards a place
+        where they can and pulls the neighbour after it, instead of pushing it back and
+        forth.
+        """
+        here = config_from[agent]
+        dist = self.dist[agent]
+        rand = self.rng.random
+        cells = sorted(self.successors[here], key=lambda cell: dist[cell] + rand())
+        partner = self.swap_partner(agent, cells[0], here, config_to)
+        if partner != _FREE:
+            cells.reverse()
+        occupied_now, occupied_next = self.occupied_now, self.occupied_next
+        for rank, cell in enumerate(cells):
+            if occupied_next[cell] != _FREE:
+                continue
+            other = occupied_now[cell]
+            if other != _FREE and other != agent and config_to[other] == here:
+                continue  # a swap with an AGV already assigned
+            config_to[agent] = cell
+            occupied_next[cell] = agent
+            if other != _FREE and other != agent and config_to[other] == _FREE \
+                    and not self.pibt(other, config_from, config_to):
+                continue
+            if rank == 0 and partner != _FREE and config_to[partner] == _FREE and occupied_next[here] == _FREE \
+                    and config_from[partner] != cell:
+                config_to[partner] = here  # pull the partner into the cell left behind
+                occupied_next[here] = partner
+            return True
+        config_to[agent] = here
+        occupied_next[here] = agent
+        return False
+
+    def swap_partner(self, agent: int, best: int, here: int, config_to: list) -> int:
+        """The AGV ``agent`` should swap with, or ``_FREE``.
+
+        Either the occupant of ``agent``'s preferred cell, when it wants to come the other
+        way through a corridor (LaCAM2's cases a and b), or a neighbour behind ``agent`` that
+        ``agent`` is blocking in a corridor (case c)."""
+        if best == here:
+            return _FREE
+        occupied_now = self.occupied_now
+        other = occupied_now[best]
+        if other != _FREE and config_to[other] == _FREE and self.swap_required(agent, other, here, best) \
+                and self.swap_possible(best, here):
+            return other
+        for cell in self.successors[here][1:]:
+            behind = occupied_now[cell]
+            if behind == _FREE or cell == best:
+                continue
+            if self.swap_required(behind, agent, here, best) and self.swap_possible(best, here):
+                return behind
+        return _FREE
+
+    def swap_required(self, pusher: int, puller: int, pusher_cell: int, puller_cell: int) -> bool:
+        """Whether pushing ``puller`` ahead along the corridor cannot let ``pusher`` pass,
+        while both would gain by exchanging places."""
+        dist_pusher, dist_puller = self.dist[pusher], self.dist[puller]
+        while dist_pusher[puller_cell] < dist_pusher[pusher_cell]:
+            exits = self.corridor_exits(puller_cell, pusher_cell)
+            if len(exits) >= 2:
+                return False  # the puller can step aside here
+            if not exits:
+                break
+            pusher_cell, puller_cell = puller_cell, exits[0]
+        return dist_puller[pusher_cell] < dist_puller[puller_cell] and (
+            dist_pusher[pusher_cell] == 0 or dist_pusher[puller_cell] < dist_pusher[pusher_cell])
+
+    def swap_possible(self, pusher_cell: int, puller_cell: int) -> bool:
+        """Whether backing out from ``puller_cell`` (away from ``pusher_cell``) reaches a
+        branching cell where two AGVs can pass each other."""
+        origin = pusher_cell
+        for _ in range(len(self.occupied_now)):
+            if puller_cell == origin:
+                return False
+            exits = self.corridor_exits(puller_cell, pusher_cell)
+            if len(exits) >= 2:
+                return True
+            if not exits:
+                return False
+            pusher_cell, puller_cell = puller_cell, exits[0]
+        return False
+
+    def corridor_exits(self, cell: int, came_from: int) -> list[int]:
+        """Neighbours of ``cell`` one can move on to, other than ``came_from`` and dead ends
+        where an AGV rests on its goal."""
+        successors, occupied_now, goals = self.successors, self.occupied_now, self.goals
+        exits = []
+        for u in successors[cell][1:]:
+            if u == came_from:
+                continue
+            occupant = occupied_now[u]
+            if len(successors[u]) == 2 and occupant != _FREE and goals[occupant] == u:
+                continue
+            exits.append(u)
+        return exits
