@@ -3,16 +3,21 @@ the report and claims on hand-made runs, and the smoke sweep end to end (local, 
 it is installed)."""
 
 import csv
+import importlib.util
+import io
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
+from rich.console import Console
 from scipy.stats import ttest_ind
 
 from sb3_agv.cli import main as cli_main
 from sb3_agv.experiments import (
     PROGRESS_COLUMNS,
+    BackendUnavailable,
     RunConflictError,
     RunSpec,
     build_report,
@@ -28,7 +33,6 @@ from sb3_agv.experiments import (
     run_sweep,
     training_metrics,
     welch_p_value,
-    write_report,
 )
 from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, write_run_files
 
@@ -288,3 +292,141 @@ def test_report_files_and_cli(hand_made_sweep, tmp_path):
     assert all((out / "figures" / name).stat().st_size > 10_000 for name in figures)
     text = (out / "report.md").read_text()
     assert "SUPPORTED" in text and "![training_simple](figures/training_simple.png)" in text
+
+
+# ----------------------------------------------------------------------------- the smoke sweep, end to end
+def _quiet_console():
+    return Console(file=io.StringIO(), width=120)
+
+
+def _progress_without_wall_time(folder):
+    progress = read_progress(folder / "progress.csv")
+    return {name: values for name, values in progress.items() if name != "wall_time"}
+
+
+#: Seed 0 of every method of the smoke preset (the second seed only doubles the time).
+SMOKE_SEEDS = [0]
+SMOKE_RUNS = 6 + 2
+
+
+@pytest.fixture(scope="module")
+def smoke_sweep(tmp_path_factory):
+    """The smoke preset for seed 0, run once for the tests below (2 workers)."""
+    root = tmp_path_factory.mktemp("smoke") / "runs"
+    result = run_sweep("smoke", root, workers=2, seeds=SMOKE_SEEDS, console=_quiet_console())
+    return root, result
+
+
+def test_smoke_sweep_writes_every_run(smoke_sweep):
+    root, result = smoke_sweep
+    assert not result.failed, result.failed
+    planned = plan_sweep("smoke", root, seeds=SMOKE_SEEDS)
+    assert len(result.completed) == len(planned) == SMOKE_RUNS
+    assert all(run.status == "complete" for run in planned)
+    for run in planned:
+        files = {p.name for p in run.folder.iterdir()}
+        expected = {"config.json", "eval.json", "rollout.json", "complete.json"}
+        if not run.spec.is_planner:
+            expected |= {"progress.csv", "model.zip"}
+            progress = read_progress(run.folder / "progress.csv")
+            assert len(progress["episode"]) == run.spec.episodes
+            assert np.isfinite(progress["team_reward"]).all()
+        assert expected <= files, (run.folder, files)
+        evaluation = json.loads((run.folder / "eval.json").read_text())
+        assert 0.0 <= evaluation["success_rate"] <= 1.0
+        rollout = json.loads((run.folder / "rollout.json").read_text())
+        assert len(rollout["paths"]) == 5 and rollout["paths"][0][0] == rollout["starts"][0]
+    # The planners' replayed plans reach every goal.
+    cbs = json.loads((root / "simple" / "cbs" / "seed_0" / "eval.json").read_text())
+    assert cbs["success_rate"] == 1.0
+
+
+def test_interrupted_and_missing_runs_are_redone_with_the_same_result(smoke_sweep):
+    root, _ = smoke_sweep
+    interrupted = root / "simple" / "astar-qmix" / "seed_0"
+    removed = root / "simple" / "mappo" / "seed_0"
+    before = {folder: _progress_without_wall_time(folder) for folder in (interrupted, removed)}
+    # A killed run: its marker was never written and its progress file stops early.
+    (interrupted / "complete.json").unlink()
+    (interrupted / "progress.csv").write_text((interrupted / "progress.csv").read_text().splitlines()[0] + "\n")
+    shutil.rmtree(removed)
+    assert run_status(interrupted) == "interrupted" and run_status(removed) == "missing"
+    result = run_sweep("smoke", root, workers=2, seeds=SMOKE_SEEDS, console=_quiet_console())
+    assert sorted(result.completed) == sorted([interrupted, removed])
+    assert len(result.skipped) == SMOKE_RUNS - 2
+    for folder, columns in before.items():
+        after = _progress_without_wall_time(folder)
+        for name, values in columns.items():
+            np.testing.assert_array_equal(after[name], values, err_msg=f"{folder.name} {name}")
+
+
+def test_report_of_the_smoke_sweep(smoke_sweep, tmp_path):
+    root, _ = smoke_sweep
+    out = tmp_path / "report"
+    assert cli_main(["report", str(root), "--out", str(out)]) == 0
+    with open(out / "table3.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert {row["method"] for row in rows} == {"qmix", "astar-reward", "astar-selection", "astar-qmix", "vdn", "mappo", "cbs", "lacam"}
+    assert {"success_rate", "path_length_mean", "path_length_std"} <= set(rows[0])
+    with open(out / "table2.csv") as handle:
+        assert len(list(csv.DictReader(handle))) == 6
+    figures = {p.name for p in (out / "figures").glob("*.png")}
+    assert {"layouts.png", "training_simple.png", "comparison_simple.png", "routes_simple_cbs.png",
+            "routes_simple_astar-qmix.png", "routes_simple_mappo.png"} <= figures
+    claims = (out / "claims.md").read_text()
+    assert "not tested" in claims.lower() or "supported" in claims.lower()
+
+
+def test_sweep_dry_run_lists_the_plan(smoke_sweep, capsys):
+    root, _ = smoke_sweep
+    assert cli_main(["sweep", "--preset", "smoke", "--out", str(root), "--dry-run", "--methods", "cbs", "qmix"]) == 0
+    out = capsys.readouterr().out
+    assert "complete" in out and "missing" in out  # qmix seed 1 was never run
+
+
+@pytest.mark.slow
+def test_the_whole_smoke_preset_with_the_command_line(tmp_path):
+    root = tmp_path / "runs"
+    assert cli_main(["sweep", "--preset", "smoke", "--out", str(root), "--workers", "2"]) == 0
+    assert all(run.status == "complete" for run in plan_sweep("smoke", root))
+    assert cli_main(["report", str(root)]) == 0
+    with open(root / "report" / "training_metrics.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 6 and all(row["seeds"] == "2" for row in rows)
+    assert all(row["p_global_average_reward"] != "" for row in rows if row["method"] != "qmix")
+
+
+def test_sweep_argument_errors(tmp_path):
+    with pytest.raises(ValueError, match="workers"):
+        run_sweep("smoke", tmp_path, workers=0)
+    with pytest.raises(ValueError, match="backend"):
+        run_sweep("smoke", tmp_path, backend="slurm")
+    with pytest.raises(ValueError, match="ray_address needs"):
+        run_sweep("smoke", tmp_path, ray_address="auto")
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="Ray is installed")
+def test_ray_backend_without_ray_says_how_to_install_it(tmp_path, capsys):
+    with pytest.raises(BackendUnavailable, match="pip install"):
+        run_sweep("smoke", tmp_path, backend="ray", methods=["cbs"])
+    assert cli_main(["sweep", "--preset", "smoke", "--out", str(tmp_path), "--backend", "ray", "--methods", "cbs"]) == 2
+    assert "sb3-agv[distributed]" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed (pip install 'sb3-agv[distributed]')")
+def test_ray_backend_gives_the_local_results(smoke_sweep, tmp_path):
+    local_root, _ = smoke_sweep
+    ray_root = tmp_path / "ray_runs"
+    result = run_sweep("smoke", ray_root, workers=2, backend="ray", methods=["qmix", "astar-qmix", "cbs"], seeds=[0],
+                       console=_quiet_console())
+    assert not result.failed, result.failed
+    assert len(result.completed) == 3
+    for method in ("qmix", "astar-qmix"):
+        local = _progress_without_wall_time(local_root / "simple" / method / "seed_0")
+        remote = _progress_without_wall_time(ray_root / "simple" / method / "seed_0")
+        for name in local:
+            np.testing.assert_array_equal(remote[name], local[name], err_msg=f"{method} {name}")
+    for method in ("qmix", "astar-qmix", "cbs"):
+        local = json.loads((local_root / "simple" / method / "seed_0" / "eval.json").read_text())
+        remote = json.loads((ray_root / "simple" / method / "seed_0" / "eval.json").read_text())
+        assert {k: v for k, v in local.items() if "time" not in k} == {k: v for k, v in remote.items() if "time" not in k}

@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.envs.layouts import LAYOUTS
@@ -82,14 +83,14 @@ def sweep_command(args: argparse.Namespace) -> int:
             console=console,
         )
     except BackendUnavailable as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     console.print(
         f"{len(result.completed)} runs done, {len(result.skipped)} already complete, "
         f"{len(result.failed)} failed, in {result.seconds:.1f} s"
     )
     for folder, error in result.failed:
-        console.print(f"[red]failed[/red] {folder}: {error}")
+        console.print(f"[red]failed[/red] {folder}: {escape(error)}")
     return 1 if result.failed else 0
 
 

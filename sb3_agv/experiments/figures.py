@@ -131,6 +131,8 @@ def plot_training_panels(
 
 def _draw_map(ax, grid: GridMap) -> None:
     ax.imshow(grid.obstacles, cmap="Greys", vmin=0, vmax=1.4, origin="upper", interpolation="nearest")
+    ax.set_xticks(np.arange(0, grid.width, 5))
+    ax.set_yticks(np.arange(0, grid.height, 5))
     ax.set_xticks(np.arange(-0.5, grid.width, 1), minor=True)
     ax.set_yticks(np.arange(-0.5, grid.height, 1), minor=True)
     ax.grid(which="minor", color="lightgray", lw=0.3)
@@ -176,7 +178,8 @@ def plot_routes(grid: GridMap, rollout: dict, title: str, path: Path) -> Path:
 
     ax3d = fig.add_subplot(1, 2, 2, projection="3d")
     rows, cols = np.nonzero(grid.obstacles)
-    ax3d.scatter(cols, rows, np.zeros(rows.size), marker="s", s=12, color="dimgray", alpha=0.5, depthshade=False)
+    marker_size = 1500 / max(grid.height, grid.width)  # squares about one cell wide on the floor
+    ax3d.scatter(cols, rows, np.zeros(rows.size), marker="s", s=marker_size, color="dimgray", alpha=0.6, depthshade=False)
     for agent, cells in enumerate(paths):
         times = np.arange(len(cells))
         ax3d.plot(cells[:, 1], cells[:, 0], times, color=colors[agent], lw=1.8)
@@ -258,6 +261,7 @@ def write_figures(report: "Report", folder: Path) -> list[Path]:
             if run is None:
                 continue
             outcome = "success" if run.evaluation.get("success_rate", 0) > 0 else "failed"
-            title = f"{METHOD_LABELS[method]} on {layout}, seed {run.spec.seed}: greedy test ({outcome})"
+            episode = "replayed plan" if run.spec.is_planner else f"seed {run.spec.seed}, greedy test"
+            title = f"{METHOD_LABELS[method]} on {layout}, {episode} ({outcome})"
             written.append(plot_routes(grid, run.rollout, title, folder / f"routes_{layout}_{method}.png"))
     return written

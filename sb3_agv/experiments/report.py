@@ -8,7 +8,8 @@ listed and left out):
   final reward, episodes to 90% success (:mod:`sb3_agv.experiments.metrics`), each mean and
   sample standard deviation over seeds, with the two-sided Welch t-test p-value against QMIX
   on the same layout. Episodes to 90% is averaged over the seeds that reached it (``reached``
-  says how many did) and tested only when at least two seeds of each side reached it.
+  says how many did); its test counts a seed that never reached it as one episode past the
+  budget (a lower bound), so "QMIX never reaches 90%" enters the test too.
 * **Table 2** per (layout, learned method): the greedy test's success rate, arrival,
   collision and deadlock rates, averaged over seeds (each seed's evaluation counts once);
   path length (makespan) mean and standard deviation over the seeds whose test succeeded, or
@@ -32,10 +33,11 @@ from pathlib import Path
 from typing import Callable, Iterable, Optional, Sequence, Union
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table as RichTable
 
 from sb3_agv.envs.layouts import LAYOUTS, load_layout
-from sb3_agv.experiments.metrics import mean_std, training_metrics, welch_p_value
+from sb3_agv.experiments.metrics import WINDOW, TrainingMetrics, mean_std, training_metrics, welch_p_value
 from sb3_agv.experiments.runs import (
     ABLATION_METHODS,
     LEARNED_METHODS,
@@ -159,7 +161,8 @@ def training_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
     ``global_average_reward``, ``final_reward``, ``final_success_rate`` and
     ``episodes_to_90`` (over the ``reached_90`` seeds that reached it; None if none); and
     ``p_global_average_reward``, ``p_final_reward``, ``p_episodes_to_90`` (Welch against
-    QMIX on the same layout; None for QMIX itself or when undefined).
+    QMIX on the same layout, the last with not-reached seeds counted as budget + 1; None for
+    QMIX itself or when undefined).
     """
     per_run = {key: [training_metrics(r.progress) for r in runs] for key, runs in groups.items() if key[1] in LEARNED_METHODS}
     rows = []
@@ -183,10 +186,15 @@ def training_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
                 if baseline
                 else None
             )
-        baseline_reached = [m.episodes_to_90 for m in baseline if m.episodes_to_90 is not None] if baseline else []
-        row["p_episodes_to_90"] = welch_p_value(reached, baseline_reached) if baseline else None
+        row["p_episodes_to_90"] = welch_p_value(_censored(metrics), _censored(baseline)) if baseline else None
         rows.append(row)
     return rows
+
+
+def _censored(metrics: Sequence[TrainingMetrics]) -> list[float]:
+    """Episodes to 90% per seed, a seed that never reached it counted as one episode past its
+    budget (a lower bound on when it would have)."""
+    return [m.n_episodes + 1 if m.episodes_to_90 is None else m.episodes_to_90 for m in metrics]
 
 
 def table2_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
@@ -319,21 +327,30 @@ def _milestone_claim(layout: str, train: dict, method: str) -> Claim:
     if missing:
         return _not_tested(layout, statement, missing)
     a, q = train[(layout, method)], train[(layout, BASELINE)]
+    if min(a["episodes"], q["episodes"]) < WINDOW:
+        evidence = f"the runs are shorter ({min(a['episodes'], q['episodes'])} episodes) than the {WINDOW}-episode window"
+        return Claim(layout, statement, "not tested", evidence)
     if a["reached_90"] == 0:
         evidence = f"{label} reached 90% in none of {a['seeds']} seeds within {a['episodes']} episodes"
         return Claim(layout, statement, "not supported", evidence)
+    p = a["p_episodes_to_90"]
     a_text = f"{label} at episode {format_pm(a['episodes_to_90_mean'], a['episodes_to_90_std'], 0)} ({a['reached_90']}/{a['seeds']} seeds)"
     if q["reached_90"] == 0:
-        evidence = f"{a_text}; QMIX never within {q['episodes']} episodes (0/{q['seeds']} seeds)"
-        return Claim(layout, statement, _verdict(a["reached_90"] == a["seeds"]), evidence)
-    q_text = f"QMIX at {format_pm(q['episodes_to_90_mean'], q['episodes_to_90_std'], 0)} ({q['reached_90']}/{q['seeds']} seeds)"
-    earlier = q["episodes_to_90_mean"] - a["episodes_to_90_mean"]
-    p = a["p_episodes_to_90"]
-    evidence = f"{label} reaches 90% success {earlier:.0f} episodes earlier than QMIX on {layout}: {a_text} vs {q_text}, {_p_text(p)}"
+        evidence = f"{a_text}; QMIX never within {q['episodes']} episodes (0/{q['seeds']} seeds), {_p_text(p)}"
+        earlier = True
+    else:
+        q_text = f"QMIX at {format_pm(q['episodes_to_90_mean'], q['episodes_to_90_std'], 0)} ({q['reached_90']}/{q['seeds']} seeds)"
+        gap = q["episodes_to_90_mean"] - a["episodes_to_90_mean"]
+        earlier = gap > 0
+        evidence = (
+            f"{label} reaches 90% success {abs(gap):.0f} episodes {'earlier' if earlier else 'later'} than QMIX "
+            f"on {layout}: {a_text} vs {q_text}, {_p_text(p)}"
+        )
+        if a["reached_90"] < a["seeds"] or q["reached_90"] < q["seeds"]:
+            evidence += " (the test counts a seed that never reached 90% as budget + 1)"
     if p is None:
         return Claim(layout, statement, "not tested", evidence)
-    all_reached = a["reached_90"] == a["seeds"]
-    return Claim(layout, statement, _verdict(all_reached and earlier > 0 and p < ALPHA), evidence)
+    return Claim(layout, statement, _verdict(a["reached_90"] == a["seeds"] and earlier and p < ALPHA), evidence)
 
 
 def _test_success_claim(layout: str, t2: dict) -> Claim:
@@ -668,4 +685,5 @@ def print_report(report: Report, console: Optional[Console] = None) -> None:
     console.print("[bold]Which of the paper's claims these runs support[/bold]")
     for claim in report.claims:
         style = verdict_style[claim.verdict]
-        console.print(f"[{style}]{claim.verdict.upper()}[/{style}] ({claim.layout}): {claim.statement}. {claim.evidence}.")
+        text = escape(f"({claim.layout}): {claim.statement}. {claim.evidence}.")
+        console.print(f"[{style}]{claim.verdict.upper()}[/{style}] {text}")

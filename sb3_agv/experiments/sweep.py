@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Literal, Optional, Sequence, Union
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
 from sb3_agv.experiments.presets import Preset, get_preset
@@ -219,7 +220,7 @@ class _SweepDisplay:
         if error is None:
             self.console.print(f"done   {name}")
         else:
-            self.console.print(f"[red]failed {name}[/red]: {error}")
+            self.console.print(f"[red]failed {name}[/red]: {escape(error)}")
 
 
 def _format_seconds(seconds: float) -> str:
