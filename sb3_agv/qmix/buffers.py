@@ -8,7 +8,7 @@ zeros and a ``mask`` marks the real transitions.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 import torch as th
@@ -23,6 +23,7 @@ class Episode(NamedTuple):
     states: np.ndarray  #: ``(L + 1, state_dim)`` float32
     actions: np.ndarray  #: ``(L, n)`` executed actions, int
     rewards: np.ndarray  #: ``(L,)`` team reward (sum over agents), float32
+    available: np.ndarray  #: ``(L + 1, n, A)`` bool, actions each AGV could choose at each step
     terminated: bool  #: the last transition reached a terminal state (False on a time-limit truncation)
 
 
@@ -34,9 +35,11 @@ class EpisodeBatch(NamedTuple):
     actions: th.Tensor  #: ``(B, T, n)`` long, executed actions (0 on padding)
     last_actions: th.Tensor  #: ``(B, T + 1, n)`` long, previous action at each step (NO_ACTION at t = 0)
     rewards: th.Tensor  #: ``(B, T)`` team rewards (0 on padding)
+    available: th.Tensor  #: ``(B, T + 1, n, A)`` bool, available actions (all True on padding)
     terminated: th.Tensor  #: ``(B, T)`` 1.0 on a transition into a terminal state
     mask: th.Tensor  #: ``(B, T)`` 1.0 on real transitions, 0.0 on padding
     lengths: th.Tensor  #: ``(B,)`` long, transitions per episode
+    index: np.ndarray  #: ``(B,)`` buffer slots of the episodes
 
 
 class EpisodeRecorder:
@@ -44,10 +47,11 @@ class EpisodeRecorder:
 
     Args:
         n_agents, obs_dim, state_dim: sizes of one step.
+        n_actions: actions per agent.
     """
 
-    def __init__(self, n_agents: int, obs_dim: int, state_dim: int):
-        self.n_agents, self.obs_dim, self.state_dim = n_agents, obs_dim, state_dim
+    def __init__(self, n_agents: int, obs_dim: int, state_dim: int, n_actions: int = 5):
+        self.n_agents, self.obs_dim, self.state_dim, self.n_actions = n_agents, obs_dim, state_dim, n_actions
         self._allocate(1)
         self.length = 0
 
@@ -56,16 +60,20 @@ class EpisodeRecorder:
         self._states = np.zeros((max_steps + 1, self.state_dim), dtype=np.float32)
         self._actions = np.zeros((max_steps, self.n_agents), dtype=np.int64)
         self._rewards = np.zeros(max_steps, dtype=np.float32)
+        self._available = np.ones((max_steps + 1, self.n_agents, self.n_actions), dtype=bool)
 
-    def start(self, observations: np.ndarray, state: np.ndarray, max_steps: int) -> None:
-        """Begin an episode that lasts at most ``max_steps`` transitions."""
+    def start(self, observations: np.ndarray, state: np.ndarray, available: np.ndarray, max_steps: int) -> None:
+        """Begin an episode that lasts at most ``max_steps`` transitions, from its first step."""
         if self._rewards.shape[0] < max_steps:
             self._allocate(max_steps)
         self.length = 0
         self._obs[0] = observations
         self._states[0] = state
+        self._available[0] = available
 
-    def add(self, actions: np.ndarray, team_reward: float, observations: np.ndarray, state: np.ndarray) -> None:
+    def add(
+        self, actions: np.ndarray, team_reward: float, observations: np.ndarray, state: np.ndarray, available: np.ndarray
+    ) -> None:
         """Record one transition: executed ``actions (n,)``, the team reward, and the next step."""
         t = self.length
         if t >= self._rewards.shape[0]:
@@ -74,13 +82,18 @@ class EpisodeRecorder:
         self._rewards[t] = team_reward
         self._obs[t + 1] = observations
         self._states[t + 1] = state
+        self._available[t + 1] = available
         self.length = t + 1
 
     def episode(self, terminated: bool) -> Episode:
         """The episode so far, as views into the recorder's arrays (copy before the next start)."""
         length = self.length
         return Episode(
-            self._obs[: length + 1], self._states[: length + 1], self._actions[:length], self._rewards[:length],
+            self._obs[: length + 1],
+            self._states[: length + 1],
+            self._actions[:length],
+            self._rewards[:length],
+            self._available[: length + 1],
             bool(terminated),
         )
 
@@ -93,11 +106,17 @@ class EpisodeReplayBuffer:
     800 MB for 1000 episodes of the 16-AGV large layout (93 steps); pages are only touched as
     episodes arrive.
 
+    The buffer also keeps a per-episode cache of the target network's Q-values
+    (``target_q``, tagged with ``target_version``): the target network is frozen between
+    hard updates, so QMIX computes an episode's target Q-values once per target version
+    instead of at every sample. :meth:`add` invalidates the slot it overwrites.
+
     Args:
         capacity: number of episodes kept; the oldest is overwritten when full.
         n_agents, obs_dim, state_dim: sizes of one step.
+        n_actions: actions per agent (size of the cached target Q-values).
         device: where sampled batches are put.
-        seed: seed of the sampling generator.
+        seed: seed of the sampling generator (anything ``np.random.default_rng`` takes).
 
     Raises:
         ValueError: if ``capacity`` is not a positive integer.
@@ -109,13 +128,15 @@ class EpisodeReplayBuffer:
         n_agents: int,
         obs_dim: int,
         state_dim: int,
+        n_actions: int = 5,
         device: th.device | str = "cpu",
-        seed: Optional[int] = None,
+        seed=None,
     ):
         if int(capacity) < 1:
             raise ValueError(f"buffer_size (episodes) must be a positive integer, got {capacity}")
         self.capacity = int(capacity)
         self.n_agents, self.obs_dim, self.state_dim = int(n_agents), int(obs_dim), int(state_dim)
+        self.n_actions = int(n_actions)
         self.device = th.device(device)
         self.rng = np.random.default_rng(seed)
         self.pos = 0
@@ -129,14 +150,21 @@ class EpisodeReplayBuffer:
         self.states = np.zeros((c, max_steps + 1, self.state_dim), dtype=np.float32)
         self.actions = np.zeros((c, max_steps, n), dtype=np.uint8)
         self.rewards = np.zeros((c, max_steps), dtype=np.float32)
+        self.available = np.ones((c, max_steps + 1, n, self.n_actions), dtype=bool)
         self.terminated = np.zeros(c, dtype=bool)
         self.lengths = np.zeros(c, dtype=np.int64)
+        self.target_q = np.zeros((c, max_steps + 1, n, self.n_actions), dtype=np.float32)
+        self.target_version = np.full(c, -1, dtype=np.int64)
         self.max_steps = max_steps
 
     def _grow(self, max_steps: int) -> None:
         """Widen the time axis to ``max_steps`` transitions, keeping what is stored."""
-        old = (self.observations, self.states, self.actions, self.rewards, self.terminated, self.lengths)
+        old = (
+            self.observations, self.states, self.actions, self.rewards, self.terminated, self.lengths, self.target_q,
+            self.available,
+        )
         steps = self.max_steps
+        versions = self.target_version
         self._allocate(max_steps)
         self.observations[:, : steps + 1] = old[0]
         self.states[:, : steps + 1] = old[1]
@@ -144,6 +172,9 @@ class EpisodeReplayBuffer:
         self.rewards[:, :steps] = old[3]
         self.terminated[:] = old[4]
         self.lengths[:] = old[5]
+        self.target_q[:, : steps + 1] = old[6]
+        self.available[:, : steps + 1] = old[7]
+        self.target_version[:] = versions
 
     def __len__(self) -> int:
         """Number of stored episodes."""
@@ -169,6 +200,11 @@ class EpisodeReplayBuffer:
                 f"episode states/actions must have shapes {(length + 1, self.state_dim)} / {(length, self.n_agents)}, "
                 f"got {episode.states.shape} / {episode.actions.shape}"
             )
+        if episode.available.shape != (length + 1, self.n_agents, self.n_actions):
+            raise ValueError(
+                f"episode available must have shape {(length + 1, self.n_agents, self.n_actions)}, "
+                f"got {episode.available.shape}"
+            )
         if length > self.max_steps:
             self._grow(length)
         i = self.pos
@@ -180,8 +216,11 @@ class EpisodeReplayBuffer:
         self.actions[i, length:] = 0
         self.rewards[i, :length] = episode.rewards
         self.rewards[i, length:] = 0.0
+        self.available[i, : length + 1] = episode.available
+        self.available[i, length + 1 :] = True
         self.terminated[i] = episode.terminated
         self.lengths[i] = length
+        self.target_version[i] = -1
         self.pos = (i + 1) % self.capacity
         self.full = self.full or self.pos == 0
 
@@ -220,26 +259,31 @@ class EpisodeReplayBuffer:
             actions=tensor(actions),
             last_actions=tensor(last_actions),
             rewards=tensor(self.rewards[index, :steps]),
+            available=tensor(self.available[index, : steps + 1]),
             terminated=tensor(terminated),
             mask=tensor(mask),
             lengths=tensor(lengths),
+            index=index,
         )
 
     # Pickling (save_replay_buffer) keeps only the stored part, not the whole preallocation.
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         rows, steps = len(self), self.max_steps
-        for name in ("observations", "states"):
+        for name in ("observations", "states", "available"):
             state[name] = getattr(self, name)[:rows, : steps + 1].copy()
         for name in ("actions", "rewards"):
             state[name] = getattr(self, name)[:rows, :steps].copy()
         for name in ("terminated", "lengths"):
             state[name] = getattr(self, name)[:rows].copy()
+        for name in ("target_q", "target_version"):  # a cache; recomputed after loading
+            state.pop(name)
         state["device"] = str(self.device)
         return state
 
     def __setstate__(self, state: dict) -> None:
-        stored = {name: state.pop(name) for name in ("observations", "states", "actions", "rewards", "terminated", "lengths")}
+        names = ("observations", "states", "available", "actions", "rewards", "terminated", "lengths")
+        stored = {name: state.pop(name) for name in names}
         self.__dict__.update(state)
         self.device = th.device(state["device"])
         self._allocate(self.max_steps)

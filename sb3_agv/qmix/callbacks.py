@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from numbers import Real
 from typing import Any, Optional
 
 from stable_baselines3.common.callbacks import BaseCallback
 
 try:
+    from tqdm import TqdmExperimentalWarning
     from tqdm.rich import tqdm
+
+    warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)  # as SB3 does
 except ImportError:  # rich or tqdm missing: the progress bar raises when asked for
     tqdm = None
 

@@ -17,6 +17,7 @@ it breaks ties between similar Q-values rather than overriding clear ones.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -93,19 +94,49 @@ def guidance_for(oracle: DistanceOracle, positions: np.ndarray, goals: np.ndarra
     return guidance(oracle.action_distances(positions, goals), eta)
 
 
-def epsilon_greedy(scores: np.ndarray, epsilon: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def available_actions(move_table: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Which actions keep each AGV on the map and off obstacles (stop always does).
+
+    This is the static part of the permissible action set: an AGV knows it from the map
+    and its own cell (its field of view shows the obstacles next to it). Conflicts with
+    other AGVs are left to the rule pool.
+
+    Args:
+        move_table: ``GridMap.move_table``, ``(cells, 5)``, -1 for an invalid move.
+        positions: flat cells of the AGVs, ``(n,)``.
+
+    Returns:
+        bool array ``(n, 5)``.
+    """
+    return move_table[np.asarray(positions, dtype=np.int64)] >= 0
+
+
+def epsilon_greedy(
+    scores: np.ndarray,
+    epsilon: np.ndarray,
+    rng: np.random.Generator,
+    available: Optional[np.ndarray] = None,
+) -> np.ndarray:
     """Pick each row's best-scored action, or a uniformly random one with probability epsilon.
 
     Args:
         scores: float array ``(..., 5)``: Q-values, or Q-values plus guidance.
         epsilon: exploration probability, broadcastable to ``scores.shape[:-1]``.
-        rng: the random generator (one draw of each kind per row, so runs are reproducible).
+        rng: the random generator (the same draws for every call of the same shape, so runs
+            are reproducible).
+        available: optional bool array like ``scores``; both the greedy and the random
+            choice are then restricted to available actions (each row needs one).
 
     Returns:
         int64 array ``scores.shape[:-1]``. Ties in the greedy part go to the lower action index.
     """
-    greedy = np.argmax(scores, axis=-1)
-    shape = greedy.shape
+    shape = scores.shape[:-1]
     explore = rng.random(shape) < epsilon
-    random_actions = rng.integers(0, N_ACTIONS, size=shape)
+    keys = rng.random(scores.shape)
+    if available is None:
+        greedy = np.argmax(scores, axis=-1)
+    else:
+        greedy = np.argmax(np.where(available, scores, -np.inf), axis=-1)
+        keys = np.where(available, keys, -1.0)
+    random_actions = np.argmax(keys, axis=-1)
     return np.where(explore, random_actions, greedy).astype(np.int64)

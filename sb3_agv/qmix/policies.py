@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 from typing import Any, Literal, Optional
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
@@ -62,12 +61,11 @@ class AgentNetwork(nn.Module):
         self.agent_id_in = nn.Embedding(n_agents, hidden_dim) if obs_agent_id else None
         fan_in = obs_dim + (n_actions if obs_last_action else 0) + (n_agents if obs_agent_id else 0)
         bound = 1.0 / math.sqrt(fan_in)
-        for table in (self.obs_in.weight, self.obs_in.bias, self.last_action_in, self.agent_id_in):
-            if table is not None:
-                weight = table.weight if isinstance(table, nn.Embedding) else table
-                nn.init.uniform_(weight, -bound, bound)
-        if self.last_action_in is not None:
-            with th.no_grad():
+        with th.no_grad():
+            for table in (self.obs_in, self.last_action_in, self.agent_id_in):
+                for weight in table.parameters() if table is not None else ():
+                    weight.uniform_(-bound, bound)
+            if self.last_action_in is not None:
                 self.last_action_in.weight[NO_ACTION].zero_()
         self.rnn = nn.GRU(hidden_dim, hidden_dim, batch_first=True) if use_rnn else nn.Linear(hidden_dim, hidden_dim)
         self.q_out = nn.Linear(hidden_dim, n_actions)
@@ -99,8 +97,10 @@ class AgentNetwork(nn.Module):
         """
         x = self._embed(obs, last_actions, agent_ids)
         if self.use_rnn:
-            out, next_hidden = self.rnn(x[:, None], hidden[None].contiguous())
-            return self.q_out(out[:, 0]), next_hidden[0]
+            # One GRU step with the layer's own weights (cheaper than a length-1 sequence).
+            rnn = self.rnn
+            next_hidden = th.gru_cell(x, hidden, rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0)
+            return self.q_out(next_hidden), next_hidden
         return self.q_out(F.relu(self.rnn(x))), hidden
 
     def sequence(self, obs: th.Tensor, last_actions: th.Tensor, lengths: Optional[th.Tensor] = None) -> th.Tensor:
@@ -371,7 +371,3 @@ def chosen_q(q_values: th.Tensor, actions: th.Tensor) -> th.Tensor:
     """``q_values (..., A)`` at ``actions (...)``, shape ``(...)``."""
     return th.gather(q_values, dim=-1, index=actions.unsqueeze(-1)).squeeze(-1)
 
-
-def as_long_tensor(array: np.ndarray, device: th.device) -> th.Tensor:
-    """A numpy int array as a long tensor on ``device`` (no copy on the CPU)."""
-    return th.as_tensor(np.asarray(array, dtype=np.int64), device=device)

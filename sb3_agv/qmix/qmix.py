@@ -46,7 +46,7 @@ from sb3_agv.envs.layouts import Layout
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env, observation_cells
 from sb3_agv.qmix.buffers import EpisodeRecorder, EpisodeReplayBuffer
 from sb3_agv.qmix.callbacks import EpisodeProgressBar
-from sb3_agv.qmix.exploration import LinearEpsilon, epsilon_greedy, guidance_for
+from sb3_agv.qmix.exploration import LinearEpsilon, available_actions, epsilon_greedy, guidance_for
 from sb3_agv.qmix.policies import NO_ACTION, QMixPolicy, chosen_q, td_lambda_targets
 
 SelfQMIX = TypeVar("SelfQMIX", bound="QMIX")
@@ -214,6 +214,12 @@ class QMIX(OffPolicyAlgorithm):
         guide_at_eval: whether greedy evaluation (``predict(deterministic=True)``, ``act``)
             keeps ``G``, as the paper's policy does; only matters when
             ``guided_exploration`` is on.
+        mask_invalid_moves: restrict each AGV's choices (greedy, random, and the maximum in
+            the TD target) to moves that stay on the map and off obstacles, the static
+            permissible action set an AGV knows from the map and its own cell. Without it
+            the rule pool replaces such moves, and because the buffer holds executed actions
+            their Q-values are never trained: a greedy fleet can then keep intending a move
+            into a shelf forever. Conflicts between AGVs are always left to the rule pool.
         double_q: pick next actions with the online network and value them with the target
             network (double Q-learning).
         td_lambda: lambda of TD(lambda) targets; 0 gives one-step targets.
@@ -256,6 +262,7 @@ class QMIX(OffPolicyAlgorithm):
         guided_exploration: bool = True,
         eta: float = 0.1,
         guide_at_eval: bool = True,
+        mask_invalid_moves: bool = True,
         double_q: bool = True,
         td_lambda: float = 0.0,
         max_grad_norm: float = 10.0,
@@ -315,12 +322,14 @@ class QMIX(OffPolicyAlgorithm):
         self.guided_exploration = bool(guided_exploration)
         self.eta = float(eta)
         self.guide_at_eval = bool(guide_at_eval)
+        self.mask_invalid_moves = bool(mask_invalid_moves)
         self.double_q = bool(double_q)
         self.td_lambda = float(td_lambda)
         self.max_grad_norm = float(max_grad_norm)
         self.n_envs = int(n_envs)
         self.oracle_queries = 0
         self._last_target_update = 0
+        self._target_version = 0
         self._total_episodes: Optional[int] = None
         self._pending_episodes: list[dict[str, Any]] = []
         self._oracle: Optional[DistanceOracle] = None
@@ -363,6 +372,7 @@ class QMIX(OffPolicyAlgorithm):
             self.n_agents,
             self.obs_dim,
             self.state_dim,
+            n_actions=int(self.action_space.n),
             device=self.device,
             seed=None if self.seed is None else [self.seed, 2],
         )
@@ -633,9 +643,12 @@ class QMIX(OffPolicyAlgorithm):
         recorders = self._recorders(n_copies)
         obs = np.empty((n_copies, n, self.obs_dim), dtype=np.float32)
         queries_at_start = np.empty(n_copies, dtype=np.int64)
+        available = np.ones((n_copies, n, N_ACTIONS), dtype=bool)
         for k, env_k in enumerate(copies):
             obs[k] = env.reset_copy(k)
-            recorders[k].start(obs[k], env_k.state(), env_k.max_steps)
+            if self.mask_invalid_moves:
+                available[k] = available_actions(env_k.grid.move_table, env_k.position_indices)
+            recorders[k].start(obs[k], env_k.state(), available[k], env_k.max_steps)
             queries_at_start[k] = env_k.oracle.queries
         team_returns = np.zeros(n_copies)
         last_actions = np.full((n_copies, n), NO_ACTION, dtype=np.int64)
@@ -658,14 +671,18 @@ class QMIX(OffPolicyAlgorithm):
                 for j, k in enumerate(live):
                     env_k = copies[k]
                     scores[j] += guidance_for(env_k.oracle, env_k.position_indices, env_k.goal_indices, self.eta)
-            actions = epsilon_greedy(scores, epsilon[live, None], self._action_rng)
+            actions = epsilon_greedy(
+                scores, epsilon[live, None], self._action_rng, available if every else available[live]
+            )
             for j, k in enumerate(live):
                 env_k = copies[k]
                 new_obs, rewards, _, truncated, info = env_k.step_arrays(actions[j], scores[j])
                 executed = info["actions"]
                 team_reward = float(rewards.sum())
                 team_returns[k] += team_reward
-                recorders[k].add(executed, team_reward, new_obs, env_k.state())
+                if self.mask_invalid_moves:
+                    available[k] = available_actions(env_k.grid.move_table, env_k.position_indices)
+                recorders[k].add(executed, team_reward, new_obs, env_k.state(), available[k])
                 obs[k] = new_obs
                 last_actions[k] = executed
                 self.num_timesteps += 1
@@ -686,7 +703,10 @@ class QMIX(OffPolicyAlgorithm):
     def _recorders(self, count: int) -> list[EpisodeRecorder]:
         recorders = getattr(self, "_episode_recorders", None)
         if recorders is None or len(recorders) < count or recorders[0].obs_dim != self.obs_dim:
-            recorders = [EpisodeRecorder(self.n_agents, self.obs_dim, self.state_dim) for _ in range(max(count, self.n_envs))]
+            recorders = [
+                EpisodeRecorder(self.n_agents, self.obs_dim, self.state_dim, N_ACTIONS)
+                for _ in range(max(count, self.n_envs))
+            ]
             self._episode_recorders = recorders
         return recorders
 
@@ -702,10 +722,18 @@ class QMIX(OffPolicyAlgorithm):
             q_values, next_hidden = self.policy.agent.step(
                 th.as_tensor(obs, device=device).reshape(m * n, -1),
                 th.as_tensor(last_actions, device=device).reshape(m * n),
-                th.arange(n, device=device).repeat(m),
+                self._agent_ids(m),
                 hidden.reshape(m * n, -1),
             )
         return q_values.reshape(m, n, N_ACTIONS).cpu().numpy().astype(np.float64), next_hidden.reshape(m, n, -1)
+
+    def _agent_ids(self, copies: int) -> th.Tensor:
+        """Agent ids ``0..n-1`` repeated for ``copies`` fleets, cached per size and device."""
+        cache = self.__dict__.setdefault("_agent_id_cache", {})
+        key = (copies, str(self.device))
+        if key not in cache:
+            cache[key] = th.arange(self.n_agents, device=self.device).repeat(copies)
+        return cache[key]
 
     def _record_episode(self, info: dict, team_return: float, epsilon: float, oracle_queries: int) -> None:
         self.oracle_queries += int(oracle_queries)
@@ -778,6 +806,7 @@ class QMIX(OffPolicyAlgorithm):
             episode = first_episode + step
             if episode - self._last_target_update >= self.target_update_interval:
                 self.policy.update_target()
+                self._target_version += 1
                 self._last_target_update = episode
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         return losses
@@ -789,11 +818,13 @@ class QMIX(OffPolicyAlgorithm):
         q_values = policy.agent.sequence(batch.observations, batch.last_actions, steps_with_final)  # (B, T+1, n, A)
         q_total = policy.mixer(chosen_q(q_values[:, :-1], batch.actions), batch.states[:, :-1])  # (B, T)
         with th.no_grad():
-            target_q = policy.agent_target.sequence(batch.observations, batch.last_actions, steps_with_final)[:, 1:]
+            target_q = self._target_q(batch)[:, 1:]
+            next_available = batch.available[:, 1:]
             if self.double_q:
-                next_q = chosen_q(target_q, q_values[:, 1:].argmax(dim=-1))
+                online_next = q_values[:, 1:].detach().masked_fill(~next_available, -th.inf)
+                next_q = chosen_q(target_q, online_next.argmax(dim=-1))
             else:
-                next_q = target_q.max(dim=-1).values
+                next_q = target_q.masked_fill(~next_available, -th.inf).max(dim=-1).values
             next_values = policy.mixer_target(next_q, batch.states[:, 1:])
             targets = td_lambda_targets(
                 batch.rewards, batch.terminated, batch.mask, next_values, self.gamma, self.td_lambda
@@ -801,6 +832,32 @@ class QMIX(OffPolicyAlgorithm):
         mask_sum = batch.mask.sum()
         loss = (((q_total - targets) * batch.mask) ** 2).sum() / mask_sum
         return loss, float((q_total.detach() * batch.mask).sum() / mask_sum)
+
+    def _target_q(self, batch) -> th.Tensor:
+        """Target-network Q-values ``(B, T + 1, n, A)`` of a batch.
+
+        The target network only changes at a hard update, so each episode's values are
+        computed once per target version and kept in the buffer's cache; only the episodes
+        whose cache is stale go through the network (an exact saving of most of the target
+        forward passes).
+        """
+        buffer = self.replay_buffer
+        steps = batch.observations.shape[1]
+        stale = np.flatnonzero(buffer.target_version[batch.index] != self._target_version)
+        if stale.size:
+            rows = th.as_tensor(stale, device=self.device)
+            fresh = self.policy.agent_target.sequence(
+                batch.observations[rows], batch.last_actions[rows], batch.lengths[rows] + 1
+            )
+            slots = batch.index[stale]
+            buffer.target_q[slots, :steps] = fresh.cpu().numpy()
+            buffer.target_version[slots] = self._target_version
+        return th.from_numpy(buffer.target_q[batch.index, :steps]).to(self.device)
+
+    def set_parameters(self, load_path_or_dict, exact_match: bool = True, device: Union[th.device, str] = "auto") -> None:
+        """SB3's ``set_parameters``; also invalidates the cached target Q-values."""
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+        self._target_version += 1
 
     # ------------------------------------------------------------------------ acting
     def _check_observations(self, observations) -> np.ndarray:
@@ -811,8 +868,11 @@ class QMIX(OffPolicyAlgorithm):
             )
         return obs
 
-    def _fleet_scores(self, obs: np.ndarray, state: Optional[FleetState], guided: bool) -> tuple[np.ndarray, FleetState]:
-        """Q (+ G) of every AGV from its observation and the fleet's recurrent state."""
+    def _fleet_scores(
+        self, obs: np.ndarray, state: Optional[FleetState], guided: bool
+    ) -> tuple[np.ndarray, np.ndarray, FleetState]:
+        """Q (+ G), the available actions and the next recurrent state of every AGV, from
+        its observation and the fleet's recurrent state."""
         n = self.n_agents
         if state is None:
             hidden = self.policy.initial_hidden(n)
@@ -824,10 +884,13 @@ class QMIX(OffPolicyAlgorithm):
         q_values, next_hidden = self._agent_q(obs[None], last_actions[None], hidden[None])
         scores = q_values[0]
         positions, goals = observation_cells(obs, self.grid)
+        active = obs.any(axis=1)
         if guided:
-            active = obs.any(axis=1)
             scores[active] += guidance_for(self.oracle, positions[active], goals[active], self.eta)
-        return scores, (next_hidden[0].cpu().numpy(), positions)
+        available = np.ones_like(scores, dtype=bool)
+        if self.mask_invalid_moves:
+            available[active] = available_actions(self.grid.move_table, positions[active])
+        return scores, available, (next_hidden[0].cpu().numpy(), positions)
 
     def predict(
         self,
@@ -860,12 +923,9 @@ class QMIX(OffPolicyAlgorithm):
         obs = self._check_observations(observation)
         start = state is None or (episode_start is not None and bool(np.any(episode_start)))
         guided = self.guided_exploration and (self.guide_at_eval or not deterministic)
-        scores, next_state = self._fleet_scores(obs, None if start else state, guided)
-        if deterministic:
-            actions = scores.argmax(axis=1).astype(np.int64)
-        else:
-            actions = epsilon_greedy(scores, self.exploration_rate, self._action_rng)
-        return actions, next_state
+        scores, available, next_state = self._fleet_scores(obs, None if start else state, guided)
+        epsilon = 0.0 if deterministic else self.exploration_rate
+        return epsilon_greedy(scores, epsilon, self._action_rng, available), next_state
 
     def act(
         self,
@@ -888,8 +948,9 @@ class QMIX(OffPolicyAlgorithm):
         """
         obs = self._check_observations(observations)
         guided = self.guided_exploration and self.guide_at_eval
-        scores, next_state = self._fleet_scores(obs, None if hidden is None or episode_start else hidden, guided)
-        return scores.argmax(axis=1).astype(np.int64), scores, next_state
+        scores, available, next_state = self._fleet_scores(obs, None if hidden is None or episode_start else hidden, guided)
+        actions = np.argmax(np.where(available, scores, -np.inf), axis=1).astype(np.int64)
+        return actions, scores, next_state
 
     # ------------------------------------------------------------------ saving, loading
     def _excluded_save_params(self) -> list[str]:
@@ -900,6 +961,7 @@ class QMIX(OffPolicyAlgorithm):
             "_oracle",
             "_episode_recorders",
             "_pending_episodes",
+            "_agent_id_cache",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

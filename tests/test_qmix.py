@@ -1,0 +1,549 @@
+"""QMIX / VDN: networks, buffer, exploration, the SB3 surface (save/load, logger, callbacks,
+presets) and the training rules (truncation bootstrapping, target updates, determinism)."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+
+from sb3_agv import QMIX, VDN
+from sb3_agv.envs import GridMap, make_env
+from sb3_agv.envs.actions import DOWN, LEFT, RIGHT, STOP, UP
+from sb3_agv.qmix import (
+    PRESET_NAMES,
+    PRESETS,
+    Episode,
+    EpisodeReplayBuffer,
+    FleetEnvs,
+    LinearEpsilon,
+    PresetMismatchError,
+    QMixer,
+    QMixPolicy,
+    VDNMixer,
+    epsilon_greedy,
+    guidance,
+    guidance_for,
+)
+from sb3_agv.qmix.exploration import available_actions
+from sb3_agv.qmix.policies import NO_ACTION, AgentNetwork, td_lambda_targets
+from sb3_agv.qmix.qmix import executed_actions
+
+th.set_num_threads(1)
+
+ROOM = GridMap.from_ascii(
+    """
+......
+.@@.@.
+......
+.@..@.
+......
+"""
+)
+ROOM_TASK = [((0, 0), (4, 5)), ((4, 0), (0, 5)), ((2, 2), (2, 5))]
+#: Small training settings: a batch after 4 episodes, a target update every 3.
+TINY = dict(batch_size=4, buffer_size=16, target_update_interval=3)
+
+
+def room_env(**kwargs):
+    return make_env(ROOM, task=ROOM_TASK, **kwargs)
+
+
+def tiny_model(cls=QMIX, env=None, **kwargs):
+    return cls("QMixPolicy", room_env() if env is None else env, seed=0, **{**TINY, **kwargs})
+
+
+def as_rows(observations, env):
+    return np.stack([observations[agent] for agent in env.possible_agents])
+
+
+def greedy_episode(model, env):
+    """Drive ``env`` with ``model.act`` (the fleet-policy protocol); returns the last info."""
+    observations, _ = env.reset()
+    obs, hidden, start = as_rows(observations, env), None, True
+    while env.agents:
+        actions, scores, hidden = model.act(obs, env.state(), hidden, start)
+        start = False
+        obs, _, _, _, info = env.step_arrays(actions, scores)
+    return info
+
+
+# ------------------------------------------------------------------------------- networks
+def test_qmix_mixer_is_monotonic_in_every_agent_q():
+    th.manual_seed(0)
+    mixer = QMixer(n_agents=4, state_dim=9)
+    qs = th.randn(256, 4, requires_grad=True)
+    states = th.randn(256, 9)
+    mixer(qs, states).sum().backward()
+    assert qs.grad.shape == (256, 4)
+    assert (qs.grad >= 0).all()
+    assert (qs.grad > 0).any()
+
+
+def test_qmix_mixer_shapes_and_state_dependence():
+    th.manual_seed(1)
+    mixer = QMixer(n_agents=3, state_dim=5, mixing_embed_dim=8, hypernet_embed=16)
+    qs = th.randn(2, 7, 3)
+    out = mixer(qs, th.randn(2, 7, 5))
+    assert out.shape == (2, 7)
+    assert not th.allclose(out, mixer(qs, th.randn(2, 7, 5)))
+
+
+def test_vdn_mixer_is_the_sum():
+    qs = th.randn(3, 6, 4)
+    assert th.allclose(VDNMixer()(qs, th.randn(3, 6, 2)), qs.sum(-1))
+
+
+def test_agent_network_sequence_equals_stepping():
+    th.manual_seed(2)
+    net = AgentNetwork(obs_dim=7, n_agents=3, hidden_dim=16)
+    obs = th.randn(2, 5, 3, 7)
+    last = th.randint(0, 5, (2, 5, 3))
+    last[:, 0] = NO_ACTION
+    q_seq = net.sequence(obs, last)
+    hidden = net.initial_hidden(6, th.device("cpu"))
+    ids = th.arange(3).repeat(2)
+    for t in range(5):
+        q_step, hidden = net.step(obs[:, t].reshape(6, 7), last[:, t].reshape(6), ids, hidden)
+        assert th.allclose(q_step, q_seq[:, t].reshape(6, 5), atol=1e-5)
+    # Packed sequences give the same values on the real steps.
+    q_packed = net.sequence(obs, last, th.tensor([5, 3]))
+    assert th.allclose(q_packed[0], q_seq[0], atol=1e-5)
+    assert th.allclose(q_packed[1, :3], q_seq[1, :3], atol=1e-5)
+
+
+def test_one_hot_inputs_are_a_linear_layer_and_no_action_is_zero():
+    net = AgentNetwork(obs_dim=4, n_agents=2, hidden_dim=3)
+    assert th.equal(net.last_action_in.weight[NO_ACTION], th.zeros(3))
+    bound = 1 / np.sqrt(4 + 5 + 2)  # fan-in of one Linear over [obs, one-hot action, one-hot id]
+    for weight in (net.obs_in.weight, net.last_action_in.weight, net.agent_id_in.weight):
+        assert weight.abs().max() <= bound
+
+
+@pytest.mark.parametrize("kwargs", [dict(use_rnn=False), dict(obs_last_action=False, obs_agent_id=False)])
+def test_policy_variants_train(kwargs):
+    model = tiny_model(policy_kwargs=kwargs)
+    model.learn(total_episodes=5)
+    assert model._n_updates == 2  # after episodes 4 and 5
+    assert model.policy_kwargs["use_rnn"] == kwargs.get("use_rnn", True)
+
+
+def test_policy_rejects_bad_settings():
+    box = spaces.Box(0, 1, (4,))
+    with pytest.raises(ValueError, match="mixer"):
+        QMixPolicy(box, spaces.Discrete(5), lambda _: 1e-3, n_agents=2, state_dim=3, mixer="sum")
+    with pytest.raises(ValueError, match="hidden_dim"):
+        QMixPolicy(box, spaces.Discrete(5), lambda _: 1e-3, n_agents=2, state_dim=3, hidden_dim=0)
+
+
+# --------------------------------------------------------------------------------- buffer
+def make_episode(length, n=2, obs_dim=3, state_dim=4, terminated=True, value=1.0):
+    return Episode(
+        observations=np.full((length + 1, n, obs_dim), value, np.float32),
+        states=np.full((length + 1, state_dim), value, np.float32),
+        actions=np.arange(length * n).reshape(length, n) % 5,
+        rewards=np.arange(1, length + 1, dtype=np.float32),
+        available=np.ones((length + 1, n, 5), bool),
+        terminated=terminated,
+    )
+
+
+def test_buffer_masks_padding_and_terminal_flags():
+    buffer = EpisodeReplayBuffer(4, n_agents=2, obs_dim=3, state_dim=4, seed=0)
+    buffer.add(make_episode(3, terminated=True))
+    buffer.add(make_episode(5, terminated=False, value=2.0))
+    batch = buffer.batch(np.array([0, 1]))
+    assert batch.observations.shape == (2, 6, 2, 3)  # cut to the longest episode: 5 + 1 steps
+    assert batch.mask.tolist() == [[1, 1, 1, 0, 0], [1, 1, 1, 1, 1]]
+    # Only the last transition of the terminated episode is terminal; the truncated has none.
+    assert batch.terminated.tolist() == [[0, 0, 1, 0, 0], [0, 0, 0, 0, 0]]
+    assert batch.rewards[0].tolist() == [1, 2, 3, 0, 0]
+    assert th.all(batch.observations[0, 4:] == 0) and th.all(batch.observations[0, :4] == 1)
+    assert batch.lengths.tolist() == [3, 5]
+    # The previous action is NO_ACTION at t = 0, then the executed action of step t - 1.
+    assert th.all(batch.last_actions[:, 0] == NO_ACTION)
+    assert th.equal(batch.last_actions[1, 1:], batch.actions[1])
+
+
+def test_buffer_is_circular_and_samples_distinct_episodes():
+    buffer = EpisodeReplayBuffer(3, n_agents=2, obs_dim=3, state_dim=4, seed=0)
+    for length in (1, 2, 3, 4):
+        buffer.add(make_episode(length))
+    assert len(buffer) == 3 and buffer.full
+    assert sorted(buffer.lengths.tolist()) == [2, 3, 4]  # the first episode was overwritten
+    batch = buffer.sample(3)
+    assert sorted(batch.lengths.tolist()) == [2, 3, 4]
+    with pytest.raises(ValueError, match="cannot sample 4"):
+        buffer.sample(4)
+
+
+def test_buffer_rejects_mismatched_episodes():
+    buffer = EpisodeReplayBuffer(3, n_agents=3, obs_dim=3, state_dim=4)
+    with pytest.raises(ValueError, match="observations"):
+        buffer.add(make_episode(2))
+    with pytest.raises(ValueError, match="buffer_size"):
+        EpisodeReplayBuffer(0, n_agents=3, obs_dim=3, state_dim=4)
+
+
+def test_save_and_load_replay_buffer(tmp_path):
+    model = tiny_model()
+    model.learn(total_episodes=3)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    other = tiny_model()
+    other.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert len(other.replay_buffer) == 3
+    index = np.arange(3)
+    for name in ("observations", "states", "actions", "rewards", "mask", "terminated", "available"):
+        assert th.equal(getattr(other.replay_buffer.batch(index), name), getattr(model.replay_buffer.batch(index), name))
+    other.learn(total_episodes=2, reset_num_timesteps=False)  # training resumes on the loaded episodes
+    assert other._n_updates == 2  # 3 loaded + 1 fills the batch of 4
+    wrong = QMIX("QMixPolicy", make_env(ROOM, task=ROOM_TASK[:2]), **TINY)
+    with pytest.raises(ValueError, match="n_agents"):
+        wrong.load_replay_buffer(tmp_path / "buffer.pkl")
+
+
+# ---------------------------------------------------------------------------- exploration
+def test_guidance_sign_and_scale():
+    # distances after up, down, left, right, stop; d_t = 4 (the stop column)
+    g = guidance(np.array([[3, 5, 4, 5, 4], [0, 2, 1, 1, 1]]), eta=0.1)
+    np.testing.assert_allclose(g[0], [0.1 / 4, -0.1 / 4, 0, -0.1 / 4, 0])
+    # Next to the goal, d_t = 1: max(1, d_t) keeps the scale at eta.
+    np.testing.assert_allclose(g[1], [0.1, -0.1, 0, 0, 0])
+
+
+def test_guidance_uses_the_obstacle_aware_distance():
+    # AGV at (2,1), goal (0,1) behind the wall: going up is blocked, going around is not.
+    grid = GridMap.from_ascii("...\n.@.\n...")
+    env = make_env(grid, task=[((2, 1), (0, 1))])
+    env.reset()
+    before = env.oracle.queries
+    g = guidance_for(env.oracle, env.position_indices, env.goal_indices, eta=0.1)[0]
+    assert g[UP] == 0 and g[STOP] == 0  # blocked move = staying
+    assert g[LEFT] > 0 and g[RIGHT] > 0  # around the wall gets closer (Manhattan would say not)
+    assert g[DOWN] == 0  # off the map
+    assert env.oracle.queries - before == 5  # one vectorised lookup: 5 actions x 1 AGV
+
+
+def test_epsilon_schedule_follows_table_1():
+    schedule = LinearEpsilon()
+    assert schedule(0) == 1.0
+    assert schedule(1) == pytest.approx(0.9995)
+    assert schedule(1000) == pytest.approx(0.5)
+    assert schedule(1900) == pytest.approx(0.05)
+    assert schedule(5000) == pytest.approx(0.05)
+    np.testing.assert_allclose(schedule(np.array([0, 100])), [1.0, 0.95])
+    with pytest.raises(ValueError, match="final"):
+        LinearEpsilon(initial=0.1, final=0.5)
+    with pytest.raises(ValueError, match="decay"):
+        LinearEpsilon(decay=-1)
+
+
+def test_epsilon_greedy_and_available_actions():
+    rng = np.random.default_rng(0)
+    scores = np.tile([0.0, 3.0, 1.0, 2.0, 0.5], (1000, 1))
+    assert (epsilon_greedy(scores, 0.0, rng) == DOWN).all()
+    random_actions = epsilon_greedy(scores, 1.0, rng)
+    assert set(np.unique(random_actions)) == {0, 1, 2, 3, 4}
+    available = np.tile([True, False, True, False, True], (1000, 1))
+    assert (epsilon_greedy(scores, 0.0, rng, available) == LEFT).all()
+    assert set(np.unique(epsilon_greedy(scores, 1.0, rng, available))) == {UP, LEFT, STOP}
+    again = epsilon_greedy(scores, 0.5, np.random.default_rng(3))
+    assert np.array_equal(again, epsilon_greedy(scores, 0.5, np.random.default_rng(3)))
+    corner = available_actions(ROOM.move_table, np.array([ROOM.index((0, 0))]))
+    assert corner.tolist() == [[False, True, False, True, True]]
+
+
+def test_executed_actions_are_recovered_from_observations():
+    env = room_env()
+    observations, _ = env.reset()
+    obs = as_rows(observations, env)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        previous = env.position_indices
+        obs, _, _, _, info = env.step_arrays(rng.integers(0, 5, 3))
+        assert np.array_equal(executed_actions(previous, obs, ROOM), info["actions"])
+        if not env.agents:
+            break
+    with pytest.raises(ValueError, match="no single action"):
+        executed_actions(np.array([ROOM.index((4, 5))] * 3), obs, ROOM)
+
+
+# ---------------------------------------------------------------------- training rules
+def test_truncated_episodes_bootstrap_and_terminal_ones_do_not():
+    rewards = th.tensor([[1.0, 1.0], [1.0, 1.0]])
+    terminated = th.tensor([[0.0, 1.0], [0.0, 0.0]])  # episode 0 ends in a goal state, 1 is cut
+    mask = th.ones(2, 2)
+    next_values = th.tensor([[10.0, 20.0], [10.0, 20.0]])
+    one_step = td_lambda_targets(rewards, terminated, mask, next_values, gamma=0.5, lam=0.0)
+    assert one_step.tolist() == [[6.0, 1.0], [6.0, 11.0]]
+    # TD(lambda): a truncated episode's last return is r + gamma V(final state) as well.
+    lam = td_lambda_targets(rewards, terminated, mask, next_values, gamma=0.5, lam=0.5)
+    assert lam[1, 1] == pytest.approx(11.0) and lam[0, 1] == pytest.approx(1.0)
+    assert lam[1, 0] == pytest.approx(1 + 0.5 * (0.5 * 10 + 0.5 * 11))
+    # Padding after a short episode: its last real step bootstraps from V, not from padding.
+    short = td_lambda_targets(rewards, th.zeros(2, 2), th.tensor([[1.0, 0.0], [1.0, 1.0]]), next_values, 0.5, 1.0)
+    assert short[0, 0] == pytest.approx(1 + 0.5 * 10)
+
+
+def test_env_truncation_is_stored_as_non_terminal():
+    model = tiny_model(env=room_env(max_steps=3), exploration_initial_eps=0.0, exploration_final_eps=0.0)
+    model.learn(total_episodes=1)
+    assert model.replay_buffer.lengths[0] == 3 and not model.replay_buffer.terminated[0]
+    # An AGV one step from its goal under strong guidance terminates the episode.
+    one = make_env(ROOM, task=[((0, 0), (0, 1))])
+    model = QMIX("QMixPolicy", one, seed=0, eta=100.0, exploration_initial_eps=0.0, exploration_final_eps=0.0, **TINY)
+    model.learn(total_episodes=1)
+    assert model.replay_buffer.lengths[0] == 1 and model.replay_buffer.terminated[0]
+
+
+def test_truncated_loss_uses_the_target_value_of_the_final_state():
+    model = tiny_model(env=room_env(max_steps=2), double_q=False)
+    model.learn(total_episodes=1)
+    batch = model.replay_buffer.batch(np.array([0]))
+    with th.no_grad():
+        q = model.policy.agent_target.sequence(batch.observations, batch.last_actions)
+        q = q.masked_fill(~batch.available, -th.inf)  # the max runs over available moves only
+        v_final = model.policy.mixer_target(q[:, 2].max(-1).values, batch.states[:, 2])
+        q_online = model.policy.agent.sequence(batch.observations, batch.last_actions)
+        taken = th.gather(q_online[:, 1], -1, batch.actions[:, 1, :, None]).squeeze(-1)
+        q_tot = model.policy.mixer(taken, batch.states[:, 1])
+        loss, _ = model._td_loss(batch)
+    q_first = model.policy.mixer(
+        th.gather(q_online[:, 0], -1, batch.actions[:, 0, :, None]).squeeze(-1), batch.states[:, 0]
+    )
+    v_second = model.policy.mixer_target(q[:, 1].max(-1).values, batch.states[:, 1])
+    target_first = batch.rewards[:, 0] + model.gamma * v_second
+    target_last = batch.rewards[:, 1] + model.gamma * v_final  # bootstrapped: not a terminal state
+    expected = ((q_first - target_first) ** 2 + (q_tot - target_last) ** 2) / 2
+    assert loss.item() == pytest.approx(expected.item(), rel=1e-5)
+
+
+def test_cached_target_q_equals_a_fresh_target_pass():
+    model = tiny_model()
+    model.learn(total_episodes=8)
+    batch = model.replay_buffer.sample(4)
+    cached = model._target_q(batch)
+    with th.no_grad():
+        fresh = model.policy.agent_target.sequence(batch.observations, batch.last_actions, batch.lengths + 1)
+    valid = th.arange(batch.observations.shape[1])[None] <= batch.lengths[:, None]
+    assert th.allclose(cached[valid], fresh[valid], atol=1e-5)
+    version = model._target_version
+    model.policy.update_target()
+    model._target_version += 1
+    assert (model.replay_buffer.target_version[batch.index] == version).all()
+    model._target_q(batch)
+    assert (model.replay_buffer.target_version[batch.index] == version + 1).all()
+
+
+def test_gradient_steps_and_hard_target_updates_follow_episodes():
+    model = tiny_model()
+    model.learn(total_episodes=7)
+    assert model._n_updates == 4  # one step per episode once the buffer holds a batch (4..7)
+    # Hard updates every 3 episodes, checked at each gradient step: at episodes 4 and 7.
+    assert model._last_target_update == 7 and model._target_version == 2
+    for online, target in zip(model.policy.agent.parameters(), model.policy.agent_target.parameters()):
+        assert th.equal(online, target)
+
+
+def test_training_is_deterministic_for_a_seed():
+    def run():
+        env = make_env(ROOM, task="random", n_agents=3)
+        model = QMIX("QMixPolicy", env, seed=3, n_envs=2, **TINY)
+        model.learn(total_episodes=7)
+        return model, [p.detach().clone() for p in model.policy.parameters()]
+
+    (first, params_a), (second, params_b) = run(), run()
+    assert all(th.equal(a, b) for a, b in zip(params_a, params_b))
+    assert list(first.ep_info_buffer) == list(second.ep_info_buffer)
+    # The two env copies draw different tasks.
+    starts = first.replay_buffer.observations[:2, 0, :, -7:-5]
+    assert not np.array_equal(starts[0], starts[1])
+
+
+# ------------------------------------------------------------------- the SB3 surface
+def test_save_and_load_give_identical_greedy_actions(tmp_path):
+    model = tiny_model()
+    model.learn(total_episodes=6)
+    model.save(tmp_path / "fleet")
+    loaded = QMIX.load(tmp_path / "fleet.zip")  # no env: everything comes from the file
+    assert type(loaded) is QMIX and loaded.env is None
+    assert (loaded.n_agents, loaded.obs_dim, loaded.state_dim) == (3, model.obs_dim, model.state_dim)
+    assert loaded.policy_kwargs["mixing_embed_dim"] == 32 and loaded.policy_kwargs["mixer"] == "qmix"
+    env_a, env_b = room_env(), room_env()
+    observations, _ = env_a.reset()
+    env_b.reset()
+    obs_a = obs_b = as_rows(observations, env_a)
+    state_a = state_b = None
+    for _ in range(12):
+        actions_a, state_a = model.predict(obs_a, state_a)
+        actions_b, state_b = loaded.predict(obs_b, state_b)
+        assert np.array_equal(actions_a, actions_b)
+        np.testing.assert_array_equal(state_a[0], state_b[0])
+        obs_a, *_ = env_a.step_arrays(actions_a)
+        obs_b, *_ = env_b.step_arrays(actions_b)
+        if not env_a.agents:
+            break
+    for a, b in zip(model.policy.state_dict().values(), loaded.policy.state_dict().values()):
+        assert th.equal(a, b)
+    # With an env the loaded model trains on; its counters continue.
+    resumed = QMIX.load(tmp_path / "fleet.zip", env=room_env())
+    resumed.learn(total_episodes=1, reset_num_timesteps=False)
+    assert resumed._episode_num == 7
+
+
+def test_load_returns_the_saved_class_and_rejects_other_files(tmp_path):
+    vdn = tiny_model(VDN)
+    vdn.save(tmp_path / "vdn.zip")
+    assert type(QMIX.load(tmp_path / "vdn.zip")) is VDN
+    assert isinstance(VDN.load(tmp_path / "vdn.zip").policy.mixer, VDNMixer)
+    tiny_model().save(tmp_path / "qmix.zip")
+    with pytest.raises(ValueError, match="holds a QMIX model"):
+        VDN.load(tmp_path / "qmix.zip")
+    (tmp_path / "junk.zip").write_text("not a model")
+    with pytest.raises(ValueError, match="not a QMIX/VDN model file"):
+        QMIX.load(tmp_path / "junk.zip")
+    with pytest.raises(ValueError, match="n_agents, obs_dim, state_dim"):
+        QMIX.load(tmp_path / "qmix.zip", env=make_env(ROOM, task=ROOM_TASK[:2]))
+
+
+def test_vdn_uses_the_sum_mixer():
+    model = tiny_model(VDN)
+    assert isinstance(model.policy.mixer, VDNMixer) and model.policy_kwargs["mixer"] == "vdn"
+    with pytest.raises(ValueError, match="sum mixer"):
+        VDN("QMixPolicy", room_env(), policy_kwargs={"mixer": "qmix"})
+
+
+def test_predict_and_act_follow_the_fleet_protocol():
+    model = tiny_model()
+    env = room_env()
+    observations, _ = env.reset()
+    obs = as_rows(observations, env)
+    actions, scores, hidden = model.act(obs, env.state(), None, True)
+    assert actions.dtype == np.int64 and actions.shape == (3,)
+    assert scores.shape == (3, 5) and hidden[0].shape == (3, 64)
+    available = available_actions(ROOM.move_table, env.position_indices)
+    assert np.array_equal(actions, np.where(available, scores, -np.inf).argmax(1))
+    predicted, state = model.predict(obs, None, episode_start=np.array([True]))
+    assert np.array_equal(predicted, actions)
+    # episode_start resets the recurrent state; a state from another episode is refused.
+    assert np.array_equal(model.predict(obs, state, episode_start=True)[0], actions)
+    with pytest.raises(ValueError, match="shape"):
+        model.predict(obs[:2])
+    info = greedy_episode(model, env)
+    assert "success" in info
+
+
+def test_guidance_at_evaluation_is_switchable():
+    scores_with = tiny_model().act(*_first_step(), None, True)[1]
+    scores_without = tiny_model(guide_at_eval=False).act(*_first_step(), None, True)[1]
+    env = room_env()
+    env.reset()
+    g = guidance_for(env.oracle, env.position_indices, env.goal_indices, 0.1)
+    np.testing.assert_allclose(scores_with - scores_without, g, atol=1e-6)
+
+
+def _first_step():
+    env = room_env()
+    observations, _ = env.reset()
+    return as_rows(observations, env), env.state()
+
+
+def test_presets_build_the_ablation_arms():
+    assert PRESET_NAMES == ("qmix", "astar-reward", "astar-selection", "astar-qmix", "vdn")
+    for name in PRESET_NAMES:
+        spec = PRESETS[name]
+        model = QMIX.from_preset(name, ROOM, env_kwargs={"task": ROOM_TASK}, seed=0, **TINY)
+        assert model.env.envs[0].reward_distance == spec.reward_distance
+        assert model.guided_exploration == spec.guided_exploration
+        assert type(model).__name__ == spec.algorithm
+    model = QMIX.from_preset("astar-qmix", "simple", seed=1, learning_rate=1e-5)
+    assert model.learning_rate == 1e-5 and model.n_agents == 5
+    with pytest.raises(PresetMismatchError, match="reward_distance='manhattan'"):
+        QMIX.from_preset("qmix", room_env(reward_distance="astar"))
+    with pytest.raises(PresetMismatchError, match="guided_exploration"):
+        QMIX.from_preset("astar-qmix", ROOM, env_kwargs={"task": ROOM_TASK}, guided_exploration=False)
+    with pytest.raises(PresetMismatchError, match="cannot be"):
+        VDN.from_preset("qmix", ROOM, env_kwargs={"task": ROOM_TASK})
+    with pytest.raises(ValueError, match="unknown preset"):
+        QMIX.from_preset("astar", "simple")
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="gamma"):
+        QMIX("QMixPolicy", room_env(), gamma=1.5)
+    with pytest.raises(ValueError, match="buffer_size"):
+        QMIX("QMixPolicy", room_env(), buffer_size=8, batch_size=64)
+    with pytest.raises(ValueError, match="WarehouseEnv"):
+        QMIX("QMixPolicy", "simple")
+    with pytest.raises(ValueError, match="MlpPolicy"):
+        QMIX("MlpPolicy", room_env())
+    model = tiny_model()
+    with pytest.raises(ValueError, match="exactly one budget"):
+        model.learn()
+    with pytest.raises(ValueError, match="exactly one budget"):
+        model.learn(total_timesteps=10, total_episodes=1)
+
+
+def test_logger_writes_one_csv_row_per_episode(tmp_path):
+    model = tiny_model()
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(total_episodes=6, log_interval=1)
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    assert [int(row["time/episodes"]) for row in rows] == [1, 2, 3, 4, 5, 6]
+    for key in ("rollout/team_reward", "rollout/success", "rollout/arrivals", "rollout/ep_length",
+                "rollout/epsilon", "rollout/oracle_queries", "train/loss", "time/time_elapsed"):
+        assert key in rows[0], key
+    assert rows[2]["train/loss"] == "" and float(rows[3]["train/loss"]) > 0  # training starts at episode 4
+    assert float(rows[1]["rollout/epsilon"]) == pytest.approx(0.9995)
+    assert float(rows[0]["rollout/oracle_queries"]) == float(rows[0]["rollout/ep_length"]) * 3 * (5 + 1)
+    lengths = [int(float(row["rollout/ep_length"])) for row in rows]
+    assert int(rows[-1]["time/total_timesteps"]) == sum(lengths) == model.num_timesteps
+
+
+def test_log_interval_averages_over_the_episodes(tmp_path):
+    model = tiny_model()
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(total_episodes=4, log_interval=2)
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    assert [int(row["time/episodes"]) for row in rows] == [2, 4]
+    assert float(rows[0]["rollout/epsilon"]) == pytest.approx((1.0 + 0.9995) / 2)
+
+
+class CountSteps(BaseCallback):
+    def __init__(self, stop_after=None):
+        super().__init__()
+        self.stop_after = stop_after
+        self.started = self.ended = False
+
+    def _on_training_start(self):
+        self.started = True
+
+    def _on_step(self):
+        return self.stop_after is None or self.n_calls < self.stop_after
+
+    def _on_training_end(self):
+        self.ended = True
+
+
+def test_callbacks_progress_bar_and_timestep_budget():
+    model = tiny_model()
+    counter = CountSteps()
+    model.learn(total_timesteps=30, callback=[counter], progress_bar=True)
+    assert counter.started and counter.ended
+    assert counter.n_calls == model.num_timesteps >= 30  # one call per lockstep step, whole episodes
+    stopper = CountSteps(stop_after=5)
+    model.learn(total_episodes=3, callback=stopper)
+    assert model.num_timesteps == 5 and model._episode_num == 0  # stopped inside the first episode
+
+
+def test_lockstep_copies_and_factories():
+    model = QMIX("QMixPolicy", room_env, n_envs=3, seed=0, **TINY)  # a zero-argument factory
+    assert isinstance(model.get_env(), FleetEnvs) and model.get_env().num_envs == 3
+    model.learn(total_episodes=7)  # rounds of 3, 3, 1 episodes
+    assert model._episode_num == 7 and len(model.replay_buffer) == 7
+    assert model._n_updates == 4
+    with pytest.raises(ValueError, match="factory must return a WarehouseEnv"):
+        QMIX("QMixPolicy", lambda: "simple")
