@@ -303,3 +303,23 @@ def test_mappo_preset_matches_the_papers_budget():
     assert PRESETS["ippo"].model_kwargs["critic"] == "local"
     model = preset.make_model(env, seed=1)
     assert (model.critic, model.gamma, model.n_epochs, model.ent_coef, model.seed) == ("central", 0.95, 4, 0.001, 1)
+
+
+def test_the_evaluation_harness_runs_a_saved_model(tmp_path):
+    from sb3_agv.evaluation import evaluate, load_model
+
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    model.learn(total_timesteps=1500)
+    model.save(tmp_path / "mappo")
+    loaded = load_model(tmp_path / "mappo")
+    assert isinstance(loaded, MAPPO)
+    result = evaluate(loaded, room_env(), n_episodes=2)
+
+    env = room_env()
+    observations, _ = env.reset()
+    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    while env.agents:
+        observations, _, _, _, info = env.step_arrays(*loaded.act(observations, env.state())[:2])
+    assert (result.n_episodes, result.n_agents) == (2, 2)
+    assert result.success_rate == float(info["success"])
+    assert result.makespan == info["makespan"]
