@@ -203,6 +203,8 @@ def test_policy_bad_input():
     env = room_env()
     with pytest.raises(ValueError, match="critic"):
         MAPPO("MAPPOPolicy", env, critic="global")
+    with pytest.raises(ValueError, match="reward"):
+        MAPPO("MAPPOPolicy", env, reward="shared")
     with pytest.raises(ValueError, match="local_obs_dim"):
         MAPPO("MAPPOPolicy", env, policy_kwargs={"local_obs_dim": 3})
     with pytest.raises(ValueError, match="pass the WarehouseEnv"):

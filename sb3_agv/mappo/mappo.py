@@ -22,7 +22,14 @@ from stable_baselines3.common.vec_env import VecEnv
 from tqdm.auto import tqdm
 
 from sb3_agv.mappo.policies import CRITICS, MAPPOPolicy
-from sb3_agv.mappo.vec_env import EnvSource, as_warehouse_env, centralised_observations, fleet_copies, make_vec_env
+from sb3_agv.mappo.vec_env import (
+    REWARDS,
+    EnvSource,
+    as_warehouse_env,
+    centralised_observations,
+    fleet_copies,
+    make_vec_env,
+)
 
 SelfMAPPO = TypeVar("SelfMAPPO", bound="MAPPO")
 
@@ -165,6 +172,8 @@ class MAPPO(PPO):
     ):
         if critic not in CRITICS:
             raise ValueError(f"critic must be 'central' or 'local', got {critic!r}")
+        if reward not in REWARDS:
+            raise ValueError(f"reward must be 'individual' or 'team', got {reward!r}")
         policy_kwargs = dict(policy_kwargs or {})
         for reserved in ("local_obs_dim", "critic"):
             if reserved in policy_kwargs:

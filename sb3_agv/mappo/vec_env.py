@@ -38,6 +38,8 @@ from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 from sb3_agv.envs import WarehouseEnv, make_env
 
 EnvSource = Union[str, WarehouseEnv, Callable[[], WarehouseEnv]]
+#: What each AGV learns from: its own reward, or the fleet's sum.
+REWARDS = ("individual", "team")
 
 
 def centralised_observations(local_observations: np.ndarray, state: np.ndarray) -> np.ndarray:
@@ -273,7 +275,7 @@ def make_vec_env(
     """
     if not isinstance(n_copies, (int, np.integer)) or n_copies < 1:
         raise ValueError(f"n_copies must be a positive integer, got {n_copies!r}")
-    if reward not in ("individual", "team"):
+    if reward not in REWARDS:
         raise ValueError(f"reward must be 'individual' or 'team', got {reward!r}")
     env = as_warehouse_env(layout_or_env_factory, **env_kwargs)
     if env.on_target != "nothing":
