@@ -299,6 +299,13 @@ def _quiet_console():
     return Console(file=io.StringIO(), width=120)
 
 
+def _without_wall_times(evaluation):
+    """An eval.json without its wall times (the one thing that differs between equal runs)."""
+    kept = {k: v for k, v in evaluation.items() if k != "wall_time"}
+    kept["episodes"] = [{k: v for k, v in e.items() if k != "wall_time"} for e in evaluation["episodes"]]
+    return kept
+
+
 def _progress_without_wall_time(folder):
     progress = read_progress(folder / "progress.csv")
     return {name: values for name, values in progress.items() if name != "wall_time"}
@@ -344,8 +351,9 @@ def test_smoke_sweep_writes_every_run(smoke_sweep):
 def test_interrupted_and_missing_runs_are_redone_with_the_same_result(smoke_sweep):
     root, _ = smoke_sweep
     interrupted = root / "simple" / "astar-qmix" / "seed_0"
-    removed = root / "simple" / "mappo" / "seed_0"
-    before = {folder: _progress_without_wall_time(folder) for folder in (interrupted, removed)}
+    removed = root / "simple" / "lacam" / "seed_0"
+    progress_before = _progress_without_wall_time(interrupted)
+    eval_before = {f: _without_wall_times(json.loads((f / "eval.json").read_text())) for f in (interrupted, removed)}
     # A killed run: its marker was never written and its progress file stops early.
     (interrupted / "complete.json").unlink()
     (interrupted / "progress.csv").write_text((interrupted / "progress.csv").read_text().splitlines()[0] + "\n")
@@ -354,10 +362,11 @@ def test_interrupted_and_missing_runs_are_redone_with_the_same_result(smoke_swee
     result = run_sweep("smoke", root, workers=2, seeds=SMOKE_SEEDS, console=_quiet_console())
     assert sorted(result.completed) == sorted([interrupted, removed])
     assert len(result.skipped) == SMOKE_RUNS - 2
-    for folder, columns in before.items():
-        after = _progress_without_wall_time(folder)
-        for name, values in columns.items():
-            np.testing.assert_array_equal(after[name], values, err_msg=f"{folder.name} {name}")
+    progress_after = _progress_without_wall_time(interrupted)
+    for name, values in progress_before.items():
+        np.testing.assert_array_equal(progress_after[name], values, err_msg=name)
+    for folder, evaluation in eval_before.items():
+        assert _without_wall_times(json.loads((folder / "eval.json").read_text())) == evaluation
 
 
 def test_report_of_the_smoke_sweep(smoke_sweep, tmp_path):
@@ -429,4 +438,4 @@ def test_ray_backend_gives_the_local_results(smoke_sweep, tmp_path):
     for method in ("qmix", "astar-qmix", "cbs"):
         local = json.loads((local_root / "simple" / method / "seed_0" / "eval.json").read_text())
         remote = json.loads((ray_root / "simple" / method / "seed_0" / "eval.json").read_text())
-        assert {k: v for k, v in local.items() if "time" not in k} == {k: v for k, v in remote.items() if "time" not in k}
+        assert _without_wall_times(local) == _without_wall_times(remote)
