@@ -18,8 +18,6 @@ from stable_baselines3.common.callbacks import BaseCallback
 try:
     from tqdm import TqdmExperimentalWarning
     from tqdm.rich import tqdm
-
-    warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)  # as SB3 does
 except ImportError:  # rich or tqdm missing: the progress bar raises when asked for
     tqdm = None
 
@@ -48,7 +46,9 @@ class EpisodeProgressBar(BaseCallback):
         else:
             total, unit = self.model._total_timesteps - self.model.num_timesteps, "steps"
         self._done = self._progress()
-        self.pbar = tqdm(total=total, unit=unit)
+        with warnings.catch_warnings():  # tqdm.rich calls itself experimental; SB3 hides that too
+            warnings.simplefilter("ignore", TqdmExperimentalWarning)
+            self.pbar = tqdm(total=total, unit=unit)
 
     def _on_step(self) -> bool:
         progress = self._progress()
