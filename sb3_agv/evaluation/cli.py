@@ -66,13 +66,13 @@ def solve_command(args: argparse.Namespace) -> int:
         planner = CBS(time_limit=args.time_limit) if args.planner == "cbs" else LaCAM(
             time_limit=args.time_limit, anytime=args.anytime)
     except ValueError as error:
-        console.print(f"[red]error:[/red] {escape(str(error))}")
+        console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
         return 2
     env.reset()
     try:
         plan = planner.solve(env)
     except PlanningFailed as failure:
-        console.print(f"[red]{type(planner).__name__} failed ({failure.reason}):[/red] {escape(str(failure))}")
+        console.print(f"[red]{type(planner).__name__} failed ({failure.reason}):[/red] {escape(str(failure))}", soft_wrap=True)
         return 1
     cost = validate_paths(env.grid, env.starts, env.goals, plan)
     name = "LaCAM*" if args.planner == "lacam" and args.anytime else type(planner).__name__
@@ -104,7 +104,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
         model = load_model(args.model)
         result = evaluate(model, env, n_episodes=args.episodes, seed=args.seed, name=type(model).__name__)
     except ValueError as error:
-        console.print(f"[red]error:[/red] {escape(str(error))}")
+        console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
         return 2
     console.print(results_table([result], title=f"{escape(args.model.name)} on {env.name} ({args.episodes} episodes)"))
     return 0

@@ -47,8 +47,8 @@ DEADLOCK_WINDOW = 5
 
 #: Column headers of :meth:`EvaluationResult.row`, in order.
 TABLE2_COLUMNS = (
-    "Method", "Layout", "Success", "Arrival", "Collision", "Deadlock", "Path length", "Sum of costs",
-    "Wall time (s)", "A* calls", "Executed collisions",
+    "Method", "Layout", "Success", "Arrival", "Collision", "Deadlock", "Path length", "SoC", "Time (s)",
+    "A* calls", "Exec. coll.",
 )
 
 

@@ -16,8 +16,9 @@ and CBSH (Felner et al., ICAPS 2018; Li et al., IJCAI 2019) keep the tree small:
 * bypassing (Boyarski et al., SoCS 2015): a child with the same cost and fewer conflicts
   replaces its parent's path instead of branching;
 * target reasoning (Li et al., AAAI 2020): when an AGV runs into another resting on its goal
-  at time t, one branch makes the resting AGV arrive after t and the other forbids the goal
-  cell to the runner from time t on, so the conflict is not re-split time step by time step;
+  at time t, one branch makes the resting AGV arrive for good after t (it may still pass its
+  goal earlier) and the other forbids the goal cell to the runner from time t on, so the
+  conflict is not re-split time step by time step;
 * the low level breaks ties towards fewer conflicts with the other AGVs' paths.
 
 The cost of an AGV is the time it last arrives at its goal and stays there. An AGV may pass
@@ -27,6 +28,7 @@ it.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 from dataclasses import dataclass
 from itertools import count
@@ -50,28 +52,32 @@ class Constraints:
         vertex: ``(cell, time)`` pairs the AGV may not occupy.
         edge: ``(from_cell, to_cell, arrival_time)`` moves the AGV may not make.
         forbidden_from: ``(cell, time)`` pairs: the cell is forbidden at that time and after.
+        min_cost: the AGV may not arrive at its goal for good before this time (it may pass
+            through its goal earlier).
     """
 
     vertex: frozenset = frozenset()
     edge: frozenset = frozenset()
     forbidden_from: frozenset = frozenset()
+    min_cost: int = 0
 
-    def adding(self, kind: str, item: tuple) -> "Constraints":
-        """A copy with one more constraint of ``kind`` (a field name)."""
-        fields = {"vertex": self.vertex, "edge": self.edge, "forbidden_from": self.forbidden_from}
-        fields[kind] = fields[kind] | {item}
-        return Constraints(**fields)
+    def adding(self, kind: str, item) -> "Constraints":
+        """A copy with one more constraint: ``kind`` is a set field name and ``item`` its
+        element, or ``"min_cost"`` and a time."""
+        if kind == "min_cost":
+            return dataclasses.replace(self, min_cost=max(self.min_cost, item))
+        return dataclasses.replace(self, **{kind: getattr(self, kind) | {item}})
 
     @property
     def horizon(self) -> int:
         """The latest time any constraint names; after it the AGV's world no longer changes."""
         times = [t for _, t in self.vertex] + [t for *_, t in self.edge] + [t for _, t in self.forbidden_from]
-        return max(times, default=0)
+        return max(times + [self.min_cost - 1], default=0)
 
     def earliest_rest(self, goal: int) -> int:
-        """The earliest time the AGV can arrive at ``goal`` and stay: after its last vertex
-        constraint on the goal."""
-        return max((t + 1 for cell, t in self.vertex if cell == goal), default=0)
+        """The earliest time the AGV can arrive at ``goal`` and stay: ``min_cost`` and after
+        its last vertex constraint on the goal."""
+        return max([t + 1 for cell, t in self.vertex if cell == goal] + [self.min_cost])
 
 
 class Conflict(NamedTuple):
@@ -165,20 +171,23 @@ class _SingleAgentSearch:
         occupancy, resting = _avoidance_table(others, n_cells)
 
         came_from: dict[int, int] = {}
-        # Entries: (f, conflicts, -t, cell, t, parent key); ties favour fewer conflicts, then depth.
-        # Keys are t * n_cells + cell, with t capped after the last constraint, where time no
-        # longer matters.
-        heap = [(h[start], 0, 0, start, 0, -1)]
+        # Entries: (f, conflicts, -t, cell, t, parent key, waited on the goal); ties favour
+        # fewer conflicts, then depth. Keys are t * n_cells + cell, with t capped after the
+        # last constraint, where time no longer matters; a stay on the goal that began earlier
+        # is a separate state (keys shifted by waited_offset), since it cannot end the path:
+        # the path's cost is the time of its last arrival.
         last_layer = (horizon + 1) * n_cells
+        waited_offset = last_layer + n_cells
+        heap = [(h[start], 0, 0, start, 0, -1, False)]
         pops = 0
         while heap:
-            _, n_conflicts, _, v, t, parent = heapq.heappop(heap)
+            _, n_conflicts, _, v, t, parent, waited = heapq.heappop(heap)
             layer = t * n_cells
-            key = (layer if layer < last_layer else last_layer) + v
+            key = (layer if layer < last_layer else last_layer) + v + (waited_offset if waited else 0)
             if key in came_from:
                 continue
             came_from[key] = parent
-            if v == goal and t >= rest_from:
+            if v == goal and t >= rest_from and not waited:
                 return _reconstruct(came_from, key, n_cells)
             pops += 1
             if pops % 4096 == 0:
@@ -188,14 +197,15 @@ class _SingleAgentSearch:
             if layer > last_layer:
                 layer = last_layer
             for u in successors[v]:
-                if layer + u in came_from or t_next * n_cells + u in blocked:
+                waits_on_goal = u == v == goal
+                if layer + u + (waited_offset if waits_on_goal else 0) in came_from or t_next * n_cells + u in blocked:
                     continue
                 if u in forbidden_from and t_next >= forbidden_from[u]:
                     continue
                 if edges and (v, u, t_next) in edges:
                     continue
                 extra = occupancy.get(t_next * n_cells + u, 0) + (t_next >= resting.get(u, t_next + 1))
-                heapq.heappush(heap, (t_next + h[u], n_conflicts + extra, -t_next, u, t_next, key))
+                heapq.heappush(heap, (t_next + h[u], n_conflicts + extra, -t_next, u, t_next, key, waits_on_goal))
         return None
 
     def mdd(self, agent: int, constraints: Constraints, cost: int) -> list[int]:
@@ -224,6 +234,8 @@ class _SingleAgentSearch:
                     reach.add(u)
             levels.append(reach)
         levels[cost] &= {goal}
+        if cost > 0:
+            levels[cost - 1].discard(goal)  # a path of cost c is off its goal at c - 1
         for t in range(cost - 1, -1, -1):
             later = levels[t + 1]
             levels[t] = {v for v in levels[t]
@@ -450,7 +462,9 @@ def _branches(conflict: Conflict) -> list[tuple[int, str, tuple]]:
         return [(a, "vertex", (cell, t)), (b, "vertex", (cell, t))]
     if kind == EDGE:
         return [(a, "edge", (cell, other_cell, t)), (b, "edge", (other_cell, cell, t))]
-    return [(a, "vertex", (cell, t)), (b, "forbidden_from", (cell, t))]
+    # TARGET: either the resting AGV arrives for good after t, or it is resting by t and the
+    # other AGV must keep off that goal from t on.
+    return [(a, "min_cost", t + 1), (b, "forbidden_from", (cell, t))]
 
 
 def _first_conflict(path_a, path_b, a, b, costs, goals) -> Optional[Conflict]:

@@ -1,0 +1,64 @@
+"""``sb3-agv solve`` and ``sb3-agv evaluate``, called through ``sb3_agv.cli.main``."""
+
+import json
+import zipfile
+
+import pytest
+
+from sb3_agv.cli import main
+from sb3_agv.evaluation import load_model
+
+
+def test_solve_prints_makespan_sum_of_costs_and_time(capsys):
+    assert main(["solve", "--layout", "simple", "--planner", "cbs"]) == 0
+    out = capsys.readouterr().out
+    assert "CBS on simple (5 AGVs)" in out
+    assert "27" in out and "119" in out and "Sum of costs" in out and "Time (s)" in out
+
+
+def test_solve_with_lacam_star_writes_the_routes_picture(tmp_path, capsys):
+    picture = tmp_path / "routes.png"
+    argv = ["solve", "--layout", "complex", "--planner", "lacam", "--anytime", "--time-limit", "0.5", "--plot",
+            str(picture)]
+    assert main(argv) == 0
+    assert "LaCAM* on complex" in capsys.readouterr().out
+    assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_solve_a_subset_of_the_agvs(capsys):
+    assert main(["solve", "--layout", "large", "--agents", "3", "--planner", "cbs"]) == 0
+    assert "(3 AGVs)" in capsys.readouterr().out
+
+
+def test_solve_reports_failure_and_bad_input(capsys):
+    assert main(["solve", "--layout", "congested", "--planner", "cbs", "--time-limit", "0.05"]) == 1
+    assert "CBS failed (time_limit)" in capsys.readouterr().out
+    assert main(["solve", "--layout", "nowhere"]) == 2
+    assert "neither a layout" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["solve", "--planner", "astar"])
+
+
+def test_evaluate_a_saved_qmix_model(tmp_path, capsys):
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    from sb3_agv import QMIX, make_env
+
+    QMIX("QMixPolicy", make_env("simple"), seed=0).save(tmp_path / "qmix_simple")
+    assert main(["evaluate", str(tmp_path / "qmix_simple.zip"), "--layout", "simple", "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "qmix_simple.zip on simple (2 episodes)" in out and "QMIX" in out
+
+
+def test_evaluate_rejects_files_that_are_not_fleet_models(tmp_path, capsys):
+    assert main(["evaluate", str(tmp_path / "missing.zip"), "--layout", "simple"]) == 2
+    assert "does not exist" in capsys.readouterr().out
+    not_zip = tmp_path / "notes.zip"
+    not_zip.write_text("hello")
+    assert main(["evaluate", str(not_zip), "--layout", "simple"]) == 2
+    assert "not a Stable-Baselines3 model file" in capsys.readouterr().out
+    other = tmp_path / "dqn.zip"
+    with zipfile.ZipFile(other, "w") as archive:
+        archive.writestr("data", json.dumps({"policy_class": {"__module__": "stable_baselines3.dqn.policies"}}))
+    with pytest.raises(ValueError, match="not one of sb3-agv's QMIX, VDN or MAPPO"):
+        load_model(other)

@@ -1,0 +1,174 @@
+"""The evaluation harness: planner replay, fleet policies, callables, metric definitions."""
+
+import json
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from sb3_agv.envs import LAYOUTS, DistanceOracle, GridMap, Scenario, make_env, observation_cells
+from sb3_agv.envs.actions import LEFT, RIGHT, STOP
+from sb3_agv.evaluation import TABLE2_COLUMNS, RandomPolicy, evaluate, executed_collisions, results_table
+from sb3_agv.planners import CBS, LaCAM
+
+OPEN = GridMap.from_ascii("""
+.....
+.....
+.....
+""")
+
+
+def greedy_policy(grid):
+    """A callable fleet: each AGV steps to the neighbour closest to its goal."""
+    oracle = DistanceOracle(grid)
+
+    def greedy(observations):
+        positions, goals = observation_cells(observations, grid)
+        return oracle.action_distances(positions, goals).argmin(axis=1)
+
+    return greedy
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_plans_replay_through_the_env_with_their_makespan(layout):
+    env = make_env(layout)
+    planners = [LaCAM(time_limit=30), LaCAM(time_limit=1, anytime=True, seed=1)]
+    if layout in ("simple", "complex"):
+        planners.append(CBS(time_limit=30))
+    for planner in planners:
+        result = evaluate(planner, env)
+        record = result.episodes[0]
+        assert result.success_rate == result.arrival_rate == 1.0
+        assert result.collision_rate == result.deadlock_rate == 0.0 and result.executed_collisions == 0
+        assert record.makespan == record.planned_makespan == record.length == planner.last_info["makespan"]
+        assert record.sum_of_costs == planner.last_info["sum_of_costs"] == result.sum_of_costs
+        assert result.makespan == record.makespan and result.makespan_std == 0.0
+        assert result.fields_built >= 0 and result.planning_failures == 0
+
+
+@pytest.mark.slow
+def test_cbs_plan_replays_on_congested():
+    env = make_env("congested")
+    planner = CBS(time_limit=120)
+    result = evaluate(planner, env)
+    assert result.success_rate == 1.0 and result.collision_rate == 0.0
+    assert result.episodes[0].makespan == planner.last_info["makespan"]
+
+
+def test_replay_in_finish_mode():
+    env = make_env("complex", on_target="finish")
+    planner = LaCAM()
+    result = evaluate(planner, env)
+    assert result.success_rate == 1.0 and result.executed_collisions == 0
+    assert result.episodes[0].makespan == planner.last_info["makespan"]
+
+
+def test_random_policy_is_seeded_and_executes_no_collision():
+    env = make_env("congested", task="random", n_agents=16, seed=0)
+    first = evaluate(RandomPolicy(seed=3), env, n_episodes=2, seed=5)
+    second = evaluate(RandomPolicy(seed=3), env, n_episodes=2, seed=5)
+    strip = lambda r: [(e.arrivals, e.collided, e.deadlocked, e.length) for e in r.episodes]  # noqa: E731
+    assert strip(first) == strip(second)
+    assert first.executed_collisions == 0
+    assert first.collision_rate > 0.5  # random moves keep hitting shelves and other AGVs
+    assert first.success_rate == 0.0 and first.makespan is None and first.sum_of_costs is None
+    assert 0.0 <= first.deadlock_rate <= 1.0 - first.arrival_rate
+    assert first.n_episodes == 2 and first.method == "RandomPolicy" and first.oracle_queries > 0
+
+
+def test_callable_policy_solves_a_single_agv_task():
+    grid = GridMap.from_ascii("....\n.@@.\n....")
+    env = make_env(grid, task=Scenario(((0, 0),), ((2, 3),)))
+    result = evaluate(greedy_policy(grid), env, n_episodes=2)
+    assert result.method == "greedy"
+    assert result.success_rate == 1.0 and result.makespan == 5.0 and result.sum_of_costs == 5.0
+    assert result.collision_rate == 0.0
+
+
+def test_deadlock_counts_stuck_agvs_not_wandering_ones():
+    task = Scenario(((1, 1), (1, 3)), ((0, 0), (2, 4)))
+    env = make_env(OPEN, task=task, max_steps=12)
+    stopped = evaluate(lambda observations: np.full(2, STOP), env, name="stop")
+    assert stopped.success_rate == stopped.arrival_rate == 0.0 and stopped.deadlock_rate == 1.0
+    assert stopped.collision_rate == 0.0 and stopped.makespan is None
+
+    steps = iter(range(10**6))
+
+    def oscillate(observations):
+        return np.full(2, LEFT if next(steps) % 2 == 0 else RIGHT)
+
+    wandering = evaluate(oscillate, env, name="oscillate")
+    assert wandering.arrival_rate == 0.0 and wandering.deadlock_rate == 0.0  # a livelock, not a deadlock
+    assert wandering.episodes[0].length == 12
+
+
+class RecordingFleet:
+    """A fleet-policy that checks the protocol and keeps its own oracle."""
+
+    def __init__(self, grid):
+        self.oracle = DistanceOracle(grid)
+        self.calls = []
+
+    def act(self, observations, env_state, hidden, episode_start):
+        self.calls.append((episode_start, hidden, observations.shape, env_state.shape))
+        positions, goals = observation_cells(observations, self.oracle.grid)
+        distances = self.oracle.action_distances(positions, goals)
+        scores = -distances.astype(float)
+        return scores.argmax(axis=1), scores, (hidden or 0) + 1
+
+
+def test_fleet_policy_protocol_and_oracle_work():
+    env = make_env("simple")
+    fleet = RecordingFleet(env.grid)
+    result = evaluate(fleet, env, n_episodes=2)
+    starts = [call for call in fleet.calls if call[0]]
+    assert len(starts) == 2 and all(call[1] is None for call in starts)  # hidden resets each episode
+    assert fleet.calls[1][1] == 1  # the hidden state returned is passed back
+    assert fleet.calls[0][2] == (5, env.obs_dim) and fleet.calls[0][3] == (env.state_dim,)
+    steps = len(fleet.calls)
+    # The fleet's own lookups (5 per AGV per step) are counted with the env's reward lookups.
+    assert result.oracle_queries >= steps * 5 * 5
+    assert result.executed_collisions == 0
+
+
+def test_planning_failure_is_a_failed_episode():
+    env = make_env("congested")
+    result = evaluate(CBS(max_nodes=1), env, name="CBS")
+    record = result.episodes[0]
+    assert result.planning_failures == 1 and "max_nodes" in record.planning_failure
+    assert result.success_rate == 0.0 and result.arrival_rate == 0.0 and result.deadlock_rate == 1.0
+    assert record.length == 0 and result.makespan is None
+
+
+def test_executed_collisions_follows_the_conflict_model():
+    active = np.ones(3, dtype=bool)
+    assert executed_collisions(np.array([0, 1, 9]), np.array([1, 2, 9]), active) == 0  # following
+    assert executed_collisions(np.array([0, 1, 2]), np.array([1, 2, 0]), active) == 0  # 3-rotation
+    assert executed_collisions(np.array([0, 2, 9]), np.array([1, 1, 9]), active) == 1  # node
+    assert executed_collisions(np.array([0, 1, 9]), np.array([1, 0, 9]), active) == 1  # swap
+    # An AGV that left the map (on_target="finish") does not collide.
+    assert executed_collisions(np.array([0, 2, 1]), np.array([1, 2, 1]), np.array([True, True, False])) == 0
+
+
+def test_result_formats_as_table_row_and_json():
+    env = make_env("simple")
+    results = [evaluate(LaCAM(), env), evaluate(RandomPolicy(0), env, name="random")]
+    for result in results:
+        assert len(result.row()) == len(TABLE2_COLUMNS)
+        json.dumps(result.to_dict())
+    assert results[0].row()[2] == "100.0%" and results[0].row()[6] == "27.0 ± 0.0"
+    assert results[1].row()[6] == "N/A"
+    console = Console(record=True, width=200)
+    console.print(results_table(results))
+    text = console.export_text()
+    assert "LaCAM" in text and "random" in text and "Path length" in text
+
+
+def test_evaluate_rejects_bad_arguments():
+    env = make_env("simple")
+    with pytest.raises(ValueError, match="cannot evaluate a int"):
+        evaluate(42, env)
+    with pytest.raises(ValueError, match="n_episodes"):
+        evaluate(RandomPolicy(0), env, n_episodes=0)
+    with pytest.raises(ValueError, match="deadlock_window"):
+        evaluate(RandomPolicy(0), env, deadlock_window=0)

@@ -1,0 +1,323 @@
+"""Plan validation, CBS optimality against exhaustive search, LaCAM validity and completeness."""
+
+import heapq
+import itertools
+
+import numpy as np
+import pytest
+
+from sb3_agv.envs import GridMap, TaskError, load_layout, make_env, read_scen, sample_task
+from sb3_agv.planners import CBS, LaCAM, PlanningFailed, validate_paths
+from sb3_agv.planners.validation import (
+    EndpointError,
+    IllegalMoveError,
+    InvalidPlanError,
+    NodeConflictError,
+    SwapConflictError,
+)
+
+OPEN_2x3 = GridMap.from_ascii("""
+...
+...
+""")
+
+# A dead-end corridor (row 0, the left end closed) with a branch down at column 3. AGV 0 sits
+# deepest and must leave through the branch, so AGVs 1 and 2, whose goals are deeper still,
+# have to back out past the branch first and come back.
+DEAD_END = GridMap.from_ascii("""
+......
+@@@.@@
+@@@.@@
+""")
+DEAD_END_TASK = ([(0, 0), (0, 1), (0, 2)], [(2, 3), (0, 0), (0, 1)])
+
+
+def tiny_maps():
+    """Small connected maps for exhaustive comparisons."""
+    return [
+        GridMap.from_ascii("...\n...\n..."),
+        GridMap.from_ascii("...\n.@.\n..."),
+        GridMap.from_ascii("....\n.@@.\n...."),
+        GridMap.from_ascii("..@\n...\n@.."),
+        GridMap.from_ascii("....\n@.@.\n...."),
+    ]
+
+
+def tiny_instances(n_agents, count, seed):
+    """Random tasks on :func:`tiny_maps`; an AGV may start on its goal. Some have no plan
+    (three AGVs on a ring cannot change their cyclic order)."""
+    rng = np.random.default_rng(seed)
+    maps = tiny_maps()
+    for k in range(count):
+        grid = maps[k % len(maps)]
+        free = grid.free_cells()
+        starts = [free[i] for i in rng.choice(len(free), n_agents, replace=False)]
+        goals = [free[i] for i in rng.choice(len(free), n_agents, replace=False)]
+        yield grid, starts, goals
+
+
+def joint_moves(grid, config, frozen):
+    """Every conflict-free joint move from ``config``; frozen AGVs stay."""
+    options = [[cell] if frozen[i] else [cell] + grid.neighbors(cell) for i, cell in enumerate(config)]
+    for nxt in itertools.product(*options):
+        if len(set(nxt)) < len(nxt):
+            continue
+        if any(nxt[i] == config[j] and nxt[j] == config[i] and i != j
+               for i in range(len(nxt)) for j in range(i + 1, len(nxt))):
+            continue
+        yield nxt
+
+
+def brute_force_sum_of_costs(grid, starts, goals):
+    """Optimal sum of costs (each AGV's cost = time it last arrives and stays) by Dijkstra over
+    (configuration, finished flags); an AGV on its goal may finish for free, then it stays,
+    and each step costs one per unfinished AGV."""
+    start = (tuple(starts), (False,) * len(starts))
+    best = {start: 0}
+    heap = [(0, start)]
+    while heap:
+        cost, (config, finished) = heapq.heappop(heap)
+        if cost > best[(config, finished)]:
+            continue
+        if all(finished):
+            return cost
+        successors = []
+        for i, cell in enumerate(config):
+            if not finished[i] and cell == goals[i]:
+                successors.append((0, (config, finished[:i] + (True,) + finished[i + 1:])))
+        step = sum(not f for f in finished)
+        successors += [(step, (nxt, finished)) for nxt in joint_moves(grid, config, finished)]
+        for extra, state in successors:
+            if cost + extra < best.get(state, 1 << 30):
+                best[state] = cost + extra
+                heapq.heappush(heap, (cost + extra, state))
+    return None
+
+
+def brute_force_sum_of_loss(grid, starts, goals):
+    """Optimal sum of loss (one per AGV-step not resting on the goal) by Dijkstra over
+    configurations: LaCAM*'s objective."""
+    goals = tuple(goals)
+    best = {tuple(starts): 0}
+    heap = [(0, tuple(starts))]
+    while heap:
+        cost, config = heapq.heappop(heap)
+        if cost > best[config]:
+            continue
+        if config == goals:
+            return cost
+        for nxt in joint_moves(grid, config, [False] * len(config)):
+            extra = sum(not (a == b == g) for a, b, g in zip(config, nxt, goals))
+            if cost + extra < best.get(nxt, 1 << 30):
+                best[nxt] = cost + extra
+                heapq.heappush(heap, (cost + extra, nxt))
+    return None
+
+
+def sum_of_loss(plan, goals):
+    return sum(not (path[t] == path[t + 1] == goal) for path, goal in zip(plan, goals) for t in range(len(path) - 1))
+
+
+# -------------------------------------------------------------------------- validation
+def test_validate_returns_makespan_and_sum_of_costs():
+    grid = GridMap.from_ascii("....")
+    starts, goals = [(0, 0), (0, 3)], [(0, 1), (0, 3)]
+    # AGV 0 passes its goal, goes on, comes back at time 3; AGV 1 starts on its goal and stays.
+    plan = [[(0, 0), (0, 1), (0, 2), (0, 1)], [(0, 3)]]
+    assert validate_paths(grid, starts, goals, plan) == (3, 3)
+
+
+def test_validate_allows_following_and_rotations():
+    grid = GridMap.from_ascii("...\n...")
+    # Following along the top row.
+    follow = [[(0, 0), (0, 1)], [(0, 1), (0, 2)]]
+    assert validate_paths(grid, [(0, 0), (0, 1)], [(0, 1), (0, 2)], follow) == (1, 2)
+    # Four AGVs rotating around the 2x2 block on the left.
+    ring = [(0, 0), (0, 1), (1, 1), (1, 0)]
+    rotation = [[ring[i], ring[(i + 1) % 4]] for i in range(4)]
+    assert validate_paths(grid, ring, ring[1:] + ring[:1], rotation) == (1, 4)
+
+
+@pytest.mark.parametrize(
+    "starts, goals, plan, error, words",
+    [
+        ([(0, 0)], [(0, 2)], [[(0, 1), (0, 2)]], EndpointError, ["agent 0", "(0, 1)", "start (0, 0)"]),
+        ([(0, 0)], [(0, 2)], [[(0, 0), (0, 1)]], EndpointError, ["agent 0", "goal (0, 2)"]),
+        ([(0, 0)], [(0, 2)], [[(0, 0), (0, 2)]], IllegalMoveError, ["agent 0", "jumps", "(0, 0)", "(0, 2)"]),
+        ([(0, 0)], [(0, 0)], [[(0, 0), (-1, 0), (0, 0)]], IllegalMoveError, ["(-1, 0)", "time 1", "outside"]),
+        ([(0, 0), (0, 2)], [(0, 2), (0, 0)], [[(0, 0), (0, 1), (0, 2)], [(0, 2), (0, 1), (0, 0)]],
+         NodeConflictError, ["agents 0 and 1", "(0, 1)", "time 1"]),
+        ([(0, 0), (0, 1)], [(0, 1), (0, 0)], [[(0, 0), (0, 1)], [(0, 1), (0, 0)]],
+         SwapConflictError, ["agents 0 and 1", "swap", "(0, 0)", "(0, 1)", "times 0 and 1"]),
+        # AGV 1 runs into AGV 0, which rests on its goal after its path ended.
+        ([(0, 0), (1, 1)], [(0, 1), (0, 2)], [[(0, 0), (0, 1)], [(1, 1), (1, 1), (0, 1), (0, 2)]],
+         NodeConflictError, ["agents 0 and 1", "(0, 1)", "time 2"]),
+    ],
+)
+def test_validate_names_the_offence(starts, goals, plan, error, words):
+    with pytest.raises(error) as info:
+        validate_paths(OPEN_2x3, starts, goals, plan)
+    assert isinstance(info.value, ValueError)
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_validate_names_obstacles_and_reports_the_earliest_conflict():
+    grid = GridMap.from_ascii(".@.\n...")
+    with pytest.raises(IllegalMoveError, match=r"cell \(0, 1\) at time 1 is an obstacle"):
+        validate_paths(grid, [(0, 0)], [(0, 2)], [[(0, 0), (0, 1), (0, 2)]])
+    # A swap at time 1 comes before a node conflict at time 2.
+    plan = [[(1, 0), (1, 1), (1, 2), (1, 2)], [(1, 1), (1, 0), (1, 0), (1, 0)], [(0, 2), (0, 2), (1, 2), (0, 2)]]
+    with pytest.raises(SwapConflictError) as info:
+        validate_paths(grid, [(1, 0), (1, 1), (0, 2)], [(1, 2), (1, 0), (0, 2)], plan)
+    assert info.value.agents == (0, 1) and info.value.time == 1
+
+
+def test_validate_rejects_malformed_plans():
+    with pytest.raises(InvalidPlanError, match="2 starts and 2 goals but 1 paths"):
+        validate_paths(OPEN_2x3, [(0, 0), (0, 1)], [(0, 1), (0, 0)], [[(0, 0)]])
+    with pytest.raises(InvalidPlanError, match="agent 0: path is empty"):
+        validate_paths(OPEN_2x3, [(0, 0)], [(0, 0)], [[]])
+
+
+# ------------------------------------------------------------------------------- CBS
+@pytest.mark.parametrize("heuristic", ["wdg", "cg", "none"])
+def test_cbs_is_optimal_against_exhaustive_search(heuristic):
+    cases = list(tiny_instances(2, 8, seed=1)) + list(tiny_instances(3, 12, seed=2))
+    solved = 0
+    for grid, starts, goals in cases:
+        optimum = brute_force_sum_of_costs(grid, starts, goals)
+        if optimum is None:
+            continue  # CBS cannot prove that no plan exists; LaCAM can (tested below)
+        plan = CBS(time_limit=30, heuristic=heuristic).solve(grid, starts, goals)
+        cost = validate_paths(grid, starts, goals, plan)
+        assert cost.sum_of_costs == optimum, (grid.to_ascii(), starts, goals)
+        assert all(len(path) == cost.makespan + 1 for path in plan)
+        solved += 1
+    assert solved >= 15
+
+
+def test_cbs_handles_goals_in_the_way():
+    # AGV 0's goal (0, 1) lies on AGV 1's only way: AGV 0 must wait (or pass its goal and come
+    # back) until AGV 1 is through, so resting early on the goal is not allowed.
+    grid = GridMap.from_ascii("...\n@.@")
+    starts, goals = [(0, 0), (1, 1)], [(0, 1), (0, 2)]
+    plan = CBS().solve(grid, starts, goals)
+    assert validate_paths(grid, starts, goals, plan).sum_of_costs == brute_force_sum_of_costs(grid, starts, goals)
+
+
+def test_cbs_solves_the_dead_end_by_backing_out():
+    starts, goals = DEAD_END_TASK
+    plan = CBS(time_limit=30).solve(DEAD_END, starts, goals)
+    cost = validate_paths(DEAD_END, starts, goals, plan)
+    assert cost.sum_of_costs == brute_force_sum_of_costs(DEAD_END, starts, goals)
+    for agent in (1, 2):  # both must move away from their goals first
+        columns = [cell[1] for cell in plan[agent]]
+        assert max(columns) > starts[agent][1]
+
+
+def test_cbs_is_optimal_on_the_small_paper_layouts():
+    for name, lower_bound in (("simple", 119), ("complex", 140)):
+        layout = load_layout(name)
+        plan = CBS(time_limit=30).solve(layout.grid, layout.task.starts, layout.task.goals)
+        # The sum of the AGVs' distances is a lower bound; reaching it proves optimality.
+        assert validate_paths(layout.grid, layout.task.starts, layout.task.goals, plan).sum_of_costs == lower_bound
+
+
+def test_cbs_limits_raise_planning_failed():
+    layout = load_layout("congested")
+    with pytest.raises(PlanningFailed, match="max_nodes=2") as info:
+        CBS(max_nodes=2).solve(layout.grid, layout.task.starts, layout.task.goals)
+    assert info.value.reason == "node_limit"
+    with pytest.raises(PlanningFailed, match="ran out of time") as info:
+        CBS(time_limit=0.05).solve(layout.grid, layout.task.starts, layout.task.goals)
+    assert info.value.reason == "time_limit"
+
+
+def test_planners_reject_bad_arguments():
+    with pytest.raises(ValueError, match="time_limit"):
+        CBS(time_limit=0)
+    with pytest.raises(ValueError, match="max_nodes"):
+        CBS(max_nodes=0)
+    with pytest.raises(ValueError, match="heuristic"):
+        CBS(heuristic="perfect")
+    with pytest.raises(ValueError, match="needs starts and goals"):
+        LaCAM().solve(OPEN_2x3)
+    with pytest.raises(ValueError, match="GridMap or a WarehouseEnv"):
+        LaCAM().solve("simple", [(0, 0)], [(0, 1)])
+    with pytest.raises(TaskError, match="agent 0: start"):
+        CBS().solve(GridMap.from_ascii(".@."), [(0, 1)], [(0, 0)])
+
+
+# ----------------------------------------------------------------------------- LaCAM
+def test_lacam_plans_are_valid_on_random_instances():
+    grid = GridMap.from_movingai_text(
+        "type octile\nheight 8\nwidth 8\nmap\n........\n.@@..@@.\n........\n..@..@..\n"
+        "..@..@..\n........\n.@@..@@.\n........\n")
+    rng = np.random.default_rng(0)
+    for n_agents in (2, 8, 20, 40):
+        task = sample_task(grid, n_agents, rng)
+        plan = LaCAM(time_limit=30).solve(grid, task.starts, task.goals)
+        cost = validate_paths(grid, task.starts, task.goals, plan)
+        assert all(len(path) == cost.makespan + 1 for path in plan)
+
+
+def test_lacam_solves_the_dead_end_and_anytime_improves_to_optimal():
+    starts, goals = DEAD_END_TASK
+    first = LaCAM(time_limit=30).solve(DEAD_END, starts, goals)
+    validate_paths(DEAD_END, starts, goals, first)
+    star = LaCAM(time_limit=30, anytime=True)
+    best = star.solve(DEAD_END, starts, goals)
+    validate_paths(DEAD_END, starts, goals, best)
+    assert star.last_info["optimal"]
+    assert sum_of_loss(best, goals) == brute_force_sum_of_loss(DEAD_END, starts, goals) <= sum_of_loss(first, goals)
+
+
+def test_lacam_star_is_optimal_in_sum_of_loss_on_tiny_instances():
+    outcomes = set()
+    for grid, starts, goals in tiny_instances(3, 12, seed=2):
+        optimum = brute_force_sum_of_loss(grid, starts, goals)
+        planner = LaCAM(time_limit=30, anytime=True)
+        if optimum is None:
+            with pytest.raises(PlanningFailed) as info:
+                planner.solve(grid, starts, goals)
+            assert info.value.reason == "unsolvable"
+        else:
+            plan = planner.solve(grid, starts, goals)
+            validate_paths(grid, starts, goals, plan)
+            assert planner.last_info["optimal"]
+            assert sum_of_loss(plan, goals) == optimum
+        outcomes.add(optimum is None)
+    assert outcomes == {True, False}  # both kinds of instance were checked
+
+
+def test_lacam_reports_unsolvable_instances():
+    # Two AGVs must swap in a corridor with no room to pass.
+    with pytest.raises(PlanningFailed, match="no plan exists") as info:
+        LaCAM().solve(GridMap.from_ascii("..."), [(0, 0), (0, 2)], [(0, 2), (0, 0)])
+    assert info.value.reason == "unsolvable"
+
+
+def test_lacam_on_movingai_warehouse(movingai):
+    grid = GridMap.from_movingai(movingai / "warehouse-10-20-10-2-1.map")
+    task = read_scen(movingai / "warehouse-10-20-10-2-1-random-1.scen", 50)
+    plan = LaCAM(time_limit=60).solve(grid, task.starts, task.goals)
+    validate_paths(grid, task.starts, task.goals, plan)
+
+
+def test_solve_accepts_an_env_and_uses_its_task():
+    env = make_env("complex")
+    env.reset()
+    for planner in (CBS(), LaCAM()):
+        from_env = planner.solve(env)
+        assert from_env == planner.solve(env.grid, env.starts, env.goals)
+        validate_paths(env.grid, env.starts, env.goals, from_env)
+    with pytest.raises(ValueError, match="not both"):
+        CBS().solve(env, env.starts, env.goals)
+
+
+@pytest.mark.slow
+def test_cbs_solves_congested():
+    layout = load_layout("congested")
+    plan = CBS(time_limit=120).solve(layout.grid, layout.task.starts, layout.task.goals)
+    assert validate_paths(layout.grid, layout.task.starts, layout.task.goals, plan).sum_of_costs == 341
