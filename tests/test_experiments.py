@@ -166,6 +166,10 @@ def test_run_spec_validation_and_round_trip():
         RunSpec("simple", "qmix", 0, 0)
     with pytest.raises(ValueError, match="training episodes"):
         RunSpec("simple", "cbs", 0, 10)
+    with pytest.raises(ValueError, match="JSON"):
+        RunSpec("simple", "qmix", 0, 10, hyperparameters={"device": object()})
+    tupled = RunSpec("simple", "qmix", 0, 10, hyperparameters={"policy_kwargs": {"net_arch": (64, 64)}})
+    assert RunSpec.from_dict(json.loads(json.dumps(tupled.to_dict()))) == tupled
 
 
 def test_presets_follow_the_paper():

@@ -82,8 +82,8 @@ class RunSpec:
             the planner's constructor (planners); JSON-serialisable values.
 
     Raises:
-        ValueError: an unknown layout or method, a negative budget, or a learned method
-            with no training episodes.
+        ValueError: an unknown layout or method, a negative budget, a learned method with
+            no training episodes, or hyperparameters that are not JSON values.
     """
 
     layout: str
@@ -103,7 +103,12 @@ class RunSpec:
         if self.is_planner != (self.episodes == 0) or self.episodes < 0:
             kind = "a planner takes 0" if self.is_planner else "a learned method needs a positive number of"
             raise ValueError(f"run {self.method} on {self.layout}: {kind} training episodes, got {self.episodes}")
-        object.__setattr__(self, "hyperparameters", dict(self.hyperparameters))
+        try:
+            # Stored as its JSON form, so a spec read back from config.json compares equal.
+            normalised = json.loads(json.dumps(dict(self.hyperparameters)))
+        except TypeError as exc:
+            raise ValueError(f"run {self.method} on {self.layout}: hyperparameters must be JSON values: {exc}") from None
+        object.__setattr__(self, "hyperparameters", normalised)
 
     @property
     def is_planner(self) -> bool:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import dataclasses
 import json
 import math
 import time
@@ -28,13 +27,20 @@ from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
+import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import KVWriter, Logger
 
 from sb3_agv.envs.layouts import load_layout
-from sb3_agv.envs.warehouse import WarehouseEnv
+from sb3_agv.envs.warehouse import WarehouseEnv, make_env
+from sb3_agv.evaluation import evaluate
 from sb3_agv.experiments.metrics import PROGRESS_COLUMNS
 from sb3_agv.experiments.runs import EVAL_FILE, MODEL_FILE, PROGRESS_FILE, ROLLOUT_FILE, RunSpec
+from sb3_agv.mappo import PRESETS as MAPPO_PRESETS
+from sb3_agv.mappo import fleet_copies
+from sb3_agv.planners import CBS, LaCAM
+from sb3_agv.qmix import PRESETS as QMIX_PRESETS
+from sb3_agv.qmix import QMIX
 
 #: MAPPO's reward distance (see the module docstring).
 MAPPO_REWARD_DISTANCE = "manhattan"
@@ -133,8 +139,6 @@ class MAPPOProgress(BaseCallback):
         self.total_episodes = int(total_episodes)
 
     def _on_training_start(self) -> None:
-        from sb3_agv.mappo.vec_env import fleet_copies
-
         self.fleet = fleet_copies(self.model.env)
         self.queries = np.array([entry.unwrapped.oracle.queries for entry in self.fleet.copies], dtype=np.int64)
         self.reset_queries = _reset_queries(self.fleet.copies[0].unwrapped)
@@ -186,8 +190,6 @@ def train_and_record(spec: RunSpec, folder: Path):
     Returns:
         the trained model.
     """
-    import torch
-
     torch.set_num_threads(1)
     writer = ProgressWriter(folder / PROGRESS_FILE)
     try:
@@ -204,8 +206,6 @@ def train_and_record(spec: RunSpec, folder: Path):
 
 
 def _train_qmix(spec: RunSpec, writer: ProgressWriter):
-    from sb3_agv.qmix import QMIX
-
     model = QMIX.from_preset(spec.method, spec.layout, seed=spec.seed, device="cpu", **spec.hyperparameters)
     model.set_logger(Logger(folder=None, output_formats=[ProgressFormat(writer)]))
     model.learn(total_episodes=spec.episodes, log_interval=1)
@@ -213,11 +213,8 @@ def _train_qmix(spec: RunSpec, writer: ProgressWriter):
 
 
 def _train_mappo(spec: RunSpec, writer: ProgressWriter):
-    from sb3_agv.envs.warehouse import make_env
-    from sb3_agv.mappo import PRESETS
-
     env = make_env(spec.layout, reward_distance=MAPPO_REWARD_DISTANCE, seed=spec.seed)
-    model = PRESETS["mappo"].make_model(env, seed=spec.seed, device="cpu", **spec.hyperparameters)
+    model = MAPPO_PRESETS["mappo"].make_model(env, seed=spec.seed, device="cpu", **spec.hyperparameters)
     model.learn(total_episodes=spec.episodes, callback=MAPPOProgress(writer, spec.episodes))
     return model
 
@@ -255,15 +252,11 @@ def evaluation_env(spec: RunSpec) -> RecordingWarehouseEnv:
 def _reward_distance(method: str) -> str:
     if method == "mappo":
         return MAPPO_REWARD_DISTANCE
-    from sb3_agv.qmix import PRESETS
-
-    return PRESETS[method].reward_distance if method in PRESETS else "astar"
+    return QMIX_PRESETS[method].reward_distance if method in QMIX_PRESETS else "astar"
 
 
 def make_planner(spec: RunSpec):
     """The run's planner (``"cbs"`` or ``"lacam"``) built with its hyperparameters."""
-    from sb3_agv.planners import CBS, LaCAM
-
     return {"cbs": CBS, "lacam": LaCAM}[spec.method](**spec.hyperparameters)
 
 
@@ -274,12 +267,9 @@ def evaluate_and_record(spec: RunSpec, folder: Path, model: Optional[Any]) -> di
     Returns:
         the evaluation metrics as a dict.
     """
-    from sb3_agv.evaluation import evaluate
-
     method = make_planner(spec) if model is None else model
     env = evaluation_env(spec)
-    metrics = evaluate(method, env, n_episodes=spec.eval_episodes, seed=spec.seed)
-    values = dataclasses.asdict(metrics) if dataclasses.is_dataclass(metrics) else dict(metrics)
+    values = evaluate(method, env, n_episodes=spec.eval_episodes, seed=spec.seed).to_dict()
     (folder / EVAL_FILE).write_text(json.dumps(values, indent=2, sort_keys=True, default=_json_value) + "\n")
     rollout = {
         "layout": spec.layout,
