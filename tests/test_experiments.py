@@ -363,7 +363,10 @@ def test_interrupted_and_missing_runs_are_redone_with_the_same_result(smoke_swee
     (interrupted / "progress.csv").write_text((interrupted / "progress.csv").read_text().splitlines()[0] + "\n")
     shutil.rmtree(removed)
     assert run_status(interrupted) == "interrupted" and run_status(removed) == "missing"
-    result = run_sweep("smoke", root, workers=2, seeds=SMOKE_SEEDS, console=_quiet_console())
+    display = io.StringIO()
+    terminal = Console(file=display, width=120, force_terminal=True)  # the live progress bar
+    result = run_sweep("smoke", root, workers=2, seeds=SMOKE_SEEDS, console=terminal)
+    assert "done, " in display.getvalue() and " left" in display.getvalue()
     assert sorted(result.completed) == sorted([interrupted, removed])
     assert len(result.skipped) == SMOKE_RUNS - 2
     progress_after = _progress_without_wall_time(interrupted)

@@ -35,9 +35,9 @@ def register(subparsers) -> None:
     sweep.add_argument("--workers", type=int, default=1, help="runs at the same time (default 1; one core each)")
     sweep.add_argument("--backend", choices=("local", "ray"), default="local", help="local processes (default) or Ray tasks")
     sweep.add_argument("--ray-address", default=None, help="join this Ray cluster (e.g. auto); default: start a local Ray")
-    sweep.add_argument("--layouts", nargs="+", choices=LAYOUTS, help="only these layouts")
-    sweep.add_argument("--methods", nargs="+", choices=METHODS, help="only these methods")
-    sweep.add_argument("--seeds", nargs="+", type=int, help="these seeds instead of the preset's")
+    sweep.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT", help=f"only these layouts ({', '.join(LAYOUTS)})")
+    sweep.add_argument("--methods", nargs="+", choices=METHODS, metavar="METHOD", help=f"only these methods ({', '.join(METHODS)})")
+    sweep.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="these seeds for the learned methods instead of the preset's")
     sweep.add_argument("--dry-run", action="store_true", help="list the runs and their status, run nothing")
     sweep.set_defaults(func=sweep_command)
 
