@@ -19,6 +19,7 @@ from sb3_agv.qmix import (
     Episode,
     EpisodeReplayBuffer,
     FleetEnvs,
+    FleetEvalCallback,
     LinearEpsilon,
     PresetMismatchError,
     QMixer,
@@ -547,3 +548,20 @@ def test_lockstep_copies_and_factories():
     assert model._n_updates == 4
     with pytest.raises(ValueError, match="factory must return a WarehouseEnv"):
         QMIX("QMixPolicy", lambda: "simple")
+
+
+def test_evaluation_harness_and_periodic_evaluation(tmp_path):
+    from sb3_agv.evaluation import evaluate
+
+    model = tiny_model()
+    callback = FleetEvalCallback(room_env(), eval_freq=3, n_eval_episodes=1, best_model_save_path=str(tmp_path), verbose=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(total_episodes=6, callback=callback, log_interval=1)
+    assert [episode for episode, _ in callback.evaluations] == [3, 6]
+    assert (tmp_path / "best_model.zip").exists()
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    assert rows[2]["eval/success_rate"] != "" and rows[0]["eval/success_rate"] == ""
+    result = evaluate(model, room_env(), n_episodes=2)
+    assert result.n_episodes == 2 and 0.0 <= result.success_rate <= 1.0
+    assert result.executed_collisions == 0
+    assert result.oracle_queries > 0  # the guidance lookups of the model's own oracle are counted

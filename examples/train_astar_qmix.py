@@ -1,0 +1,73 @@
+"""Train A*-QMIX with the paper's defaults on one of its layouts, save it, evaluate it.
+
+Run: ``python examples/train_astar_qmix.py [--layout simple] [--episodes 2000] [--seed 0]``.
+
+Table 1 settings (gamma 0.95, epsilon 1.0 - 0.5e-3 per episode, batch 64 episodes, target
+update every 100 episodes, eta 0.1) come with the ``"astar-qmix"`` preset; the learning rate
+is 1e-4, or 1e-5 on the large and congested layouts (section 4.1.3). A progress bar shows the
+episodes; the model is saved as ``<output>.zip``, loaded back and evaluated greedily
+(epsilon 0) through the package's evaluation harness.
+"""
+
+import argparse
+import time
+
+import torch
+from rich.console import Console
+from rich.table import Table
+
+from sb3_agv import QMIX
+from sb3_agv.envs import LAYOUTS, make_env
+from sb3_agv.evaluation import evaluate
+
+#: Section 4.1.3: the learning rate drops to 1e-5 on the two 16-AGV layouts.
+PAPER_LEARNING_RATE = {"simple": 1e-4, "complex": 1e-4, "large": 1e-5, "congested": 1e-5}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--layout", default="simple", choices=LAYOUTS)
+    parser.add_argument("--episodes", type=int, default=2000, help="training episodes (paper: 2000)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--n-envs", type=int, default=1, help="env copies stepped in lockstep")
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--output", default=None, help="model path (default astar_qmix_<layout>)")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--device", default="auto")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    console = Console()
+    output = args.output or f"astar_qmix_{args.layout}"
+
+    model = QMIX.from_preset(
+        "astar-qmix",
+        args.layout,
+        seed=args.seed,
+        learning_rate=PAPER_LEARNING_RATE[args.layout],
+        n_envs=args.n_envs,
+        device=args.device,
+    )
+    console.print(f"Training A*-QMIX on the {args.layout} layout ({model.n_agents} AGVs) for {args.episodes} episodes")
+    start = time.perf_counter()
+    model.learn(total_episodes=args.episodes, progress_bar=True)
+    seconds = time.perf_counter() - start
+    model.save(output)
+    console.print(f"Saved {output}.zip after {seconds:.0f} s ({model.oracle_queries:,} oracle queries)")
+
+    trained = QMIX.load(output)
+    metrics = evaluate(trained, make_env(args.layout, reward_distance="astar", seed=args.seed), n_episodes=args.eval_episodes)
+    table = Table(title=f"A*-QMIX on {args.layout}, greedy, {args.eval_episodes} episodes")
+    for column in ("success rate", "makespan", "training time (s)", "training episodes"):
+        table.add_column(column, justify="right")
+    makespan = getattr(metrics, "makespan", None)
+    table.add_row(
+        f"{metrics.success_rate:.0%}",
+        "n/a" if makespan is None else f"{makespan:.1f}",
+        f"{seconds:.0f}",
+        str(args.episodes),
+    )
+    console.print(table)
+
+
+if __name__ == "__main__":
+    main()
