@@ -208,7 +208,7 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         The content of ``complete.json``: ``seconds`` (wall time of the whole run) and
         ``finished`` (a UTC timestamp).
     """
-    from sb3_agv.experiments.training import evaluate_and_record, train_and_record
+    from sb3_agv.experiments.rollout import evaluate_and_record, make_planner
 
     folder = Path(folder)
     start = time.perf_counter()
@@ -216,8 +216,12 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     _write_json(folder / CONFIG_FILE, spec.to_dict())
-    model = None if spec.is_planner else train_and_record(spec, folder)
-    evaluate_and_record(spec, folder, model)
+    if spec.is_planner:
+        evaluate_and_record(spec, folder, make_planner(spec))
+    else:
+        from sb3_agv.experiments.training import reward_distance, train_and_record  # torch: learned runs only
+
+        evaluate_and_record(spec, folder, train_and_record(spec, folder), reward_distance(spec.method))
     marker = {"seconds": time.perf_counter() - start, "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     _write_json(folder / COMPLETE_FILE, marker)
     return marker

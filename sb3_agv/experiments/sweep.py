@@ -6,8 +6,8 @@ sweep resumes where it stopped, and a sweep can be spread over several sittings.
 
 Backends:
 
-* ``"local"``: one fresh process per run (``spawn``), at most ``workers`` at a time, torch and
-  its BLAS limited to one thread each so that parallel runs do not fight for cores.
+* ``"local"``: one fresh Python process per run, at most ``workers`` at a time, torch and its
+  BLAS limited to one thread each so that parallel runs do not fight for cores.
 * ``"ray"``: one Ray task per run (one CPU each, a fresh worker process per task), at most
   ``workers`` in flight. ``ray_address`` joins a running cluster; without it a local Ray
   starts with ``workers`` CPUs. A task runs in a scratch folder on its worker and returns the
@@ -19,9 +19,11 @@ same results (up to the recorded wall times).
 
 from __future__ import annotations
 
-import concurrent.futures
-import multiprocessing
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from os import PathLike
@@ -32,8 +34,9 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
+import sb3_agv
 from sb3_agv.experiments.presets import Preset, get_preset
-from sb3_agv.experiments.runs import RunSpec, execute_run, execute_run_to_files, run_status, write_run_files
+from sb3_agv.experiments.runs import RunSpec, execute_run_to_files, run_status, write_run_files
 
 BACKENDS = ("local", "ray")
 #: Environment variables that cap the thread pools of torch's math libraries in a run process.
@@ -229,31 +232,55 @@ def _format_seconds(seconds: float) -> str:
     return f"{hours}:{minutes:02d}:{secs:02d}"
 
 
-def limit_threads() -> None:
-    """Cap the run process at one compute thread (set before torch is imported)."""
-    os.environ.update(SINGLE_THREAD_ENV)
-
-
 class _LocalBackend:
-    """One spawned process per run (``max_tasks_per_child=1``), ``workers`` at a time."""
+    """One fresh interpreter per run (``python -m sb3_agv.experiments.worker``), ``workers`` at
+    a time, with the thread caps of :data:`SINGLE_THREAD_ENV` set before it starts.
+
+    A new interpreter rather than a ``multiprocessing`` child: it needs nothing from the
+    caller's main module, so a sweep runs the same from a script without a ``__main__`` guard,
+    a notebook or a test runner.
+    """
+
+    #: Lines of a failed run's stderr quoted in its error message.
+    ERROR_LINES = 12
 
     def __init__(self, workers: int):
-        self.pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=limit_threads,
-            max_tasks_per_child=1,
-        )
+        package_root = str(Path(sb3_agv.__file__).resolve().parents[1])
+        path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)
+        self.env = {**os.environ, **SINGLE_THREAD_ENV, "PYTHONPATH": path}  # the caller's sb3_agv
+        self.logs: dict[subprocess.Popen, Any] = {}
 
-    def submit(self, spec: RunSpec, folder: Path):
-        return self.pool.submit(execute_run, spec, folder)
+    def submit(self, spec: RunSpec, folder: Path) -> subprocess.Popen:
+        log = tempfile.TemporaryFile()
+        command = [sys.executable, "-m", "sb3_agv.experiments.worker", json.dumps(spec.to_dict()), str(folder)]
+        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log, env=self.env)
+        self.logs[process] = log
+        return process
 
     def wait(self, handles: list, timeout: float) -> list[tuple[Any, Optional[str]]]:
-        done, _ = concurrent.futures.wait(handles, timeout=timeout, return_when=concurrent.futures.FIRST_COMPLETED)
-        return [(future, _error_text(future.exception())) for future in done]
+        deadline = time.perf_counter() + timeout
+        while True:
+            done = [process for process in handles if process.poll() is not None]
+            if done or time.perf_counter() >= deadline:
+                return [(process, self._error(process)) for process in done]
+            time.sleep(0.05)
+
+    def _error(self, process: subprocess.Popen) -> Optional[str]:
+        log = self.logs.pop(process)
+        log.seek(0)
+        lines = log.read().decode(errors="replace").strip().splitlines()
+        log.close()
+        if process.returncode == 0:
+            return None
+        tail = "\n".join(lines[-self.ERROR_LINES :]) or "(no output)"
+        return f"run process exited with status {process.returncode}:\n{tail}"
 
     def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+        for process in list(self.logs):  # still running: the sweep was interrupted
+            process.terminate()
+        for process in list(self.logs):
+            process.wait()
+            self.logs.pop(process).close()
 
 
 class _RayBackend:

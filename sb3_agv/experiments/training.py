@@ -1,4 +1,4 @@
-"""How a run trains, records and evaluates each method, through the methods' own APIs.
+"""How a run trains and records each learned method, through the methods' own APIs.
 
 * QMIX, its ablation arms and VDN: ``QMIX.from_preset(method, layout, seed=..., **overrides)``
   with ``learn(total_episodes=..., log_interval=1)``; the model's SB3 logger writes one row of
@@ -7,10 +7,8 @@
 * MAPPO: the ``"mappo"`` preset of :mod:`sb3_agv.mappo` with ``learn(total_episodes=...)``;
   :class:`MAPPOProgress` turns the per-AGV episode ends of its vector env into one row per
   fleet episode.
-* CBS and LaCAM: constructed with the run's hyperparameters (``time_limit``).
 
-Every method is then evaluated by :func:`sb3_agv.evaluation.evaluate` on the layout's default
-task, greedy; the env used there records each AGV's cells, which become ``rollout.json``.
+The trained model is then evaluated by :mod:`sb3_agv.experiments.rollout`.
 
 Reward distance: the ablation arms fix it (their presets); MAPPO, like QMIX and VDN, gets the
 conventional Manhattan distance (it has none of the paper's A* components).
@@ -20,25 +18,21 @@ from __future__ import annotations
 
 import copy
 import csv
-import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import KVWriter, Logger
 
-from sb3_agv.envs.layouts import load_layout
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
-from sb3_agv.evaluation import evaluate
 from sb3_agv.experiments.metrics import PROGRESS_COLUMNS
-from sb3_agv.experiments.runs import EVAL_FILE, MODEL_FILE, PROGRESS_FILE, ROLLOUT_FILE, RunSpec
+from sb3_agv.experiments.runs import MODEL_FILE, PROGRESS_FILE, RunSpec
 from sb3_agv.mappo import PRESETS as MAPPO_PRESETS
 from sb3_agv.mappo import fleet_copies
-from sb3_agv.planners import CBS, LaCAM
 from sb3_agv.qmix import PRESETS as QMIX_PRESETS
 from sb3_agv.qmix import QMIX
 
@@ -219,73 +213,6 @@ def _train_mappo(spec: RunSpec, writer: ProgressWriter):
     return model
 
 
-class RecordingWarehouseEnv(WarehouseEnv):
-    """A :class:`WarehouseEnv` that keeps the cells of every AGV over the current episode.
-
-    Attributes:
-        paths: after ``reset``, one list of ``(row, col)`` per AGV, from time 0; each step
-            appends the cells after the move.
-    """
-
-    def reset(self, seed=None, options=None):
-        """Reset as :meth:`WarehouseEnv.reset` and start new paths."""
-        result = super().reset(seed=seed, options=options)
-        self.paths = [[cell] for cell in self.positions]
-        return result
-
-    def step_arrays(self, actions, action_scores=None):
-        """Step as :meth:`WarehouseEnv.step_arrays` and extend the paths."""
-        result = super().step_arrays(actions, action_scores)
-        for path, cell in zip(self.paths, self.positions):
-            path.append(cell)
-        return result
-
-
-def evaluation_env(spec: RunSpec) -> RecordingWarehouseEnv:
-    """The env a run is evaluated on: the layout's default task, the method's reward distance."""
-    layout = load_layout(spec.layout)
-    return RecordingWarehouseEnv(
-        layout.grid, layout.task, reward_distance=_reward_distance(spec.method), seed=spec.seed, name=layout.name
-    )
-
-
-def _reward_distance(method: str) -> str:
-    if method == "mappo":
-        return MAPPO_REWARD_DISTANCE
-    return QMIX_PRESETS[method].reward_distance if method in QMIX_PRESETS else "astar"
-
-
-def make_planner(spec: RunSpec):
-    """The run's planner (``"cbs"`` or ``"lacam"``) built with its hyperparameters."""
-    return {"cbs": CBS, "lacam": LaCAM}[spec.method](**spec.hyperparameters)
-
-
-def evaluate_and_record(spec: RunSpec, folder: Path, model: Optional[Any]) -> dict:
-    """Evaluate the trained model (or the run's planner) and write ``eval.json`` and
-    ``rollout.json`` (the AGVs' cells in the last evaluation episode).
-
-    Returns:
-        the evaluation metrics as a dict.
-    """
-    method = make_planner(spec) if model is None else model
-    env = evaluation_env(spec)
-    values = evaluate(method, env, n_episodes=spec.eval_episodes, seed=spec.seed).to_dict()
-    (folder / EVAL_FILE).write_text(json.dumps(values, indent=2, sort_keys=True, default=_json_value) + "\n")
-    rollout = {
-        "layout": spec.layout,
-        "method": spec.method,
-        "seed": spec.seed,
-        "starts": [list(cell) for cell in env.starts],
-        "goals": [list(cell) for cell in env.goals],
-        "paths": [[list(cell) for cell in path] for path in env.paths],
-    }
-    (folder / ROLLOUT_FILE).write_text(json.dumps(rollout) + "\n")
-    return values
-
-
-def _json_value(value: Any):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"evaluation metric of type {type(value).__name__} is not JSON-serialisable")
+def reward_distance(method: str) -> str:
+    """The env's ``reward_distance`` a learned method trains with (its preset's; Manhattan for MAPPO)."""
+    return MAPPO_REWARD_DISTANCE if method == "mappo" else QMIX_PRESETS[method].reward_distance
