@@ -33,13 +33,16 @@ DEAD_END_TASK = ([(0, 0), (0, 1), (0, 2)], [(2, 3), (0, 0), (0, 1)])
 
 
 def tiny_maps():
-    """Small connected maps for exhaustive comparisons."""
+    """Small connected maps for exhaustive comparisons: open rooms, a ring, and one-cell
+    corridors between junctions (where CBS's corridor reasoning applies)."""
     return [
         GridMap.from_ascii("...\n...\n..."),
         GridMap.from_ascii("...\n.@.\n..."),
         GridMap.from_ascii("....\n.@@.\n...."),
         GridMap.from_ascii("..@\n...\n@.."),
         GridMap.from_ascii("....\n@.@.\n...."),
+        GridMap.from_ascii(".....\n.@.@.\n....."),
+        GridMap.from_ascii("......\n@.@@.@\n......"),
     ]
 
 
@@ -183,7 +186,7 @@ def test_validate_rejects_malformed_plans():
 # ------------------------------------------------------------------------------- CBS
 @pytest.mark.parametrize("heuristic", ["wdg", "cg", "none"])
 def test_cbs_is_optimal_against_exhaustive_search(heuristic):
-    cases = list(tiny_instances(2, 8, seed=1)) + list(tiny_instances(3, 12, seed=2))
+    cases = list(tiny_instances(2, 21, seed=1)) + list(tiny_instances(3, 63, seed=2))
     solved = 0
     for grid, starts, goals in cases:
         optimum = brute_force_sum_of_costs(grid, starts, goals)
@@ -194,7 +197,7 @@ def test_cbs_is_optimal_against_exhaustive_search(heuristic):
         assert cost.sum_of_costs == optimum, (grid.to_ascii(), starts, goals)
         assert all(len(path) == cost.makespan + 1 for path in plan)
         solved += 1
-    assert solved >= 15
+    assert solved >= 50
 
 
 def test_cbs_handles_goals_in_the_way():

@@ -5,6 +5,7 @@ makespan)."""
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Optional, Sequence, Union
 
@@ -78,7 +79,7 @@ class Deadline:
         return time.perf_counter() - self.start
 
 
-class Planner:
+class Planner(ABC):
     """Base of the search-based planners.
 
     Subclasses implement :meth:`_search`. After each :meth:`solve`, :attr:`last_info` holds
@@ -129,9 +130,13 @@ class Planner:
         self.last_info.update(time=deadline.elapsed, makespan=max(costs), sum_of_costs=sum(costs))
         return plan
 
+    @abstractmethod
     def _search(self, problem: Problem, deadline: Deadline) -> list[list[int]]:
-        """Flat-index paths, one per AGV, each ending on its goal (lengths may differ)."""
-        raise NotImplementedError
+        """Flat-index paths, one per AGV, each ending on its goal (lengths may differ).
+
+        Raises:
+            PlanningFailed: no plan within the limits, or none exists.
+        """
 
     def _problem(self, grid_or_env, starts, goals) -> Problem:
         if isinstance(grid_or_env, WarehouseEnv):

@@ -19,6 +19,8 @@ and CBSH (Felner et al., ICAPS 2018; Li et al., IJCAI 2019) keep the tree small:
   at time t, one branch makes the resting AGV arrive for good after t (it may still pass its
   goal earlier) and the other forbids the goal cell to the runner from time t on, so the
   conflict is not re-split time step by time step;
+* corridor reasoning (same paper): two AGVs crossing a one-cell-wide corridor in opposite
+  directions are split once for the whole corridor with range constraints on its ends;
 * the low level breaks ties towards fewer conflicts with the other AGVs' paths.
 
 The cost of an AGV is the time it last arrives at its goal and stays there. An AGV may pass
@@ -37,11 +39,14 @@ from typing import Literal, NamedTuple, Optional
 from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
 
 VERTEX, EDGE, TARGET = "vertex", "edge", "target"
+FOREVER = 1 << 30  #: the open end of a range constraint
 CARDINAL, SEMI_CARDINAL, NON_CARDINAL = 0, 1, 2  # split order: lower first
 HEURISTICS = ("wdg", "cg", "none")
 #: High-level nodes a two-agent CBS may generate when weighting one WDG edge; when it runs
 #: out, its lower bound (still admissible) is used as the weight.
 PAIR_NODE_LIMIT = 64
+#: Largest conflict-graph component whose vertex cover is computed exactly.
+EXACT_COVER_SIZE = 16
 
 
 @dataclass(frozen=True)
@@ -51,14 +56,15 @@ class Constraints:
     Attributes:
         vertex: ``(cell, time)`` pairs the AGV may not occupy.
         edge: ``(from_cell, to_cell, arrival_time)`` moves the AGV may not make.
-        forbidden_from: ``(cell, time)`` pairs: the cell is forbidden at that time and after.
+        ranges: ``(cell, first, last)``: the AGV may not occupy the cell at any time from
+            ``first`` to ``last`` (both included; ``last`` may be :data:`FOREVER`).
         min_cost: the AGV may not arrive at its goal for good before this time (it may pass
             through its goal earlier).
     """
 
     vertex: frozenset = frozenset()
     edge: frozenset = frozenset()
-    forbidden_from: frozenset = frozenset()
+    ranges: frozenset = frozenset()
     min_cost: int = 0
 
     def adding(self, kind: str, item) -> "Constraints":
@@ -71,13 +77,23 @@ class Constraints:
     @property
     def horizon(self) -> int:
         """The latest time any constraint names; after it the AGV's world no longer changes."""
-        times = [t for _, t in self.vertex] + [t for *_, t in self.edge] + [t for _, t in self.forbidden_from]
-        return max(times + [self.min_cost - 1], default=0)
+        times = [t for _, t in self.vertex] + [t for *_, t in self.edge] + [self.min_cost - 1]
+        times += [first if last == FOREVER else last for _, first, last in self.ranges]
+        return max(times + [0])
 
     def earliest_rest(self, goal: int) -> int:
         """The earliest time the AGV can arrive at ``goal`` and stay: ``min_cost`` and after
-        its last vertex constraint on the goal."""
-        return max([t + 1 for cell, t in self.vertex if cell == goal] + [self.min_cost])
+        every constraint on the goal."""
+        times = [t + 1 for cell, t in self.vertex if cell == goal]
+        times += [last + 1 for cell, _, last in self.ranges if cell == goal]
+        return max(times + [self.min_cost])
+
+    def range_table(self) -> dict[int, list[tuple[int, int]]]:
+        """``cell -> [(first, last), ...]`` of the range constraints."""
+        table: dict[int, list[tuple[int, int]]] = {}
+        for cell, first, last in self.ranges:
+            table.setdefault(cell, []).append((first, last))
+        return table
 
 
 class Conflict(NamedTuple):
@@ -149,6 +165,9 @@ class _SingleAgentSearch:
         self.n_cells = problem.grid.height * problem.grid.width
         self.searches = 0
         self._mdds: dict[tuple, list[int]] = {}
+        self._arrivals: dict[tuple, int] = {}
+        self._target_distances: dict[int, list[int]] = {}
+        self._corridors: dict[int, Optional[tuple[frozenset, int, int]]] = {}
 
     def check_time(self) -> None:
         """Raise ``PlanningFailed("time_limit")`` once the deadline has passed."""
@@ -167,7 +186,7 @@ class _SingleAgentSearch:
         rest_from = constraints.earliest_rest(goal)
         blocked = {t * n_cells + v for v, t in constraints.vertex}
         edges = constraints.edge
-        forbidden_from = dict(constraints.forbidden_from)
+        ranges = constraints.range_table()
         occupancy, resting = _avoidance_table(others, n_cells)
 
         came_from: dict[int, int] = {}
@@ -200,13 +219,80 @@ class _SingleAgentSearch:
                 waits_on_goal = u == v == goal
                 if layer + u + (waited_offset if waits_on_goal else 0) in came_from or t_next * n_cells + u in blocked:
                     continue
-                if u in forbidden_from and t_next >= forbidden_from[u]:
+                if u in ranges and any(first <= t_next <= last for first, last in ranges[u]):
                     continue
                 if edges and (v, u, t_next) in edges:
                     continue
                 extra = occupancy.get(t_next * n_cells + u, 0) + (t_next >= resting.get(u, t_next + 1))
                 heapq.heappush(heap, (t_next + h[u], n_conflicts + extra, -t_next, u, t_next, key, waits_on_goal))
         return None
+
+    def earliest_arrival(self, agent: int, constraints: Constraints, target: int,
+                         avoid: frozenset = frozenset()) -> int:
+        """The earliest time ``agent`` can be at ``target`` under ``constraints`` without
+        entering the ``avoid`` cells; :data:`FOREVER` if it cannot."""
+        key = (agent, constraints, target, avoid)
+        cached = self._arrivals.get(key)
+        if cached is not None:
+            return cached
+        h = self._target_distances.get(target)
+        if h is None:
+            h = self._target_distances[target] = self.problem.oracle.field(self.problem.grid.cell(target)).tolist()
+        n_cells = self.n_cells
+        successors = self.problem.successors
+        start = self.problem.starts[agent]
+        last_layer = (constraints.horizon + 1) * n_cells
+        blocked = {t * n_cells + v for v, t in constraints.vertex}
+        edges = constraints.edge
+        ranges = constraints.range_table()
+        closed = set()
+        heap = [(h[start], 0, start)] if start not in avoid and h[start] >= 0 else []
+        arrival = FOREVER
+        while heap:
+            _, t, v = heapq.heappop(heap)
+            layer = t * n_cells
+            key_v = (layer if layer < last_layer else last_layer) + v
+            if key_v in closed:
+                continue
+            closed.add(key_v)
+            if v == target:
+                arrival = t
+                break
+            t_next = t + 1
+            layer = min(layer + n_cells, last_layer)
+            for u in successors[v]:
+                if u in avoid or layer + u in closed or t_next * n_cells + u in blocked or h[u] < 0:
+                    continue
+                if u in ranges and any(first <= t_next <= last for first, last in ranges[u]):
+                    continue
+                if edges and (v, u, t_next) in edges:
+                    continue
+                heapq.heappush(heap, (t_next + h[u], t_next, u))
+        self._arrivals[key] = arrival
+        return arrival
+
+    def corridor(self, cell: int) -> Optional[tuple[frozenset, int, int]]:
+        """The corridor through ``cell``: its interior (a chain of cells with two free
+        neighbours each, ``cell`` among them) and its two end cells, or None when ``cell`` is
+        not in a corridor open at both ends."""
+        if cell in self._corridors:
+            return self._corridors[cell]
+        successors = self.problem.successors
+        result = None
+        if len(successors[cell]) == 3:
+            interior = {cell}
+            ends = []
+            for first in successors[cell][1:]:
+                previous, current = cell, first
+                while len(successors[current]) == 3 and current not in interior:
+                    interior.add(current)
+                    previous, current = current, next(u for u in successors[current][1:] if u != previous)
+                ends.append(current)
+            # Corridors that loop or end in a dead end cannot be traversed from end to end.
+            if ends[0] != ends[1] and not interior & set(ends) and all(len(successors[e]) > 2 for e in ends):
+                result = (frozenset(interior), ends[0], ends[1])
+        self._corridors[cell] = result
+        return result
 
     def mdd(self, agent: int, constraints: Constraints, cost: int) -> list[int]:
         """The single cell of each level of ``agent``'s MDD for its optimal ``cost`` under
@@ -220,7 +306,7 @@ class _SingleAgentSearch:
         successors = self.problem.successors
         blocked = constraints.vertex
         edges = constraints.edge
-        forbidden_from = dict(constraints.forbidden_from)
+        ranges = constraints.range_table()
         levels = [{start}]
         for t in range(1, cost + 1):
             slack = cost - t
@@ -229,7 +315,7 @@ class _SingleAgentSearch:
                 for u in successors[v]:
                     if h[u] > slack or (u, t) in blocked or (edges and (v, u, t) in edges):
                         continue
-                    if u in forbidden_from and t >= forbidden_from[u]:
+                    if u in ranges and any(first <= t <= last for first, last in ranges[u]):
                         continue
                     reach.add(u)
             levels.append(reach)
@@ -347,7 +433,7 @@ class _ConstraintTreeSearch:
         while node.conflicts:
             conflict = min(node.conflicts.values(), key=lambda item: (item[1], item[0].time))[0]
             children = []
-            for local, kind, item in _branches(conflict):
+            for local, kind, item in self._corridor_branches(node, conflict) or _branches(conflict):
                 child = self._child(node, local, node.constraints[local].adding(kind, item))
                 if child is None:
                     continue
@@ -392,6 +478,46 @@ class _ConstraintTreeSearch:
             if other != local:
                 self._record_conflict(node, min(local, other), max(local, other))
 
+    def _corridor_branches(self, node: _Node, conflict: Conflict) -> Optional[list[tuple[int, str, tuple]]]:
+        """Corridor reasoning (Li et al., AAAI 2020): a conflict of two AGVs crossing a
+        corridor in opposite directions is split once for the whole corridor.
+
+        With corridor ends ``e1`` (where ``a`` enters) and ``e2``, corridor length ``k``
+        (steps from end to end), ``t_x(e)`` the earliest time AGV ``x`` can reach ``e`` and
+        ``t'_x(e)`` the same without entering the corridor: either ``a`` is kept off ``e2``
+        until ``min(t'_a(e2) - 1, t_b(e1) + k)`` (``b`` goes first, or ``a`` goes round), or
+        ``b`` is kept off ``e1`` until ``min(t'_b(e1) - 1, t_a(e2) + k)``. Two AGVs that both
+        broke their constraint would be in the corridor at once, going opposite ways.
+
+        Returns None (split as usual) when the conflict is not of that kind or the range
+        constraints would not rule out the current paths."""
+        kind, a, b, cell, other_cell, t = conflict
+        if kind == TARGET:
+            return None
+        single = self.single
+        corridor = single.corridor(cell) or (single.corridor(other_cell) if kind == EDGE else None)
+        if corridor is None:
+            return None
+        interior, end_1, end_2 = corridor
+        problem = single.problem
+        agent_a, agent_b = self.agents[a], self.agents[b]
+        if {problem.starts[agent_a], problem.goals[agent_a], problem.starts[agent_b], problem.goals[agent_b]} & interior:
+            return None
+        crossing_a = _crossing(node.paths[a], t, interior)
+        crossing_b = _crossing(node.paths[b], t, interior)
+        if crossing_a is None or crossing_b is None or crossing_a != crossing_b[::-1]:
+            return None
+        exit_a, exit_b = crossing_a[1], crossing_b[1]
+        length = len(interior) + 1
+        cons_a, cons_b = node.constraints[a], node.constraints[b]
+        reach_a = single.earliest_arrival(agent_a, cons_a, exit_a)
+        reach_b = single.earliest_arrival(agent_b, cons_b, exit_b)
+        last_a = min(single.earliest_arrival(agent_a, cons_a, exit_a, interior) - 1, reach_b + length)
+        last_b = min(single.earliest_arrival(agent_b, cons_b, exit_b, interior) - 1, reach_a + length)
+        if not (_visits(node.paths[a], exit_a, last_a) and _visits(node.paths[b], exit_b, last_b)):
+            return None
+        return [(a, "ranges", (exit_a, 0, last_a)), (b, "ranges", (exit_b, 0, last_b))]
+
     # ------------------------------------------------------------------------ conflicts
     def _record_conflict(self, node: _Node, a: int, b: int) -> None:
         conflict = _first_conflict(node.paths[a], node.paths[b], a, b, node.costs, self.goals)
@@ -421,7 +547,8 @@ class _ConstraintTreeSearch:
         if self.heuristic == "none":
             return 0
         if self.heuristic == "cg":
-            return _min_vertex_cover([pair for pair, (_, klass) in node.conflicts.items() if klass == CARDINAL])
+            return _min_weighted_vertex_cover({pair: 1 for pair, (_, klass) in node.conflicts.items()
+                                               if klass == CARDINAL})
         weights = {}
         for (a, b), (_, klass) in node.conflicts.items():
             weight = self._pair_cost(node, a, b, klass)
@@ -464,7 +591,36 @@ def _branches(conflict: Conflict) -> list[tuple[int, str, tuple]]:
         return [(a, "edge", (cell, other_cell, t)), (b, "edge", (other_cell, cell, t))]
     # TARGET: either the resting AGV arrives for good after t, or it is resting by t and the
     # other AGV must keep off that goal from t on.
-    return [(a, "min_cost", t + 1), (b, "forbidden_from", (cell, t))]
+    return [(a, "min_cost", t + 1), (b, "ranges", (cell, t, FOREVER))]
+
+
+def _crossing(path: list[int], t: int, interior: frozenset) -> Optional[tuple[int, int]]:
+    """``(entry end, exit end)`` of the corridor stretch the path is in at time ``t`` or
+    ``t - 1``; None when it is in neither or leaves by the end it came in."""
+    last = len(path) - 1
+    inside = next((min(k, last) for k in (t, t - 1) if 0 <= k and path[min(k, last)] in interior), None)
+    if inside is None:
+        return None
+    before = inside
+    while before > 0 and path[before] in interior:
+        before -= 1
+    after = inside
+    while after < last and path[after] in interior:
+        after += 1
+    entry, exit_ = path[before], path[after]
+    if entry in interior or exit_ in interior or entry == exit_:
+        return None
+    return entry, exit_
+
+
+def _visits(path: list[int], cell: int, last: int) -> bool:
+    """Whether the path (resting on its last cell afterwards) is at ``cell`` at some time in
+    ``0..last``."""
+    if last < 0:
+        return False
+    if cell in path[: last + 1]:
+        return True
+    return path[-1] == cell and len(path) - 1 <= last
 
 
 def _first_conflict(path_a, path_b, a, b, costs, goals) -> Optional[Conflict]:
@@ -520,19 +676,11 @@ def _cost(path: list[int], goal: int) -> int:
     return cost
 
 
-def _min_vertex_cover(edges: list[tuple[int, int]]) -> int:
-    """Size of a minimum vertex cover, by branching on an edge's endpoints."""
-    if not edges:
-        return 0
-    a, b = edges[0]
-    without_a = [e for e in edges if a not in e]
-    without_b = [e for e in edges if b not in e]
-    return 1 + min(_min_vertex_cover(without_a), _min_vertex_cover(without_b))
-
-
 def _min_weighted_vertex_cover(weights: dict[tuple[int, int], int]) -> int:
     """Minimum of ``sum(x)`` over non-negative integers ``x`` with ``x[a] + x[b] >= w`` for
-    every edge ``(a, b)`` of weight ``w``, by depth-first branch and bound per component."""
+    every edge ``(a, b)`` of weight ``w``, by depth-first branch and bound per component;
+    a component of more than :data:`EXACT_COVER_SIZE` vertices gets the (smaller, still
+    admissible) weight of a greedy set of disjoint edges instead."""
     neighbours: dict[int, dict[int, int]] = {}
     for (a, b), w in weights.items():
         neighbours.setdefault(a, {})[b] = w
@@ -549,7 +697,25 @@ def _min_weighted_vertex_cover(weights: dict[tuple[int, int], int]) -> int:
                     component.append(u)
                     frontier.append(u)
         component.sort(key=lambda v: -len(neighbours[v]))
-        total += _component_cover(component, neighbours)
+        if len(component) <= EXACT_COVER_SIZE:
+            total += _component_cover(component, neighbours)
+        else:
+            total += _disjoint_edges_weight(component, neighbours)
+    return total
+
+
+def _disjoint_edges_weight(vertices: list[int], neighbours: dict[int, dict[int, int]]) -> int:
+    """Total weight of greedily chosen vertex-disjoint edges, heaviest first: a lower bound on
+    the weighted cover, since each such edge needs its weight from its own two vertices."""
+    members = set(vertices)
+    edges = sorted(((w, a, b) for a in vertices for b, w in neighbours[a].items() if a < b and b in members),
+                   reverse=True)
+    used: set[int] = set()
+    total = 0
+    for w, a, b in edges:
+        if a not in used and b not in used:
+            used.update((a, b))
+            total += w
     return total
 
 
