@@ -38,6 +38,9 @@ from sb3_agv.qmix import QMIX
 
 #: MAPPO's reward distance (see the module docstring).
 MAPPO_REWARD_DISTANCE = "manhattan"
+#: Torch device of a run unless its hyperparameters name one: these small networks train
+#: fastest on one CPU core, and the CPU makes a seed's run reproducible.
+DEFAULT_DEVICE = "cpu"
 
 #: ``progress.csv`` column for each QMIX logger key.
 _QMIX_KEYS = {
@@ -105,7 +108,14 @@ class ProgressFormat(KVWriter):
         self.progress = writer
 
     def write(self, key_values: dict[str, Any], key_excluded: dict[str, tuple[str, ...]], step: int = 0) -> None:
-        """Write the episode's row from the logger's key-values."""
+        """Write the episode's row from the logger's key-values.
+
+        Raises:
+            KeyError: the dump lacks a per-episode key that every QMIX episode records.
+        """
+        missing = [key for key in _QMIX_KEYS if key not in key_values and key != "train/loss"]
+        if missing:
+            raise KeyError(f"QMIX's logger dump lacks {', '.join(missing)}: is learn(log_interval=1) in use?")
         self.progress.write({column: key_values.get(key) for key, column in _QMIX_KEYS.items()})
 
     def close(self) -> None:
@@ -200,7 +210,8 @@ def train_and_record(spec: RunSpec, folder: Path):
 
 
 def _train_qmix(spec: RunSpec, writer: ProgressWriter):
-    model = QMIX.from_preset(spec.method, spec.layout, seed=spec.seed, device="cpu", **spec.hyperparameters)
+    settings = {"device": DEFAULT_DEVICE, **spec.hyperparameters}
+    model = QMIX.from_preset(spec.method, spec.layout, seed=spec.seed, **settings)
     model.set_logger(Logger(folder=None, output_formats=[ProgressFormat(writer)]))
     model.learn(total_episodes=spec.episodes, log_interval=1)
     return model
@@ -208,7 +219,8 @@ def _train_qmix(spec: RunSpec, writer: ProgressWriter):
 
 def _train_mappo(spec: RunSpec, writer: ProgressWriter):
     env = make_env(spec.layout, reward_distance=MAPPO_REWARD_DISTANCE, seed=spec.seed)
-    model = MAPPO_PRESETS["mappo"].make_model(env, seed=spec.seed, device="cpu", **spec.hyperparameters)
+    settings = {"device": DEFAULT_DEVICE, **spec.hyperparameters}
+    model = MAPPO_PRESETS["mappo"].make_model(env, seed=spec.seed, **settings)
     model.learn(total_episodes=spec.episodes, callback=MAPPOProgress(writer, spec.episodes))
     return model
 
