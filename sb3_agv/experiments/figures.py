@@ -25,6 +25,7 @@ matplotlib.use("Agg")  # before pyplot: files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from sb3_agv.envs.grid import GridMap  # noqa: E402
 from sb3_agv.envs.layouts import LAYOUTS, load_layout  # noqa: E402
@@ -112,6 +113,7 @@ def plot_training_panels(
             ax.plot(episodes, mean, color=color, lw=1.4, label=f"{METHOD_LABELS[method]} ({len(runs)} seeds)")
             ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.2, lw=0)
         ax.set_xlabel("training episode")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         if column in ("success", "epsilon"):
@@ -180,16 +182,17 @@ def plot_routes(grid: GridMap, rollout: dict, title: str, path: Path) -> Path:
     rows, cols = np.nonzero(grid.obstacles)
     marker_size = 1500 / max(grid.height, grid.width)  # squares about one cell wide on the floor
     ax3d.scatter(cols, rows, np.zeros(rows.size), marker="s", s=marker_size, color="dimgray", alpha=0.6, depthshade=False)
-    for agent, cells in enumerate(paths):
+    for agent, (cells, (goal_row, goal_col)) in enumerate(zip(paths, rollout["goals"])):
         times = np.arange(len(cells))
         ax3d.plot(cells[:, 1], cells[:, 0], times, color=colors[agent], lw=1.8)
-        ax3d.scatter([cells[-1, 1]], [cells[-1, 0]], [times[-1]], marker="*", s=50, color=colors[agent], edgecolor="black")
+        ax3d.scatter([cells[0, 1]], [cells[0, 0]], [0], marker="o", s=25, color=colors[agent], edgecolor="black")
+        ax3d.scatter([goal_col], [goal_row], [times[-1]], marker="*", s=60, color=colors[agent], edgecolor="black")
     ax3d.set_xlim(-0.5, grid.width - 0.5)
     ax3d.set_ylim(grid.height - 0.5, -0.5)  # row 0 at the back, as on the map
     ax3d.set_xlabel("column")
     ax3d.set_ylabel("row")
     ax3d.set_zlabel("time step")
-    ax3d.set_title("3D space-time trajectories")
+    ax3d.set_title("3D space-time trajectories (★ goal at the last step)")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=_DPI)
