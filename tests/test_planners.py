@@ -324,3 +324,12 @@ def test_cbs_solves_congested():
     layout = load_layout("congested")
     plan = CBS(time_limit=120).solve(layout.grid, layout.task.starts, layout.task.goals)
     assert validate_paths(layout.grid, layout.task.starts, layout.task.goals, plan).sum_of_costs == 341
+
+
+@pytest.mark.slow
+def test_lacam_pushes_a_chain_longer_than_the_default_recursion_limit():
+    n_agents = 1200  # AGV 0, at the back of a packed corridor, pushes every other AGV ahead
+    grid = GridMap.from_ascii("." * (n_agents + 2))
+    starts, goals = [(0, i) for i in range(n_agents)], [(0, i + 2) for i in range(n_agents)]
+    plan = LaCAM(time_limit=120).solve(grid, starts, goals)
+    assert validate_paths(grid, starts, goals, plan) == (2, 2 * n_agents)

@@ -179,8 +179,10 @@ def evaluate(
               ``env.step_arrays`` one step at a time with the actions that join consecutive
               cells; after the plan ends the AGVs stop. The plan is checked with
               :func:`validate_paths` first; a valid plan replays unchanged and succeeds with
-              exactly its makespan (unless that exceeds ``env.max_steps``). A
-              :class:`PlanningFailed` counts as a failed episode in which no AGV moves.
+              exactly its makespan (unless that exceeds ``env.max_steps``; with
+              ``on_target="finish"`` an AGV leaves the map at its first arrival, so a plan
+              that passes a goal early may end sooner). A :class:`PlanningFailed` counts as
+              a failed episode in which no AGV moves.
             * a fleet policy (anything with ``act(observations, env_state, hidden,
               episode_start) -> (actions, scores, hidden)``: QMIX, VDN, MAPPO models,
               :class:`RandomPolicy`), run greedily;

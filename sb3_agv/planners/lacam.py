@@ -24,6 +24,7 @@ what lets every AGV eventually arrive.
 from __future__ import annotations
 
 import random
+import sys
 from array import array
 from collections import deque
 from typing import Optional
@@ -87,6 +88,9 @@ class LaCAM(Planner):
         self.seed = seed
 
     def _search(self, problem: Problem, deadline: Deadline) -> list[list[int]]:
+        # PIBT's priority inheritance recurses once per pushed AGV, up to one frame per AGV.
+        if sys.getrecursionlimit() < problem.n_agents + 1000:
+            sys.setrecursionlimit(problem.n_agents + 1000)
         search = _LaCAMSearch(problem, random.Random(self.seed))
         goal_node = search.run(deadline, self.anytime)
         self.last_info.update(search.info)
