@@ -412,6 +412,15 @@ def test_the_whole_smoke_preset_with_the_command_line(tmp_path):
     assert all(row["p_global_average_reward"] != "" for row in rows if row["method"] != "qmix")
 
 
+def test_the_commands_refuse_mixed_settings_and_empty_folders(smoke_sweep, tmp_path, capsys):
+    root, _ = smoke_sweep
+    # The paper preset would redo the smoke runs with other budgets in the same folder.
+    assert cli_main(["sweep", "--preset", "paper", "--out", str(root), "--layouts", "simple", "--methods", "cbs"]) == 2
+    assert "another output folder" in " ".join(capsys.readouterr().out.split())  # rich wraps lines
+    assert cli_main(["report", str(tmp_path)]) == 2
+    assert "no complete run" in " ".join(capsys.readouterr().out.split())
+
+
 def test_sweep_argument_errors(tmp_path):
     with pytest.raises(ValueError, match="workers"):
         run_sweep("smoke", tmp_path, workers=0)
@@ -426,7 +435,7 @@ def test_ray_backend_without_ray_says_how_to_install_it(tmp_path, capsys):
     with pytest.raises(BackendUnavailable, match="pip install"):
         run_sweep("smoke", tmp_path, backend="ray", methods=["cbs"])
     assert cli_main(["sweep", "--preset", "smoke", "--out", str(tmp_path), "--backend", "ray", "--methods", "cbs"]) == 2
-    assert "sb3-agv[distributed]" in capsys.readouterr().out
+    assert "sb3-agv[distributed]" in " ".join(capsys.readouterr().out.split())
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed (pip install 'sb3-agv[distributed]')")

@@ -55,13 +55,18 @@ def register(subparsers) -> None:
 
 
 def sweep_command(args: argparse.Namespace) -> int:
-    """Run ``sb3-agv sweep``; exit status 1 when a run failed, 2 when the backend is unavailable."""
+    """Run ``sb3-agv sweep``; exit status 1 when a run failed, 2 for a bad selection, runs in
+    ``--out`` made with other settings, or an unavailable backend."""
     from sb3_agv.experiments.sweep import BackendUnavailable, plan_sweep, run_sweep
 
     console = Console()
     preset = get_preset(args.preset)
-    if args.dry_run:
+    try:
         planned = plan_sweep(preset, args.out, args.layouts, args.methods, args.seeds)
+    except ValueError as exc:  # a bad selection, or complete runs made with other settings
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
+        return 2
+    if args.dry_run:
         table = Table(title=f"preset {preset.name}: {len(planned)} runs in {args.out}")
         for column in ("layout", "method", "seed", "episodes", "status"):
             table.add_column(column)
@@ -95,11 +100,15 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 
 def report_command(args: argparse.Namespace) -> int:
-    """Run ``sb3-agv report``."""
+    """Run ``sb3-agv report``; exit status 2 when ``runs`` holds no complete run or a bad file."""
     from sb3_agv.experiments.report import build_report, print_report, write_report
 
     console = Console()
-    report = build_report(args.runs)
+    try:
+        report = build_report(args.runs)
+    except ValueError as exc:  # no runs there, or an unreadable run file
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
+        return 2
     written = write_report(report, args.out, figures=not args.no_figures, command=args.command)
     print_report(report, console)
     if report.interrupted:
