@@ -18,6 +18,7 @@ from sb3_agv.cli import main as cli_main
 from sb3_agv.experiments import (
     PROGRESS_COLUMNS,
     BackendUnavailable,
+    Preset,
     RunConflictError,
     RunSpec,
     build_report,
@@ -419,6 +420,16 @@ def test_the_commands_refuse_mixed_settings_and_empty_folders(smoke_sweep, tmp_p
     assert "another output folder" in " ".join(capsys.readouterr().out.split())  # rich wraps lines
     assert cli_main(["report", str(tmp_path)]) == 2
     assert "no complete run" in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_failing_run_is_reported_and_left_for_the_next_sweep(tmp_path):
+    broken = Preset(name="broken", description="a QMIX run that cannot start", layouts=("simple",), methods=("qmix",),
+                    seeds=(0,), episodes=2, eval_episodes=1, hyperparameters=lambda layout, method: {"batch_size": 0})
+    result = run_sweep(broken, tmp_path, console=_quiet_console())
+    assert not result.completed and len(result.failed) == 1
+    folder, error = result.failed[0]
+    assert "batch_size" in error and "batch_size" in (folder / "error.log").read_text()
+    assert run_status(folder) == "interrupted"
 
 
 def test_sweep_argument_errors(tmp_path):

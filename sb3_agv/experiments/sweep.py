@@ -42,6 +42,10 @@ BACKENDS = ("local", "ray")
 #: Environment variables that cap the thread pools of torch's math libraries in a run process.
 SINGLE_THREAD_ENV = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
 _REFRESH_SECONDS = 0.5
+#: File a failed run leaves in its folder: the run process's error output.
+ERROR_FILE = "error.log"
+#: Lines of a failed run's error output shown in the sweep's display and result.
+ERROR_LINES = 12
 
 
 class BackendUnavailable(RuntimeError):
@@ -70,8 +74,8 @@ class SweepResult:
     Attributes:
         completed: folders of the runs this sweep did.
         skipped: folders of runs that were already complete.
-        failed: ``(folder, error message)`` of runs that raised; they stay incomplete and the
-            next sweep redoes them.
+        failed: ``(folder, end of the error output)`` of runs that raised; the whole output
+            is in ``folder/error.log``. They stay incomplete and the next sweep redoes them.
         seconds: wall time of the sweep.
     """
 
@@ -173,6 +177,9 @@ def _drive(runner, todo: list[PlannedRun], workers: int, result: SweepResult, to
                 if error is None:
                     result.completed.append(run.folder)
                 else:
+                    run.folder.mkdir(parents=True, exist_ok=True)  # kept without a marker: redone next time
+                    (run.folder / ERROR_FILE).write_text(error + "\n")
+                    error = _last_lines(error)
                     result.failed.append((run.folder, error))
                 display.finished(run, error)
             display.update(result, len(in_flight), len(queue))
@@ -241,9 +248,6 @@ class _LocalBackend:
     a notebook or a test runner.
     """
 
-    #: Lines of a failed run's stderr quoted in its error message.
-    ERROR_LINES = 12
-
     def __init__(self, workers: int):
         package_root = str(Path(sb3_agv.__file__).resolve().parents[1])
         path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)
@@ -272,8 +276,7 @@ class _LocalBackend:
         log.close()
         if process.returncode == 0:
             return None
-        tail = "\n".join(lines[-self.ERROR_LINES :]) or "(no output)"
-        return f"run process exited with status {process.returncode}:\n{tail}"
+        return f"run process exited with status {process.returncode}:\n" + ("\n".join(lines) or "(no output)")
 
     def close(self) -> None:
         for process in list(self.logs):  # still running: the sweep was interrupted
@@ -327,6 +330,14 @@ class _RayBackend:
     def close(self) -> None:
         if self.started_here:
             self.ray.shutdown()
+
+
+def _last_lines(text: str) -> str:
+    """The first line and the last :data:`ERROR_LINES` lines of an error (its traceback's end)."""
+    lines = text.splitlines()
+    if len(lines) <= ERROR_LINES + 1:
+        return text
+    return "\n".join([lines[0], "...", *lines[-ERROR_LINES:]])
 
 
 def _error_text(exc: Optional[BaseException]) -> Optional[str]:
