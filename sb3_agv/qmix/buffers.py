@@ -158,23 +158,24 @@ class EpisodeReplayBuffer:
         self.max_steps = max_steps
 
     def _grow(self, max_steps: int) -> None:
-        """Widen the time axis to ``max_steps`` transitions, keeping what is stored."""
+        """Widen the time axis to ``max_steps`` transitions, keeping what is stored (only the
+        stored rows are copied: touching every row of a fresh allocation is slow)."""
         old = (
             self.observations, self.states, self.actions, self.rewards, self.terminated, self.lengths, self.target_q,
             self.available,
         )
-        steps = self.max_steps
+        steps, rows = self.max_steps, len(self)
         versions = self.target_version
         self._allocate(max_steps)
-        self.observations[:, : steps + 1] = old[0]
-        self.states[:, : steps + 1] = old[1]
-        self.actions[:, :steps] = old[2]
-        self.rewards[:, :steps] = old[3]
-        self.terminated[:] = old[4]
-        self.lengths[:] = old[5]
-        self.target_q[:, : steps + 1] = old[6]
-        self.available[:, : steps + 1] = old[7]
-        self.target_version[:] = versions
+        self.observations[:rows, : steps + 1] = old[0][:rows]
+        self.states[:rows, : steps + 1] = old[1][:rows]
+        self.actions[:rows, :steps] = old[2][:rows]
+        self.rewards[:rows, :steps] = old[3][:rows]
+        self.terminated[:rows] = old[4][:rows]
+        self.lengths[:rows] = old[5][:rows]
+        self.target_q[:rows, : steps + 1] = old[6][:rows]
+        self.available[:rows, : steps + 1] = old[7][:rows]
+        self.target_version[:rows] = versions[:rows]
 
     def __len__(self) -> int:
         """Number of stored episodes."""
