@@ -41,7 +41,7 @@ def run(planner, grid: GridMap, starts, goals) -> dict:
 def describe(info: dict) -> str:
     """The planner's search counters in a few words."""
     if "root_bound" in info:
-        return f"{info['nodes_generated']} nodes, root bound {info['root_bound']}"
+        return f"{info['nodes_generated']} nodes, bound {info['root_bound']} -> {info['best_bound']}"
     return f"{info['nodes_generated']} configurations"
 
 

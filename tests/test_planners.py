@@ -192,9 +192,11 @@ def test_cbs_is_optimal_against_exhaustive_search(heuristic):
         optimum = brute_force_sum_of_costs(grid, starts, goals)
         if optimum is None:
             continue  # CBS cannot prove that no plan exists; LaCAM can (tested below)
-        plan = CBS(time_limit=30, heuristic=heuristic).solve(grid, starts, goals)
+        planner = CBS(time_limit=30, heuristic=heuristic)
+        plan = planner.solve(grid, starts, goals)
         cost = validate_paths(grid, starts, goals, plan)
         assert cost.sum_of_costs == optimum, (grid.to_ascii(), starts, goals)
+        assert planner.last_info["root_bound"] <= planner.last_info["best_bound"] == optimum
         assert all(len(path) == cost.makespan + 1 for path in plan)
         solved += 1
     assert solved >= 50
@@ -232,9 +234,11 @@ def test_cbs_limits_raise_planning_failed():
     with pytest.raises(PlanningFailed, match="max_nodes=2") as info:
         CBS(max_nodes=2).solve(layout.grid, layout.task.starts, layout.task.goals)
     assert info.value.reason == "node_limit"
+    planner = CBS(time_limit=0.05)
     with pytest.raises(PlanningFailed, match="ran out of time") as info:
-        CBS(time_limit=0.05).solve(layout.grid, layout.task.starts, layout.task.goals)
+        planner.solve(layout.grid, layout.task.starts, layout.task.goals)
     assert info.value.reason == "time_limit"
+    assert f"best lower bound {planner.last_info['best_bound']}" in str(info.value)
 
 
 def test_planners_reject_bad_arguments():

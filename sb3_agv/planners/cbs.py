@@ -122,7 +122,9 @@ class CBS(Planner):
             heuristic; all three return an optimal plan, they differ in speed.
 
     :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``,
-    ``nodes_generated``, ``nodes_expanded``, ``low_level_searches``, ``root_bound``.
+    ``nodes_generated``, ``nodes_expanded``, ``low_level_searches``, ``root_bound`` and
+    ``best_bound`` (the lower bound on the sum of costs at the root and when the search
+    stopped; equal to the cost of a plan found).
     """
 
     def __init__(
@@ -151,7 +153,8 @@ class CBS(Planner):
             raise
         finally:
             self.last_info.update(nodes_generated=search.generated, nodes_expanded=search.expanded,
-                                  low_level_searches=single.searches, root_bound=search.root_bound)
+                                  low_level_searches=single.searches, root_bound=search.root_bound,
+                                  best_bound=search.best_bound)
 
 
 class _SingleAgentSearch:
