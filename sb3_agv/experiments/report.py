@@ -148,8 +148,7 @@ def build_report(root: Union[str, PathLike]) -> Report:
 def group_runs(records: Iterable[RunRecord]) -> dict[Key, list[RunRecord]]:
     """Runs by ``(layout, method)``, in layout then method order, each list by seed."""
     groups: dict[Key, list[RunRecord]] = {}
-    order = {name: i for i, name in enumerate(LAYOUTS)}, {name: i for i, name in enumerate(METHODS)}
-    for record in sorted(records, key=lambda r: (order[0][r.spec.layout], order[1][r.spec.method], r.spec.seed)):
+    for record in sorted(records, key=lambda r: (LAYOUTS.index(r.spec.layout), METHODS.index(r.spec.method), r.spec.seed)):
         groups.setdefault((record.spec.layout, record.spec.method), []).append(record)
     return groups
 
@@ -467,6 +466,13 @@ def format_pm(mean: Optional[float], std: Optional[float], digits: int = 2) -> s
     return f"{mean:.{digits}f} ± {(std or 0.0):.{digits}f}"
 
 
+def format_duration(seconds: float) -> str:
+    """Seconds as ``"H:MM:SS"``."""
+    minutes, secs = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}"
+
+
 def format_percent(rate: Optional[float]) -> str:
     """``0.975 -> "97.5%"``; None -> ``"N/A"``."""
     return "N/A" if rate is None else f"{100 * rate:.1f}%"
@@ -641,13 +647,15 @@ def write_report(
 
 
 def _report_markdown(report, tables, claims_text, figure_paths, out: Path, command: Optional[str]) -> str:
-    seconds = sum(float(r.progress["wall_time"][-1]) for r in report.records if r.progress is not None)
+    training = sum(float(r.progress["wall_time"][-1]) for r in report.records if r.progress is not None)
+    total = sum(r.seconds or 0.0 for r in report.records)
     lines = [
         "# sb3-agv experiment report",
         "",
         f"Runs: {len(report.records)} complete below `{report.root}`"
         + (f", {len(report.interrupted)} interrupted (left out)" if report.interrupted else "")
-        + f"; {seconds / 3600:.2f} h of training wall time in total.",
+        + f". Wall time summed over runs: {format_duration(total)} (H:MM:SS; {format_duration(training)} of it "
+        "training); a sweep with W workers takes about that divided by W.",
     ]
     if command:
         lines += ["", f"Made with: `{command}`"]

@@ -270,6 +270,8 @@ class RunRecord:
         evaluation: the ``eval.json`` metrics.
         rollout: the ``rollout.json`` content: ``starts``, ``goals`` and ``paths`` (one list
             of ``[row, col]`` per AGV), or None when the rollout is missing.
+        seconds: wall time of the whole run (training, saving, testing), from ``complete.json``;
+            None when the marker does not say.
     """
 
     folder: Path
@@ -277,6 +279,7 @@ class RunRecord:
     progress: Optional[Progress]
     evaluation: dict
     rollout: Optional[dict]
+    seconds: Optional[float] = None
 
 
 def load_run(folder: Union[str, PathLike]) -> RunRecord:
@@ -297,6 +300,7 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         progress=progress,
         evaluation=_read_json(folder / EVAL_FILE),
         rollout=_read_json(rollout_path) if rollout_path.exists() else None,
+        seconds=_read_json(folder / COMPLETE_FILE).get("seconds"),
     )
 
 

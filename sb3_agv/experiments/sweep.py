@@ -36,6 +36,7 @@ from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, T
 
 import sb3_agv
 from sb3_agv.experiments.presets import Preset, get_preset
+from sb3_agv.experiments.report import format_duration
 from sb3_agv.experiments.runs import RunSpec, execute_run_to_files, run_status, write_run_files
 
 BACKENDS = ("local", "ray")
@@ -222,7 +223,7 @@ class _SweepDisplay:
         if result.failed:
             counts += f", {len(result.failed)} failed"
         elapsed = time.perf_counter() - self.start
-        eta = _format_seconds(elapsed / finished * (running + queued)) if finished else "?"
+        eta = format_duration(elapsed / finished * (running + queued)) if finished else "?"
         self.progress.update(self.task, completed=done + len(result.failed), counts=counts, eta=eta)
 
     def finished(self, run: PlannedRun, error: Optional[str]) -> None:
@@ -231,12 +232,6 @@ class _SweepDisplay:
             self.console.print(f"done   {name}")
         else:
             self.console.print(f"[red]failed {name}[/red]: {escape(error)}")
-
-
-def _format_seconds(seconds: float) -> str:
-    minutes, secs = divmod(int(round(seconds)), 60)
-    hours, minutes = divmod(minutes, 60)
-    return f"{hours}:{minutes:02d}:{secs:02d}"
 
 
 class _LocalBackend:
