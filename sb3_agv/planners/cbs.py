@@ -148,8 +148,9 @@ class CBS(Planner):
             return search.run()
         except PlanningFailed as failure:
             if failure.reason == "time_limit":
-                raise PlanningFailed("time_limit", f"CBS ran out of time ({self.time_limit} s) after "
-                                                   f"{search.generated} nodes; best lower bound {search.best_bound}") from None
+                reached = ("before the root node was complete" if search.best_bound is None
+                           else f"after {search.generated} nodes; best lower bound {search.best_bound}")
+                raise PlanningFailed("time_limit", f"CBS ran out of time ({self.time_limit} s) {reached}") from None
             raise
         finally:
             self.last_info.update(nodes_generated=search.generated, nodes_expanded=search.expanded,
