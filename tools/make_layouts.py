@@ -1,7 +1,9 @@
 """Regenerate the four paper layouts and their default tasks in sb3_agv/envs/layouts/.
 
 Run from the repository root: ``python tools/make_layouts.py``. The output is deterministic;
-the committed files are its output. ``complex`` and ``large`` place random rectangular shelf
+the committed files are its output. The large task spreads its 16 AGVs over the map's
+height: packed into one block behind a single-cell gap, the task was out of reach of
+optimal CBS. ``complex`` and ``large`` place random rectangular shelf
 pieces from a fixed seed, keeping only placements that leave the free cells connected, until
 the obstacle count is exact.
 """
@@ -56,7 +58,7 @@ def nearest_free_cells(grid: GridMap, wishes: list) -> tuple:
 
 
 def main() -> None:
-    band = list(range(8, 16))
+    spread = [round(k * 29 / 15) for k in range(16)]  # 16 rows spread over the height
     layouts = {
         "simple": (simple_obstacles(), [(r, 0) for r in (5, 7, 9, 11, 13)], [(r, 19) for r in (13, 11, 9, 7, 5)]),
         "complex": (
@@ -66,8 +68,8 @@ def main() -> None:
         ),
         "large": (
             irregular_obstacles(30, 30, 216, seed=11),
-            [(r, c) for r in band for c in (5, 6)],
-            [(r, c) for r in reversed(band) for c in (24, 23)],
+            [(r, 8) for r in spread],
+            [(spread[k ^ 1], 21) for k in range(16)],  # neighbours swap rows, so their paths cross
         ),
         "congested": (
             congested_obstacles(),
