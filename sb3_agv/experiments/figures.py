@@ -110,7 +110,7 @@ def plot_training_panels(
                 continue
             episodes, mean, std = band
             color = METHOD_COLORS[method]
-            ax.plot(episodes, mean, color=color, lw=1.4, label=f"{METHOD_LABELS[method]} ({len(runs)} seeds)")
+            ax.plot(episodes, mean, color=color, lw=1.4, label=f"{METHOD_LABELS[method]} ({len(runs)} seed{'' if len(runs) == 1 else 's'})")
             ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.2, lw=0)
         ax.set_xlabel("training episode")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
