@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, StopTrainingOnMaxEpisodes
 from stable_baselines3.common.logger import configure
 
 from sb3_agv import QMIX, VDN
@@ -538,6 +538,15 @@ def test_callbacks_progress_bar_and_timestep_budget():
     stopper = CountSteps(stop_after=5)
     model.learn(total_episodes=3, callback=stopper)
     assert model.num_timesteps == 5 and model._episode_num == 0  # stopped inside the first episode
+
+
+def test_stock_sb3_callbacks_work(tmp_path):
+    model = tiny_model()
+    checkpoints = CheckpointCallback(save_freq=20, save_path=str(tmp_path), name_prefix="fleet")
+    model.learn(total_episodes=10, callback=[StopTrainingOnMaxEpisodes(max_episodes=3), checkpoints])
+    assert model._episode_num == 3
+    saved = sorted(tmp_path.glob("fleet_*.zip"))
+    assert saved and type(QMIX.load(saved[0])) is QMIX
 
 
 def test_lockstep_copies_and_factories():

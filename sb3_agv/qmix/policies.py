@@ -7,7 +7,7 @@ actions, ``H`` the agent network's hidden size.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, Optional
+from typing import Any, Literal, NamedTuple, Optional
 
 import torch as th
 from gymnasium import spaces
@@ -15,7 +15,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 from torch.nn import functional as F
-from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
+from torch.nn.utils.rnn import PackedSequence
 
 #: Index of the "no previous action" entry (the first step of an episode).
 NO_ACTION = 5
@@ -106,32 +106,60 @@ class AgentNetwork(nn.Module):
     def sequence(self, obs: th.Tensor, last_actions: th.Tensor, lengths: Optional[th.Tensor] = None) -> th.Tensor:
         """Q-values of whole episodes from their first step, for training.
 
+        Only the real steps are computed: they are gathered straight from the
+        ``[episode, time, agent]`` layout into a packed sequence (agents' sequences sorted by
+        length, time-major), so padding costs nothing in any layer.
+
         Args:
             obs: ``(B, T, n, obs_dim)``.
             last_actions: ``(B, T, n)`` long.
-            lengths: optional ``(B,)`` number of real steps of each episode; the GRU then skips
-                the padding (packed sequences), which saves most of the work on batches of
-                episodes of very different length. Values past an episode's length are
-                then meaningless and must be masked by the caller.
+            lengths: ``(B,)`` number of real steps of each episode (default: all ``T``).
 
         Returns:
-            ``(B, T, n, A)`` Q-values.
+            ``(B, T, n, A)`` Q-values, zero past each episode's length.
         """
         b, t, n, _ = obs.shape
-        agent_ids = th.arange(n, device=obs.device)
-        x = self._embed(obs, last_actions, agent_ids)  # (B, T, n, H)
-        if not self.use_rnn:
-            return self.q_out(F.relu(self.rnn(x)))
-        x = x.permute(0, 2, 1, 3).reshape(b * n, t, self.hidden_dim)
-        if lengths is not None and int(lengths.min()) < t:
-            packed = pack_padded_sequence(
-                x, lengths.repeat_interleave(n).cpu(), batch_first=True, enforce_sorted=False
-            )
-            out, _ = self.rnn(packed)
-            out, _ = pad_packed_sequence(out, batch_first=True, total_length=t)
+        if lengths is None:
+            lengths = th.full((b,), t, dtype=th.long, device=obs.device)
+        layout = packed_layout(lengths, t, n)
+        x = self._embed(obs.reshape(b * t * n, -1)[layout.index], last_actions.reshape(-1)[layout.index],
+                        layout.index % n)
+        if self.use_rnn:
+            packed = PackedSequence(x, layout.batch_sizes, layout.sorted_indices, layout.unsorted_indices)
+            out = self.rnn(packed)[0].data
         else:
-            out, _ = self.rnn(x)
-        return self.q_out(out).reshape(b, n, t, self.n_actions).permute(0, 2, 1, 3)
+            out = F.relu(self.rnn(x))
+        q = self.q_out(out)
+        return q.new_zeros(b * t * n, self.n_actions).index_copy(0, layout.index, q).view(b, t, n, self.n_actions)
+
+
+class PackedLayout(NamedTuple):
+    """Where the real steps of a batch of episodes sit, for :class:`PackedSequence`."""
+
+    index: th.Tensor  #: flat ``[episode, time, agent]`` index of every real step, in packed order
+    batch_sizes: th.Tensor  #: sequences still running at each time step (CPU, long)
+    sorted_indices: th.Tensor  #: agent sequences (``episode * n + agent``) by decreasing length
+    unsorted_indices: th.Tensor  #: the inverse permutation
+
+
+def packed_layout(lengths: th.Tensor, steps: int, n_agents: int) -> PackedLayout:
+    """The packed order of the real steps of ``B`` episodes of ``lengths (B,)`` steps, ``n`` agents each.
+
+    Sequence ``s = episode * n + agent``; the packed data runs over time, and within a time
+    step over the sequences still running, longest first (``PackedSequence``'s order).
+    """
+    per_sequence = lengths.repeat_interleave(n_agents)
+    sorted_indices = th.argsort(per_sequence, descending=True, stable=True)
+    running = per_sequence[sorted_indices][None, :] > th.arange(steps, device=lengths.device)[:, None]  # (T, S)
+    time, rank = running.nonzero(as_tuple=True)
+    sequence = sorted_indices[rank]
+    index = ((sequence // n_agents) * steps + time) * n_agents + sequence % n_agents
+    return PackedLayout(
+        index=index,
+        batch_sizes=running.sum(dim=1).cpu(),
+        sorted_indices=sorted_indices,
+        unsorted_indices=th.argsort(sorted_indices),
+    )
 
 
 class QMixer(nn.Module):
@@ -165,14 +193,13 @@ class QMixer(nn.Module):
     def forward(self, agent_qs: th.Tensor, states: th.Tensor) -> th.Tensor:
         """Mix ``agent_qs (..., n)`` under ``states (..., state_dim)`` into ``Q_tot (...)``."""
         lead = agent_qs.shape[:-1]
-        qs = agent_qs.reshape(-1, 1, self.n_agents)
+        qs = agent_qs.reshape(-1, self.n_agents, 1)
         s = states.reshape(-1, self.state_dim)
         w1 = th.abs(self.hyper_w1(s)).view(-1, self.n_agents, self.embed_dim)
-        b1 = self.hyper_b1(s).view(-1, 1, self.embed_dim)
-        hidden = F.elu(th.bmm(qs, w1) + b1)
-        w2 = th.abs(self.hyper_w2(s)).view(-1, self.embed_dim, 1)
-        value = self.state_value(s).view(-1, 1, 1)
-        return (th.bmm(hidden, w2) + value).view(lead)
+        # Row-wise vector-matrix products as multiply-and-sum: faster than bmm on tiny matrices.
+        hidden = F.elu((qs * w1).sum(dim=1) + self.hyper_b1(s))
+        w2 = th.abs(self.hyper_w2(s))
+        return ((hidden * w2).sum(dim=1) + self.state_value(s).squeeze(-1)).view(lead)
 
 
 class VDNMixer(nn.Module):

@@ -624,7 +624,9 @@ class QMIX(OffPolicyAlgorithm):
         action by them. The executed actions (``info["actions"]``) go to the buffer.
 
         ``train_freq``, ``action_noise``, ``learning_starts`` and ``log_interval`` are
-        accepted for SB3 compatibility; rounds are always whole episodes.
+        accepted for SB3 compatibility; rounds are always whole episodes. Callbacks see SB3's
+        ``dones`` (per env copy, True where an episode ended at this step) and ``infos`` (the
+        copies' ``step_arrays`` infos) in ``self.locals``.
 
         Returns:
             SB3's ``RolloutReturn(episode_timesteps, n_episodes, continue_training)``;
@@ -674,6 +676,9 @@ class QMIX(OffPolicyAlgorithm):
             actions = epsilon_greedy(
                 scores, epsilon[live, None], self._action_rng, available if every else available[live]
             )
+            # SB3 callbacks read these two (e.g. StopTrainingOnMaxEpisodes counts ``dones``).
+            dones = np.zeros(n_copies, dtype=bool)
+            infos: list[dict] = [{} for _ in range(n_copies)]
             for j, k in enumerate(live):
                 env_k = copies[k]
                 new_obs, rewards, _, truncated, info = env_k.step_arrays(actions[j], scores[j])
@@ -685,10 +690,11 @@ class QMIX(OffPolicyAlgorithm):
                 recorders[k].add(executed, team_reward, new_obs, env_k.state(), available[k])
                 obs[k] = new_obs
                 last_actions[k] = executed
+                infos[k] = info
                 self.num_timesteps += 1
                 steps_collected += 1
                 if not env_k.agents:
-                    running[k] = False
+                    running[k], dones[k] = False, True
                     replay_buffer.add(recorders[k].episode(terminated=not truncated))
                     self._episode_num += 1
                     episodes_done += 1
@@ -812,11 +818,15 @@ class QMIX(OffPolicyAlgorithm):
         return losses
 
     def _td_loss(self, batch) -> tuple[th.Tensor, float]:
-        """Masked TD loss of a batch and the mean ``Q_tot`` of the taken actions."""
+        """TD loss of a batch over its real transitions, and their mean ``Q_tot``.
+
+        The mixers only see real transitions (padding is dropped, not masked); the loss is
+        the mean squared TD error of ``Q_tot`` over them.
+        """
         policy = self.policy
-        steps_with_final = batch.lengths + 1
-        q_values = policy.agent.sequence(batch.observations, batch.last_actions, steps_with_final)  # (B, T+1, n, A)
-        q_total = policy.mixer(chosen_q(q_values[:, :-1], batch.actions), batch.states[:, :-1])  # (B, T)
+        real = batch.mask > 0  # (B, T)
+        q_values = policy.agent.sequence(batch.observations, batch.last_actions, batch.lengths + 1)  # (B, T+1, n, A)
+        q_total = policy.mixer(chosen_q(q_values[:, :-1], batch.actions)[real], batch.states[:, :-1][real])
         with th.no_grad():
             target_q = self._target_q(batch)[:, 1:]
             next_available = batch.available[:, 1:]
@@ -825,13 +835,13 @@ class QMIX(OffPolicyAlgorithm):
                 next_q = chosen_q(target_q, online_next.argmax(dim=-1))
             else:
                 next_q = target_q.masked_fill(~next_available, -th.inf).max(dim=-1).values
-            next_values = policy.mixer_target(next_q, batch.states[:, 1:])
+            next_values = th.zeros_like(batch.rewards)
+            next_values[real] = policy.mixer_target(next_q[real], batch.states[:, 1:][real])
             targets = td_lambda_targets(
                 batch.rewards, batch.terminated, batch.mask, next_values, self.gamma, self.td_lambda
-            )
-        mask_sum = batch.mask.sum()
-        loss = (((q_total - targets) * batch.mask) ** 2).sum() / mask_sum
-        return loss, float((q_total.detach() * batch.mask).sum() / mask_sum)
+            )[real]
+        loss = ((q_total - targets) ** 2).mean()
+        return loss, float(q_total.detach().mean())
 
     def _target_q(self, batch) -> th.Tensor:
         """Target-network Q-values ``(B, T + 1, n, A)`` of a batch.
