@@ -15,7 +15,6 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 from torch.nn import functional as F
-from torch.nn.utils.rnn import PackedSequence
 
 #: Index of the "no previous action" entry (the first step of an episode).
 NO_ACTION = 5
@@ -107,8 +106,11 @@ class AgentNetwork(nn.Module):
         """Q-values of whole episodes from their first step, for training.
 
         Only the real steps are computed: they are gathered straight from the
-        ``[episode, time, agent]`` layout into a packed sequence (agents' sequences sorted by
-        length, time-major), so padding costs nothing in any layer.
+        ``[episode, time, agent]`` layout into packed order (time-major, the agents'
+        sequences sorted by length), and the GRU runs one cell step per time step on the
+        sequences still running, so padding costs nothing in any layer. (This loop is also
+        faster than ``nn.GRU`` on the CPU, whose packed-sequence backward grows with the
+        square of the length.)
 
         Args:
             obs: ``(B, T, n, obs_dim)``.
@@ -125,8 +127,15 @@ class AgentNetwork(nn.Module):
         x = self._embed(obs.reshape(b * t * n, -1)[layout.index], last_actions.reshape(-1)[layout.index],
                         layout.index % n)
         if self.use_rnn:
-            packed = PackedSequence(x, layout.batch_sizes, layout.sorted_indices, layout.unsorted_indices)
-            out = self.rnn(packed)[0].data
+            rnn = self.rnn
+            hidden = x.new_zeros(int(layout.batch_sizes[0]), self.hidden_dim)
+            outputs = []
+            for x_t in th.split(x, layout.batch_sizes.tolist()):
+                hidden = th.gru_cell(
+                    x_t, hidden[: x_t.shape[0]], rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0
+                )
+                outputs.append(hidden)
+            out = th.cat(outputs)
         else:
             out = F.relu(self.rnn(x))
         q = self.q_out(out)
@@ -134,12 +143,10 @@ class AgentNetwork(nn.Module):
 
 
 class PackedLayout(NamedTuple):
-    """Where the real steps of a batch of episodes sit, for :class:`PackedSequence`."""
+    """Where the real steps of a batch of episodes sit, in packed (``PackedSequence``) order."""
 
     index: th.Tensor  #: flat ``[episode, time, agent]`` index of every real step, in packed order
     batch_sizes: th.Tensor  #: sequences still running at each time step (CPU, long)
-    sorted_indices: th.Tensor  #: agent sequences (``episode * n + agent``) by decreasing length
-    unsorted_indices: th.Tensor  #: the inverse permutation
 
 
 def packed_layout(lengths: th.Tensor, steps: int, n_agents: int) -> PackedLayout:
@@ -154,12 +161,7 @@ def packed_layout(lengths: th.Tensor, steps: int, n_agents: int) -> PackedLayout
     time, rank = running.nonzero(as_tuple=True)
     sequence = sorted_indices[rank]
     index = ((sequence // n_agents) * steps + time) * n_agents + sequence % n_agents
-    return PackedLayout(
-        index=index,
-        batch_sizes=running.sum(dim=1).cpu(),
-        sorted_indices=sorted_indices,
-        unsorted_indices=th.argsort(sorted_indices),
-    )
+    return PackedLayout(index=index, batch_sizes=running.sum(dim=1).cpu())
 
 
 class QMixer(nn.Module):
