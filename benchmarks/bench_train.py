@@ -82,7 +82,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    console = Console()
+    console = Console(width=200)  # the table is wide; do not let a narrow or piped terminal truncate it
     table = Table(title=f"A*-QMIX training speed ({args.threads} torch thread(s), n_envs={args.n_envs}, {args.device})")
     columns = ("layout", "AGVs", "episodes", "env steps", "wall s", "episodes/s", "env-steps/s",
                "collect s", "gradient s", "s / gradient step", f"{PAPER_RUN}-episode run s", "target s",

@@ -301,7 +301,7 @@ def test_env_truncation_is_stored_as_non_terminal():
 
 
 def test_truncated_loss_uses_the_target_value_of_the_final_state():
-    model = tiny_model(env=room_env(max_steps=2), double_q=False)
+    model = tiny_model(env=room_env(max_steps=2), double_q=False, td_lambda=0.0)
     model.learn(total_episodes=1)
     batch = model.replay_buffer.batch(np.array([0]))
     with th.no_grad():
@@ -574,3 +574,10 @@ def test_evaluation_harness_and_periodic_evaluation(tmp_path):
     assert result.n_episodes == 2 and 0.0 <= result.success_rate <= 1.0
     assert result.executed_collisions == 0
     assert result.oracle_queries > 0  # the guidance lookups of the model's own oracle are counted
+
+
+def test_tensorboard_log(tmp_path):
+    pytest.importorskip("tensorboard")
+    model = tiny_model(tensorboard_log=str(tmp_path))
+    model.learn(total_episodes=2, log_interval=1)
+    assert list(tmp_path.rglob("events.out.tfevents.*"))

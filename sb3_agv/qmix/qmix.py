@@ -188,9 +188,11 @@ class QMIX(OffPolicyAlgorithm):
     """QMIX with A*-distance-guided exploration (the paper's A*-QMIX), for ``WarehouseEnv`` fleets.
 
     Defaults are the paper's Table 1 (gamma 0.95, epsilon 1.0 decaying by 0.5e-3 per episode,
-    batch 64 episodes, learning rate 1e-4, target update every 100 episodes, eta 0.1). Budgets,
-    schedules and the buffer count episodes; one gradient step follows every collected
-    episode once the buffer holds a batch.
+    batch 64 episodes, learning rate 1e-4, target update every 100 episodes, eta 0.1); where
+    the paper is silent: epsilon floor 0.05, replay capacity 1000 episodes, double Q, TD(0.6)
+    targets, gradient-norm clip 10, moves into shelves masked. Budgets, schedules and the
+    buffer count episodes; one gradient step follows every collected episode once the buffer
+    holds a batch.
 
     Args:
         policy: ``"QMixPolicy"`` or a :class:`QMixPolicy` subclass.
@@ -222,7 +224,12 @@ class QMIX(OffPolicyAlgorithm):
             into a shelf forever. Conflicts between AGVs are always left to the rule pool.
         double_q: pick next actions with the online network and value them with the target
             network (double Q-learning).
-        td_lambda: lambda of TD(lambda) targets; 0 gives one-step targets.
+        td_lambda: lambda of the TD(lambda) targets over each episode; 0 gives the paper's
+            one-step target ``r + gamma * max Q_tot'``. The default 0.6 (PyMARL2's QMIX
+            setting) is not in the paper: with one-step targets our A*-QMIX runs on the
+            simple layout reach 98% training success around episode 1300 and then fall
+            back below 10% as epsilon approaches its floor (AGVs stop next to their goals),
+            while 0.6 converges to 100% and stays there.
         max_grad_norm: gradient-norm clip.
         n_envs: env copies stepped in lockstep with one batched forward pass per step.
         stats_window_size: episodes averaged in ``rollout/ep_rew_mean``, ``ep_len_mean``
@@ -264,7 +271,7 @@ class QMIX(OffPolicyAlgorithm):
         guide_at_eval: bool = True,
         mask_invalid_moves: bool = True,
         double_q: bool = True,
-        td_lambda: float = 0.0,
+        td_lambda: float = 0.6,
         max_grad_norm: float = 10.0,
         n_envs: int = 1,
         stats_window_size: int = 100,
