@@ -14,11 +14,10 @@ import time
 
 import torch
 from rich.console import Console
-from rich.table import Table
 
 from sb3_agv import QMIX
 from sb3_agv.envs import LAYOUTS, make_env
-from sb3_agv.evaluation import evaluate
+from sb3_agv.evaluation import evaluate, results_table
 
 #: Section 4.1.3: the learning rate drops to 1e-5 on the two 16-AGV layouts.
 PAPER_LEARNING_RATE = {"simple": 1e-4, "complex": 1e-4, "large": 1e-5, "congested": 1e-5}
@@ -55,19 +54,11 @@ def main() -> None:
     console.print(f"Saved {output}.zip after {seconds:.0f} s ({model.oracle_queries:,} oracle queries)")
 
     trained = QMIX.load(output)
-    metrics = evaluate(trained, make_env(args.layout, reward_distance="astar", seed=args.seed), n_episodes=args.eval_episodes)
-    table = Table(title=f"A*-QMIX on {args.layout}, greedy, {args.eval_episodes} episodes")
-    for column in ("success rate", "makespan", "training time (s)", "training episodes"):
-        table.add_column(column, justify="right")
-    makespan = getattr(metrics, "makespan", None)
-    table.add_row(
-        f"{metrics.success_rate:.0%}",
-        "n/a" if makespan is None else f"{makespan:.1f}",
-        f"{seconds:.0f}",
-        str(args.episodes),
-    )
-    console.print(table)
-
+    env = make_env(args.layout, reward_distance="astar", seed=args.seed)
+    result = evaluate(trained, env, n_episodes=args.eval_episodes, name="A*-QMIX")
+    console.print(results_table([result], title=f"A*-QMIX on {args.layout}, greedy, {args.eval_episodes} episodes"))
+    makespan = "n/a (no successful episode)" if result.makespan is None else f"{result.makespan:.1f}"
+    console.print(f"success rate {result.success_rate:.0%}, makespan {makespan}")
 
 if __name__ == "__main__":
     main()

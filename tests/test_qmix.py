@@ -61,6 +61,16 @@ def as_rows(observations, env):
     return np.stack([observations[agent] for agent in env.possible_agents])
 
 
+def dense(batch):
+    """The batch's packed observations and previous actions as padded ``(B, T + 1, n, ...)`` arrays."""
+    b, t, n = batch.shape
+    obs = th.zeros(b * t * n, batch.packed_observations.shape[1])
+    obs[batch.packed_index] = batch.packed_observations
+    last = th.full((b * t * n,), NO_ACTION, dtype=th.long)
+    last[batch.packed_index] = batch.packed_last_actions
+    return obs.view(b, t, n, -1), last.view(b, t, n)
+
+
 def greedy_episode(model, env):
     """Drive ``env`` with ``model.act`` (the fleet-policy protocol); returns the last info."""
     observations, _ = env.reset()
@@ -157,16 +167,22 @@ def test_buffer_masks_padding_and_terminal_flags():
     buffer.add(make_episode(3, terminated=True))
     buffer.add(make_episode(5, terminated=False, value=2.0))
     batch = buffer.batch(np.array([0, 1]))
-    assert batch.observations.shape == (2, 6, 2, 3)  # cut to the longest episode: 5 + 1 steps
+    assert batch.shape == (2, 6, 2)  # cut to the longest episode: 5 + 1 steps
     assert batch.mask.tolist() == [[1, 1, 1, 0, 0], [1, 1, 1, 1, 1]]
     # Only the last transition of the terminated episode is terminal; the truncated has none.
     assert batch.terminated.tolist() == [[0, 0, 1, 0, 0], [0, 0, 0, 0, 0]]
     assert batch.rewards[0].tolist() == [1, 2, 3, 0, 0]
-    assert th.all(batch.observations[0, 4:] == 0) and th.all(batch.observations[0, :4] == 1)
     assert batch.lengths.tolist() == [3, 5]
+    # Packed: only real steps (4 + 6 per agent), longest sequences first at every time step.
+    assert batch.packed_observations.shape == ((4 + 6) * 2, 3)
+    assert batch.batch_sizes == [4, 4, 4, 4, 2, 2]
+    observations, last_actions = dense(batch)
+    assert th.all(observations[0, :4] == 1) and th.all(observations[0, 4:] == 0) and th.all(observations[1] == 2)
+    assert batch.packed_agent_ids.tolist() == (batch.packed_index % 2).tolist()
     # The previous action is NO_ACTION at t = 0, then the executed action of step t - 1.
-    assert th.all(batch.last_actions[:, 0] == NO_ACTION)
-    assert th.equal(batch.last_actions[1, 1:], batch.actions[1])
+    assert th.all(last_actions[:, 0] == NO_ACTION)
+    assert th.equal(last_actions[1, 1:], batch.actions[1])
+    assert th.equal(last_actions[0, 1:4], batch.actions[0, :3])
 
 
 def test_buffer_is_circular_and_samples_distinct_episodes():
@@ -197,7 +213,8 @@ def test_save_and_load_replay_buffer(tmp_path):
     other.load_replay_buffer(tmp_path / "buffer.pkl")
     assert len(other.replay_buffer) == 3
     index = np.arange(3)
-    for name in ("observations", "states", "actions", "rewards", "mask", "terminated", "available"):
+    for name in ("packed_observations", "packed_last_actions", "states", "actions", "rewards", "mask", "terminated",
+                 "available"):
         assert th.equal(getattr(other.replay_buffer.batch(index), name), getattr(model.replay_buffer.batch(index), name))
     other.learn(total_episodes=2, reset_num_timesteps=False)  # training resumes on the loaded episodes
     assert other._n_updates == 2  # 3 loaded + 1 fills the batch of 4
@@ -304,11 +321,12 @@ def test_truncated_loss_uses_the_target_value_of_the_final_state():
     model = tiny_model(env=room_env(max_steps=2), double_q=False, td_lambda=0.0)
     model.learn(total_episodes=1)
     batch = model.replay_buffer.batch(np.array([0]))
+    observations, last_actions = dense(batch)
     with th.no_grad():
-        q = model.policy.agent_target.sequence(batch.observations, batch.last_actions)
+        q = model.policy.agent_target.sequence(observations, last_actions)
         q = q.masked_fill(~batch.available, -th.inf)  # the max runs over available moves only
         v_final = model.policy.mixer_target(q[:, 2].max(-1).values, batch.states[:, 2])
-        q_online = model.policy.agent.sequence(batch.observations, batch.last_actions)
+        q_online = model.policy.agent.sequence(observations, last_actions)
         taken = th.gather(q_online[:, 1], -1, batch.actions[:, 1, :, None]).squeeze(-1)
         q_tot = model.policy.mixer(taken, batch.states[:, 1])
         loss, _ = model._td_loss(batch)
@@ -327,9 +345,10 @@ def test_cached_target_q_equals_a_fresh_target_pass():
     model.learn(total_episodes=8)
     batch = model.replay_buffer.sample(4)
     cached = model._target_q(batch)
+    observations, last_actions = dense(batch)
     with th.no_grad():
-        fresh = model.policy.agent_target.sequence(batch.observations, batch.last_actions, batch.lengths + 1)
-    valid = th.arange(batch.observations.shape[1])[None] <= batch.lengths[:, None]
+        fresh = model.policy.agent_target.sequence(observations, last_actions, batch.lengths + 1)
+    valid = th.arange(batch.shape[1])[None] <= batch.lengths[:, None]
     assert th.allclose(cached[valid], fresh[valid], atol=1e-5)
     version = model._target_version
     model.policy.update_target()

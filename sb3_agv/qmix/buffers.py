@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 import torch as th
 
-from sb3_agv.qmix.policies import NO_ACTION
+from sb3_agv.qmix.policies import NO_ACTION, packed_layout
 
 
 class Episode(NamedTuple):
@@ -28,18 +28,33 @@ class Episode(NamedTuple):
 
 
 class EpisodeBatch(NamedTuple):
-    """A sampled batch, cut to the longest episode in it (``T`` transitions); torch tensors."""
+    """A sampled batch of ``B`` episodes, cut to the longest one (``T`` transitions); torch tensors.
 
-    observations: th.Tensor  #: ``(B, T + 1, n, obs_dim)``
+    The agent network only ever sees real steps, so the observations come packed: every
+    real step (``t = 0 .. L``, the final state included) of every agent's sequence, in the
+    order of :func:`sb3_agv.qmix.policies.packed_layout`, gathered straight from the
+    buffer's storage. The rest is padded ``[episode, time, ...]``.
+    """
+
+    packed_observations: th.Tensor  #: ``(N, obs_dim)`` observations of all real steps, packed
+    packed_last_actions: th.Tensor  #: ``(N,)`` long, previous executed action (NO_ACTION at t = 0)
+    packed_agent_ids: th.Tensor  #: ``(N,)`` long
+    packed_index: th.Tensor  #: ``(N,)`` long, flat position of each packed step in ``(B, T + 1, n)``
+    batch_sizes: list  #: agent sequences still running at each of the ``T + 1`` steps
     states: th.Tensor  #: ``(B, T + 1, state_dim)``
     actions: th.Tensor  #: ``(B, T, n)`` long, executed actions (0 on padding)
-    last_actions: th.Tensor  #: ``(B, T + 1, n)`` long, previous action at each step (NO_ACTION at t = 0)
     rewards: th.Tensor  #: ``(B, T)`` team rewards (0 on padding)
     available: th.Tensor  #: ``(B, T + 1, n, A)`` bool, available actions (all True on padding)
     terminated: th.Tensor  #: ``(B, T)`` 1.0 on a transition into a terminal state
     mask: th.Tensor  #: ``(B, T)`` 1.0 on real transitions, 0.0 on padding
     lengths: th.Tensor  #: ``(B,)`` long, transitions per episode
     index: np.ndarray  #: ``(B,)`` buffer slots of the episodes
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(B, T + 1, n)``: the padded shape the packed steps belong to."""
+        b, t, n = self.actions.shape
+        return b, t + 1, n
 
 
 class EpisodeRecorder:
@@ -242,11 +257,15 @@ class EpisodeReplayBuffer:
 
     def batch(self, index: np.ndarray) -> EpisodeBatch:
         """The stored episodes at ``index`` as an :class:`EpisodeBatch` (cut to the longest)."""
+        index = np.asarray(index, dtype=np.int64)
         lengths = self.lengths[index]
         steps = int(lengths.max())
-        actions = self.actions[index, :steps].astype(np.int64)
-        last_actions = np.full((len(index), steps + 1, self.n_agents), NO_ACTION, dtype=np.int64)
-        last_actions[:, 1:] = actions
+        n = self.n_agents
+        layout = packed_layout(lengths + 1, steps + 1, n)
+        slot = index[layout.episode]
+        stored_rows = (slot * (self.max_steps + 1) + layout.time) * n + layout.agent
+        previous = (slot * self.max_steps + np.maximum(layout.time - 1, 0)) * n + layout.agent
+        last_actions = np.where(layout.time > 0, self.actions.reshape(-1)[previous], NO_ACTION)
         time = np.arange(steps)
         mask = (time[None] < lengths[:, None]).astype(np.float32)
         terminated = ((time[None] == lengths[:, None] - 1) & self.terminated[index, None]).astype(np.float32)
@@ -255,10 +274,13 @@ class EpisodeReplayBuffer:
             return th.from_numpy(np.ascontiguousarray(array)).to(self.device)
 
         return EpisodeBatch(
-            observations=tensor(self.observations[index, : steps + 1]),
+            packed_observations=tensor(self.observations.reshape(-1, self.obs_dim)[stored_rows]),
+            packed_last_actions=tensor(last_actions.astype(np.int64)),
+            packed_agent_ids=tensor(layout.agent),
+            packed_index=tensor(layout.flat_index(steps + 1)),
+            batch_sizes=layout.batch_sizes,
             states=tensor(self.states[index, : steps + 1]),
-            actions=tensor(actions),
-            last_actions=tensor(last_actions),
+            actions=tensor(self.actions[index, :steps].astype(np.int64)),
             rewards=tensor(self.rewards[index, :steps]),
             available=tensor(self.available[index, : steps + 1]),
             terminated=tensor(terminated),

@@ -7,8 +7,9 @@ actions, ``H`` the agent network's hidden size.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, NamedTuple, Optional
+from typing import Any, Literal, NamedTuple, Optional, Sequence
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
@@ -102,15 +103,41 @@ class AgentNetwork(nn.Module):
             return self.q_out(next_hidden), next_hidden
         return self.q_out(F.relu(self.rnn(x))), hidden
 
-    def sequence(self, obs: th.Tensor, last_actions: th.Tensor, lengths: Optional[th.Tensor] = None) -> th.Tensor:
-        """Q-values of whole episodes from their first step, for training.
+    def packed(
+        self, obs: th.Tensor, last_actions: th.Tensor, agent_ids: th.Tensor, batch_sizes: Sequence[int]
+    ) -> th.Tensor:
+        """Q-values of whole episodes given as packed sequences, for training.
 
-        Only the real steps are computed: they are gathered straight from the
-        ``[episode, time, agent]`` layout into packed order (time-major, the agents'
-        sequences sorted by length), and the GRU runs one cell step per time step on the
-        sequences still running, so padding costs nothing in any layer. (This loop is also
-        faster than ``nn.GRU`` on the CPU, whose packed-sequence backward grows with the
-        square of the length.)
+        Only real steps are computed. The GRU runs one cell step per time step on the
+        sequences still running (this loop is also faster than ``nn.GRU`` on the CPU, whose
+        packed-sequence backward grows with the square of the length).
+
+        Args:
+            obs: ``(N, obs_dim)``, every real step of every agent's sequence in packed order
+                (time-major; within a time step the running sequences, longest first; see
+                :func:`packed_layout`).
+            last_actions: ``(N,)`` long, previous executed action of each step.
+            agent_ids: ``(N,)`` long.
+            batch_sizes: sequences running at each time step.
+
+        Returns:
+            ``(N, A)`` Q-values in the same order.
+        """
+        x = self._embed(obs, last_actions, agent_ids)
+        if not self.use_rnn:
+            return self.q_out(F.relu(self.rnn(x)))
+        rnn = self.rnn
+        hidden = x.new_zeros(int(batch_sizes[0]), self.hidden_dim)
+        outputs = []
+        for x_t in th.split(x, list(batch_sizes)):
+            hidden = th.gru_cell(
+                x_t, hidden[: x_t.shape[0]], rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0
+            )
+            outputs.append(hidden)
+        return self.q_out(th.cat(outputs))
+
+    def sequence(self, obs: th.Tensor, last_actions: th.Tensor, lengths: Optional[th.Tensor] = None) -> th.Tensor:
+        """Q-values of whole padded episodes from their first step (see :meth:`packed`).
 
         Args:
             obs: ``(B, T, n, obs_dim)``.
@@ -121,47 +148,52 @@ class AgentNetwork(nn.Module):
             ``(B, T, n, A)`` Q-values, zero past each episode's length.
         """
         b, t, n, _ = obs.shape
-        if lengths is None:
-            lengths = th.full((b,), t, dtype=th.long, device=obs.device)
+        lengths = np.full(b, t) if lengths is None else lengths.cpu().numpy()
         layout = packed_layout(lengths, t, n)
-        x = self._embed(obs.reshape(b * t * n, -1)[layout.index], last_actions.reshape(-1)[layout.index],
-                        layout.index % n)
-        if self.use_rnn:
-            rnn = self.rnn
-            hidden = x.new_zeros(int(layout.batch_sizes[0]), self.hidden_dim)
-            outputs = []
-            for x_t in th.split(x, layout.batch_sizes.tolist()):
-                hidden = th.gru_cell(
-                    x_t, hidden[: x_t.shape[0]], rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0
-                )
-                outputs.append(hidden)
-            out = th.cat(outputs)
-        else:
-            out = F.relu(self.rnn(x))
-        q = self.q_out(out)
-        return q.new_zeros(b * t * n, self.n_actions).index_copy(0, layout.index, q).view(b, t, n, self.n_actions)
+        flat = th.as_tensor(layout.flat_index(t), device=obs.device)
+        q = self.packed(obs.reshape(b * t * n, -1)[flat], last_actions.reshape(-1)[flat], flat % n, layout.batch_sizes)
+        return unpack(q, flat, (b, t, n))
 
 
 class PackedLayout(NamedTuple):
-    """Where the real steps of a batch of episodes sit, in packed (``PackedSequence``) order."""
+    """The real steps of a batch of episodes in packed (``PackedSequence``) order.
 
-    index: th.Tensor  #: flat ``[episode, time, agent]`` index of every real step, in packed order
-    batch_sizes: th.Tensor  #: sequences still running at each time step (CPU, long)
-
-
-def packed_layout(lengths: th.Tensor, steps: int, n_agents: int) -> PackedLayout:
-    """The packed order of the real steps of ``B`` episodes of ``lengths (B,)`` steps, ``n`` agents each.
-
-    Sequence ``s = episode * n + agent``; the packed data runs over time, and within a time
-    step over the sequences still running, longest first (``PackedSequence``'s order).
+    Sequence ``s = episode * n + agent``; the packed order runs over time, and within a time
+    step over the sequences still running, longest first.
     """
-    per_sequence = lengths.repeat_interleave(n_agents)
-    sorted_indices = th.argsort(per_sequence, descending=True, stable=True)
-    running = per_sequence[sorted_indices][None, :] > th.arange(steps, device=lengths.device)[:, None]  # (T, S)
-    time, rank = running.nonzero(as_tuple=True)
-    sequence = sorted_indices[rank]
-    index = ((sequence // n_agents) * steps + time) * n_agents + sequence % n_agents
-    return PackedLayout(index=index, batch_sizes=running.sum(dim=1).cpu())
+
+    episode: np.ndarray  #: episode (row of the batch) of each packed step
+    time: np.ndarray  #: time step of each packed step
+    agent: np.ndarray  #: agent of each packed step
+    batch_sizes: list[int]  #: sequences still running at each time step
+    n_agents: int  #: agents per episode
+
+    def flat_index(self, steps: int) -> np.ndarray:
+        """Index of each packed step in a flattened ``[episode, time, agent]`` array of ``steps`` steps."""
+        return (self.episode * steps + self.time) * self.n_agents + self.agent
+
+
+def packed_layout(lengths: np.ndarray, steps: int, n_agents: int) -> PackedLayout:
+    """The packed order of ``B`` episodes of ``lengths (B,)`` real steps (at most ``steps``), ``n`` agents each."""
+    per_sequence = np.repeat(np.asarray(lengths, dtype=np.int64), n_agents)
+    order = np.argsort(-per_sequence, kind="stable")
+    running = per_sequence[order][None, :] > np.arange(steps)[:, None]  # (T, S)
+    time, rank = np.nonzero(running)
+    sequence = order[rank]
+    return PackedLayout(
+        episode=sequence // n_agents,
+        time=time,
+        agent=sequence % n_agents,
+        batch_sizes=running.sum(axis=1)[running.any(axis=1)].tolist(),
+        n_agents=n_agents,
+    )
+
+
+def unpack(q_packed: th.Tensor, flat_index: th.Tensor, shape: tuple[int, int, int]) -> th.Tensor:
+    """Packed ``(N, A)`` values back into a zero-padded ``(B, T, n, A)`` array."""
+    b, t, n = shape
+    dense = q_packed.new_zeros(b * t * n, q_packed.shape[-1])
+    return dense.index_copy(0, flat_index, q_packed).view(b, t, n, -1)
 
 
 class QMixer(nn.Module):

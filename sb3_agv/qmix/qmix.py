@@ -47,7 +47,7 @@ from sb3_agv.envs.warehouse import WarehouseEnv, make_env, observation_cells
 from sb3_agv.qmix.buffers import EpisodeRecorder, EpisodeReplayBuffer
 from sb3_agv.qmix.callbacks import EpisodeProgressBar
 from sb3_agv.qmix.exploration import LinearEpsilon, available_actions, epsilon_greedy, guidance_for
-from sb3_agv.qmix.policies import NO_ACTION, QMixPolicy, chosen_q, td_lambda_targets
+from sb3_agv.qmix.policies import NO_ACTION, QMixPolicy, chosen_q, td_lambda_targets, unpack
 
 SelfQMIX = TypeVar("SelfQMIX", bound="QMIX")
 EnvLike = Union[WarehouseEnv, Callable[[], WarehouseEnv]]
@@ -832,7 +832,7 @@ class QMIX(OffPolicyAlgorithm):
         """
         policy = self.policy
         real = batch.mask > 0  # (B, T)
-        q_values = policy.agent.sequence(batch.observations, batch.last_actions, batch.lengths + 1)  # (B, T+1, n, A)
+        q_values = self._packed_q(policy.agent, batch)  # (B, T+1, n, A)
         q_total = policy.mixer(chosen_q(q_values[:, :-1], batch.actions)[real], batch.states[:, :-1][real])
         with th.no_grad():
             target_q = self._target_q(batch)[:, 1:]
@@ -850,6 +850,12 @@ class QMIX(OffPolicyAlgorithm):
         loss = ((q_total - targets) ** 2).mean()
         return loss, float(q_total.detach().mean())
 
+    @staticmethod
+    def _packed_q(agent, batch) -> th.Tensor:
+        """``agent``'s Q-values ``(B, T + 1, n, A)`` on a batch's packed steps (zero on padding)."""
+        q = agent.packed(batch.packed_observations, batch.packed_last_actions, batch.packed_agent_ids, batch.batch_sizes)
+        return unpack(q, batch.packed_index, batch.shape)
+
     def _target_q(self, batch) -> th.Tensor:
         """Target-network Q-values ``(B, T + 1, n, A)`` of a batch.
 
@@ -859,16 +865,13 @@ class QMIX(OffPolicyAlgorithm):
         forward passes).
         """
         buffer = self.replay_buffer
-        steps = batch.observations.shape[1]
-        stale = np.flatnonzero(buffer.target_version[batch.index] != self._target_version)
+        steps = batch.shape[1]
+        stale = batch.index[buffer.target_version[batch.index] != self._target_version]
         if stale.size:
-            rows = th.as_tensor(stale, device=self.device)
-            fresh = self.policy.agent_target.sequence(
-                batch.observations[rows], batch.last_actions[rows], batch.lengths[rows] + 1
-            )
-            slots = batch.index[stale]
-            buffer.target_q[slots, :steps] = fresh.cpu().numpy()
-            buffer.target_version[slots] = self._target_version
+            stale_batch = buffer.batch(stale)
+            fresh = self._packed_q(self.policy.agent_target, stale_batch)
+            buffer.target_q[stale, : fresh.shape[1]] = fresh.cpu().numpy()
+            buffer.target_version[stale] = self._target_version
         return th.from_numpy(buffer.target_q[batch.index, :steps]).to(self.device)
 
     def set_parameters(self, load_path_or_dict, exact_match: bool = True, device: Union[th.device, str] = "auto") -> None:
