@@ -600,3 +600,12 @@ def test_tensorboard_log(tmp_path):
     model = tiny_model(tensorboard_log=str(tmp_path))
     model.learn(total_episodes=2, log_interval=1)
     assert list(tmp_path.rglob("events.out.tfevents.*"))
+
+
+def test_finish_mode_agents_leave_the_map():
+    from sb3_agv.evaluation import evaluate
+
+    model = tiny_model(env=room_env(on_target="finish"))
+    model.learn(total_episodes=5)
+    result = evaluate(model, room_env(on_target="finish"), n_episodes=1)
+    assert result.executed_collisions == 0
