@@ -7,8 +7,9 @@ For each layout it trains from scratch for ``--episodes`` episodes (the paper's 
 gradient steps, and the time a 2000-episode run takes (measured, or extrapolated from a
 shorter run: collection per episode and gradient steps per step, both at the rate measured).
 Targets on the 2-core development machine: 2000 episodes under 300 s on simple, under 900 s
-on large (the paper reports 5,589 s and 11,317 s). Timings are wall-clock; on a machine
-shared with other work they are upper bounds.
+on large (the paper reports 5,589 s and 11,317 s). Wall-clock times on a machine shared with
+other work are upper bounds; the process CPU time (also shown) is what an idle machine would
+take with one thread.
 """
 
 from __future__ import annotations
@@ -53,9 +54,10 @@ def bench(layout: str, episodes: int, n_envs: int, device: str, seed: int) -> di
         device=device,
         seed=seed,
     )
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     model.learn(total_episodes=episodes, log_interval=None)
     total = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     collect = total - model.train_seconds
     steps_per_gradient = model.train_seconds / max(model._n_updates, 1)
     full_run = collect / episodes * PAPER_RUN + steps_per_gradient * (PAPER_RUN - model.batch_size + 1)
@@ -64,6 +66,7 @@ def bench(layout: str, episodes: int, n_envs: int, device: str, seed: int) -> di
         "episodes": episodes,
         "steps": model.num_timesteps,
         "seconds": total,
+        "cpu": cpu,
         "collect": collect,
         "train": model.train_seconds,
         "updates": model._n_updates,
@@ -84,7 +87,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     console = Console(width=200)  # the table is wide; do not let a narrow or piped terminal truncate it
     table = Table(title=f"A*-QMIX training speed ({args.threads} torch thread(s), n_envs={args.n_envs}, {args.device})")
-    columns = ("layout", "AGVs", "episodes", "env steps", "wall s", "episodes/s", "env-steps/s",
+    columns = ("layout", "AGVs", "episodes", "env steps", "wall s", "CPU s", "episodes/s", "env-steps/s",
                "collect s", "gradient s", "s / gradient step", f"{PAPER_RUN}-episode run s", "target s",
                "success (last 100)")
     for column in columns:
@@ -98,6 +101,7 @@ def main() -> None:
             str(result["episodes"]),
             str(result["steps"]),
             f"{result['seconds']:.1f}",
+            f"{result['cpu']:.1f}",
             f"{result['episodes'] / result['seconds']:.2f}",
             f"{result['steps'] / result['seconds']:.0f}",
             f"{result['collect']:.1f}",
