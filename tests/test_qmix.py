@@ -139,6 +139,8 @@ def test_policy_variants_train(kwargs):
     model = tiny_model(policy_kwargs=kwargs)
     model.learn(total_episodes=5)
     assert model._n_updates == 2  # after episodes 4 and 5
+    if model.policy.agent.last_action_in is not None:  # "no previous action" stays a zero one-hot
+        assert th.equal(model.policy.agent.last_action_in.weight[NO_ACTION], th.zeros(64))
     assert model.policy_kwargs["use_rnn"] == kwargs.get("use_rnn", True)
 
 

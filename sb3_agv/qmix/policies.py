@@ -67,16 +67,26 @@ class AgentNetwork(nn.Module):
                     weight.uniform_(-bound, bound)
             if self.last_action_in is not None:
                 self.last_action_in.weight[NO_ACTION].zero_()
+        real_action_rows = th.ones(n_actions + 1, 1)
+        real_action_rows[NO_ACTION] = 0.0
+        self.register_buffer("_real_action_rows", real_action_rows, persistent=False)
         self.rnn = nn.GRU(hidden_dim, hidden_dim, batch_first=True) if use_rnn else nn.Linear(hidden_dim, hidden_dim)
         self.q_out = nn.Linear(hidden_dim, n_actions)
 
     def _embed(self, obs: th.Tensor, last_actions: Optional[th.Tensor], agent_ids: Optional[th.Tensor]) -> th.Tensor:
-        x = self.obs_in(obs)
+        # The one-hot parts of the first layer: one row of a (previous action, agent id)
+        # table per input, so big batches pay for one lookup and one addition.
+        rows, index = self.obs_in.bias, None
         if self.last_action_in is not None:
-            x = x + self.last_action_in(last_actions)
+            rows = rows + self.last_action_in.weight * self._real_action_rows  # NO_ACTION stays a zero one-hot
+            index = last_actions
         if self.agent_id_in is not None:
-            x = x + self.agent_id_in(agent_ids)
-        return F.relu(x)
+            rows = (rows[:, None] if index is not None else rows) + self.agent_id_in.weight
+            index = agent_ids if index is None else last_actions * self.n_agents + agent_ids
+        rows = rows.reshape(-1, self.hidden_dim)
+        x = th.mm(obs, self.obs_in.weight.t())
+        x = x + (rows[0] if index is None else rows[index])
+        return F.relu(x, inplace=True)
 
     def initial_hidden(self, batch: int, device: th.device) -> th.Tensor:
         """Zero recurrent state for ``batch`` agent rows, ``(batch, H)``."""
