@@ -1,0 +1,89 @@
+"""The one registry of methods: every name the CLI, sweeps, evaluation and report accept.
+
+A :class:`Method` says what a method is (its paper label, whether it learns or plans, which
+algorithm class runs it and with which env reward distance), not how a run is scheduled.
+The table is plain data and imports nothing heavy, so planner-only code stays free of torch;
+each algorithm package reads its own entries (``QMIX.from_preset`` the QMIX family,
+``sb3_agv.planners.make_planner`` the planners).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Literal, Mapping, Optional
+
+MethodKind = Literal["learned", "planner"]
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method of the paper's experiments.
+
+    Attributes:
+        name: the registry key, used on the command line and in run folders.
+        label: the name the paper's tables use.
+        kind: ``"learned"`` (trained per seed) or ``"planner"`` (search, run once per task).
+        algorithm: the class that runs it: ``"QMIX"``, ``"VDN"``, ``"MAPPO"``, ``"CBS"`` or
+            ``"LaCAM"``.
+        reward_distance: the env's distance reward term r4 a learned method trains with
+            (``"astar"`` or ``"manhattan"``); None for planners.
+        guided_exploration: whether action selection adds the A*-distance guidance G
+            (the QMIX family only).
+    """
+
+    name: str
+    label: str
+    kind: MethodKind
+    algorithm: str
+    reward_distance: Optional[str] = None
+    guided_exploration: bool = False
+
+    @property
+    def learned(self) -> bool:
+        """True for a method that is trained."""
+        return self.kind == "learned"
+
+
+METHODS: Mapping[str, Method] = MappingProxyType(
+    {
+        method.name: method
+        for method in (
+            # The paper's 2x2 ablation: reward distance x guided selection (Table 2).
+            Method("qmix", "QMIX", "learned", "QMIX", "manhattan", False),
+            Method("astar-reward", "A*-Distance Reward only", "learned", "QMIX", "astar", False),
+            Method("astar-selection", "A*-Guided Selection only", "learned", "QMIX", "manhattan", True),
+            Method("astar-qmix", "A*-QMIX (Full)", "learned", "QMIX", "astar", True),
+            # The other learned baselines.
+            Method("vdn", "VDN", "learned", "VDN", "manhattan", False),
+            Method("mappo", "MAPPO", "learned", "MAPPO", "manhattan", False),
+            # Search-based planners (Table 3).
+            Method("cbs", "CBS", "planner", "CBS"),
+            Method("lacam", "LaCAM", "planner", "LaCAM"),
+        )
+    }
+)
+#: Every method name, in the paper's order.
+METHOD_NAMES: tuple[str, ...] = tuple(METHODS)
+#: Learned methods, in the paper's order.
+LEARNED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.learned)
+#: Search-based planners.
+PLANNER_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "planner")
+#: The QMIX family: what ``QMIX.from_preset`` builds.
+QMIX_FAMILY: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.algorithm in ("QMIX", "VDN"))
+#: The four configurations of the ablation (Table 2, Figures 8-27).
+ABLATION_METHODS: tuple[str, ...] = ("qmix", "astar-reward", "astar-selection", "astar-qmix")
+#: The methods of the comparison figures (Figures 28-31).
+COMPARISON_METHODS: tuple[str, ...] = ("astar-qmix", "qmix", "vdn", "mappo")
+
+
+def get_method(name: str) -> Method:
+    """The registered method called ``name``.
+
+    Raises:
+        ValueError: for an unknown name, listing the known ones.
+    """
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; expected one of {', '.join(METHOD_NAMES)}") from None
