@@ -10,15 +10,13 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from sb3_agv.data import movingai_path
 from sb3_agv.envs import LAYOUTS, DistanceOracle, load_layout, make_env
-
-MOVINGAI = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "movingai"
 
 
 def time_env(env, seconds: float, dict_api: bool) -> tuple[float, float]:
@@ -82,7 +80,7 @@ def main() -> None:
     for column in ("map", "AGVs", "env-steps/s (dict)", "AGV-steps/s (dict)", "env-steps/s (array)", "AGV-steps/s (array)"):
         table.add_column(column, justify="right")
     envs = [(name, make_env(name, seed=0)) for name in LAYOUTS]
-    envs.append(("random-32-32-10", make_env(MOVINGAI / "random-32-32-10.map", task="random", n_agents=16, seed=0)))
+    envs.append(("random-32-32-10", make_env(movingai_path("random-32-32-10"), task="random", n_agents=16, seed=0)))
     for name, env in envs:
         dict_rate = time_env(env, args.seconds, dict_api=True)
         array_rate = time_env(env, args.seconds, dict_api=False)

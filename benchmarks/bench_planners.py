@@ -12,15 +12,14 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
 
-from sb3_agv.envs import LAYOUTS, GridMap, load_layout, read_scen
+from sb3_agv.data import load_movingai
+from sb3_agv.envs import LAYOUTS, GridMap, load_layout
 from sb3_agv.planners import CBS, LaCAM, PlanningFailed, validate_paths
 
-MOVINGAI = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "movingai"
 WAREHOUSE = "warehouse-10-20-10-2-1"
 WAREHOUSE_AGENTS = (50, 100, 200, 400)
 
@@ -69,9 +68,8 @@ def main() -> None:
         for name, planner in planners:
             add(name, layout_name, layout.n_agents, run(planner, layout.grid, starts, goals))
 
-    grid = GridMap.from_movingai(MOVINGAI / f"{WAREHOUSE}.map")
     for n_agents in WAREHOUSE_AGENTS:
-        task = read_scen(MOVINGAI / f"{WAREHOUSE}-random-1.scen", n_agents)
+        grid, task = load_movingai(WAREHOUSE, n_agents)
         add("LaCAM", WAREHOUSE, n_agents, run(LaCAM(time_limit=args.time_limit), grid, task.starts, task.goals))
     Console().print(table)
 

@@ -1,7 +1,7 @@
 """Train the MAPPO baseline on a paper layout within the paper's budget, save it, reload it and
 evaluate it greedily with the shared evaluation harness.
 
-The budget is the ``"mappo"`` preset's: 2000 episodes' worth of env steps (2000 times the
+The budget is that of the ``"mappo"`` settings (``MAPPO_SETTINGS``): 2000 episodes' worth of env steps (2000 times the
 layout's episode limit). The reward distance defaults to Manhattan, as for the paper's plain
 QMIX, VDN and MAPPO baselines (the A*-distance reward is part of A*-QMIX).
 
@@ -20,7 +20,7 @@ from rich.console import Console
 from sb3_agv import MAPPO, make_env
 from sb3_agv.envs import LAYOUTS
 from sb3_agv.evaluation import evaluate, results_table
-from sb3_agv.mappo import PAPER_EPISODES, PRESETS
+from sb3_agv.mappo import MAPPO_SETTINGS, PAPER_EPISODES
 
 
 def main() -> None:
@@ -36,10 +36,10 @@ def main() -> None:
     torch.set_num_threads(1)
 
     env = make_env(args.layout, reward_distance=args.reward_distance, seed=args.seed)
-    preset = dataclasses.replace(PRESETS["mappo" if args.critic == "central" else "ippo"], episodes=args.episodes)
-    budget = preset.total_timesteps(env)
-    model = preset.make_model(env, seed=args.seed, device="cpu")
-    print(f"Training {preset.name} on {args.layout} ({env.n_agents} AGVs) for {budget} env steps ...")
+    settings = dataclasses.replace(MAPPO_SETTINGS["mappo" if args.critic == "central" else "ippo"], episodes=args.episodes)
+    budget = settings.total_timesteps(env)
+    model = settings.make_model(env, seed=args.seed, device="cpu")
+    print(f"Training {settings.name} on {args.layout} ({env.n_agents} AGVs) for {budget} env steps ...")
     start = time.perf_counter()
     model.learn(total_timesteps=budget, progress_bar=True)
     solved = list(model.ep_success_buffer)  # one entry per AGV episode, equal within a fleet episode
@@ -49,7 +49,7 @@ def main() -> None:
     model.save(path)
     model = MAPPO.load(path, env=env)
     eval_env = make_env(args.layout, reward_distance=args.reward_distance)
-    result = evaluate(model, eval_env, n_episodes=args.eval_episodes, seed=args.seed, name=preset.name.upper())
+    result = evaluate(model, eval_env, n_episodes=args.eval_episodes, seed=args.seed, name=settings.name.upper())
     Console().print(results_table([result], title=f"Greedy evaluation on {args.layout} (model saved to {path})"))
 
 

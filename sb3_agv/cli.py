@@ -7,13 +7,17 @@ import argparse
 from importlib import import_module
 from typing import Optional, Sequence
 
+from sb3_agv.methods import METHODS
+
 #: Modules whose ``register(subparsers)`` adds subcommands, in help order.
 COMMAND_MODULES: list[str] = ["sb3_agv.experiments.cli", "sb3_agv.evaluation.cli"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every registered subcommand."""
-    parser = argparse.ArgumentParser(prog="sb3-agv", description="Multi-AGV path planning in warehouses.")
+    """The argument parser with every registered subcommand; its help lists the methods."""
+    methods = ", ".join(f"{name} ({method.label})" for name, method in METHODS.items())
+    parser = argparse.ArgumentParser(prog="sb3-agv", description="Multi-AGV path planning in warehouses.",
+                                     epilog=f"methods: {methods}")
     subparsers = parser.add_subparsers(dest="command", required=True)
     for module in COMMAND_MODULES:
         import_module(module).register(subparsers)
@@ -21,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run ``sb3-agv``; returns the exit status."""
+    """Run ``sb3-agv`` with ``argv`` (default: the process's arguments); returns the exit status."""
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 

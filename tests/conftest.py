@@ -1,15 +1,13 @@
-"""Shared fixtures: paths to the real MovingAI benchmark files beside the repository."""
+"""Shared fixtures: the real MovingAI benchmark files bundled with the package."""
 
 from pathlib import Path
 
 import pytest
 
-MOVINGAI = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "movingai"
+from sb3_agv.data import movingai_path
 
 
 @pytest.fixture(scope="session")
 def movingai() -> Path:
-    """Folder of the MovingAI maps and scenarios (``<repo>/../shared/data/movingai``)."""
-    if not MOVINGAI.is_dir():
-        pytest.fail(f"MovingAI benchmark files not found at {MOVINGAI}")
-    return MOVINGAI
+    """Folder of the bundled MovingAI maps and scenarios (``sb3_agv/data/movingai``)."""
+    return movingai_path("empty-8-8").parent

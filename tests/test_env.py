@@ -4,7 +4,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pettingzoo.test import parallel_api_test
 
-from sb3_agv.envs import LAYOUTS, GridMap, Scenario, TaskError, UnreachableGoalError, load_layout, make_env
+from sb3_agv.envs import (
+    LAYOUTS,
+    GridMap,
+    Scenario,
+    TaskError,
+    UnreachableGoalError,
+    WarehouseConfig,
+    WarehouseEnv,
+    live_observations,
+    load_layout,
+    make_env,
+)
 from sb3_agv.envs.actions import DOWN, LEFT, RIGHT, STOP, UP
 from sb3_agv.envs.warehouse import R_ARRIVAL, R_COLLISION, R_STEP
 
@@ -227,6 +238,64 @@ def test_bad_layout_and_options():
         make_env(CORRIDOR)
     with pytest.raises(ValueError, match="reward_distance"):
         make_env("simple", reward_distance="euclid")
+
+
+@pytest.mark.parametrize(
+    "option, value, message",
+    [
+        ("reward_distance", "euclid", "reward_distance must be 'astar' or 'manhattan'"),
+        ("on_target", "stay", "on_target must be 'nothing' or 'finish'"),
+        ("render_mode", "human", "render_mode must be one of"),
+        ("oracle_mode", "dijkstra", "unknown oracle mode"),
+        ("max_steps", 0, "max_steps must be a positive integer"),
+    ],
+)
+def test_config_validates_each_option_in_one_place(option, value, message):
+    for build in (
+        lambda: WarehouseConfig(**{option: value}),
+        lambda: make_env("simple", **{option: value}),
+        lambda: WarehouseEnv(CORRIDOR, [((0, 0), (0, 4))], **{option: value}),
+    ):
+        with pytest.raises(ValueError, match=message):
+            build()
+
+
+def test_env_exposes_its_config():
+    env = make_env("simple", reward_distance="manhattan", on_target="finish", max_steps=50, seed=3)
+    assert env.config == WarehouseConfig(n_agents=5, reward_distance="manhattan", max_steps=50, on_target="finish",
+                                         seed=3, name="simple")
+    assert (env.reward_distance, env.on_target, env.name) == ("manhattan", "finish", "simple")
+    with pytest.raises(AttributeError):
+        env.config.seed = 4  # frozen
+    # The same env from a config object, with keywords replacing its options.
+    again = make_env("simple", config=env.config)
+    assert again.config == env.config
+    assert make_env("simple", config=env.config, seed=7).config.seed == 7
+    assert WarehouseEnv(env.grid, load_layout("simple").task, config=env.config).config == env.config
+    assert make_env(CORRIDOR, task="random", n_agents=2, name="corridor").config.name == "corridor"
+    with pytest.raises(TypeError, match="unknown env option.*n_agent.*the options are n_agents"):
+        make_env("simple", n_agent=3)
+
+
+@pytest.mark.parametrize("layout", ["simple", "congested"])
+def test_live_observations_are_the_live_agents(layout):
+    env = make_env(layout, task="random", on_target="finish", max_steps=300, seed=0)
+    rng = np.random.default_rng(0)
+    observations, _ = env.reset()
+    seen_partial = False
+    while env.agents:
+        assert list(live_observations(observations)) == env.agents
+        observations, *_ = env.step({agent: int(rng.integers(5)) for agent in env.agents})
+        seen_partial |= 0 < len(env.agents) < env.n_agents
+    assert seen_partial
+
+
+def test_an_agv_in_the_corner_observes_something():
+    # Position, start and goal of AGV 0 all scale to zero except the goal: the field of view
+    # still shows the outside of the map as obstacle.
+    env = make_env(GridMap.from_ascii("...\n..."), task=[((0, 0), (0, 0)), ((1, 2), (0, 1))])
+    observations, _ = env.reset()
+    assert list(live_observations(observations)) == ["agv_0", "agv_1"]
 
 
 def test_movingai_map_and_scenario(movingai):

@@ -8,8 +8,9 @@ from rich.console import Console
 
 from sb3_agv.envs import LAYOUTS, DistanceOracle, GridMap, Scenario, make_env, observation_cells
 from sb3_agv.envs.actions import LEFT, RIGHT, STOP
-from sb3_agv.evaluation import TABLE2_COLUMNS, RandomPolicy, evaluate, executed_collisions, results_table
+from sb3_agv.evaluation import TABLE2_COLUMNS, RandomPolicy, evaluate, results_table
 from sb3_agv.planners import CBS, LaCAM
+from sb3_agv.planners.validation import find_conflicts
 
 OPEN = GridMap.from_ascii("""
 .....
@@ -140,14 +141,38 @@ def test_planning_failure_is_a_failed_episode():
     assert record.length == 0 and result.makespan is None
 
 
-def test_executed_collisions_follows_the_conflict_model():
+def executed(before, after, active):
+    """Conflicts of one step from flat cells before and after it."""
+    return len(find_conflicts(np.stack([before, after], axis=1), np.asarray(active)[:, None]))
+
+
+def test_executed_collisions_follow_the_conflict_model():
     active = np.ones(3, dtype=bool)
-    assert executed_collisions(np.array([0, 1, 9]), np.array([1, 2, 9]), active) == 0  # following
-    assert executed_collisions(np.array([0, 1, 2]), np.array([1, 2, 0]), active) == 0  # 3-rotation
-    assert executed_collisions(np.array([0, 2, 9]), np.array([1, 1, 9]), active) == 1  # node
-    assert executed_collisions(np.array([0, 1, 9]), np.array([1, 0, 9]), active) == 1  # swap
+    assert executed(np.array([0, 1, 9]), np.array([1, 2, 9]), active) == 0  # following
+    assert executed(np.array([0, 1, 2]), np.array([1, 2, 0]), active) == 0  # 3-rotation
+    assert executed(np.array([0, 2, 9]), np.array([1, 1, 9]), active) == 1  # node
+    assert executed(np.array([0, 1, 9]), np.array([1, 0, 9]), active) == 1  # swap
+    assert executed(np.array([0, 1, 2]), np.array([3, 3, 3]), active) == 3  # three in one cell: three pairs
     # An AGV that left the map (on_target="finish") does not collide.
-    assert executed_collisions(np.array([0, 2, 1]), np.array([1, 2, 1]), np.array([True, True, False])) == 0
+    assert executed(np.array([0, 2, 1]), np.array([1, 2, 1]), np.array([True, True, False])) == 0
+
+
+def test_find_conflicts_orders_conflicts_as_a_plan_check_names_them():
+    # AGVs 0 and 1 swap in the step to time 1; AGVs 1 and 2 share cell 5 at time 2.
+    flat = np.array([[0, 1, 1], [1, 0, 5], [4, 4, 5]])
+    assert find_conflicts(flat) == [("swap", 1, (0, 1)), ("node", 2, (1, 2))]
+    assert find_conflicts(flat, np.array([[True, True], [True, False], [True, True]])) == [("swap", 1, (0, 1))]
+
+
+def test_recorded_paths_are_the_cells_every_agv_visited():
+    env = make_env("simple")
+    result = evaluate(LaCAM(), env, n_episodes=2, record_paths=True)
+    for record in result.episodes:
+        assert len(record.paths) == env.n_agents and all(len(path) == record.length + 1 for path in record.paths)
+        assert [path[0] for path in record.paths] == env.starts and [path[-1] for path in record.paths] == env.goals
+    assert "paths" not in result.to_dict()["episodes"][0]  # the metrics alone, as eval.json holds them
+    assert len(result.to_dict(paths=True)["episodes"][0]["paths"]) == env.n_agents
+    assert evaluate(LaCAM(), env).episodes[0].paths is None
 
 
 def test_result_formats_as_table_row_and_json():

@@ -18,13 +18,13 @@ from sb3_agv.cli import main as cli_main
 from sb3_agv.experiments import (
     PROGRESS_COLUMNS,
     BackendUnavailable,
-    Preset,
     RunConflictError,
     RunSpec,
+    SweepPlan,
     build_report,
     episodes_to_success,
     final_reward,
-    get_preset,
+    get_plan,
     global_average_reward,
     mean_std,
     plan_sweep,
@@ -173,8 +173,8 @@ def test_run_spec_validation_and_round_trip():
     assert RunSpec.from_dict(json.loads(json.dumps(tupled.to_dict()))) == tupled
 
 
-def test_presets_follow_the_paper():
-    paper = get_preset("paper")
+def test_sweep_plans_follow_the_paper():
+    paper = get_plan("paper")
     runs = paper.runs()
     learned = [r for r in runs if not r.is_planner]
     assert len(learned) == 4 * 6 * 5 and all(r.episodes == 2000 for r in learned)
@@ -182,8 +182,8 @@ def test_presets_follow_the_paper():
     rates = {(r.layout, r.method): r.hyperparameters.get("learning_rate") for r in learned}
     assert rates[("simple", "astar-qmix")] == 1e-4 and rates[("large", "qmix")] == 1e-5
     assert rates[("congested", "vdn")] == 1e-5 and rates[("congested", "mappo")] is None
-    with pytest.raises(ValueError, match="unknown preset"):
-        get_preset("huge")
+    with pytest.raises(ValueError, match="unknown sweep plan"):
+        get_plan("huge")
     with pytest.raises(ValueError, match="unknown method"):
         paper.runs(methods=["qmix", "dqn"])
 
@@ -316,14 +316,14 @@ def _progress_without_wall_time(folder):
     return {name: values for name, values in progress.items() if name != "wall_time"}
 
 
-#: Seed 0 of every method of the smoke preset (the second seed only doubles the time).
+#: Seed 0 of every method of the smoke plan (the second seed only doubles the time).
 SMOKE_SEEDS = [0]
 SMOKE_RUNS = 6 + 2
 
 
 @pytest.fixture(scope="module")
 def smoke_sweep(tmp_path_factory):
-    """The smoke preset for seed 0, run once for the tests below (2 workers)."""
+    """The smoke plan for seed 0, run once for the tests below (2 workers)."""
     root = tmp_path_factory.mktemp("smoke") / "runs"
     result = run_sweep("smoke", root, workers=2, seeds=SMOKE_SEEDS, console=_quiet_console())
     return root, result
@@ -402,7 +402,7 @@ def test_sweep_dry_run_lists_the_plan(smoke_sweep, capsys):
 
 
 @pytest.mark.slow
-def test_the_whole_smoke_preset_with_the_command_line(tmp_path):
+def test_the_whole_smoke_plan_with_the_command_line(tmp_path):
     root = tmp_path / "runs"
     assert cli_main(["sweep", "--preset", "smoke", "--out", str(root), "--workers", "2"]) == 0
     assert all(run.status == "complete" for run in plan_sweep("smoke", root))
@@ -415,7 +415,7 @@ def test_the_whole_smoke_preset_with_the_command_line(tmp_path):
 
 def test_the_commands_refuse_mixed_settings_and_empty_folders(smoke_sweep, tmp_path, capsys):
     root, _ = smoke_sweep
-    # The paper preset would redo the smoke runs with other budgets in the same folder.
+    # The paper plan would redo the smoke runs with other budgets in the same folder.
     assert cli_main(["sweep", "--preset", "paper", "--out", str(root), "--layouts", "simple", "--methods", "cbs"]) == 2
     assert "another output folder" in " ".join(capsys.readouterr().out.split())  # rich wraps lines
     assert cli_main(["report", str(tmp_path)]) == 2
@@ -423,7 +423,7 @@ def test_the_commands_refuse_mixed_settings_and_empty_folders(smoke_sweep, tmp_p
 
 
 def test_a_failing_run_is_reported_and_left_for_the_next_sweep(tmp_path):
-    broken = Preset(name="broken", description="a QMIX run that cannot start", layouts=("simple",), methods=("qmix",),
+    broken = SweepPlan(name="broken", description="a QMIX run that cannot start", layouts=("simple",), methods=("qmix",),
                     seeds=(0,), episodes=2, eval_episodes=1, hyperparameters=lambda layout, method: {"batch_size": 0})
     result = run_sweep(broken, tmp_path, console=_quiet_console())
     assert not result.completed and len(result.failed) == 1

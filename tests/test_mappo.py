@@ -11,7 +11,7 @@ from stable_baselines3 import PPO
 from sb3_agv import MAPPO, make_env
 from sb3_agv.envs import GridMap, Scenario
 from sb3_agv.envs.actions import RIGHT, STOP
-from sb3_agv.mappo import PAPER_EPISODES, PRESETS, MAPPOPolicy, centralised_observations, make_vec_env
+from sb3_agv.mappo import MAPPO_SETTINGS, PAPER_EPISODES, MAPPOPolicy, centralised_observations, make_vec_env
 
 torch.set_num_threads(1)
 
@@ -272,6 +272,48 @@ def test_act_follows_the_fleet_policy_protocol():
         model.act(observations, env.state()[:-1])
 
 
+# A room where AGV 0 is one step from its goal and AGV 1 far from its own: with
+# on_target="finish" the fleet shrinks before the episode ends.
+STAGGERED = Scenario(((1, 0), (0, 0)), ((1, 1), (2, 4)))
+
+
+@pytest.mark.parametrize("on_target", ["nothing", "finish"])
+def test_predict_runs_the_plain_pettingzoo_loop(on_target):
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    model.learn(total_timesteps=256)
+    env = make_env(ROOM, task=STAGGERED, on_target=on_target, max_steps=100)
+    observations, infos = env.reset(seed=0)
+    fleet_sizes = []
+    while env.agents:
+        actions, state = model.predict(observations)
+        assert state is None
+        assert list(actions) == env.agents and all(type(a) is int and 0 <= a < 5 for a in actions.values())
+        fleet_sizes.append(len(env.agents))
+        observations, rewards, terminations, truncations, infos = env.step(actions)
+    assert not env.agents and fleet_sizes[0] == 2
+    if on_target == "finish":
+        assert 1 in fleet_sizes  # AGVs left the map one by one, predict got only the live ones
+
+
+def test_predict_on_a_dict_matches_act_and_arrays_still_work():
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    model.learn(total_timesteps=256)
+    env = room_env()
+    observations, _ = env.reset()
+    stacked = np.stack([observations[agent] for agent in env.possible_agents])
+    greedy, _ = model.predict(observations, deterministic=True)
+    assert list(greedy.values()) == model.act(stacked, env.state())[0].tolist()
+    # One AGV alone gets the action it gets in the full fleet (the actor reads its own part).
+    assert model.predict({"agv_1": observations["agv_1"]}, deterministic=True)[0] == {"agv_1": greedy["agv_1"]}
+    full = centralised_observations(stacked, env.state())
+    actions, _ = model.predict(full, deterministic=True)
+    assert isinstance(actions, np.ndarray) and actions.tolist() == list(greedy.values())
+    with pytest.raises(ValueError, match="agv_0..agv_1"):
+        model.predict({"agv_2": observations["agv_0"]})
+    with pytest.raises(ValueError, match="132 entries"):
+        model.predict({"agv_0": observations["agv_0"][:5]})
+
+
 def test_save_load_round_trip(tmp_path):
     model = MAPPO("MAPPOPolicy", room_env, critic="local", reward="team", seed=0, **SMALL)
     model.learn(total_timesteps=128)
@@ -297,13 +339,13 @@ def test_save_load_round_trip(tmp_path):
         without_env.learn(total_timesteps=10)
 
 
-def test_mappo_preset_matches_the_papers_budget():
-    preset = PRESETS["mappo"]
+def test_mappo_settings_match_the_papers_budget():
+    settings = MAPPO_SETTINGS["mappo"]
     env = make_env("simple")
-    assert preset.total_timesteps(env) == PAPER_EPISODES * 81  # 3 x the longest distance, 27
-    assert preset.model_kwargs["critic"] == "central" and preset.model_kwargs["gamma"] == 0.95
-    assert PRESETS["ippo"].model_kwargs["critic"] == "local"
-    model = preset.make_model(env, seed=1)
+    assert settings.total_timesteps(env) == PAPER_EPISODES * 81  # 3 x the longest distance, 27
+    assert settings.model_kwargs["critic"] == "central" and settings.model_kwargs["gamma"] == 0.95
+    assert MAPPO_SETTINGS["ippo"].model_kwargs["critic"] == "local"
+    model = settings.make_model(env, seed=1)
     assert (model.critic, model.gamma, model.n_epochs, model.ent_coef, model.seed) == ("central", 0.95, 4, 0.001, 1)
 
 

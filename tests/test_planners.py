@@ -337,3 +337,15 @@ def test_lacam_pushes_a_chain_longer_than_the_default_recursion_limit():
     starts, goals = [(0, i) for i in range(n_agents)], [(0, i + 2) for i in range(n_agents)]
     plan = LaCAM(time_limit=120).solve(grid, starts, goals)
     assert validate_paths(grid, starts, goals, plan) == (2, 2 * n_agents)
+
+
+def test_make_planner_builds_the_registry_planners():
+    from sb3_agv.methods import PLANNER_METHODS, get_method
+    from sb3_agv.planners import make_planner
+
+    for name in PLANNER_METHODS:
+        planner = make_planner(name, time_limit=5)
+        assert type(planner).__name__ == get_method(name).algorithm and planner.time_limit == 5
+    assert make_planner("lacam", anytime=True, seed=3).anytime
+    with pytest.raises(ValueError, match="unknown planner 'qmix'; expected one of cbs, lacam"):
+        make_planner("qmix")

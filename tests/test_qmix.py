@@ -13,13 +13,14 @@ from stable_baselines3.common.logger import configure
 from sb3_agv import QMIX, VDN
 from sb3_agv.envs import GridMap, make_env
 from sb3_agv.envs.actions import DOWN, LEFT, RIGHT, STOP, UP
+from sb3_agv.evaluation import FleetEvalCallback
+from sb3_agv.methods import QMIX_FAMILY
 from sb3_agv.qmix import (
-    PRESET_NAMES,
-    PRESETS,
+    ABLATION_ARMS,
     Episode,
     EpisodeReplayBuffer,
     FleetEnvs,
-    FleetEvalCallback,
+    FleetState,
     LinearEpsilon,
     PresetMismatchError,
     QMixer,
@@ -29,9 +30,11 @@ from sb3_agv.qmix import (
     guidance,
     guidance_for,
 )
+from sb3_agv.qmix.controller import executed_actions
 from sb3_agv.qmix.exploration import available_actions
-from sb3_agv.qmix.policies import NO_ACTION, AgentNetwork, td_lambda_targets
-from sb3_agv.qmix.qmix import executed_actions
+from sb3_agv.qmix.learner import td_lambda_targets, td_loss
+from sb3_agv.qmix.packing import NO_ACTION
+from sb3_agv.qmix.policies import AgentNetwork
 
 th.set_num_threads(1)
 
@@ -331,7 +334,8 @@ def test_truncated_loss_uses_the_target_value_of_the_final_state():
         q_online = model.policy.agent.sequence(observations, last_actions)
         taken = th.gather(q_online[:, 1], -1, batch.actions[:, 1, :, None]).squeeze(-1)
         q_tot = model.policy.mixer(taken, batch.states[:, 1])
-        loss, _ = model._td_loss(batch)
+        target_q = model.learner.target_q(model.policy.agent_target, model.replay_buffer, batch)
+        loss, _ = td_loss(model.policy, batch, target_q, model.gamma, model.td_lambda, model.double_q)
     q_first = model.policy.mixer(
         th.gather(q_online[:, 0], -1, batch.actions[:, 0, :, None]).squeeze(-1), batch.states[:, 0]
     )
@@ -346,18 +350,31 @@ def test_cached_target_q_equals_a_fresh_target_pass():
     model = tiny_model()
     model.learn(total_episodes=8)
     batch = model.replay_buffer.sample(4)
-    cached = model._target_q(batch)
+    cache, buffer, policy = model.learner.target_q, model.replay_buffer, model.policy
     observations, last_actions = dense(batch)
-    with th.no_grad():
-        fresh = model.policy.agent_target.sequence(observations, last_actions, batch.lengths + 1)
     valid = th.arange(batch.shape[1])[None] <= batch.lengths[:, None]
-    assert th.allclose(cached[valid], fresh[valid], atol=1e-5)
-    version = model._target_version
-    model.policy.update_target()
-    model._target_version += 1
-    assert (model.replay_buffer.target_version[batch.index] == version).all()
-    model._target_q(batch)
-    assert (model.replay_buffer.target_version[batch.index] == version + 1).all()
+
+    def fresh():
+        with th.no_grad():
+            return policy.agent_target.sequence(observations, last_actions, batch.lengths + 1)
+
+    assert th.allclose(cache(policy.agent_target, buffer, batch)[valid], fresh()[valid], atol=1e-5)
+    # A hard update invalidates the cache: the values follow the new target network.
+    version = cache.version
+    with th.no_grad():
+        for param in policy.agent.parameters():
+            param.add_(0.1)
+    model.learner.update_target()
+    assert cache.version == version + 1
+    assert th.allclose(cache(policy.agent_target, buffer, batch)[valid], fresh()[valid], atol=1e-5)
+    # Overwriting a buffer slot invalidates that slot's entry.
+    slot = int(batch.index[0])
+    buffer.pos = slot
+    buffer.add(make_episode(2, n=3, obs_dim=model.obs_dim, state_dim=model.state_dim))
+    short = buffer.batch(np.array([slot]))
+    with th.no_grad():
+        expected = policy.agent_target.sequence(*dense(short))
+    assert th.allclose(cache(policy.agent_target, buffer, short), expected, atol=1e-5)
 
 
 def test_gradient_steps_and_hard_target_updates_follow_episodes():
@@ -365,7 +382,7 @@ def test_gradient_steps_and_hard_target_updates_follow_episodes():
     model.learn(total_episodes=7)
     assert model._n_updates == 4  # one step per episode once the buffer holds a batch (4..7)
     # Hard updates every 3 episodes, checked at each gradient step: at episodes 4 and 7.
-    assert model._last_target_update == 7 and model._target_version == 2
+    assert model._last_target_update == 7 and model.learner.target_q.version == 2
     for online, target in zip(model.policy.agent.parameters(), model.policy.agent_target.parameters()):
         assert th.equal(online, target)
 
@@ -400,10 +417,10 @@ def test_save_and_load_give_identical_greedy_actions(tmp_path):
     obs_a = obs_b = as_rows(observations, env_a)
     state_a = state_b = None
     for _ in range(12):
-        actions_a, state_a = model.predict(obs_a, state_a)
-        actions_b, state_b = loaded.predict(obs_b, state_b)
+        actions_a, state_a = model.predict(obs_a, state_a, deterministic=True)
+        actions_b, state_b = loaded.predict(obs_b, state_b, deterministic=True)
         assert np.array_equal(actions_a, actions_b)
-        np.testing.assert_array_equal(state_a[0], state_b[0])
+        np.testing.assert_array_equal(state_a.hidden, state_b.hidden)
         obs_a, *_ = env_a.step_arrays(actions_a)
         obs_b, *_ = env_b.step_arrays(actions_b)
         if not env_a.agents:
@@ -445,17 +462,55 @@ def test_predict_and_act_follow_the_fleet_protocol():
     obs = as_rows(observations, env)
     actions, scores, hidden = model.act(obs, env.state(), None, True)
     assert actions.dtype == np.int64 and actions.shape == (3,)
-    assert scores.shape == (3, 5) and hidden[0].shape == (3, 64)
+    assert scores.shape == (3, 5) and isinstance(hidden, FleetState) and hidden.hidden.shape == (3, 64)
+    assert hidden.cells.tolist() == env.position_indices.tolist()
     available = available_actions(ROOM.move_table, env.position_indices)
     assert np.array_equal(actions, np.where(available, scores, -np.inf).argmax(1))
-    predicted, state = model.predict(obs, None, episode_start=np.array([True]))
+    predicted, state = model.predict(obs, None, episode_start=np.array([True]), deterministic=True)
     assert np.array_equal(predicted, actions)
     # episode_start resets the recurrent state; a state from another episode is refused.
-    assert np.array_equal(model.predict(obs, state, episode_start=True)[0], actions)
+    assert np.array_equal(model.predict(obs, state, episode_start=True, deterministic=True)[0], actions)
     with pytest.raises(ValueError, match="shape"):
         model.predict(obs[:2])
+    with pytest.raises(ValueError, match="unknown agents"):
+        model.predict({"robot": obs[0]})
     info = greedy_episode(model, env)
     assert "success" in info
+
+
+@pytest.mark.parametrize("on_target", ["nothing", "finish"])
+def test_predict_runs_the_plain_pettingzoo_loop(on_target):
+    # Strong guidance: the greedy fleet heads for the goals, so AGVs arrive (and leave) at different steps.
+    model = tiny_model(env=room_env(on_target=on_target), eta=100.0)
+    model.learn(total_episodes=2)
+    env = room_env(on_target=on_target)
+    obs, infos = env.reset(seed=0)
+    state, steps, left_early = None, 0, False
+    while env.agents:
+        actions, state = model.predict(obs, state=state, deterministic=True)
+        assert sorted(actions) == sorted(env.agents) and all(isinstance(a, int) for a in actions.values())
+        obs, rewards, terms, truncs, infos = env.step(actions)
+        left_early |= 0 < len(env.agents) < env.n_agents
+        steps += 1
+    assert steps == next(iter(infos.values()))["length"]
+    # The dict path is the array path: a rerun through step_arrays takes the same actions.
+    arrays = room_env(on_target=on_target)
+    observations, _ = arrays.reset(seed=0)
+    rows, state = as_rows(observations, arrays), None
+    for _ in range(steps):
+        actions, state = model.predict(rows, state=state, deterministic=True)
+        rows, *_ = arrays.step_arrays(actions)
+    assert not arrays.agents
+    assert left_early == (on_target == "finish")
+
+
+def test_predict_defaults_to_epsilon_greedy():
+    model = tiny_model()  # exploration_rate 1.0 before training: every action random
+    obs = as_rows(room_env().reset(seed=0)[0], room_env())
+    greedy = model.predict(obs, deterministic=True)[0]
+    draws = [model.predict(obs)[0] for _ in range(20)]
+    assert any(not np.array_equal(draw, greedy) for draw in draws)
+    assert all(np.array_equal(model.predict(obs, deterministic=True)[0], greedy) for _ in range(5))
 
 
 def test_guidance_at_evaluation_is_switchable():
@@ -474,9 +529,8 @@ def _first_step():
 
 
 def test_presets_build_the_ablation_arms():
-    assert PRESET_NAMES == ("qmix", "astar-reward", "astar-selection", "astar-qmix", "vdn")
-    for name in PRESET_NAMES:
-        spec = PRESETS[name]
+    assert tuple(ABLATION_ARMS) == QMIX_FAMILY == ("qmix", "astar-reward", "astar-selection", "astar-qmix", "vdn")
+    for name, spec in ABLATION_ARMS.items():
         model = QMIX.from_preset(name, ROOM, env_kwargs={"task": ROOM_TASK}, seed=0, **TINY)
         assert model.env.envs[0].reward_distance == spec.reward_distance
         assert model.guided_exploration == spec.guided_exploration

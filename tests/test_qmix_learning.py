@@ -6,8 +6,8 @@ import torch as th
 
 from sb3_agv import QMIX
 from sb3_agv.envs import GridMap, make_env
-from sb3_agv.evaluation import evaluate
-from sb3_agv.qmix import FleetEvalCallback
+from sb3_agv.evaluation import FleetEvalCallback, evaluate
+from sb3_agv.methods import get_method
 
 th.set_num_threads(1)
 
@@ -62,9 +62,7 @@ def episodes_to_stable_success(preset: str, seed: int, episodes: int) -> int | N
 
 
 def _reward_distance(preset: str) -> str:
-    from sb3_agv.qmix import PRESETS
-
-    return PRESETS[preset].reward_distance
+    return get_method(preset).reward_distance
 
 
 @pytest.mark.slow

@@ -2,13 +2,14 @@
 PettingZoo env. Nothing here imports torch."""
 
 from sb3_agv.envs.actions import ACTION_NAMES, MOVES, N_ACTIONS
+from sb3_agv.envs.config import WarehouseConfig
 from sb3_agv.envs.conflicts import Resolution, fallback_scores, resolve_conflicts
 from sb3_agv.envs.distance import DistanceOracle, distance_field, manhattan
 from sb3_agv.envs.errors import MapFormatError, TaskError, UnreachableGoalError
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import LAYOUTS, Layout, load_layout
 from sb3_agv.envs.scenarios import Scenario, read_scen, sample_task, write_scen
-from sb3_agv.envs.warehouse import WarehouseEnv, make_env, observation_cells
+from sb3_agv.envs.warehouse import WarehouseEnv, agent_names, live_observations, make_env, observation_cells
 
 __all__ = [
     "ACTION_NAMES",
@@ -23,9 +24,12 @@ __all__ = [
     "Scenario",
     "TaskError",
     "UnreachableGoalError",
+    "WarehouseConfig",
     "WarehouseEnv",
+    "agent_names",
     "distance_field",
     "fallback_scores",
+    "live_observations",
     "load_layout",
     "make_env",
     "manhattan",

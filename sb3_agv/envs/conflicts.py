@@ -32,7 +32,6 @@ OBSTACLE = 1  #: the intended move leaves the map or enters an obstacle
 HEAD_ON = 2  #: the intended move swaps cells with a higher-priority AGV
 NODE = 4  #: the intended cell is already claimed by a higher-priority AGV
 OCCUPANCY = 8  #: the intended cell is held by an AGV that cannot leave it
-EVENT_NAMES = {OBSTACLE: "obstacle", HEAD_ON: "head_on", NODE: "node", OCCUPANCY: "occupancy"}
 
 
 class Resolution(NamedTuple):

@@ -19,6 +19,7 @@ Reward of AGV i per step (section 3.2), summed:
 
 from __future__ import annotations
 
+import dataclasses
 from os import PathLike
 from pathlib import Path
 from typing import Any, Literal, Optional, Union
@@ -28,6 +29,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sb3_agv.envs.actions import N_ACTIONS, STOP
+from sb3_agv.envs.config import RENDER_MODES, WarehouseConfig
 from sb3_agv.envs.conflicts import fallback_scores, resolve_conflicts
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.errors import TaskError
@@ -54,61 +56,46 @@ class WarehouseEnv(ParallelEnv):
         grid: the map.
         task: a :class:`Scenario` (or list of ``(start, goal)`` pairs) used every episode, or
             ``"random"`` to sample a new task at every reset.
-        n_agents: number of AGVs; with a fixed task, its first ``n_agents`` (default: all).
-            Required with ``task="random"``.
-        reward_distance: ``"astar"`` (obstacle-aware, default) or ``"manhattan"`` for r4.
-        max_steps: episode length limit (truncation). Default: three times the longest
-            start-to-goal A*-distance of the episode's task.
-        on_target: ``"nothing"`` (default) keeps arrived AGVs in play, as classical MAPF;
-            ``"finish"`` removes an AGV from the map and from ``agents`` once it arrives.
-        seed: seed of the task sampler (used at the first reset without a seed).
-        render_mode: ``None``, ``"ansi"`` or ``"rgb_array"``.
-        oracle_mode: ``"field"`` (default) or ``"astar"``, see :class:`DistanceOracle`.
-        name: a label for the map, shown in ``repr`` and used by the experiment tools.
+        config: a :class:`WarehouseConfig`; default: the defaults.
+        options: options of :class:`WarehouseConfig` (``n_agents``, ``reward_distance``,
+            ``max_steps``, ``on_target``, ``seed``, ``render_mode``, ``oracle_mode``,
+            ``name``), each documented there; they replace the ones of ``config``.
+
+    Raises:
+        TypeError: an unknown option.
+        ValueError: a bad option value (see :class:`WarehouseConfig`), ``task`` neither a
+            task nor ``"random"``, ``task="random"`` without ``n_agents``.
+        TaskError: a task or ``n_agents`` that does not fit the map.
 
     Observation of each AGV (flat float32, length ``5 * 5 * 5 + 7``): the 5x5 field of view
     centred on it with five channels (obstacles, where outside the map counts as obstacle;
     its own goal; higher-priority AGVs; lower-priority AGVs; other AGVs' goals), then its
     current, start and goal ``(row, col)`` scaled to [0, 1], then its priority ``i / (n - 1)``
-    (0 is the highest).
+    (0 is the highest). An AGV that has left the map (``on_target="finish"``) observes all
+    zeros, which an AGV on the map never does (at cell ``(0, 0)`` its field of view holds the
+    outside of the map; elsewhere its position is non-zero); :func:`live_observations` uses
+    this to drop the entries ``step`` returns for AGVs that just finished.
 
     Global state (:meth:`state`, for the QMIX mixer): every AGV's scaled position, scaled
     goal and at-goal flag, then the elapsed fraction of ``max_steps``; length ``5 n + 1``.
     """
 
-    metadata = {"name": "sb3_agv_warehouse_v0", "render_modes": ["ansi", "rgb_array"], "is_parallelizable": True}
+    metadata = {"name": "sb3_agv_warehouse_v0", "render_modes": list(RENDER_MODES), "is_parallelizable": True}
 
     def __init__(
         self,
         grid: GridMap,
         task: Union[Scenario, list, Literal["random"]],
         *,
-        n_agents: Optional[int] = None,
-        reward_distance: Literal["astar", "manhattan"] = "astar",
-        max_steps: Optional[int] = None,
-        on_target: Literal["nothing", "finish"] = "nothing",
-        seed: Optional[int] = None,
-        render_mode: Optional[str] = None,
-        oracle_mode: Literal["field", "astar"] = "field",
-        name: str = "custom",
+        config: Optional[WarehouseConfig] = None,
+        **options: Any,
     ):
-        if reward_distance not in ("astar", "manhattan"):
-            raise ValueError(f"reward_distance must be 'astar' or 'manhattan', got {reward_distance!r}")
-        if on_target not in ("nothing", "finish"):
-            raise ValueError(f"on_target must be 'nothing' or 'finish', got {on_target!r}")
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode must be one of None, 'ansi', 'rgb_array', got {render_mode!r}")
-        if max_steps is not None and max_steps < 1:
-            raise ValueError(f"max_steps must be a positive integer, got {max_steps}")
+        config = WarehouseConfig.build(config, **options)
+        n_agents = config.n_agents
         self.grid = grid
-        self.name = name
-        self.oracle = DistanceOracle(grid, mode=oracle_mode)
-        self.reward_distance = reward_distance
-        self.on_target = on_target
-        self.render_mode = render_mode
-        self._max_steps_arg = max_steps
-        self._seed = seed
-        self._rng = np.random.default_rng(seed)
+        self.oracle = DistanceOracle(grid, mode=config.oracle_mode)
+        self.render_mode = config.render_mode
+        self._rng = np.random.default_rng(config.seed)
         if isinstance(task, str):
             if task != "random":
                 raise ValueError(f"task must be a Scenario, a list of (start, goal) pairs or 'random', got {task!r}")
@@ -125,8 +112,9 @@ class WarehouseEnv(ParallelEnv):
             fixed.validate(grid)
             self._fixed_task = fixed
             self._n = fixed.n_agents
+        self._config = dataclasses.replace(config, n_agents=self._n)
 
-        self.possible_agents = [f"agv_{i}" for i in range(self._n)]
+        self.possible_agents = agent_names(self._n)
         self.agent_name_mapping = {agent: i for i, agent in enumerate(self.possible_agents)}
         self.obs_dim = FOV * FOV * N_CHANNELS + 7
         self.state_dim = 5 * self._n + 1
@@ -184,8 +172,8 @@ class WarehouseEnv(ParallelEnv):
         self._start_cells = np.array(task.starts, dtype=np.int64)
         self._pos = self._start.copy()
         self._dist = self._distances(self._pos)
-        if self._max_steps_arg is not None:
-            self.max_steps = self._max_steps_arg
+        if self._config.max_steps is not None:
+            self.max_steps = self._config.max_steps
         else:
             self.max_steps = max(1, 3 * int(self.oracle.distances(self._start, self._goal).max()))
         self._t = 0
@@ -407,6 +395,27 @@ class WarehouseEnv(ParallelEnv):
         """Number of AGVs."""
         return self._n
 
+    @property
+    def config(self) -> WarehouseConfig:
+        """The options this env was built with (``n_agents`` resolved to the fleet size);
+        ``WarehouseEnv(env.grid, task, config=env.config)`` builds the same env."""
+        return self._config
+
+    @property
+    def reward_distance(self) -> str:
+        """``config.reward_distance``: the distance of the reward term r4."""
+        return self._config.reward_distance
+
+    @property
+    def on_target(self) -> str:
+        """``config.on_target``: what happens to an AGV that arrives."""
+        return self._config.on_target
+
+    @property
+    def name(self) -> str:
+        """``config.name``: the map's label."""
+        return self._config.name
+
     def render(self):
         """The current frame: a string (``"ansi"``) or a uint8 RGB array (``"rgb_array"``)."""
         if self.render_mode is None:
@@ -468,6 +477,21 @@ class WarehouseEnv(ParallelEnv):
         return obs
 
 
+def agent_names(n_agents: int) -> list[str]:
+    """The agent names of a fleet of ``n_agents``, in priority order: ``agv_0``, ``agv_1``, ..."""
+    return [f"agv_{i}" for i in range(n_agents)]
+
+
+def live_observations(observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The entries of an observation dict whose AGV is still on the map.
+
+    ``step`` returns an observation for every AGV that was live before the step, so with
+    ``on_target="finish"`` it includes the AGVs that just left, whose observation is all
+    zeros (see :class:`WarehouseEnv`); this keeps the others, which are ``env.agents``.
+    """
+    return {agent: obs for agent, obs in observations.items() if np.any(obs)}
+
+
 def observation_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:
     """Recover each AGV's current cell and goal cell from its observation.
 
@@ -503,13 +527,8 @@ def make_env(
     layout_or_grid: Union[str, PathLike, GridMap, Layout],
     *,
     task: Union[str, PathLike, Scenario, list] = "default",
-    n_agents: Optional[int] = None,
-    reward_distance: Literal["astar", "manhattan"] = "astar",
-    max_steps: Optional[int] = None,
-    on_target: Literal["nothing", "finish"] = "nothing",
-    seed: Optional[int] = None,
-    render_mode: Optional[str] = None,
-    oracle_mode: Literal["field", "astar"] = "field",
+    config: Optional[WarehouseConfig] = None,
+    **options: Any,
 ) -> WarehouseEnv:
     """Build a :class:`WarehouseEnv`.
 
@@ -519,15 +538,21 @@ def make_env(
         task: ``"default"`` (the layout's task; a ``.map`` path looks for a ``.scen`` file
             of the same name beside it), ``"random"`` (a new task every reset), a path to a
             ``.scen`` file, a :class:`Scenario`, or a list of ``(start, goal)`` pairs.
-        n_agents: number of AGVs (the first ``n_agents`` of a fixed task; required for
-            ``"random"`` on a map without a default task).
-        reward_distance, max_steps, on_target, seed, render_mode, oracle_mode: see
-            :class:`WarehouseEnv`.
+        config: a :class:`WarehouseConfig`; default: the defaults.
+        options: options of :class:`WarehouseConfig` (``n_agents``, ``reward_distance``,
+            ``max_steps``, ``on_target``, ``seed``, ``render_mode``, ``oracle_mode``,
+            ``name``), each documented there; they replace the ones of ``config``. Here
+            ``n_agents`` also picks the first rows of a ``.scen`` file, and with
+            ``task="random"`` defaults to the size of the layout's default task. ``name``
+            defaults to the layout name or the map file's stem.
 
     Raises:
-        ValueError: unknown layout, a ``"default"`` task on a map that has none, or any bad
-            map or task (the offending cell or agent is named).
+        TypeError: an unknown option.
+        ValueError: unknown layout, a ``"default"`` task on a map that has none, a bad option
+            value, or any bad map or task (the offending cell or agent is named).
     """
+    config = WarehouseConfig.build(config, **options)
+    n_agents = config.n_agents
     name, default_task = "custom", None
     if isinstance(layout_or_grid, Layout):
         name, grid, default_task = layout_or_grid.name, layout_or_grid.grid, layout_or_grid.task
@@ -552,15 +577,6 @@ def make_env(
         task = read_scen(task, n_agents)
     elif task == "random" and n_agents is None:
         n_agents = default_task.n_agents if default_task is not None else None
-    return WarehouseEnv(
-        grid,
-        task,
-        n_agents=n_agents,
-        reward_distance=reward_distance,
-        max_steps=max_steps,
-        on_target=on_target,
-        seed=seed,
-        render_mode=render_mode,
-        oracle_mode=oracle_mode,
-        name=name,
-    )
+    if "name" not in options and config.name == WarehouseConfig.name:
+        config = dataclasses.replace(config, name=name)  # no label given: the map's own
+    return WarehouseEnv(grid, task, config=dataclasses.replace(config, n_agents=n_agents))

@@ -1,6 +1,7 @@
 """Evaluate any method (learned fleet, random fleet, callable, planner) through the env with the
 paper's Table 2 metrics."""
 
+from sb3_agv.evaluation.callbacks import FleetEvalCallback
 from sb3_agv.evaluation.harness import (
     DEADLOCK_WINDOW,
     TABLE2_COLUMNS,
@@ -8,7 +9,6 @@ from sb3_agv.evaluation.harness import (
     EvaluationResult,
     RandomPolicy,
     evaluate,
-    executed_collisions,
     results_table,
 )
 from sb3_agv.evaluation.loading import load_model
@@ -18,9 +18,9 @@ __all__ = [
     "TABLE2_COLUMNS",
     "EpisodeRecord",
     "EvaluationResult",
+    "FleetEvalCallback",
     "RandomPolicy",
     "evaluate",
-    "executed_collisions",
     "load_model",
     "results_table",
 ]

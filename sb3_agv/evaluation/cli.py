@@ -17,20 +17,19 @@ from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.envs.layouts import LAYOUTS
-
-PLANNERS = ("cbs", "lacam")
+from sb3_agv.methods import PLANNER_METHODS, get_method
 
 
 def register(subparsers) -> None:
     """Add the ``solve`` and ``evaluate`` subcommands to ``sb3-agv``."""
     solve = subparsers.add_parser(
         "solve",
-        help="plan a layout's task with CBS or LaCAM",
+        help=f"plan a layout's task with a search-based planner ({', '.join(PLANNER_METHODS)})",
         description="Plan collision-free paths for a layout's default task and print their makespan, sum of costs "
         "and planning time.",
     )
     _add_layout_arguments(solve)
-    solve.add_argument("--planner", choices=PLANNERS, default="cbs", help="CBS (optimal) or LaCAM (default: cbs)")
+    solve.add_argument("--planner", choices=PLANNER_METHODS, default="cbs", help="CBS (optimal) or LaCAM (default: cbs)")
     solve.add_argument("--time-limit", type=float, default=60.0, help="seconds the planner may search (default 60)")
     solve.add_argument("--anytime", action="store_true", help="LaCAM*: improve the plan until the time limit")
     solve.add_argument("--plot", type=Path, default=None, metavar="PNG", help="write the routes as a picture")
@@ -58,24 +57,26 @@ def _add_layout_arguments(parser: argparse.ArgumentParser) -> None:
 def solve_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv solve``; exit status 1 when the planner fails, 2 on bad input."""
     from sb3_agv.envs.warehouse import make_env
-    from sb3_agv.planners import CBS, LaCAM, PlanningFailed, validate_paths
+    from sb3_agv.planners import PlanningFailed, make_planner, validate_paths
 
     console = Console()
+    anytime = args.anytime and args.planner == "lacam"  # LaCAM*; CBS has no anytime mode and ignores the flag
+    options = {"time_limit": args.time_limit, **({"anytime": True} if anytime else {})}
     try:
         env = make_env(args.layout, n_agents=args.agents)
-        planner = CBS(time_limit=args.time_limit) if args.planner == "cbs" else LaCAM(
-            time_limit=args.time_limit, anytime=args.anytime)
+        planner = make_planner(args.planner, **options)
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
         return 2
+    label = get_method(args.planner).label
     env.reset()
     try:
         plan = planner.solve(env)
     except PlanningFailed as failure:
-        console.print(f"[red]{type(planner).__name__} failed ({failure.reason}):[/red] {escape(str(failure))}", soft_wrap=True)
+        console.print(f"[red]{label} failed ({failure.reason}):[/red] {escape(str(failure))}", soft_wrap=True)
         return 1
     cost = validate_paths(env.grid, env.starts, env.goals, plan)
-    name = "LaCAM*" if args.planner == "lacam" and args.anytime else type(planner).__name__
+    name = f"{label}*" if anytime else label
     table = Table(title=f"{name} on {env.name} ({env.n_agents} AGVs)")
     for column in ("Planner", "Layout", "AGVs", "Makespan", "Sum of costs", "Time (s)"):
         table.add_column(column, justify="left" if column in ("Planner", "Layout") else "right")
@@ -83,7 +84,7 @@ def solve_command(args: argparse.Namespace) -> int:
                   f"{planner.last_info['time']:.2f}")
     console.print(table)
     if args.plot is not None:
-        from sb3_agv.experiments.figures import plot_routes
+        from sb3_agv.evaluation.plots import plot_routes
 
         rollout = {"starts": env.starts, "goals": env.goals, "paths": plan}
         plot_routes(env.grid, rollout, f"{name} on {env.name}: makespan {cost.makespan}, "

@@ -14,8 +14,9 @@ Metrics (the paper's Table 2, section 4.5), per episode and then averaged:
   deadlocked (its deadlock rate is 1 - arrival rate); here an AGV that still wanders at the
   end (a livelock) is not counted, so deadlock rate <= 1 - arrival rate.
 * **executed collisions**: checked independently of the env's own bookkeeping, from the AGVs'
-  cells before and after every step: two AGVs in one cell, or two AGVs that swapped cells.
-  The conflict model guarantees zero for every method; a non-zero count is a bug.
+  executed cells, by the same :func:`sb3_agv.planners.validation.find_conflicts` that checks
+  plans: two AGVs in one cell, or two AGVs that swapped cells (an AGV that left the map takes
+  no part). The conflict model guarantees zero for every method; a non-zero count is a bug.
 * **makespan** (the paper's path length): the time the last AGV arrives, averaged over the
   successful episodes only (None when there are none); **sum of costs** likewise, each AGV's
   cost being the time it last arrives at its goal and stays.
@@ -38,9 +39,10 @@ from rich.table import Table
 
 from sb3_agv.envs.actions import N_ACTIONS, STOP, action_between
 from sb3_agv.envs.distance import DistanceOracle
+from sb3_agv.envs.grid import Cell
 from sb3_agv.envs.warehouse import WarehouseEnv
 from sb3_agv.planners.base import PlanningFailed
-from sb3_agv.planners.validation import validate_paths
+from sb3_agv.planners.validation import find_conflicts, validate_paths
 
 #: Steps without moving after which an AGV that has not arrived counts as deadlocked.
 DEADLOCK_WINDOW = 5
@@ -67,6 +69,9 @@ class EpisodeRecord:
         planned_makespan: a planner's makespan (None for policies and failed plans).
         planning_failure: the planner's :class:`PlanningFailed` message, or None.
         wall_time: seconds, planning included.
+        paths: with ``evaluate(..., record_paths=True)``, the cells every AGV visited: one
+            list of ``(row, col)`` per AGV, from time 0 to the last step (an AGV that left
+            the map keeps its goal cell); None otherwise.
     """
 
     success: bool
@@ -80,6 +85,7 @@ class EpisodeRecord:
     planned_makespan: Optional[int]
     planning_failure: Optional[str]
     wall_time: float
+    paths: Optional[list[list[Cell]]] = None
 
 
 @dataclass
@@ -108,9 +114,18 @@ class EvaluationResult:
     planning_failures: int
     episodes: list[EpisodeRecord] = field(default_factory=list)
 
-    def to_dict(self) -> dict[str, Any]:
-        """All fields as plain Python values (episodes as a list of dicts), JSON-ready."""
-        return dataclasses.asdict(self)
+    def to_dict(self, paths: bool = False) -> dict[str, Any]:
+        """All fields as plain Python values (episodes as a list of dicts), JSON-ready.
+
+        Args:
+            paths: keep each episode's ``paths``; by default they are left out, so the dict
+                holds the metrics only.
+        """
+        values = dataclasses.asdict(self)
+        if not paths:
+            for episode in values["episodes"]:
+                del episode["paths"]
+        return values
 
     def row(self) -> list[str]:
         """The result formatted for a table, one string per :data:`TABLE2_COLUMNS` entry."""
@@ -169,6 +184,7 @@ def evaluate(
     seed: Optional[int] = 0,
     deadlock_window: int = DEADLOCK_WINDOW,
     name: Optional[str] = None,
+    record_paths: bool = False,
 ) -> EvaluationResult:
     """Run ``method`` for ``n_episodes`` on ``env`` and measure it.
 
@@ -194,6 +210,8 @@ def evaluate(
             resets without a seed.
         deadlock_window: steps without moving that make a stuck AGV deadlocked.
         name: the method's name in the result (default: its class or function name).
+        record_paths: keep the cells every AGV visited in each :class:`EpisodeRecord`'s
+            ``paths`` (the route figures draw them).
 
     Returns:
         :class:`EvaluationResult`.
@@ -214,10 +232,15 @@ def evaluate(
     episodes = []
     for episode in range(n_episodes):
         episode_start = time.perf_counter()
+        # Reset: episode k uses seed + k, so a random task differs per episode yet repeats per call.
         observations, _ = env.reset(seed=None if seed is None else seed + episode)
         tracker = _Tracker(env, np.stack([observations[agent] for agent in env.possible_agents]), deadlock_window)
+        # Act: the method drives the env through the tracker until the episode ends.
         record = run_episode(method, tracker)
+        # Record: the tracker's tallies, timed with the planning.
         record.wall_time = time.perf_counter() - episode_start
+        if record_paths:
+            record.paths = tracker.paths()
         episodes.append(record)
     wall_time = time.perf_counter() - started
     return _summarise(
@@ -286,25 +309,28 @@ def _planner_episode(planner: Any, tracker: "_Tracker") -> EpisodeRecord:
 
 
 class _Tracker:
-    """Steps the env and keeps the per-AGV tallies of one episode."""
+    """Steps the env and keeps what one episode needs for its record: the AGVs' cells after
+    every step, which were on the map during it, and which had an action replaced."""
 
     def __init__(self, env: WarehouseEnv, observations: np.ndarray, deadlock_window: int):
         self.env = env
         self.deadlock_window = deadlock_window
-        n = env.n_agents
         self.observations = observations
-        self.collided = np.zeros(n, dtype=bool)
-        self.last_move = np.zeros(n, dtype=np.int64)
-        self.executed_collisions = 0
+        self.collided = np.zeros(env.n_agents, dtype=bool)
+        self.last_move = np.zeros(env.n_agents, dtype=np.int64)
+        self.cells = [env.position_indices]  # flat cell of every AGV, one array per time
+        self.active: list[np.ndarray] = []  # the AGVs on the map, one array per step
         self.summary: Optional[dict] = None
 
     def step(self, actions, scores) -> np.ndarray:
+        """Step the env with ``actions`` (int ``(n,)``) and optional ``scores``; returns the new
+        observations ``(n, obs_dim)``."""
         env = self.env
-        before = env.position_indices
-        active = env.active_mask
+        before = self.cells[-1]
+        self.active.append(env.active_mask)
         observations, _, _, _, info = env.step_arrays(np.asarray(actions, dtype=np.int64), scores)
         after = env.position_indices
-        self.executed_collisions += executed_collisions(before, after, active)
+        self.cells.append(after)
         self.collided |= info["intervened"]
         self.last_move[before != after] = env.time
         if "success" in info:
@@ -312,7 +338,13 @@ class _Tracker:
         self.observations = observations
         return observations
 
+    def paths(self) -> list[list[Cell]]:
+        """The cells every AGV visited, one list of ``(row, col)`` per AGV from time 0."""
+        grid = self.env.grid
+        return [[grid.cell(index) for index in row] for row in np.stack(self.cells, axis=1).tolist()]
+
     def record(self, planned_makespan: Optional[int] = None, planning_failure: Optional[str] = None) -> EpisodeRecord:
+        """The episode's :class:`EpisodeRecord` (``wall_time`` 0, set by the caller)."""
         env = self.env
         on_goal = env.position_indices == env.goal_indices
         if self.summary is None:  # no step was taken: a planner failed
@@ -324,12 +356,14 @@ class _Tracker:
             arrived = on_goal | ~env.active_mask
             stuck = env.time - self.last_move >= min(self.deadlock_window, env.time)
             deadlocked = int((~arrived & stuck).sum())
+        active = np.stack(self.active, axis=1) if self.active else np.ones((env.n_agents, 0), dtype=bool)
         return EpisodeRecord(
             success=bool(summary["success"]),
             arrivals=int(summary["arrivals"]),
             collided=int(self.collided.sum()),
             deadlocked=deadlocked,
-            executed_collisions=self.executed_collisions,
+            # Checked from the executed cells alone, not from the env's own bookkeeping.
+            executed_collisions=len(find_conflicts(np.stack(self.cells, axis=1), active)),
             length=int(summary["length"]),
             makespan=summary["makespan"],
             sum_of_costs=summary["sum_of_costs"],
@@ -337,33 +371,6 @@ class _Tracker:
             planning_failure=planning_failure,
             wall_time=0.0,
         )
-
-
-def executed_collisions(before: np.ndarray, after: np.ndarray, active: np.ndarray) -> int:
-    """Node and swap conflicts in one executed step, counted from cells alone.
-
-    Args:
-        before: flat cell of every AGV before the step, int ``(n,)``.
-        after: flat cell of every AGV after the step, int ``(n,)``.
-        active: boolean ``(n,)``: the AGVs on the map during the step.
-
-    Returns:
-        The number of AGV pairs that share a cell after the step plus the number of pairs
-        that swapped cells.
-    """
-    agents = np.flatnonzero(active)
-    cells_after = after[agents]
-    _, counts = np.unique(cells_after, return_counts=True)
-    node = int((counts * (counts - 1) // 2).sum())
-    owner_before = {int(before[i]): int(i) for i in agents}
-    swaps = 0
-    for i in agents.tolist():
-        if before[i] == after[i]:
-            continue
-        j = owner_before.get(int(after[i]))
-        if j is not None and j > i and after[j] == before[i]:
-            swaps += 1
-    return node + swaps
 
 
 def _summarise(name: str, env: WarehouseEnv, episodes: list[EpisodeRecord], wall_time: float, queries: int,

@@ -1,6 +1,21 @@
 """Experiments: runs, resumable sweeps (local processes or Ray), the paper's training metrics,
 Tables 2 and 3, figures and the claims check (``sb3-agv sweep`` / ``sb3-agv report``).
 
+The modules form layers; each imports only from the layers before it:
+
+1. what a run is: :mod:`~sb3_agv.experiments.metrics` (a run's training progress and its
+   statistics) and :mod:`~sb3_agv.experiments.runs` (a run's spec, folder, files and record),
+   with the methods of :mod:`sb3_agv.methods`;
+2. which runs: :mod:`~sb3_agv.experiments.plans` (the named sweep plans);
+3. doing runs: :mod:`~sb3_agv.experiments.training` (torch) and
+   :mod:`~sb3_agv.experiments.rollout` (the test through :mod:`sb3_agv.evaluation`), called by
+   :mod:`~sb3_agv.experiments.worker` (one run), called by :mod:`~sb3_agv.experiments.sweep`
+   (many, on local processes or Ray);
+4. reading runs: :mod:`~sb3_agv.experiments.figures` (plots of run records) and
+   :mod:`~sb3_agv.experiments.report` (tables, claims, and the files with the figures);
+   :mod:`~sb3_agv.experiments.formatting` shows numbers for both the report and the sweep;
+5. :mod:`~sb3_agv.experiments.cli`, the commands.
+
 Nothing here imports torch at import time; a run's process imports the learners it needs.
 """
 
@@ -16,37 +31,22 @@ from sb3_agv.experiments.metrics import (
     training_metrics,
     welch_p_value,
 )
-from sb3_agv.experiments.presets import PRESETS, Preset, get_preset
+from sb3_agv.experiments.plans import SWEEP_PLANS, SweepPlan, get_plan
 from sb3_agv.experiments.report import Claim, Report, build_report, print_report, write_report
-from sb3_agv.experiments.runs import (
-    LEARNED_METHODS,
-    METHOD_LABELS,
-    METHODS,
-    PLANNER_METHODS,
-    RunConflictError,
-    RunRecord,
-    RunSpec,
-    execute_run,
-    find_runs,
-    load_run,
-    run_status,
-)
+from sb3_agv.experiments.runs import RunConflictError, RunRecord, RunSpec, find_runs, load_run, run_status
 from sb3_agv.experiments.sweep import BackendUnavailable, SweepResult, plan_sweep, run_sweep
+from sb3_agv.experiments.worker import execute_run
 
 __all__ = [
     "BackendUnavailable",
     "Claim",
-    "LEARNED_METHODS",
-    "METHODS",
-    "METHOD_LABELS",
-    "PLANNER_METHODS",
-    "PRESETS",
     "PROGRESS_COLUMNS",
-    "Preset",
     "Report",
     "RunConflictError",
     "RunRecord",
     "RunSpec",
+    "SWEEP_PLANS",
+    "SweepPlan",
     "SweepResult",
     "TrainingMetrics",
     "build_report",
@@ -54,7 +54,7 @@ __all__ = [
     "execute_run",
     "final_reward",
     "find_runs",
-    "get_preset",
+    "get_plan",
     "global_average_reward",
     "load_run",
     "mean_std",

@@ -18,26 +18,27 @@ from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.experiments.presets import PRESETS, get_preset
-from sb3_agv.experiments.runs import METHODS
+from sb3_agv.experiments.plans import SWEEP_PLANS, get_plan
+from sb3_agv.methods import METHOD_NAMES
 
 
 def register(subparsers) -> None:
     """Add the ``sweep`` and ``report`` subcommands to ``sb3-agv``."""
     sweep = subparsers.add_parser(
         "sweep",
-        help="run every missing run of an experiment preset (resumable)",
-        description="Run every run of a preset that is not complete in --out: complete runs are skipped, "
+        help="run every missing run of a sweep plan (resumable)",
+        description="Run every run of a sweep plan that is not complete in --out: complete runs are skipped, "
         "interrupted ones redone, so a killed sweep resumes.",
     )
-    sweep.add_argument("--preset", choices=sorted(PRESETS), default="smoke", help="experiment plan (default: smoke)")
+    sweep.add_argument("--preset", dest="plan", choices=sorted(SWEEP_PLANS), default="smoke", metavar="PLAN",
+                       help=f"the sweep plan: {', '.join(sorted(SWEEP_PLANS))} (default: smoke)")
     sweep.add_argument("--out", type=Path, required=True, help="sweep root; runs go to OUT/<layout>/<method>/seed_<seed>")
     sweep.add_argument("--workers", type=int, default=1, help="runs at the same time (default 1; one core each)")
     sweep.add_argument("--backend", choices=("local", "ray"), default="local", help="local processes (default) or Ray tasks")
     sweep.add_argument("--ray-address", default=None, help="join this Ray cluster (e.g. auto); default: start a local Ray")
     sweep.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT", help=f"only these layouts ({', '.join(LAYOUTS)})")
-    sweep.add_argument("--methods", nargs="+", choices=METHODS, metavar="METHOD", help=f"only these methods ({', '.join(METHODS)})")
-    sweep.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="these seeds for the learned methods instead of the preset's")
+    sweep.add_argument("--methods", nargs="+", choices=METHOD_NAMES, metavar="METHOD", help=f"only these methods ({', '.join(METHOD_NAMES)})")
+    sweep.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="these seeds for the learned methods instead of the plan's")
     sweep.add_argument("--dry-run", action="store_true", help="list the runs and their status, run nothing")
     sweep.set_defaults(func=sweep_command)
 
@@ -60,24 +61,24 @@ def sweep_command(args: argparse.Namespace) -> int:
     from sb3_agv.experiments.sweep import BackendUnavailable, plan_sweep, run_sweep
 
     console = Console()
-    preset = get_preset(args.preset)
+    plan = get_plan(args.plan)
     try:
-        planned = plan_sweep(preset, args.out, args.layouts, args.methods, args.seeds)
+        planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
     except ValueError as exc:  # a bad selection, or complete runs made with other settings
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     if args.dry_run:
-        table = Table(title=f"preset {preset.name}: {len(planned)} runs in {args.out}")
+        table = Table(title=f"plan {plan.name}: {len(planned)} runs in {args.out}")
         for column in ("layout", "method", "seed", "episodes", "status"):
             table.add_column(column)
         for run in planned:
             table.add_row(run.spec.layout, run.spec.method, str(run.spec.seed), str(run.spec.episodes), run.status)
         console.print(table)
         return 0
-    console.print(f"[bold]preset {preset.name}[/bold]: {preset.description}")
+    console.print(f"[bold]plan {plan.name}[/bold]: {plan.description}")
     try:
         result = run_sweep(
-            preset,
+            plan,
             args.out,
             workers=args.workers,
             backend=args.backend,

@@ -17,29 +17,23 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Optional, Sequence
+from typing import Iterable, Optional, Sequence
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")  # before pyplot: files only, no display
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
-
-from sb3_agv.envs.grid import GridMap  # noqa: E402
-from sb3_agv.envs.layouts import LAYOUTS, load_layout  # noqa: E402
-from sb3_agv.envs.render import agent_colors  # noqa: E402
-from sb3_agv.experiments.metrics import WINDOW, rolling_rate  # noqa: E402
-from sb3_agv.experiments.runs import ABLATION_METHODS, COMPARISON_METHODS, METHOD_LABELS, METHODS, RunRecord  # noqa: E402
-
-if TYPE_CHECKING:
-    from sb3_agv.experiments.report import Report
+from sb3_agv.envs.layouts import LAYOUTS, load_layout
+from sb3_agv.envs.render import agent_colors
+from sb3_agv.evaluation.plots import DPI, draw_map, draw_task, plot_routes  # sets the Agg backend
+from sb3_agv.experiments.metrics import WINDOW, rolling_rate
+from sb3_agv.experiments.runs import RunRecord, group_runs
+from sb3_agv.methods import ABLATION_METHODS, COMPARISON_METHODS, METHOD_NAMES, get_method
 
 #: Episodes in the trailing mean of the reward and loss curves.
 SMOOTHING = 20
 #: One colour per method, the same in every figure.
-METHOD_COLORS = dict(zip(METHODS, plt.get_cmap("tab10").colors))
+METHOD_COLORS = dict(zip(METHOD_NAMES, plt.get_cmap("tab10").colors))
 #: The panels of a training figure: (progress column, y label, trailing window).
 PANELS = (
     ("team_reward", f"team reward ({SMOOTHING}-episode mean)", SMOOTHING),
@@ -47,7 +41,6 @@ PANELS = (
     ("success", f"success rate ({WINDOW}-episode window)", WINDOW),
     ("epsilon", "exploration rate ε", 1),
 )
-_DPI = 120
 
 
 def seed_band(curves: Sequence[np.ndarray], window: int) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -110,7 +103,7 @@ def plot_training_panels(
                 continue
             episodes, mean, std = band
             color = METHOD_COLORS[method]
-            ax.plot(episodes, mean, color=color, lw=1.4, label=f"{METHOD_LABELS[method]} ({len(runs)} seed{'' if len(runs) == 1 else 's'})")
+            ax.plot(episodes, mean, color=color, lw=1.4, label=f"{get_method(method).label} ({len(runs)} seed{'' if len(runs) == 1 else 's'})")
             ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.2, lw=0)
         ax.set_xlabel("training episode")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -126,76 +119,7 @@ def plot_training_panels(
         ax.set_visible(False)
     fig.suptitle(title + " (mean ± 1 std over seeds)")
     fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
-    return path
-
-
-def _draw_map(ax, grid: GridMap) -> None:
-    ax.imshow(grid.obstacles, cmap="Greys", vmin=0, vmax=1.4, origin="upper", interpolation="nearest")
-    ax.set_xticks(np.arange(0, grid.width, 5))
-    ax.set_yticks(np.arange(0, grid.height, 5))
-    ax.set_xticks(np.arange(-0.5, grid.width, 1), minor=True)
-    ax.set_yticks(np.arange(-0.5, grid.height, 1), minor=True)
-    ax.grid(which="minor", color="lightgray", lw=0.3)
-    ax.tick_params(which="minor", length=0)
-    ax.set_xlabel("column")
-    ax.set_ylabel("row")
-
-
-def _draw_task(ax, starts, goals, colors) -> None:
-    for agent, ((sr, sc), (gr, gc)) in enumerate(zip(starts, goals)):
-        ax.plot(sc, sr, "o", ms=7, color=colors[agent], mec="black", mew=0.6)
-        ax.plot(gc, gr, "*", ms=11, color=colors[agent], mec="black", mew=0.6)
-
-
-def plot_routes(grid: GridMap, rollout: dict, title: str, path: Path) -> Path:
-    """2D route map and 3D space-time trajectory of one episode.
-
-    Args:
-        grid: the map.
-        rollout: ``starts``, ``goals`` and ``paths`` (one list of ``[row, col]`` per AGV and
-            time step), as in a run's ``rollout.json``.
-        title: the figure title.
-        path: the PNG file to write.
-
-    Returns:
-        ``path``.
-    """
-    paths = [np.asarray(p, dtype=np.float64) for p in rollout["paths"]]
-    colors = agent_colors(len(paths)) / 255.0
-    fig = plt.figure(figsize=(13, 6))
-    ax2d = fig.add_subplot(1, 2, 1)
-    _draw_map(ax2d, grid)
-    for agent, cells in enumerate(paths):
-        # Small per-AGV offsets keep overlapping routes apart.
-        offset = (agent - (len(paths) - 1) / 2) * min(0.35 / max(len(paths), 1), 0.08)
-        ax2d.plot(cells[:, 1] + offset, cells[:, 0] + offset, "-", color=colors[agent], lw=2, alpha=0.9)
-    _draw_task(ax2d, rollout["starts"], rollout["goals"], colors)
-    ax2d.set_title("2D routes (○ start, ★ goal)")
-    ax2d.legend(
-        handles=[Patch(color=colors[a], label=f"AGV {a}") for a in range(len(paths))],
-        fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), ncol=1 + len(paths) // 17,
-    )
-
-    ax3d = fig.add_subplot(1, 2, 2, projection="3d")
-    rows, cols = np.nonzero(grid.obstacles)
-    marker_size = 1500 / max(grid.height, grid.width)  # squares about one cell wide on the floor
-    ax3d.scatter(cols, rows, np.zeros(rows.size), marker="s", s=marker_size, color="dimgray", alpha=0.6, depthshade=False)
-    for agent, (cells, (goal_row, goal_col)) in enumerate(zip(paths, rollout["goals"])):
-        times = np.arange(len(cells))
-        ax3d.plot(cells[:, 1], cells[:, 0], times, color=colors[agent], lw=1.8)
-        ax3d.scatter([cells[0, 1]], [cells[0, 0]], [0], marker="o", s=25, color=colors[agent], edgecolor="black")
-        ax3d.scatter([goal_col], [goal_row], [times[-1]], marker="*", s=60, color=colors[agent], edgecolor="black")
-    ax3d.set_xlim(-0.5, grid.width - 0.5)
-    ax3d.set_ylim(grid.height - 0.5, -0.5)  # row 0 at the back, as on the map
-    ax3d.set_xlabel("column")
-    ax3d.set_ylabel("row")
-    ax3d.set_zlabel("time step")
-    ax3d.set_title("3D space-time trajectories (★ goal at the last step)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
 
@@ -209,12 +133,12 @@ def plot_layouts(path: Path, layouts: Sequence[str] = LAYOUTS) -> Path:
     fig, axes = plt.subplots(1, len(layouts), figsize=(4.2 * len(layouts), 4.6), squeeze=False)
     for ax, name in zip(axes.flat, layouts):
         layout = load_layout(name)
-        _draw_map(ax, layout.grid)
-        _draw_task(ax, layout.task.starts, layout.task.goals, agent_colors(layout.n_agents) / 255.0)
+        draw_map(ax, layout.grid)
+        draw_task(ax, layout.task.starts, layout.task.goals, agent_colors(layout.n_agents) / 255.0)
         density = layout.grid.obstacles.mean()
         ax.set_title(f"{name}: {layout.grid.height}x{layout.grid.width}, {layout.n_agents} AGVs, {density:.0%} obstacles", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
 
@@ -235,20 +159,22 @@ def representative_run(runs: Sequence[RunRecord]) -> Optional[RunRecord]:
     return max(with_rollout, key=lambda r: (r.evaluation.get("arrival_rate", 0.0), -r.spec.seed))
 
 
-def write_figures(report: "Report", folder: Path) -> list[Path]:
-    """Draw every figure of the report into ``folder`` (created).
+def write_figures(records: Iterable[RunRecord], folder: Path) -> list[Path]:
+    """Draw every figure of a sweep's complete runs into ``folder`` (created).
+
+    Args:
+        records: the complete runs (a :class:`~sb3_agv.experiments.report.Report`'s ``records``).
+        folder: where the PNG files go.
 
     Returns:
         the PNG paths, in drawing order.
     """
-    from sb3_agv.experiments.report import group_runs
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    groups = group_runs(report.records)
+    groups = group_runs(records)
     written = [plot_layouts(folder / "layouts.png")]
     for layout in LAYOUTS:
-        learned = {m: groups[(layout, m)] for m in METHODS if (layout, m) in groups and groups[(layout, m)][0].progress is not None}
+        learned = {m: groups[(layout, m)] for m in METHOD_NAMES if (layout, m) in groups and groups[(layout, m)][0].progress is not None}
         size = f"{load_layout(layout).grid.height}x{load_layout(layout).grid.width}"
         ablation = {m: runs for m, runs in learned.items() if m in ABLATION_METHODS}
         if ablation:
@@ -259,12 +185,12 @@ def write_figures(report: "Report", folder: Path) -> list[Path]:
             title = f"Training on {layout} ({size}), comparison"
             written.append(plot_training_panels(comparison, title, folder / f"comparison_{layout}.png", PANELS[::2]))
         grid = load_layout(layout).grid
-        for method in METHODS:
+        for method in METHOD_NAMES:
             run = representative_run(groups.get((layout, method), []))
             if run is None:
                 continue
             outcome = "success" if run.evaluation.get("success_rate", 0) > 0 else "failed"
             episode = "replayed plan" if run.spec.is_planner else f"seed {run.spec.seed}, greedy test"
-            title = f"{METHOD_LABELS[method]} on {layout}, {episode} ({outcome})"
+            title = f"{get_method(method).label} on {layout}, {episode} ({outcome})"
             written.append(plot_routes(grid, run.rollout, title, folder / f"routes_{layout}_{method}.png"))
     return written

@@ -34,19 +34,12 @@ from typing import Callable, Iterable, Optional, Sequence, Union
 
 from rich.console import Console
 from rich.markup import escape
-from rich.table import Table as RichTable
 
 from sb3_agv.envs.layouts import LAYOUTS, load_layout
+from sb3_agv.experiments.formatting import TextTable, format_duration, format_p, format_percent, format_pm
 from sb3_agv.experiments.metrics import WINDOW, TrainingMetrics, mean_std, training_metrics, welch_p_value
-from sb3_agv.experiments.runs import (
-    ABLATION_METHODS,
-    LEARNED_METHODS,
-    METHOD_LABELS,
-    METHODS,
-    RunRecord,
-    find_runs,
-    load_run,
-)
+from sb3_agv.experiments.runs import RunRecord, find_runs, group_runs, load_run
+from sb3_agv.methods import ABLATION_METHODS, LEARNED_METHODS, METHODS, get_method
 
 #: Significance level of the claims check.
 ALPHA = 0.05
@@ -62,7 +55,7 @@ BASELINE = "qmix"
 #: Table 3's method order (the paper's six first).
 TABLE3_METHODS = ("astar-qmix", "qmix", "vdn", "mappo", "cbs", "lacam", "astar-reward", "astar-selection")
 #: The configurations with A*-guided action selection.
-GUIDED = ("astar-selection", "astar-qmix")
+GUIDED = tuple(name for name, method in METHODS.items() if method.guided_exploration)
 #: Layouts where the paper finds every method succeeds (the others are the hard ones).
 EASY_LAYOUTS = ("simple", "complex")
 
@@ -145,14 +138,6 @@ def build_report(root: Union[str, PathLike]) -> Report:
     )
 
 
-def group_runs(records: Iterable[RunRecord]) -> dict[Key, list[RunRecord]]:
-    """Runs by ``(layout, method)``, in layout then method order, each list by seed."""
-    groups: dict[Key, list[RunRecord]] = {}
-    for record in sorted(records, key=lambda r: (LAYOUTS.index(r.spec.layout), METHODS.index(r.spec.method), r.spec.seed)):
-        groups.setdefault((record.spec.layout, record.spec.method), []).append(record)
-    return groups
-
-
 def training_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
     """Training metrics per (layout, learned method).
 
@@ -171,7 +156,7 @@ def training_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
         row = {
             "layout": layout,
             "method": method,
-            "label": METHOD_LABELS[method],
+            "label": get_method(method).label,
             "seeds": len(metrics),
             "episodes": max(m.n_episodes for m in metrics),
             "reached_90": len(reached),
@@ -210,7 +195,7 @@ def table2_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
         if method not in LEARNED_METHODS:
             continue
         metrics = [training_metrics(r.progress) for r in runs]
-        row = {"layout": layout, "method": method, "label": METHOD_LABELS[method], "seeds": len(runs)}
+        row = {"layout": layout, "method": method, "label": get_method(method).label, "seeds": len(runs)}
         for name in (_SUCCESS, _ARRIVAL, _COLLISION, _DEADLOCK):
             row[name] = mean_std([_eval(r, name) for r in runs])[0]
         row.update(_path_length(runs))
@@ -234,7 +219,7 @@ def table3_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
             runs = groups.get((layout, method))
             if not runs:
                 continue
-            row = {"layout": layout, "method": method, "label": METHOD_LABELS[method], "runs": len(runs)}
+            row = {"layout": layout, "method": method, "label": get_method(method).label, "runs": len(runs)}
             row["success_rate"] = mean_std([_eval(r, _SUCCESS) for r in runs])[0]
             row.update(_path_length(runs))
             row["executed_collisions"] = int(sum(_eval(r, _EXECUTED) for r in runs))
@@ -284,7 +269,7 @@ def check_claims(training: list[dict], table2: list[dict], table3: list[dict]) -
 
 
 def _not_tested(layout: str, statement: str, missing: Iterable[str]) -> Claim:
-    names = ", ".join(METHOD_LABELS[m] for m in missing)
+    names = ", ".join(get_method(m).label for m in missing)
     return Claim(layout, statement, "not tested", f"no complete runs of {names} on {layout}")
 
 
@@ -319,7 +304,7 @@ def _reward_claim(layout: str, train: dict) -> Claim:
 
 
 def _milestone_claim(layout: str, train: dict, method: str) -> Claim:
-    label = METHOD_LABELS[method]
+    label = get_method(method).label
     paper = f" (paper: {PAPER_MILESTONE[layout]})" if method == "astar-qmix" else ""
     statement = f"{label} reaches 90% training success earlier than QMIX on {layout}{paper}"
     missing = [m for m in (method, BASELINE) if (layout, m) not in train]
@@ -373,7 +358,7 @@ def _test_success_claim(layout: str, t2: dict) -> Claim:
 
 
 def _rates_text(rates: dict) -> str:
-    return ", ".join(f"{METHOD_LABELS[m]} {format_percent(r)}" for m, r in rates.items())
+    return ", ".join(f"{get_method(m).label} {format_percent(r)}" for m, r in rates.items())
 
 
 def _path_length_claim(layout: str, t2: dict) -> Claim:
@@ -383,7 +368,7 @@ def _path_length_claim(layout: str, t2: dict) -> Claim:
         return _not_tested(layout, statement, missing)
     lengths = {m: t2[(layout, m)]["path_length_mean"] for m in (*GUIDED, BASELINE)}
     evidence = ", ".join(
-        f"{METHOD_LABELS[m]} {format_pm(t2[(layout, m)]['path_length_mean'], t2[(layout, m)]['path_length_std'])}"
+        f"{get_method(m).label} {format_pm(t2[(layout, m)]['path_length_mean'], t2[(layout, m)]['path_length_std'])}"
         for m in (*GUIDED, BASELINE)
     )
     if any(lengths[m] is None for m in GUIDED):
@@ -403,7 +388,7 @@ def _training_time_claim(layout: str, t2: dict) -> Claim:
         return _not_tested(layout, statement, missing)
     times = {m: t2[(layout, m)]["training_time_s"] for m in (*GUIDED, BASELINE)}
     evidence = ", ".join(
-        f"{METHOD_LABELS[m]} {times[m]:.1f} s ({t2[(layout, m)]['astar_calls']:,.0f} A* calls)" for m in times
+        f"{get_method(m).label} {times[m]:.1f} s ({t2[(layout, m)]['astar_calls']:,.0f} A* calls)" for m in times
     )
     return Claim(layout, statement, _verdict(all(times[m] < times[BASELINE] for m in GUIDED)), evidence)
 
@@ -456,64 +441,6 @@ def _safety_claim(table3: list[dict]) -> Claim:
     total = sum(row["executed_collisions"] for row in table3)
     runs = sum(row["runs"] for row in table3)
     return Claim("all", statement, _verdict(total == 0), f"{total} executed collisions over {runs} runs")
-
-
-# ----------------------------------------------------------------------------- formatting
-def format_pm(mean: Optional[float], std: Optional[float], digits: int = 2) -> str:
-    """``"mean ± std"`` with ``digits`` decimals, or ``"N/A"`` when ``mean`` is None."""
-    if mean is None:
-        return "N/A"
-    return f"{mean:.{digits}f} ± {(std or 0.0):.{digits}f}"
-
-
-def format_duration(seconds: float) -> str:
-    """Seconds as ``"H:MM:SS"``."""
-    minutes, secs = divmod(int(round(seconds)), 60)
-    hours, minutes = divmod(minutes, 60)
-    return f"{hours}:{minutes:02d}:{secs:02d}"
-
-
-def format_percent(rate: Optional[float]) -> str:
-    """``0.975 -> "97.5%"``; None -> ``"N/A"``."""
-    return "N/A" if rate is None else f"{100 * rate:.1f}%"
-
-
-def format_p(p: Optional[float]) -> str:
-    """A p-value in two significant digits (``"3.2e-05"``, ``"0.41"``); None -> ``"n/a"``."""
-    if p is None:
-        return "n/a"
-    return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
-
-
-@dataclass(frozen=True)
-class TextTable:
-    """A table of display strings, written as Markdown or shown with rich.
-
-    Attributes:
-        title: the caption.
-        headers: column names.
-        rows: one tuple of strings per row.
-    """
-
-    title: str
-    headers: tuple[str, ...]
-    rows: tuple[tuple[str, ...], ...]
-
-    def markdown(self) -> str:
-        """A GitHub-flavoured Markdown table with its title as a bold caption."""
-        lines = [f"**{self.title}**", "", "| " + " | ".join(self.headers) + " |"]
-        lines.append("|" + "|".join("---" for _ in self.headers) + "|")
-        lines += ["| " + " | ".join(row) + " |" for row in self.rows]
-        return "\n".join(lines) + "\n"
-
-    def rich(self) -> RichTable:
-        """The table as a :class:`rich.table.Table`."""
-        table = RichTable(title=self.title)
-        for header in self.headers:
-            table.add_column(header)
-        for row in self.rows:
-            table.add_row(*row)
-        return table
 
 
 def training_tables(report: Report) -> list[TextTable]:
@@ -575,7 +502,7 @@ def table3_table(report: Report) -> TextTable:
     for method in TABLE3_METHODS:
         if not any((layout, method) in cells for layout in layouts):
             continue
-        row = [METHOD_LABELS[method]]
+        row = [get_method(method).label]
         for layout in layouts:
             r = cells.get((layout, method))
             row += ["-", "-"] if r is None else [format_percent(r["success_rate"]), format_pm(r["path_length_mean"], r["path_length_std"], 1)]
@@ -641,7 +568,7 @@ def write_report(
     if figures:
         from sb3_agv.experiments.figures import write_figures
 
-        figure_paths = write_figures(report, out / "figures")
+        figure_paths = write_figures(report.records, out / "figures")
     written.append(_write(out / "report.md", _report_markdown(report, tables, claims_text, figure_paths, out, command)))
     return written + figure_paths
 

@@ -1,4 +1,7 @@
-"""One run of the experiment: a method trained (or a planner run) on one layout with one seed.
+"""What a run is: a method trained (or a planner run) on one layout with one seed, its folder,
+its files and, once complete, its record. The bottom layer of :mod:`sb3_agv.experiments`:
+doing a run is :mod:`~sb3_agv.experiments.worker`'s job, planning many
+:mod:`~sb3_agv.experiments.plans`', reading them :mod:`~sb3_agv.experiments.report`'s.
 
 A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
 
@@ -17,42 +20,16 @@ from __future__ import annotations
 
 import json
 import shutil
-import tempfile
-import time
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
-from types import MappingProxyType
-from typing import Any, Literal, Mapping, Optional, Union
+from typing import Any, Iterable, Literal, Mapping, Optional, Union
+
+import numpy as np
 
 from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.metrics import Progress, read_progress
-
-#: Learned methods, in the paper's order: the 2x2 ablation, then the two other baselines.
-LEARNED_METHODS = ("qmix", "astar-reward", "astar-selection", "astar-qmix", "vdn", "mappo")
-#: Search-based planners (Table 3).
-PLANNER_METHODS = ("cbs", "lacam")
-#: Every method a run can use.
-METHODS = LEARNED_METHODS + PLANNER_METHODS
-#: The four configurations of the ablation (Table 2, Figures 8-27).
-ABLATION_METHODS = LEARNED_METHODS[:4]
-#: The methods of the comparison figures (Figures 28-31).
-COMPARISON_METHODS = ("astar-qmix", "qmix", "vdn", "mappo")
-#: Names the paper uses in its tables.
-METHOD_LABELS: Mapping[str, str] = MappingProxyType(
-    {
-        "qmix": "QMIX",
-        "astar-reward": "A*-Distance Reward only",
-        "astar-selection": "A*-Guided Selection only",
-        "astar-qmix": "A*-QMIX (Full)",
-        "vdn": "VDN",
-        "mappo": "MAPPO",
-        "cbs": "CBS",
-        "lacam": "LaCAM",
-    }
-)
-#: The seed recorded for planner runs (one per layout: the task is fixed, the planners deterministic).
-PLANNER_SEED = 0
+from sb3_agv.methods import METHOD_NAMES, Method, get_method
 
 CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"
@@ -74,7 +51,7 @@ class RunSpec:
 
     Args:
         layout: one of :data:`sb3_agv.envs.LAYOUTS`.
-        method: one of :data:`METHODS`.
+        method: a name of the registry :data:`sb3_agv.methods.METHODS`.
         seed: seed of the method (weights, exploration) and of the env.
         episodes: training episodes (0 for planners).
         eval_episodes: greedy evaluation episodes.
@@ -96,8 +73,7 @@ class RunSpec:
     def __post_init__(self):
         if self.layout not in LAYOUTS:
             raise ValueError(f"unknown layout {self.layout!r}; expected one of {', '.join(LAYOUTS)}")
-        if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        get_method(self.method)  # raises ValueError for an unknown name
         if self.eval_episodes < 1:
             raise ValueError(f"eval_episodes must be >= 1, got {self.eval_episodes}")
         if self.is_planner != (self.episodes == 0) or self.episodes < 0:
@@ -111,14 +87,19 @@ class RunSpec:
         object.__setattr__(self, "hyperparameters", normalised)
 
     @property
+    def method_entry(self) -> Method:
+        """The method's registry entry (label, kind, algorithm, reward distance)."""
+        return get_method(self.method)
+
+    @property
     def is_planner(self) -> bool:
         """Whether the method is a search-based planner (no training)."""
-        return self.method in PLANNER_METHODS
+        return not self.method_entry.learned
 
     @property
     def label(self) -> str:
         """The method's name in the paper's tables."""
-        return METHOD_LABELS[self.method]
+        return self.method_entry.label
 
     @property
     def relative_path(self) -> Path:
@@ -194,54 +175,9 @@ def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> 
     return "complete"
 
 
-def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
-    """Do the run: train (or plan), save, evaluate, and write the marker last.
-
-    Whatever ``folder`` held before is removed first, so an interrupted run starts over.
-    Torch is limited to one thread: runs of a sweep run side by side, one per core.
-
-    Args:
-        spec: the run.
-        folder: the run folder (created).
-
-    Returns:
-        The content of ``complete.json``: ``seconds`` (wall time of the whole run) and
-        ``finished`` (a UTC timestamp).
-    """
-    from sb3_agv.experiments.rollout import evaluate_and_record, make_planner
-
-    folder = Path(folder)
-    start = time.perf_counter()
-    if folder.exists():
-        shutil.rmtree(folder)
-    folder.mkdir(parents=True)
-    _write_json(folder / CONFIG_FILE, spec.to_dict())
-    if spec.is_planner:
-        evaluate_and_record(spec, folder, make_planner(spec))
-    else:
-        from sb3_agv.experiments.training import reward_distance, train_and_record  # torch: learned runs only
-
-        evaluate_and_record(spec, folder, train_and_record(spec, folder), reward_distance(spec.method))
-    marker = {"seconds": time.perf_counter() - start, "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    _write_json(folder / COMPLETE_FILE, marker)
-    return marker
-
-
-def execute_run_to_files(spec: RunSpec) -> dict[str, bytes]:
-    """Do the run in a temporary folder and return its files' contents by name.
-
-    The Ray backend uses this: a worker may not share a file system with the driver,
-    which writes the files with :func:`write_run_files`.
-    """
-    with tempfile.TemporaryDirectory(prefix="sb3agv_run_") as scratch:
-        folder = Path(scratch) / "run"
-        execute_run(spec, folder)
-        return {path.name: path.read_bytes() for path in folder.iterdir() if path.is_file()}
-
-
 def write_run_files(folder: Union[str, PathLike], files: Mapping[str, bytes]) -> None:
-    """Write a run's files (from :func:`execute_run_to_files`) into ``folder``, replacing
-    what was there; the completion marker goes last.
+    """Write a run's files (from :func:`sb3_agv.experiments.worker.execute_run_to_files`) into
+    ``folder``, replacing what was there; the completion marker goes last.
 
     Raises:
         ValueError: ``files`` has no completion marker or a name that is not a plain file name.
@@ -319,8 +255,27 @@ def find_runs(root: Union[str, PathLike]) -> tuple[list[Path], list[Path]]:
     return complete, interrupted
 
 
-def _write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+def group_runs(records: Iterable[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
+    """Runs by ``(layout, method)``, in layout then registry order, each list by seed."""
+    groups: dict[tuple[str, str], list[RunRecord]] = {}
+    order = sorted(records, key=lambda r: (LAYOUTS.index(r.spec.layout), METHOD_NAMES.index(r.spec.method), r.spec.seed))
+    for record in order:
+        groups.setdefault((record.spec.layout, record.spec.method), []).append(record)
+    return groups
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` to ``path`` as indented JSON with sorted keys, NumPy scalars and arrays
+    as plain values (how ``config.json``, ``eval.json`` and ``complete.json`` are written)."""
+    path.write_text(json.dumps(data, indent=2, sort_keys=True, default=_json_value) + "\n")
+
+
+def _json_value(value: Any):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"a value of type {type(value).__name__} is not JSON-serialisable")
 
 
 def _read_json(path: Path) -> dict:

@@ -1,4 +1,4 @@
-"""Sweeps: every missing run of a preset, on local processes or on Ray.
+"""Sweeps: every missing run of a sweep plan, on local processes or on Ray.
 
 A sweep looks at each run folder below the output root: a complete run (its marker exists)
 is skipped, an interrupted one is redone from scratch, a missing one is done. So a killed
@@ -35,9 +35,10 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
 import sb3_agv
-from sb3_agv.experiments.presets import Preset, get_preset
-from sb3_agv.experiments.report import format_duration
-from sb3_agv.experiments.runs import RunSpec, execute_run_to_files, run_status, write_run_files
+from sb3_agv.experiments.formatting import format_duration
+from sb3_agv.experiments.plans import SweepPlan, get_plan
+from sb3_agv.experiments.runs import RunSpec, run_status, write_run_files
+from sb3_agv.experiments.worker import execute_run_to_files
 
 BACKENDS = ("local", "ray")
 #: Environment variables that cap the thread pools of torch's math libraries in a run process.
@@ -87,30 +88,35 @@ class SweepResult:
 
 
 def plan_sweep(
-    preset: Union[str, Preset],
+    plan: Union[str, SweepPlan],
     out: Union[str, PathLike],
     layouts: Optional[Sequence[str]] = None,
     methods: Optional[Sequence[str]] = None,
     seeds: Optional[Sequence[int]] = None,
 ) -> list[PlannedRun]:
-    """The runs of ``preset`` (restricted to ``layouts`` / ``methods`` / ``seeds``) with their
+    """The runs of ``plan`` (restricted to ``layouts`` / ``methods`` / ``seeds``) with their
     folder below ``out`` and their current status.
 
+    Args:
+        plan: a plan name (``"paper"``, ``"smoke"``) or a :class:`SweepPlan`.
+        out: the sweep root.
+        layouts, methods, seeds: restrict the plan's runs (see :meth:`SweepPlan.runs`).
+
     Raises:
-        ValueError: an unknown preset, layout or method; RunConflictError when a complete run
+        ValueError: an unknown plan, layout or method; RunConflictError when a complete run
             in ``out`` was made with other settings.
     """
-    preset = get_preset(preset) if isinstance(preset, str) else preset
+    plan = get_plan(plan) if isinstance(plan, str) else plan
     root = Path(out)
     planned = []
-    for spec in preset.runs(layouts, methods, seeds):
+    for spec in plan.runs(layouts, methods, seeds):
         folder = root / spec.relative_path
         planned.append(PlannedRun(spec, folder, run_status(folder, spec)))
     return planned
 
 
 def run_sweep(
-    preset: Union[str, Preset],
+    plan: Union[str, SweepPlan],
     out: Union[str, PathLike],
     *,
     workers: int = 1,
@@ -121,16 +127,16 @@ def run_sweep(
     seeds: Optional[Sequence[int]] = None,
     console: Optional[Console] = None,
 ) -> SweepResult:
-    """Do every run of the preset that is not complete yet.
+    """Do every run of the plan that is not complete yet.
 
     Args:
-        preset: a preset name (``"paper"``, ``"smoke"``) or a :class:`Preset`.
+        plan: a plan name (``"paper"``, ``"smoke"``) or a :class:`SweepPlan`.
         out: the sweep root; run folders go to ``out/<layout>/<method>/seed_<seed>``.
         workers: runs at the same time (local processes, or Ray tasks in flight).
         backend: ``"local"`` or ``"ray"``.
         ray_address: address of a running Ray cluster (``"auto"``, ``"ray://host:10001"``);
             only with ``backend="ray"``.
-        layouts, methods, seeds: restrict the preset's runs.
+        layouts, methods, seeds: restrict the plan's runs.
         console: where the progress display goes (default: a rich console on stdout); a
             console that is not a terminal gets one line per finished run.
 
@@ -138,7 +144,7 @@ def run_sweep(
         A :class:`SweepResult`.
 
     Raises:
-        ValueError: bad ``workers``, backend, preset or selection.
+        ValueError: bad ``workers``, backend, plan or selection.
         BackendUnavailable: ``backend="ray"`` without Ray installed.
     """
     if workers < 1:
@@ -147,7 +153,7 @@ def run_sweep(
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if ray_address is not None and backend != "ray":
         raise ValueError("ray_address needs backend='ray'")
-    planned = plan_sweep(preset, out, layouts, methods, seeds)
+    planned = plan_sweep(plan, out, layouts, methods, seeds)
     result = SweepResult(skipped=[p.folder for p in planned if p.status == "complete"])
     todo = [p for p in planned if p.status != "complete"]
     console = console or Console()
@@ -163,16 +169,24 @@ def run_sweep(
 
 
 def _drive(runner, todo: list[PlannedRun], workers: int, result: SweepResult, total: int, console: Console) -> None:
-    """Keep ``workers`` runs in flight until all are done, updating the display."""
+    """Keep ``workers`` runs in flight until all are done, updating the display.
+
+    ``runner`` is a backend (:class:`_LocalBackend`, :class:`_RayBackend`):
+    ``submit(spec, folder) -> handle`` starts a run, ``wait(handles, timeout)`` returns
+    ``(handle, error text or None)`` for the runs that ended within ``timeout`` seconds,
+    ``close()`` stops what still runs.
+    """
     queue = list(todo)
     in_flight: dict[Any, PlannedRun] = {}
     display = _SweepDisplay(console, total, len(result.skipped))
     with display:
         while queue or in_flight:
+            # Submit: top the backend up to `workers` runs.
             while queue and len(in_flight) < workers:
                 run = queue.pop(0)
                 in_flight[runner.submit(run.spec, run.folder)] = run
                 display.update(result, len(in_flight), len(queue))
+            # Collect: a short wait, so the display's clock keeps moving while runs take minutes.
             for handle, error in runner.wait(list(in_flight), _REFRESH_SECONDS):
                 run = in_flight.pop(handle)
                 if error is None:
@@ -217,6 +231,7 @@ class _SweepDisplay:
         return self.progress.__exit__(*exc)
 
     def update(self, result: SweepResult, running: int, queued: int) -> None:
+        """Redraw the bar and its counts from ``result`` and the runs in flight and queued."""
         finished = len(result.completed) + len(result.failed)
         done = self.already_done + len(result.completed)
         counts = f"{done} done, {running} running, {running + queued} left"
@@ -227,6 +242,7 @@ class _SweepDisplay:
         self.progress.update(self.task, completed=done + len(result.failed), counts=counts, eta=eta)
 
     def finished(self, run: PlannedRun, error: Optional[str]) -> None:
+        """Print one line for a run that ended (with the end of its error when it failed)."""
         name = f"{run.spec.layout}/{run.spec.method}/seed {run.spec.seed}"
         if error is None:
             self.console.print(f"done   {name}")
@@ -250,6 +266,7 @@ class _LocalBackend:
         self.logs: dict[subprocess.Popen, Any] = {}
 
     def submit(self, spec: RunSpec, folder: Path) -> subprocess.Popen:
+        """Start the run's worker process; its error output goes to a temporary file."""
         log = tempfile.TemporaryFile()
         command = [sys.executable, "-m", "sb3_agv.experiments.worker", json.dumps(spec.to_dict()), str(folder)]
         process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log, env=self.env)
@@ -257,6 +274,7 @@ class _LocalBackend:
         return process
 
     def wait(self, handles: list, timeout: float) -> list[tuple[Any, Optional[str]]]:
+        """The runs of ``handles`` that ended within ``timeout`` seconds, with their error or None."""
         deadline = time.perf_counter() + timeout
         while True:
             done = [process for process in handles if process.poll() is not None]
@@ -274,6 +292,7 @@ class _LocalBackend:
         return f"run process exited with status {process.returncode}:\n" + ("\n".join(lines) or "(no output)")
 
     def close(self) -> None:
+        """Stop the processes still running (an interrupted sweep) and close their logs."""
         for process in list(self.logs):  # still running: the sweep was interrupted
             process.terminate()
         for process in list(self.logs):
@@ -306,11 +325,13 @@ class _RayBackend:
         self.folders: dict[Any, Path] = {}
 
     def submit(self, spec: RunSpec, folder: Path):
+        """Start the run as a Ray task."""
         handle = self.task.remote(spec)
         self.folders[handle] = folder
         return handle
 
     def wait(self, handles: list, timeout: float) -> list[tuple[Any, Optional[str]]]:
+        """The tasks of ``handles`` that ended within ``timeout`` seconds (their files written), with their error or None."""
         ready, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
         finished = []
         for handle in ready:
@@ -319,10 +340,11 @@ class _RayBackend:
                 write_run_files(folder, self.ray.get(handle))
                 finished.append((handle, None))
             except Exception as exc:  # a failed task raises here; report it, keep the sweep going
-                finished.append((handle, _error_text(exc)))
+                finished.append((handle, f"{type(exc).__name__}: {exc}"))
         return finished
 
     def close(self) -> None:
+        """Shut down the Ray this backend started (a joined cluster is left alone)."""
         if self.started_here:
             self.ray.shutdown()
 
@@ -334,6 +356,3 @@ def _last_lines(text: str) -> str:
         return text
     return "\n".join([lines[0], "...", *lines[-ERROR_LINES:]])
 
-
-def _error_text(exc: Optional[BaseException]) -> Optional[str]:
-    return None if exc is None else f"{type(exc).__name__}: {exc}"

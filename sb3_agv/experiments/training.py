@@ -4,14 +4,15 @@
   with ``learn(total_episodes=..., log_interval=1)``; the model's SB3 logger writes one row of
   ``progress.csv`` per episode through :class:`ProgressFormat` (the logger keys
   ``rollout/team_reward``, ``rollout/success``, ... that QMIX records per episode).
-* MAPPO: the ``"mappo"`` preset of :mod:`sb3_agv.mappo` with ``learn(total_episodes=...)``;
-  :class:`MAPPOProgress` turns the per-AGV episode ends of its vector env into one row per
-  fleet episode.
+* MAPPO: ``MAPPO_SETTINGS["mappo"].make_model(env, ...)`` of :mod:`sb3_agv.mappo` with
+  ``learn(total_episodes=...)``; :class:`MAPPOProgress` turns the per-AGV episode ends of its
+  vector env into one row per fleet episode.
 
 The trained model is then evaluated by :mod:`sb3_agv.experiments.rollout`.
 
-Reward distance: the ablation arms fix it (their presets); MAPPO, like QMIX and VDN, gets the
-conventional Manhattan distance (it has none of the paper's A* components).
+Reward distance: each method's entry in :data:`sb3_agv.methods.METHODS` says it (the ablation
+arms fix it; MAPPO, like QMIX and VDN, gets the conventional Manhattan distance, having none
+of the paper's A* components).
 """
 
 from __future__ import annotations
@@ -31,13 +32,9 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.experiments.metrics import PROGRESS_COLUMNS
 from sb3_agv.experiments.runs import MODEL_FILE, PROGRESS_FILE, RunSpec
-from sb3_agv.mappo import PRESETS as MAPPO_PRESETS
-from sb3_agv.mappo import fleet_copies
-from sb3_agv.qmix import PRESETS as QMIX_PRESETS
+from sb3_agv.mappo import MAPPO_SETTINGS, fleet_copies
 from sb3_agv.qmix import QMIX
 
-#: MAPPO's reward distance (see the module docstring).
-MAPPO_REWARD_DISTANCE = "manhattan"
 #: Torch device of a run unless its hyperparameters name one: these small networks train
 #: fastest on one CPU core, and the CPU makes a seed's run reproducible.
 DEFAULT_DEVICE = "cpu"
@@ -197,7 +194,7 @@ def train_and_record(spec: RunSpec, folder: Path):
     torch.set_num_threads(1)
     writer = ProgressWriter(folder / PROGRESS_FILE)
     try:
-        if spec.method == "mappo":
+        if spec.method_entry.algorithm == "MAPPO":
             model = _train_mappo(spec, writer)
         else:
             model = _train_qmix(spec, writer)
@@ -218,13 +215,8 @@ def _train_qmix(spec: RunSpec, writer: ProgressWriter):
 
 
 def _train_mappo(spec: RunSpec, writer: ProgressWriter):
-    env = make_env(spec.layout, reward_distance=MAPPO_REWARD_DISTANCE, seed=spec.seed)
+    env = make_env(spec.layout, reward_distance=spec.method_entry.reward_distance, seed=spec.seed)
     settings = {"device": DEFAULT_DEVICE, **spec.hyperparameters}
-    model = MAPPO_PRESETS["mappo"].make_model(env, seed=spec.seed, **settings)
+    model = MAPPO_SETTINGS[spec.method].make_model(env, seed=spec.seed, **settings)
     model.learn(total_episodes=spec.episodes, callback=MAPPOProgress(writer, spec.episodes))
     return model
-
-
-def reward_distance(method: str) -> str:
-    """The env's ``reward_distance`` a learned method trains with (its preset's; Manhattan for MAPPO)."""
-    return MAPPO_REWARD_DISTANCE if method == "mappo" else QMIX_PRESETS[method].reward_distance

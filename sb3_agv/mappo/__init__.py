@@ -1,7 +1,7 @@
 """MAPPO baseline: SB3 PPO with one policy shared by every AGV over SuperSuit vector envs,
 with a centralised critic (``critic="central"``) or a local one (``critic="local"``, IPPO)."""
 
-from sb3_agv.mappo.mappo import MAPPO, PAPER_EPISODES, PRESETS, MAPPOPreset, StopAfterEpisodes
+from sb3_agv.mappo.mappo import MAPPO, MAPPO_SETTINGS, PAPER_EPISODES, MAPPOSettings, StopAfterEpisodes
 from sb3_agv.mappo.policies import LocalActorCentralCritic, MAPPOPolicy
 from sb3_agv.mappo.vec_env import (
     CentralisedObservations,
@@ -16,10 +16,10 @@ from sb3_agv.mappo.vec_env import (
 
 __all__ = [
     "MAPPO",
+    "MAPPO_SETTINGS",
     "MAPPOPolicy",
-    "MAPPOPreset",
+    "MAPPOSettings",
     "PAPER_EPISODES",
-    "PRESETS",
     "CentralisedObservations",
     "EpisodeEndInfos",
     "FleetAttributes",

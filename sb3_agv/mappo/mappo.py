@@ -21,6 +21,7 @@ from stable_baselines3.common.type_aliases import MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm.auto import tqdm
 
+from sb3_agv.envs.warehouse import agent_names, live_observations
 from sb3_agv.mappo.policies import CRITICS, MAPPOPolicy
 from sb3_agv.mappo.vec_env import (
     REWARDS,
@@ -89,6 +90,10 @@ class MAPPO(PPO):
     decentralised; the critic, used only in training, also reads the global state
     (``env.state()``) and a one-hot agent id (``critic="central"``, MAPPO). With
     ``critic="local"`` the critic reads the local observation only: independent PPO (IPPO).
+
+    To act in a plain PettingZoo loop, ``model.predict(observations)`` takes the env's
+    observation dict and returns an action dict for the AGVs on the map (``on_target``
+    either way); :meth:`act` is the array form the evaluation harness uses.
 
     Conflict resolution: PPO gives one action per AGV and no scores, so the env's rule pool
     resolves conflicts with its fallback order (the intended action, then stop, then the
@@ -377,13 +382,71 @@ class MAPPO(PPO):
         actions, _ = self.predict(full, deterministic=True)
         return np.asarray(actions, dtype=np.int64), None, None
 
+    def predict(
+        self,
+        observation: Union[np.ndarray, dict[str, Any]],
+        state: Optional[tuple[np.ndarray, ...]] = None,
+        episode_start: Optional[np.ndarray] = None,
+        deterministic: bool = False,
+    ) -> tuple[Union[np.ndarray, dict[str, int]], Optional[tuple[np.ndarray, ...]]]:
+        """Actions for a PettingZoo observation dict, or SB3's ``predict`` for arrays.
+
+        The plain PettingZoo loop works as it is::
+
+            observations, infos = env.reset()
+            while env.agents:
+                actions, _ = model.predict(observations)
+                observations, rewards, terminations, truncations, infos = env.step(actions)
+
+        Args:
+            observation: the env's observations, ``{agent: local observation}``, as ``reset``
+                and ``step`` return them; with ``on_target="finish"`` the entries of AGVs that
+                just left the map (all zeros) get no action, so the actions are those of
+                ``env.agents``. Or, as in SB3, an array of vector-env observations
+                ``[local | global state | one-hot id]`` (see :func:`make_vec_env`).
+            state: recurrent state; the policy is feed-forward, so None.
+            episode_start: unused (no recurrent state).
+            deterministic: the most likely action instead of a sample (SB3's default: False).
+
+        Returns:
+            ``(actions, None)``: for a dict, ``{agent: int action}`` for its AGVs still on
+            the map, in its order; for an array, SB3's action array.
+
+        Raises:
+            ValueError: a dict with an agent this model's fleet does not have, or an
+                observation of the wrong length.
+        """
+        if not isinstance(observation, dict):
+            return super().predict(observation, state, episode_start, deterministic)
+        observation = live_observations(observation)
+        agents = list(observation)
+        if not agents:
+            return {}, None
+        index = {agent: i for i, agent in enumerate(agent_names(self.n_agents))}
+        unknown = [agent for agent in agents if agent not in index]
+        if unknown:
+            raise ValueError(f"this model drives agents agv_0..agv_{self.n_agents - 1}, got {unknown}")
+        local_dim = self.policy.local_obs_dim
+        local = np.stack([np.asarray(observation[agent], dtype=np.float32).reshape(-1) for agent in agents])
+        if local.shape[1] != local_dim:
+            raise ValueError(f"each observation must have {local_dim} entries, got {local.shape[1]}")
+        # The vector-env layout [local | global state | one-hot id]. The actor reads only the
+        # local part, so the global state, which a dict of local observations cannot give,
+        # stays zero without changing any action.
+        full = np.zeros((len(agents), self.observation_space.shape[0]), dtype=np.float32)
+        full[:, :local_dim] = local
+        id_columns = self.observation_space.shape[0] - self.n_agents + np.array([index[a] for a in agents])
+        full[np.arange(len(agents)), id_columns] = 1.0
+        actions, _ = super().predict(full, state, episode_start, deterministic)
+        return {agent: int(action) for agent, action in zip(agents, np.asarray(actions).reshape(-1))}, None
+
 
 @dataclass(frozen=True)
-class MAPPOPreset:
-    """A named MAPPO configuration with its training budget.
+class MAPPOSettings:
+    """Named MAPPO hyperparameters with their training budget (see :data:`MAPPO_SETTINGS`).
 
     Args:
-        name: preset name.
+        name: the settings' name (``"mappo"``, ``"ippo"``).
         model_kwargs: :class:`MAPPO` keyword arguments.
         episodes: the budget as a number of episodes' worth of env steps.
     """
@@ -423,9 +486,9 @@ _PAPER_HYPERPARAMETERS = MappingProxyType(
 
 #: ``"mappo"``: the paper's MAPPO comparison (centralised critic, 2000 episodes' worth of env
 #: steps); ``"ippo"``: the same with a local critic.
-PRESETS: Mapping[str, MAPPOPreset] = MappingProxyType(
+MAPPO_SETTINGS: Mapping[str, MAPPOSettings] = MappingProxyType(
     {
-        "mappo": MAPPOPreset("mappo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})),
-        "ippo": MAPPOPreset("ippo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "local"})),
+        "mappo": MAPPOSettings("mappo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})),
+        "ippo": MAPPOSettings("ippo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "local"})),
     }
 )

@@ -4,8 +4,10 @@
 ``anytime=True`` (LaCAM*) keeps improving its plan. Both plan on a ``GridMap`` with start and
 goal cells or on a reset ``WarehouseEnv``, and return one ``(row, col)`` path per AGV padded
 to the makespan; ``validate_paths`` checks any plan against the env's conflict model.
+``make_planner`` builds a planner by its name in the method registry (``sb3_agv.methods``).
 """
 
+from sb3_agv.methods import PLANNER_METHODS, get_method
 from sb3_agv.planners.base import Planner, PlanningFailed
 from sb3_agv.planners.cbs import CBS
 from sb3_agv.planners.lacam import LaCAM
@@ -19,6 +21,26 @@ from sb3_agv.planners.validation import (
     validate_paths,
 )
 
+#: The class behind each ``Method.algorithm`` of the registry's planners.
+_PLANNER_CLASSES: dict[str, type[Planner]] = {"CBS": CBS, "LaCAM": LaCAM}
+
+
+def make_planner(name: str, **kwargs) -> Planner:
+    """The planner registered as ``name`` in :data:`sb3_agv.methods.METHODS`, built with
+    ``kwargs`` (e.g. ``make_planner("lacam", time_limit=10, anytime=True)``).
+
+    Args:
+        name: a planner method, one of :data:`sb3_agv.methods.PLANNER_METHODS`
+            (``"cbs"``, ``"lacam"``).
+        kwargs: the planner class's arguments, see :class:`CBS` and :class:`LaCAM`.
+
+    Raises:
+        ValueError: ``name`` is not a registered planner (the known ones are listed).
+    """
+    if name not in PLANNER_METHODS:
+        raise ValueError(f"unknown planner {name!r}; expected one of {', '.join(PLANNER_METHODS)}")
+    return _PLANNER_CLASSES[get_method(name).algorithm](**kwargs)
+
 __all__ = [
     "CBS",
     "EndpointError",
@@ -30,5 +52,6 @@ __all__ = [
     "Planner",
     "PlanningFailed",
     "SwapConflictError",
+    "make_planner",
     "validate_paths",
 ]

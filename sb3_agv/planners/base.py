@@ -126,7 +126,7 @@ class Planner(ABC):
         padded = [path + [path[-1]] * (horizon - len(path)) for path in flat_paths]
         cell = problem.grid.cell
         plan = [[cell(v) for v in path] for path in padded]
-        costs = [_path_cost(path, goal) for path, goal in zip(padded, problem.goals)]
+        costs = [path_cost(path, goal) for path, goal in zip(padded, problem.goals)]
         self.last_info.update(time=deadline.elapsed, makespan=max(costs), sum_of_costs=sum(costs))
         return plan
 
@@ -164,8 +164,9 @@ class Planner(ABC):
         )
 
 
-def _path_cost(path: list[int], goal: int) -> int:
-    """Time of the last arrival at ``goal`` (the path ends there)."""
+def path_cost(path: list[int], goal: int) -> int:
+    """Cost of one AGV's flat-index path, which ends on ``goal``: the time it last arrives
+    there and stays (waiting on the goal at the end costs nothing)."""
     cost = len(path) - 1
     while cost > 0 and path[cost - 1] == goal:
         cost -= 1

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from itertools import count
 from typing import Literal, NamedTuple, Optional
 
-from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
+from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem, path_cost
 
 VERTEX, EDGE, TARGET = "vertex", "edge", "target"
 FOREVER = 1 << 30  #: the open end of a range constraint
@@ -393,6 +393,7 @@ class _ConstraintTreeSearch:
             self.single.check_time()
             bound, _, _, node = heapq.heappop(open_list)
             self.best_bound = bound
+            # goal test on expansion: the lowest bound is conflict-free, hence optimal
             if not node.conflicts:
                 return node.paths
             self.expanded += 1
@@ -403,6 +404,7 @@ class _ConstraintTreeSearch:
                 self.generated += 1
             if not node.conflicts:  # a bypass removed the last conflict
                 return node.paths
+            # the bound reached so far stays useful (the WDG weights of the pair searches)
             if self.max_nodes is not None and self.generated >= self.max_nodes:
                 self.best_bound = min(open_list)[0] if open_list else bound
                 raise PlanningFailed("node_limit", f"CBS generated {self.generated} nodes (max_nodes={self.max_nodes})")
@@ -418,7 +420,7 @@ class _ConstraintTreeSearch:
                 if path is None:
                     raise PlanningFailed("unsolvable", f"agent {agent} has no path to its goal")
                 paths.append(path)
-        costs = [_cost(path, goal) for path, goal in zip(paths, self.goals)]
+        costs = [path_cost(path, goal) for path, goal in zip(paths, self.goals)]
         root = _Node(constraints, list(paths), costs, {})
         n = len(self.agents)
         for a in range(n):
@@ -435,17 +437,22 @@ class _ConstraintTreeSearch:
 
         Returns the children to queue; empty when a bypass left ``node`` conflict-free."""
         while node.conflicts:
+            # cardinal conflicts first, earliest first: splitting them raises the bound most
             conflict = min(node.conflicts.values(), key=lambda item: (item[1], item[0].time))[0]
             children = []
             for local, kind, item in self._corridor_branches(node, conflict) or _branches(conflict):
                 child = self._child(node, local, node.constraints[local].adding(kind, item))
+                # the constrained AGV has no path at all: this branch holds no plan
                 if child is None:
                     continue
+                # bypass: as cheap and fewer conflicts, so adopt the path and re-pick instead
+                # of growing the tree
                 if child.costs[local] == node.costs[local] and len(child.conflicts) < len(node.conflicts):
                     self._bypass(node, local, child.paths[local])
                     break
                 children.append(child)
             else:
+                # branch; a child whose heuristic proves it unsolvable is dropped
                 kept = []
                 for child in children:
                     extra = self._heuristic(child)
@@ -463,7 +470,7 @@ class _ConstraintTreeSearch:
         paths = list(parent.paths)
         paths[local] = path
         costs = list(parent.costs)
-        costs[local] = _cost(path, self.goals[local])
+        costs[local] = path_cost(path, self.goals[local])
         all_constraints = list(parent.constraints)
         all_constraints[local] = constraints
         conflicts = {pair: value for pair, value in parent.conflicts.items() if local not in pair}
@@ -573,7 +580,7 @@ class _ConstraintTreeSearch:
         base = node.costs[a] + node.costs[b]
         try:
             pair_paths = pair.run()
-            weight = sum(_cost(p, g) for p, g in zip(pair_paths, pair.goals)) - base
+            weight = sum(path_cost(p, g) for p, g in zip(pair_paths, pair.goals)) - base
         except PlanningFailed as failure:
             if failure.reason == "unsolvable":
                 weight = None
@@ -671,13 +678,6 @@ def _reconstruct(came_from: dict[int, int], key: int, n_cells: int) -> list[int]
         key = came_from[key]
     path.reverse()
     return path
-
-
-def _cost(path: list[int], goal: int) -> int:
-    cost = len(path) - 1
-    while cost > 0 and path[cost - 1] == goal:
-        cost -= 1
-    return cost
 
 
 def _min_weighted_vertex_cover(weights: dict[tuple[int, int], int]) -> int:

@@ -138,34 +138,43 @@ class _LaCAMSearch:
         first_solution_time = None
         while open_stack and not deadline.expired:
             node = open_stack[-1]
+            # goal check: LaCAM is done; LaCAM* keeps the plan as the incumbent to beat
             if goal_node is None and node.config == self.goals:
                 goal_node = node
                 first_solution_time = deadline.elapsed
                 if not anytime:
                     break
+            # prune (LaCAM*): no plan through this node can be cheaper than the incumbent
             if goal_node is not None and goal_node.g <= node.f:
                 open_stack.pop()
                 continue
+            # every successor of this configuration has been generated: backtrack
             if not node.tree:
                 open_stack.pop()
                 continue
+            # lower search: breadth-first over constraint sets, so that every successor of
+            # the configuration is generated eventually (what makes LaCAM complete)
             constraint = node.tree.popleft()
             if constraint.depth < self.n:
                 agent = node.order[constraint.depth]
                 cells = list(self.successors[node.config[agent]])
-                self.rng.shuffle(cells)
+                self.rng.shuffle(cells)  # no systematic bias in which constraint is tried first
                 node.tree.extend(_Constraint(constraint, agent, cell) for cell in cells)
                 low_level_nodes += len(cells)
             config = self.next_config(node, constraint)
+            # the constraints conflict or PIBT cannot complete them: try the next set
             if config is None:
                 continue
+            # known configuration: revisiting it helps escape dead ends; LaCAM* also
+            # records the edge and passes on a cheaper cost if this way is cheaper
             known = explored.get(config)
             if known is not None:
                 node.neighbors[config] = known
-                open_stack.append(known)  # revisiting a known configuration helps escape dead ends
+                open_stack.append(known)
                 if anytime:
                     self.rewire(node, goal_node, open_stack)
                 continue
+            # new configuration: searched next (depth-first), with PIBT priorities updated
             child = _Node(config, self.child_priorities(node, config), node,
                           node.g + self.edge_cost(node.config, config), self.heuristic(config))
             node.neighbors[config] = child
@@ -220,6 +229,7 @@ class _LaCAMSearch:
             occupied_now[cell] = agent
         valid = True
         link = constraint
+        # the constraints first: they fix some AGVs' next cells and must not collide
         while link.parent is not None:
             agent, cell = link.agent, link.cell
             other = occupied_now[cell]
@@ -230,11 +240,13 @@ class _LaCAMSearch:
             config_to[agent] = cell
             occupied_next[cell] = agent
             link = link.parent
+        # PIBT completes the rest, highest priority first
         if valid:
             for agent in node.order:
                 if config_to[agent] == _FREE and not self.pibt(agent, config_from, config_to):
                     valid = False
                     break
+        # the occupancy tables are shared by all calls: leave them empty
         for cell in config_from:
             occupied_now[cell] = _FREE
         for cell in config_to:
@@ -259,6 +271,7 @@ class _LaCAMSearch:
             cells.reverse()
         occupied_now, occupied_next = self.occupied_now, self.occupied_next
         for rank, cell in enumerate(cells):
+            # vertex conflict: a higher-priority AGV has already claimed this cell
             if occupied_next[cell] != _FREE:
                 continue
             other = occupied_now[cell]
@@ -266,6 +279,8 @@ class _LaCAMSearch:
                 continue  # a swap with an AGV already assigned
             config_to[agent] = cell
             occupied_next[cell] = agent
+            # priority inheritance: the occupant must move out first; if it cannot, this
+            # cell is lost and the next choice is tried
             if other != _FREE and other != agent and config_to[other] == _FREE \
                     and not self.pibt(other, config_from, config_to):
                 continue
@@ -274,6 +289,7 @@ class _LaCAMSearch:
                 config_to[partner] = here  # pull the partner into the cell left behind
                 occupied_next[here] = partner
             return True
+        # no cell works: stay, and make the AGV that pushed this one try its next cell
         config_to[agent] = here
         occupied_next[here] = agent
         return False

@@ -7,7 +7,7 @@ following an AGV into the cell it leaves, and rotations of three or more AGVs, a
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from typing import Literal, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -127,58 +127,97 @@ def _check_moves(grid: GridMap, cells: np.ndarray) -> None:
                                agents=(agent,), time=step + 1, cells=(a, b))
 
 
+class Conflict(NamedTuple):
+    """A node or swap conflict between two AGVs, as :func:`find_conflicts` reports it."""
+
+    kind: Literal["node", "swap"]  #: two AGVs in one cell, or two AGVs that swap cells
+    time: int  #: the time of the node conflict, or the arrival time of the swap
+    agents: tuple[int, int]  #: the two AGVs, in increasing order
+
+
+def find_conflicts(flat: np.ndarray, active: Optional[np.ndarray] = None) -> list[Conflict]:
+    """Every node and swap conflict of a multi-AGV trajectory, earliest first.
+
+    The one conflict check of the package: :func:`validate_paths` raises on the first of a
+    plan's, and the evaluation harness counts those of every executed episode.
+
+    Args:
+        flat: int ``(n, horizon)``: the flat cell index of every AGV at times ``0..horizon-1``.
+        active: optional bool ``(n, horizon - 1)``: whether AGV ``i`` is on the map during the
+            step from ``t`` to ``t + 1``. An AGV off the map (one that left at its goal with
+            ``on_target="finish"``) takes no part in that step's swaps nor in the node
+            conflicts at ``t + 1``. Default: every AGV is always on the map. Node conflicts at
+            time 0 are checked among all AGVs.
+
+    Returns:
+        One :class:`Conflict` per pair of AGVs in conflict (``k`` AGVs in one cell make
+        ``k (k - 1) / 2``), ordered by time, node conflicts before swaps at one time, then by
+        cell (node) or first AGV (swap); so the first is the one a plan check names.
+    """
+    flat = np.asarray(flat, dtype=np.int64)
+    n, horizon = flat.shape
+    if active is None:
+        active = np.ones((n, max(horizon - 1, 0)), dtype=bool)
+    active = np.asarray(active, dtype=bool)
+    n_cells = int(flat.max()) + 1 if flat.size else 1
+    # An AGV counts in the node conflicts at t + 1 when it was on the map during the step to t + 1.
+    present = np.concatenate([np.ones((n, 1), dtype=bool), active], axis=1)
+    keyed = [((c.time, 0, int(flat[c.agents[0], c.time]), c.agents), c) for c in _node_conflicts(flat, present, n_cells)]
+    keyed += [((c.time, 1, c.agents[0], c.agents), c) for c in _swap_conflicts(flat, active, n_cells)]
+    return [conflict for _, conflict in sorted(keyed, key=lambda item: item[0])]
+
+
+def _node_conflicts(flat: np.ndarray, present: np.ndarray, n_cells: int) -> list[Conflict]:
+    """Pairs of AGVs present in one cell at one time."""
+    n, horizon = flat.shape
+    keys = (np.arange(horizon)[None, :] * n_cells + flat)[present]
+    agent_ids = np.broadcast_to(np.arange(n)[:, None], flat.shape)[present]
+    order = np.lexsort((agent_ids, keys))
+    keys, agent_ids = keys[order], agent_ids[order]
+    firsts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    sizes = np.diff(np.r_[firsts, len(keys)])
+    conflicts = []
+    for first, size in zip(firsts[sizes > 1].tolist(), sizes[sizes > 1].tolist()):
+        group = agent_ids[first : first + size].tolist()
+        time = int(keys[first] // n_cells)
+        conflicts += [Conflict("node", time, (a, b)) for i, a in enumerate(group) for b in group[i + 1 :]]
+    return conflicts
+
+
+def _swap_conflicts(flat: np.ndarray, active: np.ndarray, n_cells: int) -> list[Conflict]:
+    """Pairs of AGVs, both on the map during a step, that swap cells in it."""
+    n, horizon = flat.shape
+    if horizon < 2:
+        return []
+    src, dst = flat[:, :-1], flat[:, 1:]
+    moving = (src != dst) & active
+    steps = np.broadcast_to(np.arange(horizon - 1)[None, :], src.shape)[moving]
+    agent_ids = np.broadcast_to(np.arange(n)[:, None], src.shape)[moving]
+    forward = ((steps * n_cells + src[moving]) * n_cells + dst[moving])
+    backward = ((steps * n_cells + dst[moving]) * n_cells + src[moving])
+    conflicts = []
+    for index in np.flatnonzero(np.isin(forward, backward)).tolist():
+        agent = int(agent_ids[index])
+        for partner in agent_ids[backward == forward[index]].tolist():
+            if partner > agent:  # each swap is found from both sides; keep it once
+                conflicts.append(Conflict("swap", int(steps[index]) + 1, (agent, partner)))
+    return conflicts
+
+
 def _check_conflicts(grid: GridMap, flat: np.ndarray) -> None:
-    """Find the earliest node or swap conflict in the ``(n, horizon)`` flat-index plan."""
-    n_cells = grid.height * grid.width
-    node = _first_node_conflict(flat, n_cells)
-    swap = _first_swap_conflict(flat, n_cells)
-    if node is not None and (swap is None or node[0] <= swap[0]):
-        time, a, b = node
+    """Raise on the earliest node or swap conflict of the ``(n, horizon)`` flat-index plan."""
+    conflicts = find_conflicts(flat)
+    if not conflicts:
+        return
+    kind, time, (a, b) = conflicts[0]
+    if kind == "node":
         cell = grid.cell(flat[a, time])
         raise NodeConflictError(f"agents {a} and {b} both occupy {cell} at time {time}",
                                 agents=(a, b), time=time, cells=(cell,))
-    if swap is not None:
-        time, a, b = swap
-        cell_a, cell_b = grid.cell(flat[a, time - 1]), grid.cell(flat[b, time - 1])
-        raise SwapConflictError(
-            f"agents {a} and {b} swap cells {cell_a} and {cell_b} between times {time - 1} and {time}",
-            agents=(a, b), time=time, cells=(cell_a, cell_b))
-
-
-def _first_node_conflict(flat: np.ndarray, n_cells: int):
-    """``(time, agent_a, agent_b)`` of the earliest node conflict, or None."""
-    n, horizon = flat.shape
-    keys = (np.arange(horizon)[None, :] * n_cells + flat).ravel(order="F")  # time-major order
-    order = np.argsort(keys, kind="stable")
-    duplicate = np.flatnonzero(keys[order][1:] == keys[order][:-1])
-    if duplicate.size == 0:
-        return None
-    first = order[duplicate[0]], order[duplicate[0] + 1]
-    time = int(first[0] // n)
-    agents = sorted(int(k % n) for k in first)
-    return time, agents[0], agents[1]
-
-
-def _first_swap_conflict(flat: np.ndarray, n_cells: int):
-    """``(arrival time, agent_a, agent_b)`` of the earliest swap, or None."""
-    n, horizon = flat.shape
-    if horizon < 2:
-        return None
-    src, dst = flat[:, :-1], flat[:, 1:]
-    moving = src != dst
-    steps = np.broadcast_to(np.arange(horizon - 1)[None, :], src.shape)
-    agents = np.broadcast_to(np.arange(n)[:, None], src.shape)
-    forward = (steps * n_cells + src) * n_cells + dst
-    backward = (steps * n_cells + dst) * n_cells + src
-    fwd, bwd, stp, agt = forward[moving], backward[moving], steps[moving], agents[moving]
-    hit = np.isin(fwd, bwd)
-    if not hit.any():
-        return None
-    candidates = np.flatnonzero(hit)
-    first = candidates[np.argmin(stp[candidates])]
-    partner = agt[np.flatnonzero(fwd == bwd[first])[0]]
-    pair = sorted((int(agt[first]), int(partner)))
-    return int(stp[first]) + 1, pair[0], pair[1]
+    cell_a, cell_b = grid.cell(flat[a, time - 1]), grid.cell(flat[b, time - 1])
+    raise SwapConflictError(
+        f"agents {a} and {b} swap cells {cell_a} and {cell_b} between times {time - 1} and {time}",
+        agents=(a, b), time=time, cells=(cell_a, cell_b))
 
 
 def _plan_cost(flat: np.ndarray, goals: np.ndarray) -> PlanCost:

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 import torch as th
 
-from sb3_agv.qmix.policies import NO_ACTION, packed_layout
+from sb3_agv.qmix.packing import NO_ACTION, packed_layout
 
 
 class Episode(NamedTuple):
@@ -32,7 +32,7 @@ class EpisodeBatch(NamedTuple):
 
     The agent network only ever sees real steps, so the observations come packed: every
     real step (``t = 0 .. L``, the final state included) of every agent's sequence, in the
-    order of :func:`sb3_agv.qmix.policies.packed_layout`, gathered straight from the
+    order of :func:`sb3_agv.qmix.packing.packed_layout`, gathered straight from the
     buffer's storage. The rest is padded ``[episode, time, ...]``.
     """
 
@@ -121,15 +121,14 @@ class EpisodeReplayBuffer:
     800 MB for 1000 episodes of the 16-AGV large layout (93 steps); pages are only touched as
     episodes arrive.
 
-    The buffer also keeps a per-episode cache of the target network's Q-values
-    (``target_q``, tagged with ``target_version``): the target network is frozen between
-    hard updates, so QMIX computes an episode's target Q-values once per target version
-    instead of at every sample. :meth:`add` invalidates the slot it overwrites.
+    Each slot also records ``episode_ids``, the running number of the episode it holds (-1
+    while empty), so that a cache of per-episode values (the learner's target Q-values) can
+    tell when a slot has been overwritten.
 
     Args:
         capacity: number of episodes kept; the oldest is overwritten when full.
         n_agents, obs_dim, state_dim: sizes of one step.
-        n_actions: actions per agent (size of the cached target Q-values).
+        n_actions: actions per agent (size of the available-action masks).
         device: where sampled batches are put.
         seed: seed of the sampling generator (anything ``np.random.default_rng`` takes).
 
@@ -156,6 +155,7 @@ class EpisodeReplayBuffer:
         self.rng = np.random.default_rng(seed)
         self.pos = 0
         self.full = False
+        self.episodes_added = 0
         self.max_steps = 0
         self._allocate(0)
 
@@ -168,19 +168,17 @@ class EpisodeReplayBuffer:
         self.available = np.ones((c, max_steps + 1, n, self.n_actions), dtype=bool)
         self.terminated = np.zeros(c, dtype=bool)
         self.lengths = np.zeros(c, dtype=np.int64)
-        self.target_q = np.zeros((c, max_steps + 1, n, self.n_actions), dtype=np.float32)
-        self.target_version = np.full(c, -1, dtype=np.int64)
+        self.episode_ids = np.full(c, -1, dtype=np.int64)
         self.max_steps = max_steps
 
     def _grow(self, max_steps: int) -> None:
         """Widen the time axis to ``max_steps`` transitions, keeping what is stored (only the
         stored rows are copied: touching every row of a fresh allocation is slow)."""
         old = (
-            self.observations, self.states, self.actions, self.rewards, self.terminated, self.lengths, self.target_q,
+            self.observations, self.states, self.actions, self.rewards, self.terminated, self.lengths, self.episode_ids,
             self.available,
         )
         steps, rows = self.max_steps, len(self)
-        versions = self.target_version
         self._allocate(max_steps)
         self.observations[:rows, : steps + 1] = old[0][:rows]
         self.states[:rows, : steps + 1] = old[1][:rows]
@@ -188,17 +186,12 @@ class EpisodeReplayBuffer:
         self.rewards[:rows, :steps] = old[3][:rows]
         self.terminated[:rows] = old[4][:rows]
         self.lengths[:rows] = old[5][:rows]
-        self.target_q[:rows, : steps + 1] = old[6][:rows]
+        self.episode_ids[:rows] = old[6][:rows]
         self.available[:rows, : steps + 1] = old[7][:rows]
-        self.target_version[:rows] = versions[:rows]
 
     def __len__(self) -> int:
         """Number of stored episodes."""
         return self.capacity if self.full else self.pos
-
-    def size(self) -> int:
-        """Number of stored episodes (SB3's ``ReplayBuffer.size`` name)."""
-        return len(self)
 
     def add(self, episode: Episode) -> None:
         """Copy ``episode`` into the buffer, overwriting the oldest one when full.
@@ -236,7 +229,8 @@ class EpisodeReplayBuffer:
         self.available[i, length + 1 :] = True
         self.terminated[i] = episode.terminated
         self.lengths[i] = length
-        self.target_version[i] = -1
+        self.episode_ids[i] = self.episodes_added
+        self.episodes_added += 1
         self.pos = (i + 1) % self.capacity
         self.full = self.full or self.pos == 0
 
@@ -297,19 +291,20 @@ class EpisodeReplayBuffer:
             state[name] = getattr(self, name)[:rows, : steps + 1].copy()
         for name in ("actions", "rewards"):
             state[name] = getattr(self, name)[:rows, :steps].copy()
-        for name in ("terminated", "lengths"):
+        for name in ("terminated", "lengths", "episode_ids"):
             state[name] = getattr(self, name)[:rows].copy()
-        for name in ("target_q", "target_version"):  # a cache; recomputed after loading
-            state.pop(name)
         state["device"] = str(self.device)
         return state
 
     def __setstate__(self, state: dict) -> None:
-        names = ("observations", "states", "available", "actions", "rewards", "terminated", "lengths")
+        names = ("observations", "states", "available", "actions", "rewards", "terminated", "lengths", "episode_ids")
+        rows = state["lengths"].shape[0]
+        # Buffers pickled before episode ids existed: number their episodes in slot order.
+        state.setdefault("episode_ids", np.arange(rows, dtype=np.int64))
+        state.setdefault("episodes_added", rows)
         stored = {name: state.pop(name) for name in names}
         self.__dict__.update(state)
         self.device = th.device(state["device"])
         self._allocate(self.max_steps)
-        rows = stored["lengths"].shape[0]
         for name, values in stored.items():
             getattr(self, name)[:rows] = values

@@ -1,4 +1,4 @@
-"""Networks of QMIX and VDN: the shared agent network, the mixers and the policy that holds them.
+"""The agent network of QMIX and VDN and the policy that holds it with the mixer and the target copies.
 
 Shapes used throughout: ``B`` episodes in a batch, ``T`` time steps, ``n`` agents, ``A = 5``
 actions, ``H`` the agent network's hidden size.
@@ -7,7 +7,7 @@ actions, ``H`` the agent network's hidden size.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, NamedTuple, Optional, Sequence
+from typing import Any, Literal, Optional, Sequence
 
 import numpy as np
 import torch as th
@@ -17,9 +17,8 @@ from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 from torch.nn import functional as F
 
-#: Index of the "no previous action" entry (the first step of an episode).
-NO_ACTION = 5
-MIXERS = ("qmix", "vdn")
+from sb3_agv.qmix.mixers import MIXERS, QMixer, VDNMixer
+from sb3_agv.qmix.packing import NO_ACTION, packed_layout, unpack
 
 
 class AgentNetwork(nn.Module):
@@ -125,7 +124,7 @@ class AgentNetwork(nn.Module):
         Args:
             obs: ``(N, obs_dim)``, every real step of every agent's sequence in packed order
                 (time-major; within a time step the running sequences, longest first; see
-                :func:`packed_layout`).
+                :func:`sb3_agv.qmix.packing.packed_layout`).
             last_actions: ``(N,)`` long, previous executed action of each step.
             agent_ids: ``(N,)`` long.
             batch_sizes: sequences running at each time step.
@@ -163,95 +162,6 @@ class AgentNetwork(nn.Module):
         flat = th.as_tensor(layout.flat_index(t), device=obs.device)
         q = self.packed(obs.reshape(b * t * n, -1)[flat], last_actions.reshape(-1)[flat], flat % n, layout.batch_sizes)
         return unpack(q, flat, (b, t, n))
-
-
-class PackedLayout(NamedTuple):
-    """The real steps of a batch of episodes in packed (``PackedSequence``) order.
-
-    Sequence ``s = episode * n + agent``; the packed order runs over time, and within a time
-    step over the sequences still running, longest first.
-    """
-
-    episode: np.ndarray  #: episode (row of the batch) of each packed step
-    time: np.ndarray  #: time step of each packed step
-    agent: np.ndarray  #: agent of each packed step
-    batch_sizes: list[int]  #: sequences still running at each time step
-    n_agents: int  #: agents per episode
-
-    def flat_index(self, steps: int) -> np.ndarray:
-        """Index of each packed step in a flattened ``[episode, time, agent]`` array of ``steps`` steps."""
-        return (self.episode * steps + self.time) * self.n_agents + self.agent
-
-
-def packed_layout(lengths: np.ndarray, steps: int, n_agents: int) -> PackedLayout:
-    """The packed order of ``B`` episodes of ``lengths (B,)`` real steps (at most ``steps``), ``n`` agents each."""
-    per_sequence = np.repeat(np.asarray(lengths, dtype=np.int64), n_agents)
-    order = np.argsort(-per_sequence, kind="stable")
-    running = per_sequence[order][None, :] > np.arange(steps)[:, None]  # (T, S)
-    time, rank = np.nonzero(running)
-    sequence = order[rank]
-    return PackedLayout(
-        episode=sequence // n_agents,
-        time=time,
-        agent=sequence % n_agents,
-        batch_sizes=running.sum(axis=1)[running.any(axis=1)].tolist(),
-        n_agents=n_agents,
-    )
-
-
-def unpack(q_packed: th.Tensor, flat_index: th.Tensor, shape: tuple[int, int, int]) -> th.Tensor:
-    """Packed ``(N, A)`` values back into a zero-padded ``(B, T, n, A)`` array."""
-    b, t, n = shape
-    dense = q_packed.new_zeros(b * t * n, q_packed.shape[-1])
-    return dense.index_copy(0, flat_index, q_packed).view(b, t, n, -1)
-
-
-class QMixer(nn.Module):
-    """QMIX's monotonic mixing network (Rashid et al. 2018).
-
-    Hypernetworks of two layers map the global state to the weights of a two-layer mixing
-    network over the agents' chosen Q-values; the weights pass through ``abs`` so that
-    ``dQ_tot / dQ_i >= 0`` for every agent, and a state value ``V(s)`` gives the final bias.
-
-    Args:
-        n_agents: number of agents.
-        state_dim: length of the global state.
-        mixing_embed_dim: width of the mixing network's hidden layer (32).
-        hypernet_embed: width of the hypernetworks' hidden layer (64).
-    """
-
-    def __init__(self, n_agents: int, state_dim: int, mixing_embed_dim: int = 32, hypernet_embed: int = 64):
-        super().__init__()
-        self.n_agents, self.state_dim, self.embed_dim = n_agents, state_dim, mixing_embed_dim
-        self.hyper_w1 = nn.Sequential(
-            nn.Linear(state_dim, hypernet_embed), nn.ReLU(), nn.Linear(hypernet_embed, mixing_embed_dim * n_agents)
-        )
-        self.hyper_b1 = nn.Linear(state_dim, mixing_embed_dim)
-        self.hyper_w2 = nn.Sequential(
-            nn.Linear(state_dim, hypernet_embed), nn.ReLU(), nn.Linear(hypernet_embed, mixing_embed_dim)
-        )
-        self.state_value = nn.Sequential(
-            nn.Linear(state_dim, mixing_embed_dim), nn.ReLU(), nn.Linear(mixing_embed_dim, 1)
-        )
-
-    def forward(self, agent_qs: th.Tensor, states: th.Tensor) -> th.Tensor:
-        """Mix ``agent_qs (..., n)`` under ``states (..., state_dim)`` into ``Q_tot (...)``."""
-        lead = agent_qs.shape[:-1]
-        qs = agent_qs.reshape(-1, self.n_agents, 1)
-        s = states.reshape(-1, self.state_dim)
-        w1 = th.abs(self.hyper_w1(s)).view(-1, self.n_agents, self.embed_dim)
-        # Row-wise vector-matrix products as multiply-and-sum: faster than bmm on tiny matrices.
-        hidden = F.elu((qs * w1).sum(dim=1) + self.hyper_b1(s))
-        w2 = th.abs(self.hyper_w2(s))
-        return ((hidden * w2).sum(dim=1) + self.state_value(s).squeeze(-1)).view(lead)
-
-
-class VDNMixer(nn.Module):
-    """VDN's mixer (Sunehag et al. 2018): ``Q_tot`` is the sum of the agents' Q-values."""
-
-    def forward(self, agent_qs: th.Tensor, states: th.Tensor) -> th.Tensor:
-        """Sum ``agent_qs (..., n)`` over agents; ``states`` is ignored."""
-        return agent_qs.sum(dim=-1)
 
 
 class QMixPolicy(BasePolicy):
@@ -402,43 +312,3 @@ class QMixPolicy(BasePolicy):
         self.agent.train(mode)
         self.mixer.train(mode)
         self.training = mode
-
-
-def one_step_targets(rewards: th.Tensor, terminated: th.Tensor, next_values: th.Tensor, gamma: float) -> th.Tensor:
-    """One-step TD targets ``r_t + gamma * (1 - terminal_t) * V_{t+1}``, all ``(B, T)``.
-
-    ``next_values[:, t]`` is the target network's value of the state after transition t; it
-    is used for truncated episodes too (a time limit is not a terminal state).
-    """
-    return rewards + gamma * (1.0 - terminated) * next_values
-
-
-def td_lambda_targets(
-    rewards: th.Tensor, terminated: th.Tensor, mask: th.Tensor, next_values: th.Tensor, gamma: float, lam: float
-) -> th.Tensor:
-    """TD(lambda) targets over padded episodes, all arrays ``(B, T)``.
-
-    ``G_t = r_t + gamma (1 - terminal_t) [(1 - lam) V_{t+1} + lam G'_{t+1}]`` with
-    ``G'_{t+1} = G_{t+1}`` while transition ``t+1`` exists and ``V_{t+1}`` after an episode's
-    last transition, so a truncated episode bootstraps from the value of its final state.
-    ``lam = 0`` gives :func:`one_step_targets`.
-    """
-    if not 0.0 <= lam <= 1.0:
-        raise ValueError(f"td_lambda must be in [0, 1], got {lam}")
-    if lam == 0.0:
-        return one_step_targets(rewards, terminated, next_values, gamma)
-    steps = rewards.shape[1]
-    returns = th.zeros_like(rewards)
-    following = next_values[:, -1]
-    for t in range(steps - 1, -1, -1):
-        blended = (1.0 - lam) * next_values[:, t] + lam * following
-        returns[:, t] = rewards[:, t] + gamma * (1.0 - terminated[:, t]) * blended
-        if t > 0:
-            following = th.where(mask[:, t] > 0, returns[:, t], next_values[:, t - 1])
-    return returns
-
-
-def chosen_q(q_values: th.Tensor, actions: th.Tensor) -> th.Tensor:
-    """``q_values (..., A)`` at ``actions (...)``, shape ``(...)``."""
-    return th.gather(q_values, dim=-1, index=actions.unsqueeze(-1)).squeeze(-1)
-

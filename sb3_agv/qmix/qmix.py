@@ -6,185 +6,45 @@ execution is decentralised (each AGV acts on its own observation). The paper's A
 (sections 2.3 and 3.3) adds the A*-distance guidance ``G`` to the greedy part of epsilon-greedy
 action selection, and its env reward can use the A*-distance (``reward_distance="astar"``).
 
-Why the env is not handed to SB3: ``BaseAlgorithm`` wraps any env into a single-agent
-``VecEnv``, which a PettingZoo ``ParallelEnv`` cannot pass through. QMIX therefore calls the
-SB3 constructor with ``env=None`` and explicit spaces (one AGV's observation and action
-space), keeps its own :class:`FleetEnvs` (``n_envs`` copies of the ``WarehouseEnv`` stepped
-in lockstep through the array API ``step_arrays``) and replaces the parts of the SB3 loop that
-assume a ``VecEnv``: ``learn``, ``collect_rollouts``, ``train``, ``predict``, ``set_env``,
-``load`` and ``load_replay_buffer``. Everything else (logger, callbacks, ``save``,
-``save_replay_buffer``, ``get_parameters``, learning-rate schedules, devices) is SB3's own.
+The classes keep SB3's surface and delegate by role, as EPyMARL splits them: the runner
+(:mod:`.runner`) plays episodes on env copies in lockstep, the controller (:mod:`.controller`)
+turns observations into scores and actions, the learner (:mod:`.learner`) takes the TD steps,
+the buffer (:mod:`.buffers`) stores episodes; :mod:`.base` holds the SB3 plumbing without a
+``VecEnv`` (why there is none: see there).
 """
 
 from __future__ import annotations
 
-import copy
 import io
 import pathlib
-import sys
-import time
 import zipfile
-from collections import deque
-from dataclasses import dataclass
 from os import PathLike
-from typing import Any, Callable, ClassVar, Optional, TypeVar, Union
+from typing import Any, ClassVar, Mapping, Optional, TypeVar, Union
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common import utils
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
-from stable_baselines3.common.type_aliases import MaybeCallback, RolloutReturn, Schedule
-from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.type_aliases import RolloutReturn, Schedule
 
-from sb3_agv.envs.actions import MOVES, N_ACTIONS, STOP
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import Layout
-from sb3_agv.envs.warehouse import WarehouseEnv, make_env, observation_cells
-from sb3_agv.qmix.buffers import EpisodeRecorder, EpisodeReplayBuffer
-from sb3_agv.qmix.callbacks import EpisodeProgressBar
-from sb3_agv.qmix.exploration import LinearEpsilon, available_actions, epsilon_greedy, guidance_for
-from sb3_agv.qmix.policies import NO_ACTION, QMixPolicy, chosen_q, td_lambda_targets, unpack
+from sb3_agv.qmix.base import FleetOffPolicyAlgorithm
+from sb3_agv.qmix.buffers import EpisodeReplayBuffer
+from sb3_agv.qmix.controller import FleetController, FleetState
+from sb3_agv.qmix.exploration import LinearEpsilon, epsilon_greedy
+from sb3_agv.qmix.learner import QLearner
+from sb3_agv.qmix.policies import QMixPolicy
+from sb3_agv.qmix.presets import PresetMismatchError, ablation_arm, arm_env, arm_overrides, check_arm_env
+from sb3_agv.qmix.runner import EnvLike, EpisodeRunner, FleetEnvs, fleet_copies
 
 SelfQMIX = TypeVar("SelfQMIX", bound="QMIX")
-EnvLike = Union[WarehouseEnv, Callable[[], WarehouseEnv]]
-#: A fleet's recurrent state between ``predict`` / ``act`` calls:
-#: ``(hidden (n, H) float32, cells (n,) int64)``, the GRU state and each AGV's flat cell.
-FleetState = tuple[np.ndarray, np.ndarray]
+Observations = Union[np.ndarray, Mapping[str, np.ndarray]]
 
 
-class PresetMismatchError(ValueError):
-    """A preset was combined with an env or an argument that contradicts it."""
-
-
-@dataclass(frozen=True)
-class Preset:
-    """One named configuration of the paper's ablation (section 4).
-
-    Attributes:
-        name: the preset key.
-        label: the paper's name for the configuration.
-        algorithm: ``"QMIX"`` or ``"VDN"``.
-        reward_distance: the env setting for the distance reward term r4.
-        guided_exploration: whether action selection adds the A*-distance guidance G.
-    """
-
-    name: str
-    label: str
-    algorithm: str
-    reward_distance: str
-    guided_exploration: bool
-
-
-#: The paper's 2x2 ablation (reward distance x guided selection) plus VDN.
-PRESETS: dict[str, Preset] = {
-    preset.name: preset
-    for preset in (
-        Preset("qmix", "QMIX", "QMIX", "manhattan", False),
-        Preset("astar-reward", "A*-Distance Reward only", "QMIX", "astar", False),
-        Preset("astar-selection", "A*-Guided Selection only", "QMIX", "manhattan", True),
-        Preset("astar-qmix", "A*-QMIX (Full)", "QMIX", "astar", True),
-        Preset("vdn", "VDN", "VDN", "manhattan", False),
-    )
-}
-PRESET_NAMES = tuple(PRESETS)
-
-
-class FleetEnvs:
-    """The env copies a QMIX model trains on, stepped in lockstep (the role of SB3's VecEnv).
-
-    Args:
-        envs: ``WarehouseEnv`` copies with the same agent count and observation layout.
-
-    Attributes:
-        envs: the copies.
-        num_envs: how many.
-    """
-
-    def __init__(self, envs: list[WarehouseEnv]):
-        self.envs = list(envs)
-        self.num_envs = len(self.envs)
-        self._pending_seeds: list[Optional[int]] = [None] * self.num_envs
-
-    def seed(self, seed: Optional[int] = None) -> list[Optional[int]]:
-        """Seed the task samplers at their next reset: copy ``k`` gets ``seed + k`` (SB3's rule)."""
-        self._pending_seeds = [None if seed is None else seed + k for k in range(self.num_envs)]
-        return list(self._pending_seeds)
-
-    def reset_copy(self, k: int) -> np.ndarray:
-        """Start an episode in copy ``k``; its observations as float32 ``(n, obs_dim)``."""
-        env = self.envs[k]
-        observations, _ = env.reset(seed=self._pending_seeds[k])
-        self._pending_seeds[k] = None
-        return np.stack([observations[agent] for agent in env.possible_agents])
-
-    def reset(self) -> np.ndarray:
-        """Start an episode in every copy; observations ``(num_envs, n, obs_dim)``."""
-        return np.stack([self.reset_copy(k) for k in range(self.num_envs)])
-
-    def close(self) -> None:
-        """Close every copy."""
-        for env in self.envs:
-            env.close()
-
-
-def _fleet_copies(env: EnvLike, n_envs: int) -> list[WarehouseEnv]:
-    """``n_envs`` independent envs from a ``WarehouseEnv`` (deep copies) or a factory (calls)."""
-    if isinstance(env, WarehouseEnv):
-        copies = [env]
-        for _ in range(n_envs - 1):
-            twin = copy.deepcopy(env)
-            # A deep copy shares the task sampler's state; give it its own stream.
-            twin.reset(seed=int(np.random.SeedSequence().generate_state(1)[0]))
-            copies.append(twin)
-    elif callable(env):
-        copies = [env() for _ in range(n_envs)]
-        for made in copies:
-            if not isinstance(made, WarehouseEnv):
-                raise ValueError(f"the env factory must return a WarehouseEnv, it returned {type(made).__name__}")
-    else:
-        raise ValueError(
-            f"env must be a WarehouseEnv or a zero-argument callable returning one, got {type(env).__name__}"
-        )
-    first = copies[0]
-    for k, other in enumerate(copies[1:], start=1):
-        if (other.n_agents, other.obs_dim, other.state_dim) != (first.n_agents, first.obs_dim, first.state_dim):
-            raise ValueError(
-                f"env copy {k} has {other.n_agents} agents / obs_dim {other.obs_dim} / state_dim {other.state_dim}, "
-                f"copy 0 has {first.n_agents} / {first.obs_dim} / {first.state_dim}"
-            )
-    return copies
-
-
-def executed_actions(previous_cells: np.ndarray, observations: np.ndarray, grid: GridMap) -> np.ndarray:
-    """The action each AGV executed, from its previous flat cell and its current observation.
-
-    The rule pool only ever executes valid moves, so the executed action is the one joining
-    the two cells; an AGV whose observation is all zeros has left the map (``on_target=
-    "finish"``) and counts as stopped. This lets a decentralised policy feed its agent
-    network the executed previous action without seeing the env's info.
-
-    Raises:
-        ValueError: if an AGV's two cells are not equal or 4-adjacent (naming the agent).
-    """
-    cells, _ = observation_cells(observations, grid)
-    delta = np.stack(np.divmod(cells, grid.width), axis=1) - np.stack(np.divmod(previous_cells, grid.width), axis=1)
-    match = (delta[:, None, :] == MOVES[None]).all(axis=2)
-    active = observations.any(axis=1)
-    bad = np.flatnonzero(active & ~match.any(axis=1))
-    if bad.size:
-        agent = int(bad[0])
-        raise ValueError(
-            f"agent {agent} moved from cell {grid.cell(int(previous_cells[agent]))} to {grid.cell(int(cells[agent]))}, "
-            "which no single action joins: pass episode_start=True (or state=None) at the start of an episode"
-        )
-    return np.where(active, match.argmax(axis=1), STOP).astype(np.int64)
-
-
-class QMIX(OffPolicyAlgorithm):
+class QMIX(FleetOffPolicyAlgorithm):
     """QMIX with A*-distance-guided exploration (the paper's A*-QMIX), for ``WarehouseEnv`` fleets.
 
     Defaults are the paper's Table 1 (gamma 0.95, epsilon 1.0 decaying by 0.5e-3 per episode,
@@ -243,6 +103,12 @@ class QMIX(OffPolicyAlgorithm):
             samplers (copy k gets seed + k). The same seed gives the same run on the CPU.
         device: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``...
         _init_setup_model: build the networks now (False only when loading).
+
+    Attributes:
+        controller: the :class:`~sb3_agv.qmix.controller.FleetController` that acts.
+        learner: the :class:`~sb3_agv.qmix.learner.QLearner` that trains.
+        env: the :class:`~sb3_agv.qmix.runner.FleetEnvs` it trains on (None without env).
+        agent_names: the env's agent names, in the order of the observation rows.
 
     Raises:
         ValueError: on a bad hyperparameter or env (the offending name is given).
@@ -336,10 +202,10 @@ class QMIX(OffPolicyAlgorithm):
         self.n_envs = int(n_envs)
         self.oracle_queries = 0
         self._last_target_update = 0
-        self._target_version = 0
         self._total_episodes: Optional[int] = None
         self._pending_episodes: list[dict[str, Any]] = []
-        self._oracle: Optional[DistanceOracle] = None
+        self._controller: Optional[FleetController] = None
+        self._runner: Optional[EpisodeRunner] = None
 
         if env is not None:
             self._attach(env)
@@ -351,22 +217,20 @@ class QMIX(OffPolicyAlgorithm):
     # ------------------------------------------------------------------------------ setup
     def _attach(self, env: EnvLike) -> None:
         """Build the fleet of env copies and take the spaces and sizes from it."""
-        copies = _fleet_copies(env, self.n_envs)
+        copies = fleet_copies(env, self.n_envs)
         first = copies[0]
         if getattr(self, "n_agents", None) is not None:
             saved = (self.n_agents, self.obs_dim, self.state_dim)
             given = (first.n_agents, first.obs_dim, first.state_dim)
             if saved != given:
-                raise ValueError(
-                    f"the env has (n_agents, obs_dim, state_dim) = {given}, the model was built for {saved}"
-                )
+                raise ValueError(f"the env has (n_agents, obs_dim, state_dim) = {given}, the model was built for {saved}")
         self.env = FleetEnvs(copies)
-        agent = first.possible_agents[0]
-        self.observation_space = first.observation_space(agent)
-        self.action_space = first.action_space(agent)
+        self.observation_space = first.observation_space(first.possible_agents[0])
+        self.action_space = first.action_space(first.possible_agents[0])
         self.n_agents, self.obs_dim, self.state_dim = first.n_agents, first.obs_dim, first.state_dim
+        self.agent_names = tuple(first.possible_agents)
         self.grid = first.grid
-        self._oracle = None
+        self._controller, self._runner = None, None
 
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -375,47 +239,27 @@ class QMIX(OffPolicyAlgorithm):
             self.exploration_initial_eps, self.exploration_decay, self.exploration_final_eps
         )
         self.replay_buffer = EpisodeReplayBuffer(
-            self.buffer_size,
-            self.n_agents,
-            self.obs_dim,
-            self.state_dim,
-            n_actions=int(self.action_space.n),
-            device=self.device,
-            seed=None if self.seed is None else [self.seed, 2],
+            self.buffer_size, self.n_agents, self.obs_dim, self.state_dim, n_actions=int(self.action_space.n),
+            device=self.device, seed=None if self.seed is None else [self.seed, 2],
         )
         self.policy = self.policy_class(  # type: ignore[call-arg]
-            self.observation_space,
-            self.action_space,
-            self.lr_schedule,
-            n_agents=self.n_agents,
-            state_dim=self.state_dim,
-            **self.policy_kwargs,
+            self.observation_space, self.action_space, self.lr_schedule, n_agents=self.n_agents,
+            state_dim=self.state_dim, **self.policy_kwargs,
         ).to(self.device)
         # Store the resolved architecture so a saved model rebuilds exactly.
         self.policy_kwargs = {**self.policy_kwargs, **self.policy.net_kwargs}
+        self.learner = QLearner(self.policy)
+        self._controller = None
         self._convert_train_freq()
 
-    def set_random_seed(self, seed: Optional[int] = None) -> None:
-        """Seed torch, numpy, Python, the action and replay samplers and the env copies."""
-        self._action_rng = np.random.default_rng(None if seed is None else [seed, 1])
-        if seed is not None:
-            super().set_random_seed(seed)
-
-    def set_env(self, env: EnvLike, force_reset: bool = True) -> None:
-        """Train or act on another env (same agent count and observation layout).
-
-        The map may differ: the guidance G of ``predict`` / ``act`` then uses the new map.
-
-        Raises:
-            ValueError: if the env's agent count, observation or state length differ.
-        """
-        self._attach(env)
-        if self.seed is not None:
-            self.env.seed(self.seed)
-
-    def get_env(self) -> Optional[FleetEnvs]:
-        """The :class:`FleetEnvs` the model trains on (None for a model loaded without env)."""
-        return self.env
+    @property
+    def controller(self) -> FleetController:
+        """The fleet controller on the model's map, networks, ``eta`` and move masking."""
+        if self._controller is None:
+            self._controller = FleetController(
+                self.policy, self.grid, self.agent_names, self.eta, self.mask_invalid_moves, self.device
+            )
+        return self._controller
 
     @property
     def oracle(self) -> DistanceOracle:
@@ -423,9 +267,7 @@ class QMIX(OffPolicyAlgorithm):
 
         Its ``queries`` counter shows the guidance lookups made at execution time.
         """
-        if self._oracle is None:
-            self._oracle = DistanceOracle(self.grid)
-        return self._oracle
+        return self.controller.oracle
 
     # --------------------------------------------------------------------------- presets
     @classmethod
@@ -436,7 +278,7 @@ class QMIX(OffPolicyAlgorithm):
         env_kwargs: Optional[dict[str, Any]] = None,
         **overrides,
     ) -> SelfQMIX:
-        """A model configured as one of the paper's ablation arms (see :data:`PRESETS`).
+        """A model configured as one of the paper's ablation arms (:data:`sb3_agv.qmix.ABLATION_ARMS`).
 
         ========================  ===========================  ===============  ================
         preset                    paper name                   reward distance  guided selection
@@ -454,7 +296,8 @@ class QMIX(OffPolicyAlgorithm):
         ``WarehouseEnv`` or a factory, its ``reward_distance`` is checked instead.
 
         Args:
-            preset: one of :data:`PRESET_NAMES`.
+            preset: a name of :data:`sb3_agv.qmix.ABLATION_ARMS` (the QMIX family of
+                :data:`sb3_agv.methods.METHODS`).
             env: the env, an env factory, or what ``make_env`` accepts.
             env_kwargs: extra ``make_env`` arguments (only when ``env`` is not an env yet).
             overrides: any other constructor argument (``learning_rate``, ``seed``,
@@ -468,149 +311,15 @@ class QMIX(OffPolicyAlgorithm):
                 the preset, or ``cls`` cannot build it (``VDN.from_preset("qmix", ...)``).
             ValueError: unknown preset name.
         """
-        if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; expected one of {', '.join(PRESET_NAMES)}")
-        spec = PRESETS[preset]
-        algorithm = {"QMIX": QMIX, "VDN": VDN}[spec.algorithm]
+        arm = ablation_arm(preset)
+        algorithm = _ALGORITHMS[arm.algorithm]
         if not issubclass(algorithm, cls):
-            raise PresetMismatchError(f"preset {preset!r} builds {spec.algorithm}, which {cls.__name__} cannot be")
-        if overrides.get("guided_exploration", spec.guided_exploration) != spec.guided_exploration:
-            raise PresetMismatchError(f"preset {preset!r} fixes guided_exploration={spec.guided_exploration}")
-        overrides["guided_exploration"] = spec.guided_exploration
-        mixer = (overrides.get("policy_kwargs") or {}).get("mixer")
-        expected_mixer = "vdn" if spec.algorithm == "VDN" else "qmix"
-        if mixer is not None and mixer != expected_mixer:
-            raise PresetMismatchError(f"preset {preset!r} uses the {expected_mixer} mixer, policy_kwargs asks for {mixer!r}")
+            raise PresetMismatchError(f"preset {preset!r} builds {arm.algorithm}, which {cls.__name__} cannot be")
+        overrides = arm_overrides(arm, overrides)
         policy = overrides.pop("policy", "QMixPolicy")
-        if isinstance(env, (str, PathLike, GridMap, Layout)):
-            env_kwargs = dict(env_kwargs or {})
-            if env_kwargs.get("reward_distance", spec.reward_distance) != spec.reward_distance:
-                raise PresetMismatchError(
-                    f"preset {preset!r} needs reward_distance={spec.reward_distance!r}, env_kwargs asks for "
-                    f"{env_kwargs['reward_distance']!r}"
-                )
-            env_kwargs["reward_distance"] = spec.reward_distance
-            env_kwargs.setdefault("seed", overrides.get("seed"))
-            env = make_env(env, **env_kwargs)
-        elif env_kwargs:
-            raise ValueError("env_kwargs only applies when env is a layout name, a map path, a GridMap or a Layout")
-        model = algorithm(policy, env, **overrides)
-        actual = model.env.envs[0].reward_distance
-        if actual != spec.reward_distance:
-            raise PresetMismatchError(
-                f"preset {preset!r} ({spec.label}) needs an env with reward_distance={spec.reward_distance!r}, "
-                f"this env has {actual!r}; build it with make_env(..., reward_distance={spec.reward_distance!r}) "
-                "or pass a layout name and let from_preset build it"
-            )
+        model = algorithm(policy, arm_env(arm, env, env_kwargs, seed=overrides.get("seed")), **overrides)
+        check_arm_env(arm, model.env.envs[0])
         return model
-
-    # ------------------------------------------------------------------------- learning
-    def learn(
-        self: SelfQMIX,
-        total_timesteps: Optional[int] = None,
-        callback: MaybeCallback = None,
-        log_interval: int = 10,
-        tb_log_name: str = "QMIX",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-        total_episodes: Optional[int] = None,
-    ) -> SelfQMIX:
-        """Train for ``total_episodes`` episodes or ``total_timesteps`` env steps.
-
-        Each round, ``min(n_envs, episodes left)`` env copies play one episode each in
-        lockstep; then one gradient step per collected episode follows (once the buffer holds
-        a batch), and the round's episodes are logged. A step budget finishes the round in
-        progress, so it may be exceeded by up to one round.
-
-        Args:
-            total_timesteps: budget in env steps (one step of one env copy counts 1).
-            callback: SB3 callback(s), called after every lockstep env step.
-            log_interval: write the logger every this many episodes; each row holds the
-                means over those episodes (``log_interval=1``: one row per episode).
-            tb_log_name: TensorBoard run name.
-            reset_num_timesteps: restart the step and episode counters (and so the epsilon
-                schedule and target-update clock); False continues a previous ``learn``.
-            progress_bar: show a tqdm/rich bar in episodes (or steps for a step budget).
-            total_episodes: budget in episodes.
-
-        Raises:
-            ValueError: unless exactly one budget is a positive integer, or without an env.
-        """
-        if (total_timesteps is None) == (total_episodes is None):
-            raise ValueError("give exactly one budget: total_episodes=... or total_timesteps=...")
-        budget = total_episodes if total_episodes is not None else total_timesteps
-        if int(budget) != budget or budget < 1:
-            raise ValueError(f"the training budget must be a positive integer, got {budget}")
-        if log_interval is not None and (int(log_interval) != log_interval or log_interval < 1):
-            raise ValueError(f"log_interval must be a positive integer or None, got {log_interval}")
-        if self.env is None:
-            raise ValueError("this model has no env; pass one to QMIX.load(path, env=...) or call set_env(env)")
-        callback = self._setup_fleet_learn(
-            total_timesteps, total_episodes, callback, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        callback.on_training_start(locals(), globals())
-        while (n_episodes := self._episodes_in_next_round()) > 0:
-            rollout = self.collect_rollouts(self.env, callback, log_interval=log_interval, n_episodes=n_episodes)
-            losses: list[float] = []
-            if rollout.continue_training and len(self.replay_buffer) >= max(self.learning_starts, self.batch_size):
-                losses = self.train(gradient_steps=rollout.n_episodes, batch_size=self.batch_size)
-            self._log_round(losses, log_interval)
-            if not rollout.continue_training:
-                break
-        callback.on_training_end()
-        return self
-
-    def _setup_fleet_learn(
-        self,
-        total_timesteps: Optional[int],
-        total_episodes: Optional[int],
-        callback: MaybeCallback,
-        reset_num_timesteps: bool,
-        tb_log_name: str,
-        progress_bar: bool,
-    ) -> BaseCallback:
-        """SB3's ``_setup_learn`` for an episode or step budget, without the VecEnv reset."""
-        self.start_time = time.time_ns()
-        if self.ep_info_buffer is None or reset_num_timesteps:
-            self.ep_info_buffer = deque(maxlen=self._stats_window_size)
-            self.ep_success_buffer = deque(maxlen=self._stats_window_size)
-        if reset_num_timesteps:
-            self.num_timesteps = 0
-            self._episode_num = 0
-            self._last_target_update = 0
-        elif total_episodes is not None:
-            total_episodes += self._episode_num
-        else:
-            total_timesteps += self.num_timesteps
-        self._total_episodes = total_episodes
-        self._total_timesteps = total_timesteps if total_timesteps is not None else 0
-        self._num_timesteps_at_start = self.num_timesteps
-        self._pending_episodes = []
-        if not self._custom_logger:
-            self._logger = utils.configure_logger(self.verbose, self.tensorboard_log, tb_log_name, reset_num_timesteps)
-        return self._init_callback(callback, progress_bar)
-
-    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
-        if isinstance(callback, list):
-            callback = CallbackList(callback)
-        if not isinstance(callback, BaseCallback):
-            callback = ConvertCallback(callback)
-        if progress_bar:
-            callback = CallbackList([callback, EpisodeProgressBar()])
-        callback.init_callback(self)
-        return callback
-
-    def _episodes_in_next_round(self) -> int:
-        if self._total_episodes is not None:
-            return min(self.n_envs, self._total_episodes - self._episode_num)
-        return self.n_envs if self.num_timesteps < self._total_timesteps else 0
-
-    def _update_progress(self) -> None:
-        """Remaining progress (1 -> 0) for learning-rate schedules, in the budget's unit."""
-        if self._total_episodes is not None:
-            self._current_progress_remaining = 1.0 - self._episode_num / self._total_episodes
-        else:
-            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
 
     def collect_rollouts(
         self,
@@ -623,17 +332,13 @@ class QMIX(OffPolicyAlgorithm):
         log_interval: Optional[int] = None,
         n_episodes: Optional[int] = None,
     ) -> RolloutReturn:
-        """Play one episode in each of the first ``n_episodes`` env copies, in lockstep.
-
-        Every step makes one batched forward pass over all running copies and agents, one
-        ``action_distances`` lookup per copy for G, picks epsilon-greedy actions over Q (+ G),
-        and hands those scores to ``step_arrays`` so the rule pool re-selects an infeasible
-        action by them. The executed actions (``info["actions"]``) go to the buffer.
+        """Play one episode in each of the first ``n_episodes`` env copies, in lockstep
+        (see :meth:`sb3_agv.qmix.runner.EpisodeRunner.run`), and store them in the buffer.
 
         ``train_freq``, ``action_noise``, ``learning_starts`` and ``log_interval`` are
         accepted for SB3 compatibility; rounds are always whole episodes. Callbacks see SB3's
-        ``dones`` (per env copy, True where an episode ended at this step) and ``infos`` (the
-        copies' ``step_arrays`` infos) in ``self.locals``.
+        ``dones`` (per env copy, True where an episode ended at this step), ``infos`` (the
+        copies' ``step_arrays`` infos) and ``actions`` in ``self.locals``.
 
         Returns:
             SB3's ``RolloutReturn(episode_timesteps, n_episodes, continue_training)``;
@@ -642,310 +347,109 @@ class QMIX(OffPolicyAlgorithm):
         """
         replay_buffer = self.replay_buffer if replay_buffer is None else replay_buffer
         n_copies = env.num_envs if n_episodes is None else int(n_episodes)
-        copies = env.envs[:n_copies]
-        n, policy = self.n_agents, self.policy
-        policy.set_training_mode(False)
+        if self._runner is None or self._runner.envs is not env:
+            self._runner = EpisodeRunner(env)
+        self.policy.set_training_mode(False)
         callback.on_rollout_start()
-
         epsilon = self.exploration_schedule(self._episode_num + np.arange(n_copies))
         self.exploration_rate = float(epsilon[-1])
-        recorders = self._recorders(n_copies)
-        obs = np.empty((n_copies, n, self.obs_dim), dtype=np.float32)
-        queries_at_start = np.empty(n_copies, dtype=np.int64)
-        available = np.ones((n_copies, n, N_ACTIONS), dtype=bool)
-        for k, env_k in enumerate(copies):
-            obs[k] = env.reset_copy(k)
-            if self.mask_invalid_moves:
-                available[k] = available_actions(env_k.grid.move_table, env_k.position_indices)
-            recorders[k].start(obs[k], env_k.state(), available[k], env_k.max_steps)
-            queries_at_start[k] = env_k.oracle.queries
-        team_returns = np.zeros(n_copies)
-        last_actions = np.full((n_copies, n), NO_ACTION, dtype=np.int64)
-        hidden = policy.initial_hidden(n_copies * n).view(n_copies, n, -1)
-        running = np.ones(n_copies, dtype=bool)
-        steps_collected = episodes_done = 0
-
-        while running.any():
-            live = np.flatnonzero(running)
-            every = live.size == n_copies
-            q_values, next_hidden = self._agent_q(
-                obs if every else obs[live], last_actions if every else last_actions[live], hidden if every else hidden[live]
-            )
-            if every:
-                hidden = next_hidden
-            else:
-                hidden[live] = next_hidden
-            scores = q_values
-            if self.guided_exploration:
-                for j, k in enumerate(live):
-                    env_k = copies[k]
-                    scores[j] += guidance_for(env_k.oracle, env_k.position_indices, env_k.goal_indices, self.eta)
-            actions = epsilon_greedy(
-                scores, epsilon[live, None], self._action_rng, available if every else available[live]
-            )
-            # SB3 callbacks read these two (e.g. StopTrainingOnMaxEpisodes counts ``dones``).
-            dones = np.zeros(n_copies, dtype=bool)
-            infos: list[dict] = [{} for _ in range(n_copies)]
-            for j, k in enumerate(live):
-                env_k = copies[k]
-                new_obs, rewards, _, truncated, info = env_k.step_arrays(actions[j], scores[j])
-                executed = info["actions"]
-                team_reward = float(rewards.sum())
-                team_returns[k] += team_reward
-                if self.mask_invalid_moves:
-                    available[k] = available_actions(env_k.grid.move_table, env_k.position_indices)
-                recorders[k].add(executed, team_reward, new_obs, env_k.state(), available[k])
-                obs[k] = new_obs
-                last_actions[k] = executed
-                infos[k] = info
-                self.num_timesteps += 1
-                steps_collected += 1
-                if not env_k.agents:
-                    running[k], dones[k] = False, True
-                    replay_buffer.add(recorders[k].episode(terminated=not truncated))
-                    self._episode_num += 1
-                    episodes_done += 1
-                    self._record_episode(info, team_returns[k], epsilon[k], env_k.oracle.queries - queries_at_start[k])
+        steps = episodes = 0
+        for step in self._runner.run(self.controller, n_copies, epsilon, self._action_rng, self.guided_exploration):
+            # store and count the episodes that ended
+            for done in step.finished:
+                replay_buffer.add(done.episode)
+                self._episode_num += 1
+                episodes += 1
+                self._record_episode(done, epsilon[done.copy], self.num_timesteps + done.step)
+            self.num_timesteps += step.n_steps
+            steps += step.n_steps
             self._update_progress()
-            callback.update_locals(locals())
+            # SB3 callbacks read these (e.g. StopTrainingOnMaxEpisodes counts ``dones``)
+            callback.update_locals({"dones": step.dones, "infos": step.infos, "actions": step.actions})
             if not callback.on_step():
-                return RolloutReturn(steps_collected, episodes_done, continue_training=False)
+                return RolloutReturn(steps, episodes, continue_training=False)
         callback.on_rollout_end()
-        return RolloutReturn(steps_collected, episodes_done, continue_training=True)
-
-    def _recorders(self, count: int) -> list[EpisodeRecorder]:
-        recorders = getattr(self, "_episode_recorders", None)
-        if recorders is None or len(recorders) < count or recorders[0].obs_dim != self.obs_dim:
-            recorders = [
-                EpisodeRecorder(self.n_agents, self.obs_dim, self.state_dim, N_ACTIONS)
-                for _ in range(max(count, self.n_envs))
-            ]
-            self._episode_recorders = recorders
-        return recorders
-
-    def _agent_q(self, obs: np.ndarray, last_actions: np.ndarray, hidden: th.Tensor) -> tuple[np.ndarray, th.Tensor]:
-        """Q-values of ``obs (m, n, obs_dim)`` for the online agent network, one batched pass.
-
-        Returns:
-            ``(q_values (m, n, 5) float64, next_hidden (m, n, H))``.
-        """
-        m, n = obs.shape[0], self.n_agents
-        device = self.device
-        with th.no_grad():
-            q_values, next_hidden = self.policy.agent.step(
-                th.as_tensor(obs, device=device).reshape(m * n, -1),
-                th.as_tensor(last_actions, device=device).reshape(m * n),
-                self._agent_ids(m),
-                hidden.reshape(m * n, -1),
-            )
-        return q_values.reshape(m, n, N_ACTIONS).cpu().numpy().astype(np.float64), next_hidden.reshape(m, n, -1)
-
-    def _agent_ids(self, copies: int) -> th.Tensor:
-        """Agent ids ``0..n-1`` repeated for ``copies`` fleets, cached per size and device."""
-        cache = self.__dict__.setdefault("_agent_id_cache", {})
-        key = (copies, str(self.device))
-        if key not in cache:
-            cache[key] = th.arange(self.n_agents, device=self.device).repeat(copies)
-        return cache[key]
-
-    def _record_episode(self, info: dict, team_return: float, epsilon: float, oracle_queries: int) -> None:
-        self.oracle_queries += int(oracle_queries)
-        stats = {
-            "team_reward": float(team_return),
-            "success": float(info["success"]),
-            "arrivals": float(info["arrivals"]),
-            "ep_length": float(info["length"]),
-            "epsilon": float(epsilon),
-            "oracle_queries": float(oracle_queries),
-            "makespan": info["makespan"],
-            "episode": self._episode_num,
-            "timesteps": self.num_timesteps,
-        }
-        self._pending_episodes.append(stats)
-        self.ep_info_buffer.append({"r": stats["team_reward"], "l": info["length"]})
-        self.ep_success_buffer.append(bool(info["success"]))
-
-    def _log_round(self, losses: list[float], log_interval: Optional[int]) -> None:
-        """Log the round's episodes in order; episode j carries the loss of gradient step j."""
-        for j, stats in enumerate(self._pending_episodes):
-            for key in ("team_reward", "success", "arrivals", "ep_length", "epsilon", "oracle_queries"):
-                self.logger.record_mean(f"rollout/{key}", stats[key])
-            if stats["makespan"] is not None:
-                self.logger.record_mean("rollout/makespan", float(stats["makespan"]))
-            if j < len(losses):
-                self.logger.record_mean("train/loss", losses[j])
-            if log_interval is not None and stats["episode"] % log_interval == 0:
-                self.dump_logs(stats["timesteps"], stats["episode"])
-        self._pending_episodes = []
-
-    def dump_logs(self, timesteps: Optional[int] = None, episodes: Optional[int] = None) -> None:
-        """Write the logger: the recorded per-episode means plus window and time statistics."""
-        timesteps = self.num_timesteps if timesteps is None else timesteps
-        episodes = self._episode_num if episodes is None else episodes
-        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
-        self.logger.record("time/episodes", episodes, exclude="tensorboard")
-        self.logger.record("time/total_timesteps", timesteps, exclude="tensorboard")
-        self.logger.record("time/time_elapsed", round(elapsed, 3), exclude="tensorboard")
-        self.logger.record("time/fps", int((timesteps - self._num_timesteps_at_start) / elapsed))
-        if self.ep_info_buffer:
-            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
-            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer]))
-        if self.ep_success_buffer:
-            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
-        self.logger.record("rollout/oracle_queries_total", self.oracle_queries)
-        self.logger.dump(step=timesteps)
+        return RolloutReturn(steps, episodes, continue_training=True)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> list[float]:
         """Run ``gradient_steps`` updates, each on ``batch_size`` episodes; returns their losses.
 
-        The loss is the masked mean squared TD error of ``Q_tot`` over all real transitions
-        of the batch. The hard target update happens when ``target_update_interval`` episodes
-        have passed since the last one, counting the episode each step belongs to.
+        The loss is the mean squared TD error of ``Q_tot`` over all real transitions of the
+        batch (:func:`sb3_agv.qmix.learner.td_loss`). The hard target update happens when
+        ``target_update_interval`` episodes have passed since the last one, counting the
+        episode each step belongs to.
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         losses = []
         first_episode = self._episode_num - gradient_steps + 1
         for step in range(gradient_steps):
+            # sample whole episodes
             batch = self.replay_buffer.sample(batch_size)
-            loss, q_total = self._td_loss(batch)
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.trainable_parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
+            # one TD step of the online agent network and mixer
+            loss, q_total = self.learner.train_step(
+                batch, self.replay_buffer, self.gamma, self.td_lambda, self.double_q, self.max_grad_norm
+            )
             self._n_updates += 1
-            losses.append(float(loss.item()))
+            losses.append(loss)
             self.logger.record_mean("train/q_total", q_total)
+            # hard target update on the episode clock
             episode = first_episode + step
             if episode - self._last_target_update >= self.target_update_interval:
-                self.policy.update_target()
-                self._target_version += 1
+                self.learner.update_target()
                 self._last_target_update = episode
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         return losses
 
-    def _td_loss(self, batch) -> tuple[th.Tensor, float]:
-        """TD loss of a batch over its real transitions, and their mean ``Q_tot``.
-
-        The mixers only see real transitions (padding is dropped, not masked); the loss is
-        the mean squared TD error of ``Q_tot`` over them.
-        """
-        policy = self.policy
-        real = batch.mask > 0  # (B, T)
-        q_values = self._packed_q(policy.agent, batch)  # (B, T+1, n, A)
-        q_total = policy.mixer(chosen_q(q_values[:, :-1], batch.actions)[real], batch.states[:, :-1][real])
-        with th.no_grad():
-            target_q = self._target_q(batch)[:, 1:]
-            next_available = batch.available[:, 1:]
-            if self.double_q:
-                online_next = q_values[:, 1:].detach().masked_fill(~next_available, -th.inf)
-                next_q = chosen_q(target_q, online_next.argmax(dim=-1))
-            else:
-                next_q = target_q.masked_fill(~next_available, -th.inf).max(dim=-1).values
-            next_values = th.zeros_like(batch.rewards)
-            next_values[real] = policy.mixer_target(next_q[real], batch.states[:, 1:][real])
-            targets = td_lambda_targets(
-                batch.rewards, batch.terminated, batch.mask, next_values, self.gamma, self.td_lambda
-            )[real]
-        loss = ((q_total - targets) ** 2).mean()
-        return loss, float(q_total.detach().mean())
-
-    @staticmethod
-    def _packed_q(agent, batch) -> th.Tensor:
-        """``agent``'s Q-values ``(B, T + 1, n, A)`` on a batch's packed steps (zero on padding)."""
-        q = agent.packed(batch.packed_observations, batch.packed_last_actions, batch.packed_agent_ids, batch.batch_sizes)
-        return unpack(q, batch.packed_index, batch.shape)
-
-    def _target_q(self, batch) -> th.Tensor:
-        """Target-network Q-values ``(B, T + 1, n, A)`` of a batch.
-
-        The target network only changes at a hard update, so each episode's values are
-        computed once per target version and kept in the buffer's cache; only the episodes
-        whose cache is stale go through the network (an exact saving of most of the target
-        forward passes).
-        """
-        buffer = self.replay_buffer
-        steps = batch.shape[1]
-        stale = batch.index[buffer.target_version[batch.index] != self._target_version]
-        if stale.size:
-            stale_batch = buffer.batch(stale)
-            fresh = self._packed_q(self.policy.agent_target, stale_batch)
-            buffer.target_q[stale, : fresh.shape[1]] = fresh.cpu().numpy()
-            buffer.target_version[stale] = self._target_version
-        return th.from_numpy(buffer.target_q[batch.index, :steps]).to(self.device)
-
     def set_parameters(self, load_path_or_dict, exact_match: bool = True, device: Union[th.device, str] = "auto") -> None:
-        """SB3's ``set_parameters``; also invalidates the cached target Q-values."""
+        """SB3's ``set_parameters``; also invalidates the learner's cached target Q-values."""
         super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
-        self._target_version += 1
+        self.learner.target_q.invalidate()
 
     # ------------------------------------------------------------------------ acting
-    def _check_observations(self, observations) -> np.ndarray:
-        obs = np.asarray(observations, dtype=np.float32)
-        if obs.shape != (self.n_agents, self.obs_dim):
-            raise ValueError(
-                f"observations must be one row per AGV, shape ({self.n_agents}, {self.obs_dim}), got {obs.shape}"
-            )
-        return obs
-
-    def _fleet_scores(
-        self, obs: np.ndarray, state: Optional[FleetState], guided: bool
-    ) -> tuple[np.ndarray, np.ndarray, FleetState]:
-        """Q (+ G), the available actions and the next recurrent state of every AGV, from
-        its observation and the fleet's recurrent state."""
-        n = self.n_agents
-        if state is None:
-            hidden = self.policy.initial_hidden(n)
-            last_actions = np.full(n, NO_ACTION, dtype=np.int64)
-        else:
-            hidden_array, previous_cells = state
-            hidden = th.as_tensor(np.asarray(hidden_array, dtype=np.float32), device=self.device)
-            last_actions = executed_actions(np.asarray(previous_cells, dtype=np.int64), obs, self.grid)
-        q_values, next_hidden = self._agent_q(obs[None], last_actions[None], hidden[None])
-        scores = q_values[0]
-        positions, goals = observation_cells(obs, self.grid)
-        active = obs.any(axis=1)
-        if guided:
-            scores[active] += guidance_for(self.oracle, positions[active], goals[active], self.eta)
-        available = np.ones_like(scores, dtype=bool)
-        if self.mask_invalid_moves:
-            available[active] = available_actions(self.grid.move_table, positions[active])
-        return scores, available, (next_hidden[0].cpu().numpy(), positions)
-
     def predict(
         self,
-        observation: np.ndarray,
+        observation: Observations,
         state: Optional[FleetState] = None,
         episode_start: Optional[Union[bool, np.ndarray]] = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, FleetState]:
+        deterministic: bool = False,
+    ) -> tuple[Union[np.ndarray, dict[str, int]], FleetState]:
         """All AGVs' actions from their observations, carrying the recurrent state (decentralised).
 
         Each AGV uses only its own observation, its own history and the static map (for G,
         with its cell and goal decoded by :func:`sb3_agv.envs.observation_cells`).
 
         Args:
-            observation: float ``(n_agents, obs_dim)``, e.g. the ``step_arrays`` observations
-                or ``np.stack([obs[a] for a in env.possible_agents])``.
-            state: the state returned by the previous call, None at an episode's start.
+            observation: the env's observation dict (agent name -> ``(obs_dim,)``, as
+                ``env.reset`` / ``env.step`` return it; agents that have left the map may be
+                missing or all zeros), or float ``(n_agents, obs_dim)`` rows, e.g. the
+                ``step_arrays`` observations.
+            state: the :class:`~sb3_agv.qmix.controller.FleetState` returned by the previous
+                call, None at an episode's start.
             episode_start: True (or an array with a True entry) resets the state.
             deterministic: greedy over Q (+ G when ``guided_exploration`` and
-                ``guide_at_eval``); False is epsilon-greedy with the current
-                ``exploration_rate``, as during training.
+                ``guide_at_eval``); False (the default, as in SB3) is epsilon-greedy with the
+                current ``exploration_rate``, as during training.
 
         Returns:
-            ``(actions int64 (n_agents,), state)``; pass ``state`` to the next call.
+            ``(actions, state)``: for a dict, a dict of int actions for the live agents (those
+            with a non-zero observation), ready for ``env.step``; for rows, int64
+            ``(n_agents,)``. Pass ``state`` to the next call.
 
         Raises:
-            ValueError: on a wrong observation shape, or observations that do not follow from
-                the previous ones by one move per AGV (a new episode without episode_start).
+            ValueError: on a wrong observation shape or agent name, or observations that do
+                not follow from the previous ones by one move per AGV (a new episode without
+                episode_start).
         """
-        obs = self._check_observations(observation)
+        obs = self.controller.observation_rows(observation)
         start = state is None or (episode_start is not None and bool(np.any(episode_start)))
         guided = self.guided_exploration and (self.guide_at_eval or not deterministic)
-        scores, available, next_state = self._fleet_scores(obs, None if start else state, guided)
+        scores, available, next_state = self.controller.scores(obs, None if start else state, guided)
         epsilon = 0.0 if deterministic else self.exploration_rate
-        return epsilon_greedy(scores, epsilon, self._action_rng, available), next_state
+        actions = epsilon_greedy(scores, epsilon, self._action_rng, available)
+        if isinstance(observation, Mapping):
+            return self.controller.named_actions(actions, obs), next_state
+        return actions, next_state
 
     def act(
         self,
@@ -966,48 +470,16 @@ class QMIX(OffPolicyAlgorithm):
             ``(actions int64 (n,), scores float64 (n, 5), hidden)``: greedy actions, the
             scores Q (+ G) for the env's rule pool, and the next recurrent state.
         """
-        obs = self._check_observations(observations)
+        obs = self.controller.observation_rows(observations)
         guided = self.guided_exploration and self.guide_at_eval
-        scores, available, next_state = self._fleet_scores(obs, None if hidden is None or episode_start else hidden, guided)
+        scores, available, next_state = self.controller.scores(obs, None if hidden is None or episode_start else hidden, guided)
         actions = np.argmax(np.where(available, scores, -np.inf), axis=1).astype(np.int64)
         return actions, scores, next_state
 
     # ------------------------------------------------------------------ saving, loading
     def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "exploration_schedule",
-            "_action_rng",
-            "_oracle",
-            "_episode_recorders",
-            "_pending_episodes",
-            "_agent_id_cache",
-        ]
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer"], []
-
-    def load_replay_buffer(
-        self, path: Union[str, pathlib.Path, io.BufferedIOBase], truncate_last_traj: bool = True
-    ) -> None:
-        """Load an episode buffer written by ``save_replay_buffer`` (episodes are whole, so
-        ``truncate_last_traj`` has nothing to do).
-
-        Raises:
-            ValueError: if the file holds no :class:`EpisodeReplayBuffer` or one for another
-                agent count or observation layout.
-        """
-        buffer = load_from_pkl(path, self.verbose)
-        if not isinstance(buffer, EpisodeReplayBuffer):
-            raise ValueError(f"{path} holds a {type(buffer).__name__}, not an EpisodeReplayBuffer")
-        given = (buffer.n_agents, buffer.obs_dim, buffer.state_dim)
-        if given != (self.n_agents, self.obs_dim, self.state_dim):
-            raise ValueError(
-                f"the replay buffer has (n_agents, obs_dim, state_dim) = {given}, the model "
-                f"{(self.n_agents, self.obs_dim, self.state_dim)}"
-            )
-        buffer.device = self.device
-        self.replay_buffer = buffer
+        return [*super()._excluded_save_params(), "exploration_schedule", "_action_rng", "learner", "_controller",
+                "_runner", "_pending_episodes"]
 
     @classmethod
     def load(  # type: ignore[override]
@@ -1022,9 +494,9 @@ class QMIX(OffPolicyAlgorithm):
     ) -> SelfQMIX:
         """Load a model saved with :meth:`save` (an SB3 zip file).
 
-        The file holds the algorithm class, the agent count, the observation and state
-        layout, the map and the full network architecture, so ``env`` is optional: without
-        it the model can still ``predict`` / ``act``; with it it can also train.
+        The file holds the algorithm class, the agent count and names, the observation and
+        state layout, the map and the full network architecture, so ``env`` is optional:
+        without it the model can still ``predict`` / ``act``; with it it can also train.
 
         Args:
             path: the ``.zip`` file (the suffix may be left out).

@@ -1,0 +1,90 @@
+"""WarehouseConfig: every option of the warehouse env, documented and validated in one place.
+
+:class:`~sb3_agv.envs.warehouse.WarehouseEnv` and :func:`~sb3_agv.envs.warehouse.make_env`
+take these options as keyword arguments (``make_env("simple", on_target="finish", seed=0)``)
+or as a ready-made ``config=WarehouseConfig(...)``; the env keeps its own as ``env.config``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal, Optional
+
+#: Values of :attr:`WarehouseConfig.reward_distance`.
+REWARD_DISTANCES = ("astar", "manhattan")
+#: Values of :attr:`WarehouseConfig.on_target`.
+ON_TARGET = ("nothing", "finish")
+#: Values of :attr:`WarehouseConfig.render_mode` other than None.
+RENDER_MODES = ("ansi", "rgb_array")
+#: Values of :attr:`WarehouseConfig.oracle_mode`.
+ORACLE_MODES = ("field", "astar")
+
+
+@dataclass(frozen=True)
+class WarehouseConfig:
+    """The options of a warehouse env (everything but its map and task).
+
+    Raises:
+        ValueError: on construction, for any value outside the ones listed below (the option
+            is named).
+    """
+
+    #: Number of AGVs: with a fixed task, its first ``n_agents`` (None: all of them);
+    #: required with ``task="random"``. ``env.config`` holds the number the env runs with.
+    n_agents: Optional[int] = None
+    #: Distance of the progress reward r4: ``"astar"`` (obstacle-aware A*-distance, default)
+    #: or ``"manhattan"``.
+    reward_distance: Literal["astar", "manhattan"] = "astar"
+    #: Episode length limit (truncation), a positive integer. None (default): three times the
+    #: longest start-to-goal A*-distance of the episode's task.
+    max_steps: Optional[int] = None
+    #: ``"nothing"`` (default) keeps arrived AGVs in play, as classical MAPF; ``"finish"``
+    #: removes an AGV from the map and from ``env.agents`` once it arrives.
+    on_target: Literal["nothing", "finish"] = "nothing"
+    #: Seed of the task sampler, used at the first reset without a seed (only matters with
+    #: ``task="random"``).
+    seed: Optional[int] = None
+    #: ``None`` (default), ``"ansi"`` (text frames) or ``"rgb_array"`` (uint8 images).
+    render_mode: Optional[str] = None
+    #: How the distance oracle answers: ``"field"`` (default, one cached BFS field per goal)
+    #: or ``"astar"`` (one A* search per query), see :class:`~sb3_agv.envs.DistanceOracle`.
+    oracle_mode: Literal["field", "astar"] = "field"
+    #: A label for the map, shown in ``repr`` and used by the experiment tools;
+    #: :func:`~sb3_agv.envs.make_env` sets the layout name or the map file's stem.
+    name: str = "custom"
+
+    def __post_init__(self):
+        _check_choice("reward_distance", self.reward_distance, REWARD_DISTANCES)
+        _check_choice("on_target", self.on_target, ON_TARGET)
+        if self.render_mode not in (None, *RENDER_MODES):
+            raise ValueError(f"render_mode must be one of None, 'ansi', 'rgb_array', got {self.render_mode!r}")
+        if self.oracle_mode not in ORACLE_MODES:
+            raise ValueError(f"unknown oracle mode {self.oracle_mode!r}; expected 'field' or 'astar'")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer, got {self.max_steps}")
+
+    @classmethod
+    def build(cls, config: Optional["WarehouseConfig"] = None, **options: Any) -> "WarehouseConfig":
+        """``config`` (default: the defaults) with the given options replaced.
+
+        Raises:
+            TypeError: an option that is not a field (the fields are listed).
+            ValueError: a bad value, see the class docstring.
+        """
+        unknown = sorted(set(options) - set(OPTION_NAMES))
+        if unknown:
+            raise TypeError(f"unknown env option(s) {', '.join(unknown)}; the options are {', '.join(OPTION_NAMES)}")
+        return dataclasses.replace(config or cls(), **options)
+
+
+#: The option names, in field order.
+OPTION_NAMES: tuple[str, ...] = tuple(field.name for field in dataclasses.fields(WarehouseConfig))
+
+
+def _check_choice(option: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{option} must be {' or '.join(repr(c) for c in choices)}, got {value!r}")
+
+
+__all__ = ["WarehouseConfig", "OPTION_NAMES", "REWARD_DISTANCES", "ON_TARGET", "RENDER_MODES", "ORACLE_MODES"]

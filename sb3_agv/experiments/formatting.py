@@ -1,0 +1,68 @@
+"""How the experiments show numbers: ``mean ± std``, durations, percentages, p-values, and
+tables that render as Markdown or with rich. The sweep's progress display and the report
+share these, so both print a number the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from rich.table import Table as RichTable
+
+
+def format_pm(mean: Optional[float], std: Optional[float], digits: int = 2) -> str:
+    """``"mean ± std"`` with ``digits`` decimals, or ``"N/A"`` when ``mean`` is None."""
+    if mean is None:
+        return "N/A"
+    return f"{mean:.{digits}f} ± {(std or 0.0):.{digits}f}"
+
+
+def format_duration(seconds: float) -> str:
+    """Seconds as ``"H:MM:SS"``."""
+    minutes, secs = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}"
+
+
+def format_percent(rate: Optional[float]) -> str:
+    """``0.975 -> "97.5%"``; None -> ``"N/A"``."""
+    return "N/A" if rate is None else f"{100 * rate:.1f}%"
+
+
+def format_p(p: Optional[float]) -> str:
+    """A p-value in two significant digits (``"3.2e-05"``, ``"0.41"``); None -> ``"n/a"``."""
+    if p is None:
+        return "n/a"
+    return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
+
+
+@dataclass(frozen=True)
+class TextTable:
+    """A table of display strings, written as Markdown or shown with rich.
+
+    Attributes:
+        title: the caption.
+        headers: column names.
+        rows: one tuple of strings per row.
+    """
+
+    title: str
+    headers: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+
+    def markdown(self) -> str:
+        """A GitHub-flavoured Markdown table with its title as a bold caption."""
+        lines = [f"**{self.title}**", "", "| " + " | ".join(self.headers) + " |"]
+        lines.append("|" + "|".join("---" for _ in self.headers) + "|")
+        lines += ["| " + " | ".join(row) + " |" for row in self.rows]
+        return "\n".join(lines) + "\n"
+
+    def rich(self) -> RichTable:
+        """The table as a :class:`rich.table.Table`."""
+        table = RichTable(title=self.title)
+        for header in self.headers:
+            table.add_column(header)
+        for row in self.rows:
+            table.add_row(*row)
+        return table
