@@ -1,5 +1,6 @@
 """`make demo`: train A*-QMIX briefly on the simple layout, then compare it with a random fleet,
-CBS and LaCAM on the same task, as a rich table and the greedy fleet's final ANSI frame.
+the no-learning A*-greedy control, CBS and LaCAM on the same task, as a rich table and the
+greedy fleet's final ANSI frame.
 
 Run: ``python examples/demo.py [--layout simple] [--episodes 600] [--seed 0]``.
 
@@ -15,7 +16,7 @@ from rich.console import Console
 
 from sb3_agv import QMIX, make_env
 from sb3_agv.envs import LAYOUTS
-from sb3_agv.evaluation import RandomPolicy, evaluate, results_table
+from sb3_agv.evaluation import AStarGreedyPolicy, RandomPolicy, evaluate, results_table
 from sb3_agv.planners import CBS, LaCAM
 
 DEMO_SETTINGS = dict(exploration_decay=3e-3, learning_rate=5e-4, batch_size=32, target_update_interval=20)
@@ -28,7 +29,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    console = Console(width=max(Console().width, 150))  # the table needs room when piped
+    console = Console(width=max(Console().width, 170))  # the table needs room when piped
 
     console.print(f"Training A*-QMIX on the {args.layout} layout for {args.episodes} episodes ...")
     model = QMIX.from_preset("astar-qmix", args.layout, seed=args.seed, device="cpu", **DEMO_SETTINGS)
@@ -37,6 +38,8 @@ def main() -> None:
     env = make_env(args.layout, render_mode="ansi", seed=args.seed)
     results = [
         evaluate(RandomPolicy(seed=args.seed), env, name="random fleet"),
+        # What the A*-distances give with no learning: the bar the trained fleet must clear.
+        evaluate(AStarGreedyPolicy(env, seed=args.seed), env, name="A*-greedy (no learning)"),
         evaluate(model, env, name=f"A*-QMIX ({args.episodes} episodes)"),
     ]
     frame = env.render()  # the greedy fleet's last frame

@@ -1,10 +1,18 @@
 """The one registry of methods: every name the CLI, sweeps, evaluation and report accept.
 
-A :class:`Method` says what a method is (its paper label, whether it learns or plans, which
-algorithm class runs it and with which env reward distance), not how a run is scheduled.
-The table is plain data and imports nothing heavy, so planner-only code stays free of torch;
-each algorithm package reads its own entries (``QMIX.from_preset`` the QMIX family,
-``sb3_agv.planners.make_planner`` the planners).
+A :class:`Method` says what a method is (its paper label, whether it learns, plans or is the
+no-learning control, which algorithm class runs it and with which env reward distance), not
+how a run is scheduled. The table is plain data and imports nothing heavy, so planner-only
+code stays free of torch; each algorithm package reads its own entries (``QMIX.from_preset``
+the QMIX family, ``sb3_agv.planners.make_planner`` the planners,
+``sb3_agv.evaluation.controls.make_control`` the controls).
+
+Kinds:
+
+* ``"learned"``: trained, one run per seed (the paper's MARL methods);
+* ``"planner"``: search, deterministic on a fixed task, one run per layout;
+* ``"control"``: neither trained nor searching (the A*-greedy fleet the paper lacks, which
+  shows what the A*-distances alone achieve); it breaks ties at random, so it runs per seed.
 """
 
 from __future__ import annotations
@@ -13,7 +21,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Literal, Mapping, Optional
 
-MethodKind = Literal["learned", "planner"]
+MethodKind = Literal["learned", "planner", "control"]
 
 
 @dataclass(frozen=True)
@@ -23,11 +31,12 @@ class Method:
     Attributes:
         name: the registry key, used on the command line and in run folders.
         label: the name the paper's tables use.
-        kind: ``"learned"`` (trained per seed) or ``"planner"`` (search, run once per task).
-        algorithm: the class that runs it: ``"QMIX"``, ``"VDN"``, ``"MAPPO"``, ``"CBS"`` or
-            ``"LaCAM"``.
+        kind: ``"learned"`` (trained per seed), ``"planner"`` (search, run once per task) or
+            ``"control"`` (not trained, run per seed for its random tie-break).
+        algorithm: the class that runs it: ``"QMIX"``, ``"VDN"``, ``"MAPPO"``, ``"CBS"``,
+            ``"LaCAM"`` or ``"AStarGreedy"``.
         reward_distance: the env's distance reward term r4 a learned method trains with
-            (``"astar"`` or ``"manhattan"``); None for planners.
+            (``"astar"`` or ``"manhattan"``); None for planners and controls.
         guided_exploration: whether action selection adds the A*-distance guidance G
             (the QMIX family only).
     """
@@ -43,6 +52,12 @@ class Method:
     def learned(self) -> bool:
         """True for a method that is trained."""
         return self.kind == "learned"
+
+    @property
+    def seeded(self) -> bool:
+        """True for a method whose result depends on its seed, so a sweep runs it per seed
+        (learned methods and controls; planners are deterministic on a fixed task)."""
+        return self.kind != "planner"
 
 
 METHODS: Mapping[str, Method] = MappingProxyType(
@@ -60,15 +75,21 @@ METHODS: Mapping[str, Method] = MappingProxyType(
             # Search-based planners (Table 3).
             Method("cbs", "CBS", "planner", "CBS"),
             Method("lacam", "LaCAM", "planner", "LaCAM"),
+            # The no-learning control: greedy on exact A*-distances, rule pool re-selection.
+            Method("astar-greedy", "A*-greedy (no learning)", "control", "AStarGreedy"),
         )
     }
 )
 #: Every method name, in the paper's order.
 METHOD_NAMES: tuple[str, ...] = tuple(METHODS)
-#: Learned methods, in the paper's order.
+#: Learned (trained) methods, in the paper's order.
 LEARNED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.learned)
 #: Search-based planners.
 PLANNER_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "planner")
+#: Controls: untrained fleets every learned method must beat (not in the paper).
+CONTROL_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "control")
+#: Methods run once per seed (learned methods and controls).
+SEEDED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.seeded)
 #: The QMIX family: what ``QMIX.from_preset`` builds.
 QMIX_FAMILY: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.algorithm in ("QMIX", "VDN"))
 #: The four configurations of the ablation (Table 2, Figures 8-27).

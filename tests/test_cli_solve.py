@@ -1,4 +1,5 @@
-"""``sb3-agv solve`` and ``sb3-agv evaluate``, called through ``sb3_agv.cli.main``."""
+"""``sb3-agv solve`` and ``sb3-agv evaluate`` (saved models, the no-learning control, planners),
+called through ``sb3_agv.cli.main``."""
 
 import json
 import zipfile
@@ -6,14 +7,19 @@ import zipfile
 import pytest
 
 from sb3_agv.cli import main
+from sb3_agv.envs import make_env
 from sb3_agv.evaluation import load_model
+from sb3_agv.planners import CBS, validate_paths
 
 
 def test_solve_prints_makespan_sum_of_costs_and_time(capsys):
+    env = make_env("simple")
+    env.reset()
+    cost = validate_paths(env.grid, env.starts, env.goals, CBS().solve(env))
     assert main(["solve", "--layout", "simple", "--planner", "cbs"]) == 0
     out = capsys.readouterr().out
     assert "CBS on simple (5 AGVs)" in out
-    assert "27" in out and "119" in out and "Sum of costs" in out and "Time (s)" in out
+    assert str(cost.makespan) in out and str(cost.sum_of_costs) in out and "Sum of costs" in out and "Time (s)" in out
 
 
 def test_solve_with_lacam_star_writes_the_routes_picture(tmp_path, capsys):
@@ -31,7 +37,8 @@ def test_solve_a_subset_of_the_agvs(capsys):
 
 
 def test_solve_reports_failure_and_bad_input(capsys):
-    assert main(["solve", "--layout", "congested", "--planner", "cbs", "--time-limit", "0.05"]) == 1
+    # the crossed congested task takes CBS seconds (the paper task 0.01 s)
+    assert main(["solve", "--layout", "congested", "--task", "crossed", "--planner", "cbs", "--time-limit", "0.05"]) == 1
     assert "CBS failed (time_limit)" in capsys.readouterr().out
     assert main(["solve", "--layout", "nowhere"]) == 2
     assert "neither a layout" in capsys.readouterr().out
@@ -62,3 +69,33 @@ def test_evaluate_rejects_files_that_are_not_fleet_models(tmp_path, capsys):
         archive.writestr("data", json.dumps({"policy_class": {"__module__": "stable_baselines3.dqn.policies"}}))
     with pytest.raises(ValueError, match="not one of sb3-agv's QMIX, VDN or MAPPO"):
         load_model(other)
+
+
+def test_evaluate_the_no_learning_control_by_name(capsys):
+    argv = ["evaluate", "astar-greedy", "--layout", "complex", "--episodes", "2", "--seed", "3", "--on-target", "finish"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "astar-greedy on complex (2 episodes)" in out and "A*-greedy (no learning)" in out
+    assert "Stuck" in out and "Interv./step" in out
+    assert main(["evaluate", "lacam", "--layout", "simple"]) == 0  # a planner by name, too
+    assert "LaCAM" in capsys.readouterr().out
+
+
+def test_evaluate_names_what_a_learned_method_needs(capsys):
+    assert main(["evaluate", "astar-qmix", "--layout", "simple"]) == 2
+    assert "is a learned method: give the .zip file" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["evaluate", "astar-greedy", "--on-target", "teleport"])
+
+
+def test_solve_picks_the_task_and_the_arrival_semantics(capsys):
+    # crossed simple: CBS makespan 27 classically; under stay an AGV may not cross its own goal early
+    for task, on_target in (("crossed", "nothing"), ("paper", "stay")):
+        env = make_env("simple", task=task, on_target=on_target)
+        env.reset()
+        cost = validate_paths(env.grid, env.starts, env.goals, CBS().solve(env), on_target=on_target)
+        assert main(["solve", "--layout", "simple", "--task", task, "--on-target", on_target]) == 0
+        row = next(line for line in capsys.readouterr().out.splitlines() if "simple" in line and "│" in line)
+        assert f" {cost.makespan} " in row and f" {cost.sum_of_costs} " in row
+    assert main(["solve", "--layout", "simple", "--task", "crossed"]) == 0
+    assert " 27 " in capsys.readouterr().out

@@ -131,3 +131,34 @@ def test_every_joint_move_is_collision_free(inputs):
     # Deterministic.
     again = resolve_conflicts(grid.move_table, positions, scores)
     np.testing.assert_array_equal(again.actions, result.actions)
+
+
+def test_blocked_cells_are_obstacles():
+    # A parked AGV at (0, 1) (on_target="stay"): nobody may enter its cell.
+    grid = GridMap.from_ascii("...\n...")
+    positions = np.array([grid.index((0, 0)), grid.index((0, 2))])
+    result = resolve_conflicts(grid.move_table, positions, np.array([prefer(RIGHT, DOWN), prefer(LEFT, STOP)]),
+                               blocked=[grid.index((0, 1))])
+    assert result.actions.tolist() == [DOWN, STOP]
+    assert result.events.tolist() == [OBSTACLE, OBSTACLE]
+
+
+@settings(max_examples=300, deadline=None)
+@given(joint_inputs(), st.integers(0, 2**31 - 1))
+def test_no_agv_enters_a_blocked_cell(inputs, seed):
+    """The invariant with parked AGVs: blocked cells are never entered, no cell is shared, no swap."""
+    grid, positions, scores = inputs
+    free = np.setdiff1d(np.flatnonzero(~grid.obstacles.ravel()), positions)
+    rng = np.random.default_rng(seed)
+    blocked = rng.choice(free, size=rng.integers(0, free.size + 1), replace=False)
+    result = resolve_conflicts(grid.move_table, positions, scores, blocked=blocked)
+    ends = grid.move_table[positions, result.actions]
+    assert (ends >= 0).all() and not np.isin(ends, blocked).any()
+    assert len(set(ends.tolist())) == len(ends)
+    start_of = {p: i for i, p in enumerate(positions.tolist())}
+    for i, (p, e) in enumerate(zip(positions.tolist(), ends.tolist())):
+        j = start_of.get(e)
+        assert j is None or j == i or ends[j] != p
+    assert ((result.events != 0) == result.intervened).all()
+    if blocked.size == 0:
+        np.testing.assert_array_equal(result.actions, resolve_conflicts(grid.move_table, positions, scores).actions)

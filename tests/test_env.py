@@ -49,10 +49,30 @@ def test_layouts_match_the_paper(layout):
     assert int(loaded.grid.obstacles.sum()) == obstacles
     assert loaded.n_agents == agents
     assert loaded.grid.is_connected()
-    starts, goals = loaded.task.starts, loaded.task.goals
+    assert len(set(loaded.task.starts)) == len(set(loaded.task.goals)) == agents
+    crossed = load_layout(layout, "crossed")
+    assert crossed.grid == loaded.grid and crossed.n_agents == agents and crossed.task_name == "crossed"
+    starts, goals = crossed.task.starts, crossed.task.goals
     assert len(set(starts)) == len(set(goals)) == agents
-    # Starts on the left half, goals on the right half: paths have to cross the map.
+    # Crossed task: starts on the left half, goals on the right half: paths cross the map.
     assert max(c for _, c in starts) < side / 2 < min(c for _, c in goals)
+
+
+def task_of(env):
+    env.reset()
+    return env.task
+
+
+def test_make_env_offers_both_layout_tasks():
+    assert task_of(make_env("large")) == load_layout("large").task == load_layout("large", "paper").task
+    assert task_of(make_env("large", task="crossed")) == load_layout("large", "crossed").task
+    assert task_of(make_env(load_layout("simple", "crossed"))) == load_layout("simple", "crossed").task
+    assert task_of(make_env(load_layout("simple", "crossed"), task="paper")) == load_layout("simple").task
+    assert task_of(make_env("congested", task="crossed", n_agents=4)).n_agents == 4
+    with pytest.raises(ValueError, match="unknown task 'diagonal' of layout 'simple'"):
+        load_layout("simple", "diagonal")
+    with pytest.raises(ValueError, match="task 'crossed' names a layout task"):
+        make_env(CORRIDOR, task="crossed")
 
 
 def test_congested_construction():
@@ -140,6 +160,57 @@ def test_finish_mode_removes_arrived_agvs_from_the_map():
         env.reset()
         env.step({"agv_0": RIGHT, "agv_1": LEFT})
         env.step({"agv_0": STOP, "agv_1": LEFT})
+
+
+def test_stay_mode_parks_arrived_agvs_as_obstacles():
+    # AGV 0 parks at (0, 1); AGV 1 must go round it through the lower row.
+    grid = GridMap.from_ascii("....\n....")
+    env = make_env(grid, task=[((0, 0), (0, 1)), ((0, 3), (0, 0))], on_target="stay")
+    obs, _ = env.reset()
+    obs, rewards, term, trunc, infos = env.step({"agv_0": RIGHT, "agv_1": LEFT})
+    assert term == {"agv_0": True, "agv_1": False} and not any(trunc.values())
+    assert env.agents == ["agv_1"] and not np.any(obs["agv_0"])  # parked: all-zero row
+    assert rewards["agv_0"] == pytest.approx(R_ARRIVAL + R_STEP + 1)
+    assert env.parked_mask.tolist() == [True, False] and env.active_mask.all()
+    assert env.acting_mask.tolist() == [False, True]
+    assert live_observations(obs) == {"agv_1": obs["agv_1"]}
+    # AGV 1 at (0, 2) sees the parked AGV in its obstacle channel, not as an AGV.
+    fov = obs["agv_1"][:125].reshape(5, 5, 5)
+    assert fov[0, 2, 1] == 1 and fov[2, 2, 1] == 0 and fov[3].sum() == 0 and fov[2].sum() == 0
+    assert fov[4].sum() == 0  # its goal (under it) is no longer another AGV's goal
+    # Driving into the parked AGV is refused like a shelf and charged r1.
+    _, rewards, _, _, infos = env.step({"agv_1": LEFT})
+    assert infos["agv_1"]["intervened"] and infos["agv_1"]["events"] == 1  # OBSTACLE
+    assert env.positions[0] == (0, 1) and env.positions[1] != (0, 1)
+    assert rewards["agv_1"] <= R_COLLISION
+    # Route round: down, left, left, up.
+    env.reset()
+    env.step({"agv_0": RIGHT, "agv_1": DOWN})
+    for action in (LEFT, LEFT, LEFT):
+        env.step({"agv_1": action})
+    _, _, term, _, infos = env.step({"agv_1": UP})
+    assert term == {"agv_1": True} and env.agents == []
+    summary = {key: infos["agv_1"][key] for key in ("success", "arrivals", "makespan", "sum_of_costs", "length")}
+    assert summary == {"success": True, "arrivals": 2, "makespan": 5, "sum_of_costs": 6, "length": 5}
+    with pytest.raises(ValueError, match="already finished"):
+        env.reset()
+        env.step({"agv_0": RIGHT, "agv_1": LEFT})
+        env.step({"agv_0": STOP, "agv_1": LEFT})
+
+
+def test_stay_mode_parks_an_agv_that_starts_on_its_goal_and_summarises_truncation():
+    env = make_env(CORRIDOR, task=[((0, 0), (0, 0)), ((0, 1), (2, 4))], on_target="stay", max_steps=2)
+    obs, _ = env.reset()
+    assert env.agents == ["agv_1"] and list(obs) == ["agv_0", "agv_1"] and not np.any(obs["agv_0"])
+    _, _, term, trunc, infos = env.step({"agv_1": LEFT})  # into the parked AGV: refused
+    assert infos["agv_1"]["intervened"] and env.positions[0] == (0, 0)
+    _, _, term, trunc, infos = env.step({"agv_1": RIGHT})
+    assert trunc == {"agv_1": True} and term == {"agv_1": False}
+    assert (infos["agv_1"]["success"], infos["agv_1"]["arrivals"], infos["agv_1"]["makespan"]) == (False, 1, None)
+
+
+def test_parallel_api_stay_mode():
+    parallel_api_test(make_env("simple", task="random", on_target="stay", seed=2), num_cycles=200)
 
 
 def test_observation_channels():
@@ -244,7 +315,7 @@ def test_bad_layout_and_options():
     "option, value, message",
     [
         ("reward_distance", "euclid", "reward_distance must be 'astar' or 'manhattan'"),
-        ("on_target", "stay", "on_target must be 'nothing' or 'finish'"),
+        ("on_target", "park", "on_target must be 'nothing' or 'finish' or 'stay', got 'park'"),
         ("render_mode", "human", "render_mode must be one of"),
         ("oracle_mode", "dijkstra", "unknown oracle mode"),
         ("max_steps", 0, "max_steps must be a positive integer"),
@@ -336,8 +407,9 @@ def test_render_modes():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.integers(1, 12), st.sampled_from(["nothing", "finish"]))
+@given(st.integers(0, 2**31 - 1), st.integers(1, 12), st.sampled_from(["nothing", "finish", "stay"]))
 def test_no_two_agvs_ever_share_a_cell_or_swap(seed, n_agents, on_target):
+    """Also with "stay": parked AGVs hold their cells (nobody enters them) and never move."""
     rng = np.random.default_rng(seed)
     height, width = rng.integers(3, 9, size=2)
     obstacles = rng.random((height, width)) < 0.25
@@ -349,11 +421,16 @@ def test_no_two_agvs_ever_share_a_cell_or_swap(seed, n_agents, on_target):
     while env.agents:
         before = env.position_indices
         active = env.active_mask
+        parked = env.parked_mask
         scores = rng.normal(size=(n_agents, 5)) if rng.random() < 0.5 else None
         env.step_arrays(rng.integers(0, 5, n_agents), scores)
         after = env.position_indices
         live_after = after[active]
         assert len(set(live_after.tolist())) == live_after.size
+        assert (after[parked] == before[parked]).all() and (after[parked] == env.goal_indices[parked]).all()
+        assert not (env.acting_mask & parked).any()
+        if on_target == "stay":
+            assert active.all()  # every AGV stays on the map, parked ones included
         for i in np.flatnonzero(active):
             for j in np.flatnonzero(active):
                 assert not (i != j and after[i] == before[j] and after[j] == before[i]), "swap"

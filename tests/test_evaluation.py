@@ -1,4 +1,5 @@
-"""The evaluation harness: planner replay, fleet policies, callables, metric definitions."""
+"""The evaluation harness: planner replay, fleet policies, the no-learning control, callables,
+metric definitions."""
 
 import json
 
@@ -8,7 +9,8 @@ from rich.console import Console
 
 from sb3_agv.envs import LAYOUTS, DistanceOracle, GridMap, Scenario, make_env, observation_cells
 from sb3_agv.envs.actions import LEFT, RIGHT, STOP
-from sb3_agv.evaluation import TABLE2_COLUMNS, RandomPolicy, evaluate, results_table
+from sb3_agv.evaluation import TABLE2_COLUMNS, AStarGreedyPolicy, RandomPolicy, evaluate, make_control, results_table
+from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, SEEDED_METHODS, get_method
 from sb3_agv.planners import CBS, LaCAM
 from sb3_agv.planners.validation import find_conflicts
 
@@ -68,12 +70,18 @@ def test_random_policy_is_seeded_and_executes_no_collision():
     env = make_env("congested", task="random", n_agents=16, seed=0)
     first = evaluate(RandomPolicy(seed=3), env, n_episodes=2, seed=5)
     second = evaluate(RandomPolicy(seed=3), env, n_episodes=2, seed=5)
-    strip = lambda r: [(e.arrivals, e.collided, e.deadlocked, e.length) for e in r.episodes]  # noqa: E731
+    strip = lambda r: [(e.arrivals, e.collided, e.stuck, e.interventions, e.length) for e in r.episodes]  # noqa: E731
     assert strip(first) == strip(second)
     assert first.executed_collisions == 0
     assert first.collision_rate > 0.5  # random moves keep hitting shelves and other AGVs
     assert first.success_rate == 0.0 and first.makespan is None and first.sum_of_costs is None
-    assert 0.0 <= first.deadlock_rate <= 1.0 - first.arrival_rate
+    assert first.deadlock_rate == pytest.approx(1.0 - first.arrival_rate)  # the paper's: did not arrive
+    assert 0.0 <= first.stuck_rate <= first.deadlock_rate
+    # Interventions per AGV-step: each AGV on the map takes one action per step.
+    agent_steps = sum(e.agent_steps for e in first.episodes)
+    assert agent_steps == sum(16 * e.length for e in first.episodes)
+    assert first.intervention_rate == pytest.approx(sum(e.interventions for e in first.episodes) / agent_steps)
+    assert 0.0 < first.intervention_rate < first.collision_rate  # not blocked every step
     assert first.n_episodes == 2 and first.method == "RandomPolicy" and first.oracle_queries > 0
 
 
@@ -86,12 +94,12 @@ def test_callable_policy_solves_a_single_agv_task():
     assert result.collision_rate == 0.0
 
 
-def test_deadlock_counts_stuck_agvs_not_wandering_ones():
+def test_deadlock_is_not_arriving_and_stuck_counts_only_agvs_that_stopped():
     task = Scenario(((1, 1), (1, 3)), ((0, 0), (2, 4)))
     env = make_env(OPEN, task=task, max_steps=12)
     stopped = evaluate(lambda observations: np.full(2, STOP), env, name="stop")
-    assert stopped.success_rate == stopped.arrival_rate == 0.0 and stopped.deadlock_rate == 1.0
-    assert stopped.collision_rate == 0.0 and stopped.makespan is None
+    assert stopped.success_rate == stopped.arrival_rate == 0.0 and stopped.deadlock_rate == stopped.stuck_rate == 1.0
+    assert stopped.collision_rate == stopped.intervention_rate == 0.0 and stopped.makespan is None
 
     steps = iter(range(10**6))
 
@@ -99,8 +107,20 @@ def test_deadlock_counts_stuck_agvs_not_wandering_ones():
         return np.full(2, LEFT if next(steps) % 2 == 0 else RIGHT)
 
     wandering = evaluate(oscillate, env, name="oscillate")
-    assert wandering.arrival_rate == 0.0 and wandering.deadlock_rate == 0.0  # a livelock, not a deadlock
-    assert wandering.episodes[0].length == 12
+    # The paper's deadlock counts every AGV that did not arrive; a livelock is not stuck.
+    assert wandering.arrival_rate == 0.0 and wandering.deadlock_rate == 1.0 and wandering.stuck_rate == 0.0
+    assert wandering.episodes[0].length == 12 and wandering.episodes[0].deadlocked == 2
+
+
+def test_collision_rate_is_the_share_of_agvs_with_a_blocked_action():
+    # AGV 0 runs into the wall on every step; AGV 1 walks to its goal unblocked.
+    task = Scenario(((0, 0), (2, 0)), ((1, 0), (2, 4)))
+    env = make_env(OPEN, task=task, max_steps=4)
+    result = evaluate(lambda observations: np.array([LEFT, RIGHT]), env, name="wall")
+    assert result.collision_rate == 0.5  # one AGV of two, however often it was blocked
+    record = result.episodes[0]
+    assert record.collided == 1 and record.interventions == record.length == 4 and record.agent_steps == 8
+    assert result.intervention_rate == 0.5 and result.deadlock_rate == 0.5 and result.stuck_rate == 0.5
 
 
 class RecordingFleet:
@@ -177,12 +197,16 @@ def test_recorded_paths_are_the_cells_every_agv_visited():
 
 def test_result_formats_as_table_row_and_json():
     env = make_env("simple")
-    results = [evaluate(LaCAM(), env), evaluate(RandomPolicy(0), env, name="random")]
+    lacam = LaCAM()
+    results = [evaluate(lacam, env), evaluate(RandomPolicy(0), env, name="random")]
     for result in results:
         assert len(result.row()) == len(TABLE2_COLUMNS)
         json.dumps(result.to_dict())
-    assert results[0].row()[2] == "100.0%" and results[0].row()[6] == "27.0 ± 0.0"
-    assert results[1].row()[6] == "N/A"
+    path_length = TABLE2_COLUMNS.index("Path length")
+    assert results[0].row()[2] == "100.0%" and results[0].row()[path_length] == f"{lacam.last_info['makespan']:.1f} ± 0.0"
+    assert results[1].row()[path_length] == "N/A"
+    assert {"Collision", "Deadlock", "Stuck", "Interv./step"} <= set(TABLE2_COLUMNS)
+    assert {"stuck_rate", "intervention_rate", "deadlock_rate"} <= set(results[1].to_dict())
     console = Console(record=True, width=200)
     console.print(results_table(results))
     text = console.export_text()
@@ -195,5 +219,50 @@ def test_evaluate_rejects_bad_arguments():
         evaluate(42, env)
     with pytest.raises(ValueError, match="n_episodes"):
         evaluate(RandomPolicy(0), env, n_episodes=0)
-    with pytest.raises(ValueError, match="deadlock_window"):
-        evaluate(RandomPolicy(0), env, deadlock_window=0)
+    with pytest.raises(ValueError, match="stuck_window"):
+        evaluate(RandomPolicy(0), env, stuck_window=0)
+
+
+# ----------------------------------------------------------------------------- the no-learning control
+def test_control_is_registered_as_an_untrained_seeded_method():
+    entry = get_method("astar-greedy")
+    assert CONTROL_METHODS == ("astar-greedy",) and entry.kind == "control" and not entry.learned and entry.seeded
+    assert "astar-greedy" not in LEARNED_METHODS and "astar-greedy" in SEEDED_METHODS
+    assert "no learning" in entry.label
+    assert isinstance(make_control("astar-greedy", make_env("simple"), seed=1), AStarGreedyPolicy)
+    with pytest.raises(ValueError, match="unknown control method"):
+        make_control("qmix", make_env("simple"))
+
+
+def test_control_follows_the_astar_distance_and_avoids_walls():
+    grid = GridMap.from_ascii("....\n.@@.\n....")
+    env = make_env(grid, task=Scenario(((0, 0),), ((2, 3),)))
+    result = evaluate(AStarGreedyPolicy(env, seed=0), env)
+    assert result.success_rate == 1.0 and result.makespan == 5.0  # the A*-distance, no detour
+    assert result.collision_rate == 0.0 and result.oracle_queries > 0  # the control's own lookups count
+    # On its goal it stops: every move increases the distance.
+    observations, _ = env.reset()
+    policy = AStarGreedyPolicy(grid, seed=0)
+    actions, scores, hidden = policy.act(np.stack(list(observations.values())))
+    assert hidden is None and scores.shape == (1, 5)
+    assert scores[0, actions[0]] == scores.max() and scores[0, actions[0]] >= 1.0
+
+
+def test_control_is_seeded_and_breaks_ties_at_random():
+    env = make_env("simple", seed=0)
+    runs = [evaluate(AStarGreedyPolicy(env, seed=seed), env, record_paths=True) for seed in (1, 1, 2, 3, 4)]
+    paths = [run.episodes[0].paths for run in runs]
+    assert paths[0] == paths[1]  # the same seed, the same episode
+    assert any(other != paths[0] for other in paths[2:])  # other seeds break ties otherwise
+    assert all(run.executed_collisions == 0 for run in runs)
+
+
+@pytest.mark.parametrize("on_target", ["nothing", "finish"])
+def test_control_solves_complex_with_every_on_target_mode(on_target):
+    env = make_env("complex", on_target=on_target, seed=0)
+    result = evaluate(AStarGreedyPolicy(env, seed=0), env, n_episodes=2)
+    assert result.success_rate == 1.0 and result.executed_collisions == 0
+    if on_target == "finish":  # AGVs that left the map observe zeros: they get stop and zero scores
+        observations = np.zeros((2, env.obs_dim), dtype=np.float32)
+        actions, scores, _ = AStarGreedyPolicy(env).act(observations)
+        assert (actions == STOP).all() and (scores == 0).all()

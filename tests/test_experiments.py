@@ -35,7 +35,9 @@ from sb3_agv.experiments import (
     training_metrics,
     welch_p_value,
 )
-from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, write_run_files
+from sb3_agv.experiments.plans import RUN_CPU_SECONDS, estimate_sweep, run_cpu_seconds
+from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, load_run, upgrade_evaluation, write_run_files
+from sb3_agv.methods import get_method
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -62,14 +64,15 @@ def write_progress(path, rewards, success, loss=None, epsilon=None, queries=None
 
 
 def make_run(root, layout, method, seed, *, rewards=None, success=None, evaluation=None, complete=True, episodes=None):
-    """A run folder as a sweep writes it, from hand-made numbers."""
-    planner = method in ("cbs", "lacam")
-    episodes = 0 if planner else (episodes or len(rewards))
+    """A run folder as a sweep writes it, from hand-made numbers (``eval.json`` in the old
+    format, without ``stuck_rate``, unless ``evaluation`` gives it)."""
+    trained = get_method(method).learned
+    episodes = (episodes or len(rewards)) if trained else 0
     spec = RunSpec(layout, method, seed, episodes)
     folder = root / spec.relative_path
     folder.mkdir(parents=True)
     (folder / CONFIG_FILE).write_text(json.dumps(spec.to_dict()))
-    if not planner:
+    if trained:
         write_progress(folder / "progress.csv", rewards, success, epsilon=np.linspace(1, 0.9, len(rewards)))
     metrics = {
         "success_rate": 1.0, "arrival_rate": 1.0, "collision_rate": 0.0, "deadlock_rate": 0.0,
@@ -176,9 +179,14 @@ def test_run_spec_validation_and_round_trip():
 def test_sweep_plans_follow_the_paper():
     paper = get_plan("paper")
     runs = paper.runs()
-    learned = [r for r in runs if not r.is_planner]
+    learned = [r for r in runs if r.is_trained]
     assert len(learned) == 4 * 6 * 5 and all(r.episodes == 2000 for r in learned)
     assert len([r for r in runs if r.is_planner]) == 4 * 2
+    controls = [r for r in runs if r.method == "astar-greedy"]
+    assert len(controls) == 4 * 5 and all(r.episodes == 0 and not r.is_planner for r in controls)
+    assert {r.seed for r in controls} == {0, 1, 2, 3, 4}
+    assert all(r.env_kwargs == {} for r in runs)  # the env's defaults until a plan sets options
+    assert "astar-greedy" in get_plan("smoke").methods
     rates = {(r.layout, r.method): r.hyperparameters.get("learning_rate") for r in learned}
     assert rates[("simple", "astar-qmix")] == 1e-4 and rates[("large", "qmix")] == 1e-5
     assert rates[("congested", "vdn")] == 1e-5 and rates[("congested", "mappo")] is None
@@ -213,6 +221,70 @@ def test_write_run_files_puts_the_marker_last(tmp_path):
         write_run_files(folder, {"config.json": b"{}"})
     with pytest.raises(ValueError, match="plain file name"):
         write_run_files(folder, {COMPLETE_FILE: b"{}", "../escape": b""})
+
+
+def test_plan_env_options_reach_every_run_and_are_recorded(tmp_path):
+    plan = SweepPlan(name="stay", description="parked AGVs", layouts=("simple",), methods=("qmix", "cbs", "astar-greedy"),
+                     seeds=(0, 1), episodes=3, eval_episodes=1, hyperparameters=lambda layout, method: {},
+                     env_kwargs={"on_target": "finish"})
+    runs = plan.runs()
+    assert len(runs) == 2 + 1 + 2 and all(r.env_kwargs == {"on_target": "finish"} for r in runs)
+    spec = runs[0]
+    assert spec.to_dict()["env_kwargs"] == {"on_target": "finish"} and RunSpec.from_dict(spec.to_dict()) == spec
+    # A config written before plans had env options reads as the env's defaults.
+    old = {k: v for k, v in spec.to_dict().items() if k != "env_kwargs"}
+    assert RunSpec.from_dict(old).env_kwargs == {}
+    with pytest.raises(ValueError, match="unknown env option"):
+        RunSpec("simple", "qmix", 0, 3, env_kwargs={"seed": 3})  # the run's own seed is not a plan option
+    with pytest.raises(ValueError, match="takes 0 training episodes"):
+        RunSpec("simple", "astar-greedy", 0, 5)
+    # A complete run made with other env options is a conflict, named as such.
+    folder = tmp_path / spec.relative_path
+    folder.mkdir(parents=True)
+    (folder / CONFIG_FILE).write_text(json.dumps(RunSpec("simple", "qmix", 0, 3).to_dict()))
+    (folder / COMPLETE_FILE).write_text("{}")
+    with pytest.raises(RunConflictError, match="other env_kwargs"):
+        run_status(folder, spec)
+
+
+def test_a_run_made_on_another_task_is_a_conflict(tmp_path):
+    spec = RunSpec("simple", "cbs", 0, 0)
+    folder = make_run(tmp_path, "simple", "cbs", 0)  # its rollout.json holds a made-up task
+    with pytest.raises(RunConflictError, match="another task"):
+        run_status(folder, spec)
+    from sb3_agv.envs import make_env
+
+    env = make_env("simple")
+    env.reset()
+    rollout = {"starts": [list(c) for c in env.starts], "goals": [list(c) for c in env.goals], "paths": []}
+    (folder / "rollout.json").write_text(json.dumps(rollout))
+    assert run_status(folder, spec) == "complete"
+
+
+def test_cost_table_and_sweep_estimate():
+    paper = get_plan("paper")
+    qmix_simple = RunSpec("simple", "qmix", 0, 2000)
+    assert run_cpu_seconds(qmix_simple) == RUN_CPU_SECONDS[("simple", "qmix")]
+    assert run_cpu_seconds(RunSpec("simple", "vdn", 0, 1000)) == RUN_CPU_SECONDS[("simple", "qmix")] / 2
+    assert run_cpu_seconds(RunSpec("simple", "mappo", 0, 2000)) == RUN_CPU_SECONDS[("simple", "mappo")]
+    assert run_cpu_seconds(RunSpec("congested", "cbs", 0, 0)) == run_cpu_seconds(RunSpec("large", "astar-greedy", 3, 0))
+    cpu, wall = estimate_sweep([qmix_simple] * 4, workers=2, cores=2)
+    assert cpu == 4 * 314.0 and wall == 2 * 314.0
+    assert estimate_sweep([qmix_simple] * 4, workers=4, cores=2)[1] == 2 * 314.0  # 4 workers share 2 cores
+    cpu, wall = estimate_sweep(paper.runs(), workers=1, cores=1)
+    assert wall == cpu > 10 * 3600
+    with pytest.raises(ValueError, match="workers"):
+        estimate_sweep([qmix_simple], workers=0)
+
+
+def test_old_eval_files_read_in_the_paper_definitions():
+    old = {"success_rate": 0.0, "arrival_rate": 0.75, "collision_rate": 0.25, "deadlock_rate": 0.125}
+    upgraded = upgrade_evaluation(old)
+    assert upgraded["legacy_metrics"] and upgraded["stuck_rate"] == 0.125  # what the old deadlock measured
+    assert upgraded["deadlock_rate"] == 0.25 and upgraded["intervention_rate"] is None
+    assert upgraded["collision_rate"] == 0.25  # already the paper's per-AGV rate
+    new = {**old, "deadlock_rate": 0.25, "stuck_rate": 0.125, "intervention_rate": 0.01}
+    assert upgrade_evaluation(new) == {**new, "legacy_metrics": False}
 
 
 # ----------------------------------------------------------------------------- report on hand-made runs
@@ -278,6 +350,41 @@ def test_claims_say_not_supported_when_the_runs_disagree(tmp_path):
     assert next(r for r in report.table2 if r["method"] == "astar-qmix")["path_length_mean"] is None
 
 
+def test_the_report_says_whether_learning_beats_the_no_learning_control(tmp_path):
+    root = tmp_path / "runs"
+    new_format = {"stuck_rate": 0.05, "intervention_rate": 0.01}
+    for seed in range(2):
+        make_run(root, "simple", "qmix", seed, rewards=np.full(150, 50.0), success=np.ones(150), evaluation={"makespan": 24.0})
+        make_run(root, "simple", "astar-qmix", seed, rewards=np.full(150, 60.0), success=np.ones(150))
+        make_run(root, "simple", "astar-greedy", seed, evaluation={"makespan": 22.0, **new_format})
+        make_run(root, "large", "astar-qmix", seed, rewards=np.full(150, 60.0), success=np.ones(150),
+                 evaluation={"makespan": 19.0})
+        make_run(root, "large", "astar-greedy", seed, evaluation={
+            "success_rate": 0.0, "arrival_rate": 0.9, "deadlock_rate": 0.1, "makespan": None, **new_format})
+    report = build_report(root)
+    beats = {(r["layout"], r["method"]): r["beats_control"] for r in report.control}
+    # Equal success and arrival: only a shorter path beats the control (QMIX's is longer, A*-QMIX's equal).
+    assert beats == {("simple", "qmix"): False, ("simple", "astar-qmix"): False, ("large", "astar-qmix"): True}
+    claims = {c.layout: c for c in report.claims if "no-learning" in c.statement}
+    assert claims["simple"].verdict == "not supported" and claims["large"].verdict == "supported"
+    assert "learning beats the no-learning control on simple: QMIX no, A*-QMIX (Full) no" in claims["simple"].evidence
+    control = next(r for r in report.table2 if r["method"] == "astar-greedy" and r["layout"] == "large")
+    assert control["training_time_s"] is None and control["astar_calls"] is None  # not trained
+    assert control["deadlock_rate"] == pytest.approx(0.1) and control["stuck_rate"] == pytest.approx(0.05)
+    qmix = next(r for r in report.table2 if r["method"] == "qmix")
+    assert qmix["intervention_rate"] is None and qmix["stuck_rate"] == 0.0  # an old eval.json: not measured
+    out = tmp_path / "report"
+    write_report_files = cli_main(["report", str(root), "--out", str(out), "--no-figures"])
+    assert write_report_files == 0
+    text = (out / "report.md").read_text()
+    assert "## Learned methods against the no-learning control" in text
+    assert "- learning beats the no-learning control on large: A*-QMIX (Full) yes" in text
+    table2 = (out / "table2.md").read_text()
+    assert "A*-greedy (no learning)" in table2 and "N/A" in table2 and "Deadlock: AGVs that did not arrive" in table2
+    assert "A*-greedy (no learning)" in (out / "table3.md").read_text()
+    assert (out / "control.csv").read_text().startswith("layout,method,label,beats_control")
+
+
 def test_report_files_and_cli(hand_made_sweep, tmp_path):
     out = tmp_path / "report"
     assert cli_main(["report", str(hand_made_sweep), "--out", str(out)]) == 0
@@ -285,8 +392,8 @@ def test_report_files_and_cli(hand_made_sweep, tmp_path):
         assert (out / f"{name}.md").read_text().count("|") > 10
     with open(out / "table2.csv") as handle:
         header = next(csv.reader(handle))
-    assert {"success_rate", "arrival_rate", "collision_rate", "deadlock_rate", "path_length_mean",
-            "path_length_std", "training_time_s", "astar_calls"} <= set(header)
+    assert {"success_rate", "arrival_rate", "collision_rate", "deadlock_rate", "stuck_rate", "intervention_rate",
+            "path_length_mean", "path_length_std", "training_time_s", "astar_calls"} <= set(header)
     with open(out / "training_metrics.csv") as handle:
         header = next(csv.reader(handle))
     assert {"global_average_reward_mean", "final_reward_mean", "episodes_to_90_mean", "p_global_average_reward",
@@ -318,7 +425,7 @@ def _progress_without_wall_time(folder):
 
 #: Seed 0 of every method of the smoke plan (the second seed only doubles the time).
 SMOKE_SEEDS = [0]
-SMOKE_RUNS = 6 + 2
+SMOKE_RUNS = 6 + 2 + 1  # learned methods, planners, the control
 
 
 @pytest.fixture(scope="module")
@@ -338,7 +445,7 @@ def test_smoke_sweep_writes_every_run(smoke_sweep):
     for run in planned:
         files = {p.name for p in run.folder.iterdir()}
         expected = {"config.json", "eval.json", "rollout.json", "complete.json"}
-        if not run.spec.is_planner:
+        if run.spec.is_trained:
             expected |= {"progress.csv", "model.zip"}
             progress = read_progress(run.folder / "progress.csv")
             assert len(progress["episode"]) == run.spec.episodes
@@ -351,6 +458,10 @@ def test_smoke_sweep_writes_every_run(smoke_sweep):
     # The planners' replayed plans reach every goal.
     cbs = json.loads((root / "simple" / "cbs" / "seed_0" / "eval.json").read_text())
     assert cbs["success_rate"] == 1.0
+    # The control is tested like a learned method but was never trained; its own lookups count.
+    control = load_run(root / "simple" / "astar-greedy" / "seed_0")
+    assert control.progress is None and not control.evaluation["legacy_metrics"] and control.evaluation["oracle_queries"] > 0
+    assert json.loads((control.folder / "config.json").read_text())["env_kwargs"] == {}
 
 
 def test_interrupted_and_missing_runs_are_redone_with_the_same_result(smoke_sweep):
@@ -383,9 +494,12 @@ def test_report_of_the_smoke_sweep(smoke_sweep, tmp_path):
     assert cli_main(["report", str(root), "--out", str(out)]) == 0
     with open(out / "table3.csv") as handle:
         rows = list(csv.DictReader(handle))
-    assert {row["method"] for row in rows} == {"qmix", "astar-reward", "astar-selection", "astar-qmix", "vdn", "mappo", "cbs", "lacam"}
+    assert {row["method"] for row in rows} == {"qmix", "astar-reward", "astar-selection", "astar-qmix", "vdn", "mappo", "cbs",
+                                               "lacam", "astar-greedy"}
     assert {"success_rate", "path_length_mean", "path_length_std"} <= set(rows[0])
     with open(out / "table2.csv") as handle:
+        assert len(list(csv.DictReader(handle))) == 6 + 1
+    with open(out / "control.csv") as handle:
         assert len(list(csv.DictReader(handle))) == 6
     figures = {p.name for p in (out / "figures").glob("*.png")}
     assert {"layouts.png", "training_simple.png", "comparison_simple.png", "routes_simple_cbs.png",
@@ -397,8 +511,10 @@ def test_report_of_the_smoke_sweep(smoke_sweep, tmp_path):
 def test_sweep_dry_run_lists_the_plan(smoke_sweep, capsys):
     root, _ = smoke_sweep
     assert cli_main(["sweep", "--preset", "smoke", "--out", str(root), "--dry-run", "--methods", "cbs", "qmix"]) == 0
-    out = capsys.readouterr().out
+    out = " ".join(capsys.readouterr().out.split())  # rich wraps lines
     assert "complete" in out and "missing" in out  # qmix seed 1 was never run
+    assert "estimate, all runs (3)" in out and "estimate, runs left (1)" in out and "CPU time" in out
+    assert "RUN_CPU_SECONDS" in out
 
 
 @pytest.mark.slow
@@ -430,6 +546,17 @@ def test_a_failing_run_is_reported_and_left_for_the_next_sweep(tmp_path):
     folder, error = result.failed[0]
     assert "batch_size" in error and "batch_size" in (folder / "error.log").read_text()
     assert run_status(folder) == "interrupted"
+
+
+def test_the_default_worker_count_follows_the_cores(monkeypatch, tmp_path):
+    from sb3_agv.experiments import sweep
+
+    seen = []
+    monkeypatch.setattr(sweep, "available_cores", lambda: 3)
+    monkeypatch.setattr(sweep, "_drive", lambda runner, todo, workers, *rest: seen.append(workers))
+    monkeypatch.setattr(sweep._LocalBackend, "close", lambda self: None)
+    sweep.run_sweep("smoke", tmp_path, methods=["cbs"], console=_quiet_console())
+    assert seen == [3]
 
 
 def test_sweep_argument_errors(tmp_path):

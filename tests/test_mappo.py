@@ -342,7 +342,7 @@ def test_save_load_round_trip(tmp_path):
 def test_mappo_settings_match_the_papers_budget():
     settings = MAPPO_SETTINGS["mappo"]
     env = make_env("simple")
-    assert settings.total_timesteps(env) == PAPER_EPISODES * 81  # 3 x the longest distance, 27
+    assert settings.total_timesteps(env) == PAPER_EPISODES * 66  # 3 x the longest distance, 22
     assert settings.model_kwargs["critic"] == "central" and settings.model_kwargs["gamma"] == 0.95
     assert MAPPO_SETTINGS["ippo"].model_kwargs["critic"] == "local"
     model = settings.make_model(env, seed=1)

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from sb3_agv.envs import GridMap, TaskError, load_layout, make_env, read_scen, sample_task
+from sb3_agv.envs.actions import STOP
 from sb3_agv.planners import CBS, LaCAM, PlanningFailed, validate_paths
 from sb3_agv.planners.validation import (
+    EarlyArrivalError,
     EndpointError,
     IllegalMoveError,
     InvalidPlanError,
@@ -97,9 +99,11 @@ def brute_force_sum_of_costs(grid, starts, goals):
     return None
 
 
-def brute_force_sum_of_loss(grid, starts, goals):
+def brute_force_sum_of_loss(grid, starts, goals, stay=False):
     """Optimal sum of loss (one per AGV-step not resting on the goal) by Dijkstra over
-    configurations: LaCAM*'s objective."""
+    configurations: LaCAM*'s objective. With ``stay``, an AGV parks at its goal the first
+    time it gets there (it never moves again and nobody may enter its cell); the sum of loss
+    is then the sum of costs."""
     goals = tuple(goals)
     best = {tuple(starts): 0}
     heap = [(0, tuple(starts))]
@@ -109,7 +113,8 @@ def brute_force_sum_of_loss(grid, starts, goals):
             continue
         if config == goals:
             return cost
-        for nxt in joint_moves(grid, config, [False] * len(config)):
+        frozen = [stay and cell == goal for cell, goal in zip(config, goals)]
+        for nxt in joint_moves(grid, config, frozen):
             extra = sum(not (a == b == g) for a, b, g in zip(config, nxt, goals))
             if cost + extra < best.get(nxt, 1 << 30):
                 best[nxt] = cost + extra
@@ -222,15 +227,16 @@ def test_cbs_solves_the_dead_end_by_backing_out():
 
 
 def test_cbs_is_optimal_on_the_small_paper_layouts():
-    for name, lower_bound in (("simple", 119), ("complex", 140)):
-        layout = load_layout(name)
+    for name, task, lower_bound in (("simple", "crossed", 119), ("complex", "crossed", 140),
+                                    ("simple", "paper", 90), ("complex", "paper", 71)):
+        layout = load_layout(name, task)
         plan = CBS(time_limit=30).solve(layout.grid, layout.task.starts, layout.task.goals)
         # The sum of the AGVs' distances is a lower bound; reaching it proves optimality.
         assert validate_paths(layout.grid, layout.task.starts, layout.task.goals, plan).sum_of_costs == lower_bound
 
 
 def test_cbs_limits_raise_planning_failed():
-    layout = load_layout("congested")
+    layout = load_layout("congested", "crossed")
     with pytest.raises(PlanningFailed, match="max_nodes=2") as info:
         CBS(max_nodes=2).solve(layout.grid, layout.task.starts, layout.task.goals)
     assert info.value.reason == "node_limit"
@@ -325,7 +331,7 @@ def test_solve_accepts_an_env_and_uses_its_task():
 
 @pytest.mark.slow
 def test_cbs_solves_congested():
-    layout = load_layout("congested")
+    layout = load_layout("congested", "crossed")
     plan = CBS(time_limit=120).solve(layout.grid, layout.task.starts, layout.task.goals)
     assert validate_paths(layout.grid, layout.task.starts, layout.task.goals, plan).sum_of_costs == 341
 
@@ -349,3 +355,117 @@ def test_make_planner_builds_the_registry_planners():
     assert make_planner("lacam", anytime=True, seed=3).anytime
     with pytest.raises(ValueError, match="unknown planner 'qmix'; expected one of cbs, lacam"):
         make_planner("qmix")
+
+
+# ------------------------------------------------------------------- paper tasks (Table 3)
+#: Table 3 of the paper: optimal (CBS) makespan and LaCAM's makespan of each default task.
+TABLE_3_CBS = {"simple": 22, "complex": 20, "large": 16, "congested": 13}
+PAPER_TASK_LACAM = {"simple": 22, "complex": 20, "large": 18, "congested": 24}
+#: (sum of A*-distances, sum of Manhattan distances) of each paper task.
+PAPER_TASK_SUMS = {"simple": (90, 90), "complex": (71, 63), "large": (141, 141), "congested": (81, 81)}
+
+
+@pytest.mark.parametrize("name", list(TABLE_3_CBS))
+def test_paper_tasks_reproduce_table_3(name):
+    layout = load_layout(name)
+    starts, goals = layout.task.starts, layout.task.goals
+    cbs = CBS(time_limit=20)
+    plan = cbs.solve(layout.grid, starts, goals)
+    assert validate_paths(layout.grid, starts, goals, plan).makespan == TABLE_3_CBS[name]
+    assert cbs.last_info["nodes_generated"] < 200  # well under a second (bench_planners.py)
+    lacam = LaCAM(time_limit=20)
+    validate_paths(layout.grid, starts, goals, lacam.solve(layout.grid, starts, goals))
+    assert lacam.last_info["makespan"] == PAPER_TASK_LACAM[name]
+    env = make_env(name)
+    env.reset()
+    astar = sum(env.oracle.distance(s, g) for s, g in zip(starts, goals))
+    manhattan = sum(abs(s[0] - g[0]) + abs(s[1] - g[1]) for s, g in zip(starts, goals))
+    assert (astar, manhattan) == PAPER_TASK_SUMS[name]
+
+
+# ------------------------------------------------------------------ on_target="stay"
+def test_validate_stay_rejects_early_arrivals_and_entering_a_parked_agv():
+    grid = GridMap.from_ascii("....")
+    # AGV 0 passes its goal (0, 1) at time 1 and comes back at time 3.
+    plan = [[(0, 0), (0, 1), (0, 2), (0, 1)], [(0, 3), (0, 3), (0, 3), (0, 2)]]
+    assert validate_paths(grid, [(0, 0), (0, 3)], [(0, 1), (0, 2)], plan).makespan == 3
+    with pytest.raises(EarlyArrivalError, match=r"agent 0: reaches its goal \(0, 1\) at time 1") as info:
+        validate_paths(grid, [(0, 0), (0, 3)], [(0, 1), (0, 2)], plan, on_target="stay")
+    assert (info.value.agents, info.value.time) == ((0,), 1)
+    # AGV 0 parks at (0, 1) at time 1; AGV 1 drives through it at time 2.
+    plan = [[(0, 0), (0, 1)], [(0, 3), (0, 2), (0, 1), (0, 0)]]
+    with pytest.raises(NodeConflictError, match="agents 0 and 1 both occupy"):
+        validate_paths(grid, [(0, 0), (0, 3)], [(0, 1), (0, 0)], plan, on_target="stay")
+    # An AGV that starts on its goal is parked from time 0.
+    with pytest.raises(EarlyArrivalError, match="at time 0"):
+        validate_paths(grid, [(0, 0)], [(0, 0)], [[(0, 0), (0, 1), (0, 0)]], on_target="stay")
+    assert validate_paths(grid, [(0, 0)], [(0, 0)], [[(0, 0), (0, 0)]], on_target="stay").makespan == 0
+    with pytest.raises(ValueError, match="on_target must be 'nothing' or 'finish' or 'stay', got 'park'"):
+        validate_paths(grid, [(0, 0)], [(0, 0)], [[(0, 0)]], on_target="park")
+    for planner in (CBS, LaCAM):
+        with pytest.raises(ValueError, match="on_target must be None or 'nothing'.*got 'park'"):
+            planner(on_target="park")
+
+
+def test_cbs_and_lacam_star_are_optimal_under_stay_against_exhaustive_search():
+    cases = list(tiny_instances(2, 21, seed=1)) + list(tiny_instances(3, 42, seed=2))
+    solved = unsolvable = 0
+    for grid, starts, goals in cases:
+        optimum = brute_force_sum_of_loss(grid, starts, goals, stay=True)
+        if optimum is None:
+            with pytest.raises(PlanningFailed) as info:
+                LaCAM(time_limit=30, on_target="stay").solve(grid, starts, goals)
+            assert info.value.reason == "unsolvable"
+            unsolvable += 1
+            continue
+        for planner in (CBS(time_limit=30, on_target="stay"), LaCAM(time_limit=30, anytime=True, on_target="stay")):
+            plan = planner.solve(grid, starts, goals)
+            cost = validate_paths(grid, starts, goals, plan, on_target="stay")
+            assert cost.sum_of_costs == optimum, (type(planner).__name__, grid.to_ascii(), starts, goals)
+        plan = LaCAM(time_limit=30, on_target="stay").solve(grid, starts, goals)
+        validate_paths(grid, starts, goals, plan, on_target="stay")
+        solved += 1
+    assert solved >= 40 and unsolvable >= 1
+
+
+def replay(env, plan):
+    """Step ``env`` (reset) through ``plan``; returns the episode summary of the last info."""
+    from sb3_agv.evaluation.harness import action_between
+
+    info = {}
+    for t in range(max(len(path) for path in plan) - 1):
+        if not env.agents:
+            break
+        actions = [action_between(path[t], path[t + 1]) if t + 1 < len(path) else STOP for path in plan]
+        _, _, _, _, info = env.step_arrays(np.array(actions))
+        assert not info["intervened"].any(), f"the rule pool replaced a planned move at time {t}"
+        assert env.positions == [path[min(t + 1, len(path) - 1)] for path in plan]
+    return info
+
+
+@pytest.mark.parametrize("name", ["simple", "complex", "large", "congested"])
+def test_stay_plans_replay_unchanged_through_the_env(name):
+    env = make_env(name, on_target="stay")
+    env.reset()
+    for planner in (CBS(time_limit=30), LaCAM(time_limit=30)):  # the planners follow the env's on_target
+        plan = planner.solve(env)
+        cost = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay")
+        env.reset()
+        info = replay(env, plan)
+        assert env.agents == [] and info["success"]
+        assert (info["makespan"], info["sum_of_costs"]) == (cost.makespan, cost.sum_of_costs)
+        assert env.parked_mask.all()
+
+
+def test_stay_plans_of_tiny_instances_replay_unchanged():
+    for grid, starts, goals in tiny_instances(3, 42, seed=3):
+        if brute_force_sum_of_loss(grid, starts, goals, stay=True) is None:
+            continue
+        env = make_env(grid, task=list(zip(starts, goals)), on_target="stay", max_steps=100)
+        env.reset()
+        plan = CBS(time_limit=30).solve(env)
+        cost = validate_paths(grid, starts, goals, plan, on_target="stay")
+        if not env.agents:  # every AGV starts parked
+            continue
+        info = replay(env, plan)
+        assert info["success"] and (info["makespan"], info["sum_of_costs"]) == tuple(cost)

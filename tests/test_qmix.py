@@ -129,6 +129,58 @@ def test_agent_network_sequence_equals_stepping():
     assert th.allclose(q_packed[1, :3], q_seq[1, :3], atol=1e-5)
 
 
+@pytest.mark.parametrize("last_action, agent_id", [(True, True), (True, False), (False, True), (False, False)])
+def test_acting_reuses_the_input_table_until_the_parameters_change(last_action, agent_id):
+    th.manual_seed(3)
+    net = AgentNetwork(obs_dim=4, n_agents=3, hidden_dim=8, obs_last_action=last_action, obs_agent_id=agent_id)
+    obs, last, ids = th.randn(6, 4), th.tensor([NO_ACTION, 0, 1, 2, 3, 4]), th.arange(3).repeat(2)
+    hidden = net.initial_hidden(6, th.device("cpu"))
+
+    def both():
+        with th.no_grad():
+            acting = net.step(obs, last, ids, hidden)[0]  # cached table
+        return acting, net.step(obs, last, ids, hidden)[0].detach()  # recomputed with gradients on
+
+    acting, training = both()
+    assert th.equal(acting, training)
+    with th.no_grad():  # an optimizer step changes the parameters in place
+        for param in net.parameters():
+            param.add_(0.1)
+    acting_after, training_after = both()
+    assert th.equal(acting_after, training_after)
+    assert not th.equal(acting_after, acting)
+
+
+def test_cached_acting_keeps_the_training_curve():
+    """The plain path (table rebuilt at every collected step) gives the same losses and episodes."""
+
+    def run(plain):
+        model = tiny_model(learning_starts=4)
+        if plain:
+            step = model.policy.agent.step
+
+            def rebuilt(*args):
+                with th.enable_grad():
+                    q, hidden = step(*args)
+                return q.detach(), hidden.detach()
+
+            model.policy.agent.step = rebuilt
+        losses = []
+        train = model.train
+
+        def recorded(gradient_steps, batch_size=64):
+            losses.extend(train(gradient_steps=gradient_steps, batch_size=batch_size))
+            return losses[-gradient_steps:]
+
+        model.train = recorded
+        model.learn(total_episodes=10)
+        return losses, [info["r"] for info in model.ep_info_buffer]
+
+    fast, plain = run(False), run(True)
+    assert len(fast[0]) == 7
+    assert fast == plain
+
+
 def test_one_hot_inputs_are_a_linear_layer_and_no_action_is_zero():
     net = AgentNetwork(obs_dim=4, n_agents=2, hidden_dim=3)
     assert th.equal(net.last_action_in.weight[NO_ACTION], th.zeros(3))

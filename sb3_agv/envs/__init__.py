@@ -7,7 +7,7 @@ from sb3_agv.envs.conflicts import Resolution, fallback_scores, resolve_conflict
 from sb3_agv.envs.distance import DistanceOracle, distance_field, manhattan
 from sb3_agv.envs.errors import MapFormatError, TaskError, UnreachableGoalError
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.layouts import LAYOUTS, Layout, load_layout
+from sb3_agv.envs.layouts import LAYOUTS, TASKS, Layout, load_layout
 from sb3_agv.envs.scenarios import Scenario, read_scen, sample_task, write_scen
 from sb3_agv.envs.warehouse import WarehouseEnv, agent_names, live_observations, make_env, observation_cells
 
@@ -22,6 +22,7 @@ __all__ = [
     "MapFormatError",
     "Resolution",
     "Scenario",
+    "TASKS",
     "TaskError",
     "UnreachableGoalError",
     "WarehouseConfig",

@@ -14,7 +14,7 @@ from typing import Any, Literal, Optional
 #: Values of :attr:`WarehouseConfig.reward_distance`.
 REWARD_DISTANCES = ("astar", "manhattan")
 #: Values of :attr:`WarehouseConfig.on_target`.
-ON_TARGET = ("nothing", "finish")
+ON_TARGET = ("nothing", "finish", "stay")
 #: Values of :attr:`WarehouseConfig.render_mode` other than None.
 RENDER_MODES = ("ansi", "rgb_array")
 #: Values of :attr:`WarehouseConfig.oracle_mode`.
@@ -39,9 +39,16 @@ class WarehouseConfig:
     #: Episode length limit (truncation), a positive integer. None (default): three times the
     #: longest start-to-goal A*-distance of the episode's task.
     max_steps: Optional[int] = None
-    #: ``"nothing"`` (default) keeps arrived AGVs in play, as classical MAPF; ``"finish"``
-    #: removes an AGV from the map and from ``env.agents`` once it arrives.
-    on_target: Literal["nothing", "finish"] = "nothing"
+    #: What happens to an AGV that arrives at its goal. ``"nothing"`` (default) keeps it in
+    #: play, as classical MAPF (it may leave again). ``"finish"`` removes it from the map and
+    #: from ``env.agents``. ``"stay"`` parks it: it leaves ``env.agents`` as with
+    #: ``"finish"`` (terminated, no more actions, rewards or observations: its observation
+    #: row is all zeros), but keeps its cell for good, so the rule pool treats it as an
+    #: obstacle that no AGV may enter and the other AGVs see it in the obstacle channel of
+    #: their field of view; an AGV that starts on its goal is parked from the reset. This is
+    #: the semantics CBS and LaCAM plan for with ``on_target="stay"``; success is every AGV
+    #: parked (or, with ``"finish"``, gone; with ``"nothing"``, on its goal at once).
+    on_target: Literal["nothing", "finish", "stay"] = "nothing"
     #: Seed of the task sampler, used at the first reset without a seed (only matters with
     #: ``task="random"``).
     seed: Optional[int] = None

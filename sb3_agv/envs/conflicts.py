@@ -7,8 +7,8 @@ of three or more AGVs along a cycle.
 
 Rules, applied to the AGVs in priority order (highest first):
 
-1. A move off the map or into an obstacle is never executed; the AGV takes its best valid
-   alternative.
+1. A move off the map, into an obstacle or into a ``blocked`` cell (a parked AGV, see
+   ``on_target="stay"``) is never executed; the AGV takes its best valid alternative.
 2. An AGV may not take a cell already claimed by a higher-priority AGV (node conflict), nor
    swap with one (head-on conflict); it takes its best-scored action that is safe.
 3. If an AGV moved into a cell whose occupant, after all choices, cannot leave it (occupancy
@@ -28,7 +28,7 @@ import numpy as np
 from sb3_agv.envs.actions import N_ACTIONS, STOP
 
 #: Event flags, per AGV: what its *intended* action ran into when the pool replaced it.
-OBSTACLE = 1  #: the intended move leaves the map or enters an obstacle
+OBSTACLE = 1  #: the intended move leaves the map, enters an obstacle or a blocked (parked AGV's) cell
 HEAD_ON = 2  #: the intended move swaps cells with a higher-priority AGV
 NODE = 4  #: the intended cell is already claimed by a higher-priority AGV
 OCCUPANCY = 8  #: the intended cell is held by an AGV that cannot leave it
@@ -71,6 +71,7 @@ def resolve_conflicts(
     positions: np.ndarray,
     scores: np.ndarray,
     priority: Optional[Sequence[int]] = None,
+    blocked: Optional[Sequence[int]] = None,
 ) -> Resolution:
     """Turn every AGV's preferences into a joint move with no node and no head-on conflict.
 
@@ -85,6 +86,9 @@ def resolve_conflicts(
             is each row's argmax.
         priority: agent indices from highest to lowest priority; default ``0, 1, ..., n-1``
             (AGV i outranks AGV j when i < j).
+        blocked: flat indices of cells no AGV may enter, treated like obstacles (the cells of
+            parked AGVs under ``on_target="stay"``, which are not among ``positions``);
+            default none.
 
     Returns:
         :class:`Resolution` with executed actions, intended actions and event flags.
@@ -102,6 +106,7 @@ def resolve_conflicts(
     chosen = [STOP] * n
     events = [0] * n
     forced: list[int] = []
+    walls = set() if blocked is None else {int(cell) for cell in np.asarray(blocked, dtype=np.int64).ravel()}
 
     for agent in range(n) if priority is None else priority:
         here = pos[agent]
@@ -110,7 +115,7 @@ def resolve_conflicts(
         for action in prefs_list[agent]:
             target = row[action]
             flag = 0
-            if target < 0:
+            if target < 0 or (walls and target in walls):
                 flag = OBSTACLE
             elif target in claimed:
                 flag = NODE

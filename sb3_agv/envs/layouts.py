@@ -10,8 +10,18 @@ Each layout ships as a MovingAI ``.map`` file with its default task as a ``.scen
 | large     | 30 x 30 | 216 (24%)    | 16   | irregular, scattered (seeded random shapes)      |
 | congested | 31 x 31 | 480 (~50%)   | 16   | shelf where r % 3 != 0 and c % 5 != 0: 1-wide aisles |
 
-The default tasks put the starts on the left and the goals on the right in crossed order, as
-in a pick-up / drop-off warehouse, so AGVs must cross each other's paths.
+Each layout has two tasks (``tools/make_layouts.py`` generated both):
+
+* ``"paper"`` (the default, ``<name>.scen``): seeded random starts and goals chosen so that
+  the optimal CBS makespan equals the paper's Table 3 (simple 22, complex 20, large 16,
+  congested 13), LaCAM's makespan matches it too (22, 20, 18, 24: how much the AGVs get in
+  each other's way), and the start-to-goal distance sums fit the paper's converged final
+  rewards (simple: A* 90, Manhattan = A* for every AGV; complex: A* 71, Manhattan 63; large:
+  A* 141 = Manhattan; congested: Manhattan 82).
+* ``"crossed"`` (``<name>-crossed.scen``), the package's first default: starts on the left,
+  goals on the right in crossed order, as in a pick-up / drop-off warehouse, so AGVs must
+  cross each other's paths; longer and more crossed than the paper's (CBS makespan 27, 32,
+  28, 26). Kept so that older results stay comparable.
 """
 
 from __future__ import annotations
@@ -25,15 +35,18 @@ from sb3_agv.envs.scenarios import Scenario, read_scen
 
 #: Names of the paper's layouts, in the paper's order.
 LAYOUTS = ("simple", "complex", "large", "congested")
+#: Names of each layout's tasks; the first is the default.
+TASKS = ("paper", "crossed")
 
 
 @dataclass(frozen=True)
 class Layout:
-    """A named map with its default task."""
+    """A named map with one of its tasks (``task_name``, one of :data:`TASKS`)."""
 
     name: str
     grid: GridMap
     task: Scenario
+    task_name: str = "paper"
 
     @property
     def n_agents(self) -> int:
@@ -42,17 +55,20 @@ class Layout:
 
 
 @lru_cache(maxsize=None)
-def load_layout(name: str) -> Layout:
-    """Load one of :data:`LAYOUTS` with its default task.
+def load_layout(name: str, task: str = "paper") -> Layout:
+    """Load one of :data:`LAYOUTS` with one of its :data:`TASKS` (default: the paper task).
 
     Raises:
-        ValueError: for an unknown name (the known names are listed).
+        ValueError: for an unknown layout or task name (the known names are listed).
     """
     if name not in LAYOUTS:
         raise ValueError(f"unknown layout {name!r}; expected one of {', '.join(LAYOUTS)}")
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r} of layout {name!r}; expected one of {', '.join(TASKS)}")
     folder = resources.files("sb3_agv.envs") / "layouts"
-    with resources.as_file(folder / f"{name}.map") as map_path, resources.as_file(folder / f"{name}.scen") as scen_path:
+    scen_name = f"{name}.scen" if task == "paper" else f"{name}-{task}.scen"
+    with resources.as_file(folder / f"{name}.map") as map_path, resources.as_file(folder / scen_name) as scen_path:
         grid = GridMap.from_movingai(map_path)
-        task = read_scen(scen_path)
-    task.validate(grid)
-    return Layout(name, grid, task)
+        scenario = read_scen(scen_path)
+    scenario.validate(grid)
+    return Layout(name, grid, scenario, task)

@@ -34,7 +34,7 @@ from sb3_agv.envs.conflicts import fallback_scores, resolve_conflicts
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.errors import TaskError
 from sb3_agv.envs.grid import Cell, GridMap
-from sb3_agv.envs.layouts import LAYOUTS, Layout, load_layout
+from sb3_agv.envs.layouts import LAYOUTS, TASKS, Layout, load_layout
 from sb3_agv.envs.render import render_ansi, render_rgb
 from sb3_agv.envs.scenarios import Scenario, as_scenario, read_scen, sample_task
 
@@ -71,10 +71,18 @@ class WarehouseEnv(ParallelEnv):
     centred on it with five channels (obstacles, where outside the map counts as obstacle;
     its own goal; higher-priority AGVs; lower-priority AGVs; other AGVs' goals), then its
     current, start and goal ``(row, col)`` scaled to [0, 1], then its priority ``i / (n - 1)``
-    (0 is the highest). An AGV that has left the map (``on_target="finish"``) observes all
-    zeros, which an AGV on the map never does (at cell ``(0, 0)`` its field of view holds the
-    outside of the map; elsewhere its position is non-zero); :func:`live_observations` uses
-    this to drop the entries ``step`` returns for AGVs that just finished.
+    (0 is the highest). An AGV that has left the map (``on_target="finish"``) or parked on its
+    goal (``on_target="stay"``) observes all zeros, which an acting AGV never does (at cell
+    ``(0, 0)`` its field of view holds the outside of the map; elsewhere its position is
+    non-zero); :func:`live_observations` uses this to drop the entries ``step`` returns for
+    AGVs that just finished or parked.
+
+    A parked AGV appears in the other AGVs' fields of view in the obstacle channel, not as an
+    AGV: it never moves again and the rule pool treats its cell exactly like a shelf (an
+    intended move into it is replaced and charged r1), so the obstacle channel is what tells a
+    policy which moves are infeasible; the priority channels keep meaning "AGVs that compete
+    for cells under the priority rule". Its goal (its own cell) leaves the other-goals channel,
+    as a finished AGV's does.
 
     Global state (:meth:`state`, for the QMIX mixer): every AGV's scaled position, scaled
     goal and at-goal flag, then the elapsed fraction of ``max_steps``; length ``5 n + 1``.
@@ -177,11 +185,13 @@ class WarehouseEnv(ParallelEnv):
         else:
             self.max_steps = max(1, 3 * int(self.oracle.distances(self._start, self._goal).max()))
         self._t = 0
-        self._active = np.ones(self._n, dtype=bool)
         self._at_goal = self._pos == self._goal
+        # _active: the AGV still acts; _parked: it keeps its goal cell without acting ("stay").
+        self._parked = self._at_goal.copy() if self.on_target == "stay" else np.zeros(self._n, dtype=bool)
+        self._active = ~self._parked
         self._reached = self._at_goal.copy()
         self._arrival = np.where(self._at_goal, 0, -1)
-        self.agents = list(self.possible_agents)
+        self.agents = [agent for i, agent in enumerate(self.possible_agents) if self._active[i]]
         observations = self._observations()
         infos = {agent: {"at_goal": bool(self._at_goal[i])} for i, agent in enumerate(self.possible_agents)}
         return {agent: observations[i] for i, agent in enumerate(self.possible_agents)}, infos
@@ -232,7 +242,7 @@ class WarehouseEnv(ParallelEnv):
                 score_array[self.agent_name_mapping[agent]] = action_scores[agent]
         obs, rewards, terminated, truncated, info = self.step_arrays(action_array, score_array)
         live_ids = [self.agent_name_mapping[a] for a in live]
-        done_by_goal = terminated if self.on_target == "finish" else np.full(self._n, terminated.all())
+        done_by_goal = terminated if self.on_target != "nothing" else np.full(self._n, terminated.all())
         observations = {self.possible_agents[i]: obs[i] for i in live_ids}
         reward_dict = {self.possible_agents[i]: float(rewards[i]) for i in live_ids}
         terminations = {self.possible_agents[i]: bool(done_by_goal[i]) for i in live_ids}
@@ -255,7 +265,8 @@ class WarehouseEnv(ParallelEnv):
     def step_arrays(self, actions: np.ndarray, action_scores: Optional[np.ndarray] = None):
         """The step of :meth:`step` on arrays over all ``n`` AGVs, for learners that batch.
 
-        Entries of AGVs that already finished (``on_target="finish"``) are ignored.
+        Entries of AGVs that already finished (``on_target="finish"``) or parked
+        (``on_target="stay"``) are ignored.
 
         Args:
             actions: int array ``(n,)``, intended actions.
@@ -264,8 +275,9 @@ class WarehouseEnv(ParallelEnv):
         Returns:
             ``(observations (n, obs_dim) float32, rewards (n,) float32, terminated (n,) bool,
             truncated bool, info dict of arrays)``. ``terminated[i]`` is True when AGV i is on
-            its goal and the episode (on_target="nothing") or the AGV (on_target="finish") is
-            over; for on_target="nothing" the episode terminates when every entry is True.
+            its goal and the episode (on_target="nothing") or the AGV (on_target="finish" or
+            "stay") is over; for on_target="nothing" the episode terminates when every entry
+            is True. With "stay", a parked AGV's cell counts as an obstacle for the others.
         """
         if not self.agents:
             raise RuntimeError("step_arrays() called on a finished episode; call reset() first")
@@ -279,7 +291,8 @@ class WarehouseEnv(ParallelEnv):
                 raise ValueError(f"action_scores must be a finite ({self._n}, 5) array, got shape {scores.shape}")
             scores[self._agent_ids, actions] = np.inf  # the intended action ranks first
         active = np.flatnonzero(self._active)
-        resolution = resolve_conflicts(self.grid.move_table, self._pos[active], scores[active])
+        blocked = self._pos[self._parked] if self._parked.any() else None
+        resolution = resolve_conflicts(self.grid.move_table, self._pos[active], scores[active], blocked=blocked)
         executed = np.full(self._n, STOP, dtype=np.int64)
         executed[active] = resolution.actions
         intended = actions.copy()
@@ -307,8 +320,10 @@ class WarehouseEnv(ParallelEnv):
         rewards[~self._active] = 0.0
         self._dist = new_dist
 
-        if self.on_target == "finish":
+        if self.on_target != "nothing":
             terminated = self._at_goal.copy()
+            if self.on_target == "stay":
+                self._parked |= self._active & self._at_goal
             self._active &= ~self._at_goal
             episode_over = not self._active.any()
         else:
@@ -319,14 +334,15 @@ class WarehouseEnv(ParallelEnv):
         if episode_over or truncated:
             info.update(self.episode_summary())
             self.agents = []
-        elif self.on_target == "finish":
+        elif self.on_target != "nothing":
             self.agents = [self.possible_agents[i] for i in np.flatnonzero(self._active)]
         return self._observations(), rewards, terminated, truncated, info
 
     def episode_summary(self) -> dict[str, Any]:
-        """``success`` (every AGV on its goal), ``arrivals`` (how many are), ``makespan`` and
-        ``sum_of_costs`` (each AGV's cost is the time it last reached its goal and stayed;
-        both None unless every AGV arrived), ``length`` (steps taken)."""
+        """``success`` (every AGV on its goal, or gone or parked there), ``arrivals`` (how many
+        are), ``makespan`` and ``sum_of_costs`` (each AGV's cost is the time it last reached its
+        goal and stayed, for "finish" and "stay" the time it finished or parked; both None
+        unless every AGV arrived), ``length`` (steps taken)."""
         arrived = self._at_goal if self.on_target == "nothing" else ~self._active | self._at_goal
         success = bool(arrived.all())
         return {
@@ -382,8 +398,20 @@ class WarehouseEnv(ParallelEnv):
 
     @property
     def active_mask(self) -> np.ndarray:
-        """Boolean ``(n,)``: the AGV is still on the map (always all True for on_target='nothing')."""
+        """Boolean ``(n,)``: the AGV is still on the map, holding a cell (always all True for
+        on_target='nothing' and 'stay': a parked AGV keeps its cell); see :attr:`acting_mask`."""
+        return self._active | self._parked
+
+    @property
+    def acting_mask(self) -> np.ndarray:
+        """Boolean ``(n,)``: the AGV still takes actions, i.e. is in ``env.agents`` (False once
+        it finished or parked)."""
         return self._active.copy()
+
+    @property
+    def parked_mask(self) -> np.ndarray:
+        """Boolean ``(n,)``: the AGV is parked on its goal (only with on_target='stay')."""
+        return self._parked.copy()
 
     @property
     def time(self) -> int:
@@ -421,7 +449,7 @@ class WarehouseEnv(ParallelEnv):
         if self.render_mode is None:
             return None
         self._require_reset()
-        args = (self.grid, self.positions, self.goals, self._active)
+        args = (self.grid, self.positions, self.goals, self._active | self._parked)
         return render_ansi(*args) if self.render_mode == "ansi" else render_rgb(*args)
 
     def close(self):
@@ -445,7 +473,7 @@ class WarehouseEnv(ParallelEnv):
         return np.abs(rows - self._goal_cells[:, 0]) + np.abs(cols - self._goal_cells[:, 1])
 
     def _observations(self) -> np.ndarray:
-        """Observations of all AGVs, float32 ``(n, obs_dim)``; zeros for finished AGVs."""
+        """Observations of all AGVs, float32 ``(n, obs_dim)``; zeros for finished or parked AGVs."""
         n, h, w = self._n, self.grid.height, self.grid.width
         rows, cols = np.divmod(self._pos, w)
         occupant = np.full((h + 2 * _HALF, w + 2 * _HALF), -1, dtype=np.int64)
@@ -455,11 +483,15 @@ class WarehouseEnv(ParallelEnv):
         goal_of[self._goal_cells[live, 0] + _HALF, self._goal_cells[live, 1] + _HALF] = live
         win_r = rows[:, None, None] + self._fov_rows[None]
         win_c = cols[:, None, None] + self._fov_cols[None]
+        walls = self._obstacle_pad
+        if self._parked.any():  # parked AGVs ("stay") are seen as obstacles
+            walls = walls.copy()
+            walls[rows[self._parked] + _HALF, cols[self._parked] + _HALF] = 1.0
         occ = occupant[win_r, win_c]
         gl = goal_of[win_r, win_c]
         ids = self._agent_ids[:, None, None]
         fov = np.stack(
-            [self._obstacle_pad[win_r, win_c], gl == ids, (occ >= 0) & (occ < ids), occ > ids, (gl >= 0) & (gl != ids)],
+            [walls[win_r, win_c], gl == ids, (occ >= 0) & (occ < ids), occ > ids, (gl >= 0) & (gl != ids)],
             axis=1,
         ).reshape(n, -1)
         here = np.stack([rows, cols], axis=1).astype(np.float32) / self._scale
@@ -486,8 +518,9 @@ def live_observations(observations: dict[str, np.ndarray]) -> dict[str, np.ndarr
     """The entries of an observation dict whose AGV is still on the map.
 
     ``step`` returns an observation for every AGV that was live before the step, so with
-    ``on_target="finish"`` it includes the AGVs that just left, whose observation is all
-    zeros (see :class:`WarehouseEnv`); this keeps the others, which are ``env.agents``.
+    ``on_target="finish"`` or ``"stay"`` it includes the AGVs that just left or parked, whose
+    observation is all zeros (see :class:`WarehouseEnv`); this keeps the others, which are
+    ``env.agents``.
     """
     return {agent: obs for agent, obs in observations.items() if np.any(obs)}
 
@@ -535,9 +568,11 @@ def make_env(
     Args:
         layout_or_grid: a layout name from :data:`LAYOUTS`, a path to a MovingAI ``.map`` (or
             ASCII) file, a :class:`GridMap`, or a :class:`Layout`.
-        task: ``"default"`` (the layout's task; a ``.map`` path looks for a ``.scen`` file
-            of the same name beside it), ``"random"`` (a new task every reset), a path to a
-            ``.scen`` file, a :class:`Scenario`, or a list of ``(start, goal)`` pairs.
+        task: ``"default"`` (the layout's task: for a layout name its ``"paper"`` task, for
+            a :class:`Layout` its own task; a ``.map`` path looks for a ``.scen`` file of the
+            same name beside it), a layout task name from :data:`TASKS` (``"paper"``,
+            ``"crossed"``; only with a layout), ``"random"`` (a new task every reset), a path
+            to a ``.scen`` file, a :class:`Scenario`, or a list of ``(start, goal)`` pairs.
         config: a :class:`WarehouseConfig`; default: the defaults.
         options: options of :class:`WarehouseConfig` (``n_agents``, ``reward_distance``,
             ``max_steps``, ``on_target``, ``seed``, ``render_mode``, ``oracle_mode``,
@@ -548,8 +583,9 @@ def make_env(
 
     Raises:
         TypeError: an unknown option.
-        ValueError: unknown layout, a ``"default"`` task on a map that has none, a bad option
-            value, or any bad map or task (the offending cell or agent is named).
+        ValueError: unknown layout, a ``"default"`` task on a map that has none, a layout task
+            name with a map that is not a layout, a bad option value, or any bad map or task
+            (the offending cell or agent is named).
     """
     config = WarehouseConfig.build(config, **options)
     n_agents = config.n_agents
@@ -569,6 +605,12 @@ def make_env(
         if path.with_suffix(".scen").exists():
             default_task = read_scen(path.with_suffix(".scen"))
 
+    if isinstance(task, str) and task in TASKS:
+        if not (isinstance(layout_or_grid, Layout) or (isinstance(layout_or_grid, str) and layout_or_grid in LAYOUTS)) \
+                or name not in LAYOUTS:
+            raise ValueError(f"task {task!r} names a layout task; the map {name!r} is not one of {', '.join(LAYOUTS)}")
+        default_task = load_layout(name, task).task
+        task = "default"
     if isinstance(task, (str, PathLike)) and str(task) == "default":
         if default_task is None:
             raise ValueError(f"map {name!r} has no default task; pass task='random', a .scen path or a Scenario")

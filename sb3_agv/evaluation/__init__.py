@@ -1,9 +1,10 @@
-"""Evaluate any method (learned fleet, random fleet, callable, planner) through the env with the
-paper's Table 2 metrics."""
+"""Evaluate any method (learned fleet, random fleet, the A*-greedy control, callable, planner)
+through the env with the paper's Table 2 metrics."""
 
 from sb3_agv.evaluation.callbacks import FleetEvalCallback
+from sb3_agv.evaluation.controls import AStarGreedyPolicy, make_control
 from sb3_agv.evaluation.harness import (
-    DEADLOCK_WINDOW,
+    STUCK_WINDOW,
     TABLE2_COLUMNS,
     EpisodeRecord,
     EvaluationResult,
@@ -14,7 +15,8 @@ from sb3_agv.evaluation.harness import (
 from sb3_agv.evaluation.loading import load_model
 
 __all__ = [
-    "DEADLOCK_WINDOW",
+    "AStarGreedyPolicy",
+    "STUCK_WINDOW",
     "TABLE2_COLUMNS",
     "EpisodeRecord",
     "EvaluationResult",
@@ -22,5 +24,6 @@ __all__ = [
     "RandomPolicy",
     "evaluate",
     "load_model",
+    "make_control",
     "results_table",
 ]

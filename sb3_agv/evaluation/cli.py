@@ -5,6 +5,7 @@ Examples::
     sb3-agv solve --layout congested --planner cbs
     sb3-agv solve --layout large --planner lacam --anytime --time-limit 5 --plot routes.png
     sb3-agv evaluate astar_qmix_large.zip --layout large --episodes 5
+    sb3-agv evaluate astar-greedy --layout simple --episodes 5 --on-target finish
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.methods import PLANNER_METHODS, get_method
+from sb3_agv.envs.config import ON_TARGET
+from sb3_agv.envs.layouts import LAYOUTS, TASKS
+from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, METHODS, PLANNER_METHODS, get_method
 
 
 def register(subparsers) -> None:
@@ -37,13 +39,20 @@ def register(subparsers) -> None:
 
     evaluate = subparsers.add_parser(
         "evaluate",
-        help="the Table 2 metrics of a saved QMIX/VDN/MAPPO model",
-        description="Run a saved model greedily on a layout and print the paper's Table 2 metrics.",
+        help="the Table 2 metrics of a saved QMIX/VDN/MAPPO model, the no-learning control or a planner",
+        description="Run a saved model greedily (or the no-learning control, or a planner) on a layout and print "
+        "the paper's Table 2 metrics.",
     )
-    evaluate.add_argument("model", type=Path, help="the model's .zip file (from model.save)")
+    evaluate.add_argument(
+        "model",
+        metavar="MODEL_OR_METHOD",
+        help="a saved model's .zip file (from model.save), or the name of a method that needs no training: "
+        f"the control {', '.join(CONTROL_METHODS)} (seeded with --seed) or a planner ({', '.join(PLANNER_METHODS)})",
+    )
     _add_layout_arguments(evaluate)
     evaluate.add_argument("--episodes", type=int, default=1, help="evaluation episodes (default 1)")
-    evaluate.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    evaluate.add_argument("--seed", type=int, default=0,
+                          help="seed of the first episode and of the control's tie-break (default 0)")
     evaluate.set_defaults(func=evaluate_command)
 
 
@@ -52,18 +61,30 @@ def _add_layout_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"a paper layout ({', '.join(LAYOUTS)}) or a MovingAI .map file with a .scen beside it "
                              "(default: simple)")
     parser.add_argument("--agents", type=int, default=None, help="use the first N AGVs of the task")
+    parser.add_argument("--task", choices=TASKS, default=None,
+                        help="a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, "
+                             "longer one)")
+    parser.add_argument("--on-target", choices=ON_TARGET, default=None,
+                        help="what happens to an AGV that arrives (default: the env's default, 'nothing')")
+
+
+def _env_from_arguments(args: argparse.Namespace):
+    """The env that ``--layout``, ``--agents``, ``--task`` and ``--on-target`` describe."""
+    from sb3_agv.envs.warehouse import make_env
+
+    options = {name: value for name, value in (("task", args.task), ("on_target", args.on_target)) if value is not None}
+    return make_env(args.layout, n_agents=args.agents, **options)
 
 
 def solve_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv solve``; exit status 1 when the planner fails, 2 on bad input."""
-    from sb3_agv.envs.warehouse import make_env
     from sb3_agv.planners import PlanningFailed, make_planner, validate_paths
 
     console = Console()
     anytime = args.anytime and args.planner == "lacam"  # LaCAM*; CBS has no anytime mode and ignores the flag
     options = {"time_limit": args.time_limit, **({"anytime": True} if anytime else {})}
     try:
-        env = make_env(args.layout, n_agents=args.agents)
+        env = _env_from_arguments(args)
         planner = make_planner(args.planner, **options)
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -75,7 +96,7 @@ def solve_command(args: argparse.Namespace) -> int:
     except PlanningFailed as failure:
         console.print(f"[red]{label} failed ({failure.reason}):[/red] {escape(str(failure))}", soft_wrap=True)
         return 1
-    cost = validate_paths(env.grid, env.starts, env.goals, plan)
+    cost = validate_paths(env.grid, env.starts, env.goals, plan, on_target=env.on_target)
     name = f"{label}*" if anytime else label
     table = Table(title=f"{name} on {env.name} ({env.n_agents} AGVs)")
     for column in ("Planner", "Layout", "AGVs", "Makespan", "Sum of costs", "Time (s)"):
@@ -94,18 +115,39 @@ def solve_command(args: argparse.Namespace) -> int:
 
 
 def evaluate_command(args: argparse.Namespace) -> int:
-    """Run ``sb3-agv evaluate``; exit status 2 on bad input (file, layout, agent count)."""
-    from sb3_agv.envs.warehouse import make_env
+    """Run ``sb3-agv evaluate``; exit status 2 on bad input (file, method, layout, agent count)."""
     from sb3_agv.evaluation.harness import evaluate, results_table
-    from sb3_agv.evaluation.loading import load_model
 
     console = Console()
     try:
-        env = make_env(args.layout, n_agents=args.agents)
-        model = load_model(args.model)
-        result = evaluate(model, env, n_episodes=args.episodes, seed=args.seed, name=type(model).__name__)
+        env = _env_from_arguments(args)
+        method, name, title = _method_to_evaluate(args.model, env, args.seed)
+        result = evaluate(method, env, n_episodes=args.episodes, seed=args.seed, name=name)
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
         return 2
-    console.print(results_table([result], title=f"{escape(args.model.name)} on {env.name} ({args.episodes} episodes)"))
+    console.print(f"[bold]{escape(title)} on {env.name} ({args.episodes} episodes)[/bold]", soft_wrap=True)
+    console.print(results_table([result], title="", vertical=True))
     return 0
+
+
+def _method_to_evaluate(model: str, env, seed: int):
+    """``(method, name in the table, title)`` for ``sb3-agv evaluate MODEL_OR_METHOD``: a
+    registered control or planner by name, otherwise a saved model file.
+
+    Raises:
+        ValueError: a learned method's name (it needs its trained model file), or a file that
+            is not a fleet model.
+    """
+    from sb3_agv.evaluation.loading import load_model
+
+    if model in CONTROL_METHODS or model in PLANNER_METHODS:
+        from sb3_agv.evaluation.controls import make_control
+        from sb3_agv.planners import make_planner
+
+        method = make_control(model, env, seed=seed) if model in CONTROL_METHODS else make_planner(model)
+        return method, METHODS[model].label, model
+    if model in LEARNED_METHODS and not Path(model).exists():
+        raise ValueError(f"{model} is a learned method: give the .zip file of a trained {get_method(model).label} model")
+    loaded = load_model(model)
+    return loaded, type(loaded).__name__, Path(model).name

@@ -1,18 +1,33 @@
 """One evaluation path for every method: learned fleets, random fleets, plain callables and
 search-based planners all run through the same env and are measured the same way.
 
-Metrics (the paper's Table 2, section 4.5), per episode and then averaged:
+Metrics, per episode and then averaged. The first four are the paper's Table 2 columns with
+the paper's definitions (section 4.1.5: "the success rate is the fraction of episodes in
+which all AGVs reach their goals, whereas the arrival, deadlock, and collision rates are
+per-AGV averages"; in its Table 2 arrival + deadlock = 100% and the collision rates are
+multiples of one AGV in 80):
 
-* **success**: every AGV is on its goal when the episode ends (before the time limit).
-* **arrival**: the fraction of AGVs on their goal at the end.
-* **collision**: the fraction of AGVs whose intended action, at least once in the episode,
-  would have hit an obstacle or another AGV, so that the env's rule pool had to replace it
-  (the steps where the paper's collision penalty r1 fires). The paper reports the same
-  per-AGV rate; because the rule pool intercepts every such action, none of them is executed.
-* **deadlock**: the fraction of AGVs that are not on their goal at the end and did not move
-  during the last ``deadlock_window`` steps. The paper counts every AGV that fails to arrive as
-  deadlocked (its deadlock rate is 1 - arrival rate); here an AGV that still wanders at the
-  end (a livelock) is not counted, so deadlock rate <= 1 - arrival rate.
+* **success** (``success_rate``): every AGV is on its goal when the episode ends (before the
+  time limit).
+* **arrival** (``arrival_rate``): the fraction of AGVs on their goal at the end.
+* **collision** (``collision_rate``): the fraction of AGVs whose intended action, at least
+  once in the episode, would have hit an obstacle or another AGV, so that the env's rule pool
+  had to replace it (the steps where the paper's collision penalty r1 fires). Because the
+  rule pool intercepts every such action, none of them is executed.
+* **deadlock** (``deadlock_rate``): the fraction of AGVs that did not arrive, 1 - arrival.
+
+Two finer measures of our own, under their own names (not the paper's columns):
+
+* **interventions per step** (``intervention_rate``): rule-pool interventions per AGV-step on
+  the map, so an AGV blocked for ten steps counts ten times, not once.
+* **stuck** (``stuck_rate``): the fraction of AGVs that are not on their goal at the end and
+  did not move during the last ``stuck_window`` steps. An AGV that still wanders at the end
+  (a livelock) is not stuck, so stuck rate <= deadlock rate. (Before the paper's definition
+  was adopted, ``eval.json`` files stored this number as ``deadlock_rate``; see
+  :func:`sb3_agv.experiments.report.read_evaluation`.)
+
+And:
+
 * **executed collisions**: checked independently of the env's own bookkeeping, from the AGVs'
   executed cells, by the same :func:`sb3_agv.planners.validation.find_conflicts` that checks
   plans: two AGVs in one cell, or two AGVs that swapped cells (an AGV that left the map takes
@@ -44,13 +59,15 @@ from sb3_agv.envs.warehouse import WarehouseEnv
 from sb3_agv.planners.base import PlanningFailed
 from sb3_agv.planners.validation import find_conflicts, validate_paths
 
-#: Steps without moving after which an AGV that has not arrived counts as deadlocked.
-DEADLOCK_WINDOW = 5
+#: Steps without moving after which an AGV that has not arrived counts as stuck.
+STUCK_WINDOW = 5
 
-#: Column headers of :meth:`EvaluationResult.row`, in order.
+#: Column headers of :meth:`EvaluationResult.row`, in order: the paper's Table 2 columns
+#: (Collision: AGVs with a blocked action; Deadlock: AGVs that did not arrive), then ours
+#: (Stuck: AGVs off goal that stopped moving; Interv./step: rule-pool interventions per AGV-step).
 TABLE2_COLUMNS = (
-    "Method", "Layout", "Success", "Arrival", "Collision", "Deadlock", "Path length", "SoC", "Time (s)",
-    "A* calls", "Exec. coll.",
+    "Method", "Layout", "Success", "Arrival", "Collision", "Deadlock", "Stuck", "Interv./step", "Path length", "SoC",
+    "Time (s)", "A* calls", "Exec. coll.",
 )
 
 
@@ -62,7 +79,10 @@ class EpisodeRecord:
         success: every AGV on its goal at the end.
         arrivals: AGVs on their goal at the end.
         collided: AGVs whose intended action the rule pool had to replace at least once.
-        deadlocked: AGVs off their goal that did not move in the last ``deadlock_window`` steps.
+        deadlocked: AGVs that did not arrive (the paper's deadlock).
+        stuck: AGVs off their goal that did not move in the last ``stuck_window`` steps.
+        interventions: rule-pool interventions, summed over AGVs and steps.
+        agent_steps: steps taken by AGVs on the map, summed over AGVs.
         executed_collisions: node or swap conflicts actually executed (must be 0).
         length: steps taken.
         makespan, sum_of_costs: as the env reports them (None unless ``success``).
@@ -78,6 +98,9 @@ class EpisodeRecord:
     arrivals: int
     collided: int
     deadlocked: int
+    stuck: int
+    interventions: int
+    agent_steps: int
     executed_collisions: int
     length: int
     makespan: Optional[int]
@@ -104,6 +127,8 @@ class EvaluationResult:
     arrival_rate: float
     collision_rate: float
     deadlock_rate: float
+    stuck_rate: float
+    intervention_rate: float
     makespan: Optional[float]
     makespan_std: Optional[float]
     sum_of_costs: Optional[float]
@@ -138,6 +163,8 @@ class EvaluationResult:
             _percent(self.arrival_rate),
             _percent(self.collision_rate),
             _percent(self.deadlock_rate),
+            _percent(self.stuck_rate),
+            f"{self.intervention_rate:.3f}",
             path_length,
             soc,
             f"{self.wall_time:.2f}",
@@ -146,9 +173,25 @@ class EvaluationResult:
         ]
 
 
-def results_table(results: Sequence[EvaluationResult], title: str = "Evaluation (paper Table 2 metrics)") -> Table:
-    """A ``rich`` table with one :meth:`EvaluationResult.row` per result."""
+def results_table(
+    results: Sequence[EvaluationResult], title: str = "Evaluation (paper Table 2 metrics)", vertical: bool = False
+) -> Table:
+    """A ``rich`` table with one :meth:`EvaluationResult.row` per result.
+
+    Args:
+        results: the results.
+        title: the table's title.
+        vertical: one column per result and one row per metric instead, which stays readable
+            in a narrow terminal (``sb3-agv evaluate`` shows its one result so).
+    """
     table = Table(title=title)
+    if vertical:
+        table.add_column("Metric")
+        for _ in results:
+            table.add_column("", justify="right")
+        for index, header in enumerate(TABLE2_COLUMNS):
+            table.add_row(header, *(result.row()[index] for result in results))
+        return table
     for index, header in enumerate(TABLE2_COLUMNS):
         table.add_column(header, justify="left" if index < 2 else "right")
     for result in results:
@@ -182,7 +225,7 @@ def evaluate(
     env: WarehouseEnv,
     n_episodes: int = 1,
     seed: Optional[int] = 0,
-    deadlock_window: int = DEADLOCK_WINDOW,
+    stuck_window: int = STUCK_WINDOW,
     name: Optional[str] = None,
     record_paths: bool = False,
 ) -> EvaluationResult:
@@ -201,14 +244,15 @@ def evaluate(
               a failed episode in which no AGV moves.
             * a fleet policy (anything with ``act(observations, env_state, hidden,
               episode_start) -> (actions, scores, hidden)``: QMIX, VDN, MAPPO models,
-              :class:`RandomPolicy`), run greedily;
+              :class:`RandomPolicy`, the control
+              :class:`~sb3_agv.evaluation.controls.AStarGreedyPolicy`), run greedily;
             * a plain callable ``f(observations (n, obs_dim)) -> actions (n,)``.
         env: the env; it is reset before every episode.
         n_episodes: episodes to run (a fixed task gives the same episode each time for a
             deterministic method; every planner episode plans again).
         seed: episode ``k`` resets with ``seed + k`` (matters for ``task="random"``); None
             resets without a seed.
-        deadlock_window: steps without moving that make a stuck AGV deadlocked.
+        stuck_window: steps without moving after which an AGV off its goal is stuck.
         name: the method's name in the result (default: its class or function name).
         record_paths: keep the cells every AGV visited in each :class:`EpisodeRecord`'s
             ``paths`` (the route figures draw them).
@@ -222,8 +266,8 @@ def evaluate(
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
-    if deadlock_window < 1:
-        raise ValueError(f"deadlock_window must be at least 1, got {deadlock_window}")
+    if stuck_window < 1:
+        raise ValueError(f"stuck_window must be at least 1, got {stuck_window}")
     run_episode = _episode_runner(method)
     oracles = _oracles(method, env)
     queries_before = sum(oracle.queries for oracle in oracles)
@@ -234,7 +278,7 @@ def evaluate(
         episode_start = time.perf_counter()
         # Reset: episode k uses seed + k, so a random task differs per episode yet repeats per call.
         observations, _ = env.reset(seed=None if seed is None else seed + episode)
-        tracker = _Tracker(env, np.stack([observations[agent] for agent in env.possible_agents]), deadlock_window)
+        tracker = _Tracker(env, np.stack([observations[agent] for agent in env.possible_agents]), stuck_window)
         # Act: the method drives the env through the tracker until the episode ends.
         record = run_episode(method, tracker)
         # Record: the tracker's tallies, timed with the planning.
@@ -296,7 +340,7 @@ def _planner_episode(planner: Any, tracker: "_Tracker") -> EpisodeRecord:
         plan = planner.solve(env)
     except PlanningFailed as failure:
         return tracker.record(planning_failure=str(failure))
-    planned_makespan = validate_paths(env.grid, env.starts, env.goals, plan).makespan
+    planned_makespan = validate_paths(env.grid, env.starts, env.goals, plan, on_target=env.on_target).makespan
     horizon = max(len(path) for path in plan)
     for t in range(horizon - 1):
         if not env.agents:
@@ -312,11 +356,12 @@ class _Tracker:
     """Steps the env and keeps what one episode needs for its record: the AGVs' cells after
     every step, which were on the map during it, and which had an action replaced."""
 
-    def __init__(self, env: WarehouseEnv, observations: np.ndarray, deadlock_window: int):
+    def __init__(self, env: WarehouseEnv, observations: np.ndarray, stuck_window: int):
         self.env = env
-        self.deadlock_window = deadlock_window
+        self.stuck_window = stuck_window
         self.observations = observations
         self.collided = np.zeros(env.n_agents, dtype=bool)
+        self.interventions = 0
         self.last_move = np.zeros(env.n_agents, dtype=np.int64)
         self.cells = [env.position_indices]  # flat cell of every AGV, one array per time
         self.active: list[np.ndarray] = []  # the AGVs on the map, one array per step
@@ -332,6 +377,7 @@ class _Tracker:
         after = env.position_indices
         self.cells.append(after)
         self.collided |= info["intervened"]
+        self.interventions += int(info["intervened"].sum())
         self.last_move[before != after] = env.time
         if "success" in info:
             self.summary = info
@@ -350,18 +396,21 @@ class _Tracker:
         if self.summary is None:  # no step was taken: a planner failed
             summary = {"success": False, "arrivals": int(on_goal.sum()), "makespan": None, "sum_of_costs": None,
                        "length": 0}
-            deadlocked = int((~on_goal).sum())
+            stuck = int((~on_goal).sum())
         else:
             summary = self.summary
             arrived = on_goal | ~env.active_mask
-            stuck = env.time - self.last_move >= min(self.deadlock_window, env.time)
-            deadlocked = int((~arrived & stuck).sum())
+            still = env.time - self.last_move >= min(self.stuck_window, env.time)
+            stuck = int((~arrived & still).sum())
         active = np.stack(self.active, axis=1) if self.active else np.ones((env.n_agents, 0), dtype=bool)
         return EpisodeRecord(
             success=bool(summary["success"]),
             arrivals=int(summary["arrivals"]),
             collided=int(self.collided.sum()),
-            deadlocked=deadlocked,
+            deadlocked=env.n_agents - int(summary["arrivals"]),
+            stuck=stuck,
+            interventions=self.interventions,
+            agent_steps=int(active.sum()),
             # Checked from the executed cells alone, not from the env's own bookkeeping.
             executed_collisions=len(find_conflicts(np.stack(self.cells, axis=1), active)),
             length=int(summary["length"]),
@@ -388,6 +437,8 @@ def _summarise(name: str, env: WarehouseEnv, episodes: list[EpisodeRecord], wall
         arrival_rate=sum(e.arrivals for e in episodes) / agent_episodes,
         collision_rate=sum(e.collided for e in episodes) / agent_episodes,
         deadlock_rate=sum(e.deadlocked for e in episodes) / agent_episodes,
+        stuck_rate=sum(e.stuck for e in episodes) / agent_episodes,
+        intervention_rate=sum(e.interventions for e in episodes) / max(1, sum(e.agent_steps for e in episodes)),
         makespan=float(makespans.mean()) if solved else None,
         makespan_std=float(makespans.std()) if solved else None,
         sum_of_costs=float(np.mean([e.sum_of_costs for e in solved])) if solved else None,

@@ -31,7 +31,7 @@ from sb3_agv.experiments.metrics import (
     training_metrics,
     welch_p_value,
 )
-from sb3_agv.experiments.plans import SWEEP_PLANS, SweepPlan, get_plan
+from sb3_agv.experiments.plans import SWEEP_PLANS, SweepPlan, estimate_sweep, get_plan
 from sb3_agv.experiments.report import Claim, Report, build_report, print_report, write_report
 from sb3_agv.experiments.runs import RunConflictError, RunRecord, RunSpec, find_runs, load_run, run_status
 from sb3_agv.experiments.sweep import BackendUnavailable, SweepResult, plan_sweep, run_sweep
@@ -51,6 +51,7 @@ __all__ = [
     "TrainingMetrics",
     "build_report",
     "episodes_to_success",
+    "estimate_sweep",
     "execute_run",
     "final_reward",
     "find_runs",

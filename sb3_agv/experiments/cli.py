@@ -3,6 +3,7 @@
 Examples::
 
     sb3-agv sweep --preset smoke --out runs/ --workers 2
+    sb3-agv sweep --preset paper --out runs/ --dry-run --workers 16
     sb3-agv sweep --preset paper --out runs/ --workers 8 --layouts simple complex
     sb3-agv sweep --preset paper --out runs/ --backend ray --ray-address auto
     sb3-agv report runs/ --out docs/results
@@ -18,7 +19,8 @@ from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.experiments.plans import SWEEP_PLANS, get_plan
+from sb3_agv.experiments.formatting import format_duration
+from sb3_agv.experiments.plans import SWEEP_PLANS, available_cores, estimate_sweep, get_plan
 from sb3_agv.methods import METHOD_NAMES
 
 
@@ -33,13 +35,16 @@ def register(subparsers) -> None:
     sweep.add_argument("--preset", dest="plan", choices=sorted(SWEEP_PLANS), default="smoke", metavar="PLAN",
                        help=f"the sweep plan: {', '.join(sorted(SWEEP_PLANS))} (default: smoke)")
     sweep.add_argument("--out", type=Path, required=True, help="sweep root; runs go to OUT/<layout>/<method>/seed_<seed>")
-    sweep.add_argument("--workers", type=int, default=1, help="runs at the same time (default 1; one core each)")
+    sweep.add_argument("--workers", type=int, default=None,
+                       help=f"runs at the same time, one core each (default: the cores, here {available_cores()})")
     sweep.add_argument("--backend", choices=("local", "ray"), default="local", help="local processes (default) or Ray tasks")
     sweep.add_argument("--ray-address", default=None, help="join this Ray cluster (e.g. auto); default: start a local Ray")
     sweep.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT", help=f"only these layouts ({', '.join(LAYOUTS)})")
     sweep.add_argument("--methods", nargs="+", choices=METHOD_NAMES, metavar="METHOD", help=f"only these methods ({', '.join(METHOD_NAMES)})")
-    sweep.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="these seeds for the learned methods instead of the plan's")
-    sweep.add_argument("--dry-run", action="store_true", help="list the runs and their status, run nothing")
+    sweep.add_argument("--seeds", nargs="+", type=int, metavar="SEED",
+                       help="these seeds for the learned methods and the control instead of the plan's")
+    sweep.add_argument("--dry-run", action="store_true",
+                       help="list the runs and their status and estimate the CPU and wall time, run nothing")
     sweep.set_defaults(func=sweep_command)
 
     report = subparsers.add_parser(
@@ -67,6 +72,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     except ValueError as exc:  # a bad selection, or complete runs made with other settings
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
+    workers = available_cores() if args.workers is None else args.workers
     if args.dry_run:
         table = Table(title=f"plan {plan.name}: {len(planned)} runs in {args.out}")
         for column in ("layout", "method", "seed", "episodes", "status"):
@@ -74,13 +80,16 @@ def sweep_command(args: argparse.Namespace) -> int:
         for run in planned:
             table.add_row(run.spec.layout, run.spec.method, str(run.spec.seed), str(run.spec.episodes), run.status)
         console.print(table)
+        if plan.env_kwargs:
+            console.print(f"env options of every run: {plan.env_kwargs}")
+        _print_estimate(console, planned, workers)
         return 0
     console.print(f"[bold]plan {plan.name}[/bold]: {plan.description}")
     try:
         result = run_sweep(
             plan,
             args.out,
-            workers=args.workers,
+            workers=workers,
             backend=args.backend,
             ray_address=args.ray_address,
             layouts=args.layouts,
@@ -98,6 +107,16 @@ def sweep_command(args: argparse.Namespace) -> int:
     for folder, error in result.failed:
         console.print(f"[red]failed[/red] {folder}: {escape(error)}")
     return 1 if result.failed else 0
+
+
+def _print_estimate(console: Console, planned, workers: int) -> None:
+    """The dry run's estimate of CPU and wall time, for the whole selection and for what is left."""
+    todo = [run.spec for run in planned if run.status != "complete"]
+    for what, specs in (("all runs", [run.spec for run in planned]), ("runs left", todo)):
+        cpu, wall = estimate_sweep(specs, workers)
+        console.print(f"estimate, {what} ({len(specs)}): {format_duration(cpu)} CPU time, "
+                      f"{format_duration(wall)} wall time with {workers} workers on {available_cores()} cores")
+    console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS; some are guesses)")
 
 
 def report_command(args: argparse.Namespace) -> int:

@@ -45,22 +45,26 @@ class TextTable:
         title: the caption.
         headers: column names.
         rows: one tuple of strings per row.
+        note: what the columns mean, shown under the table (empty: none).
     """
 
     title: str
     headers: tuple[str, ...]
     rows: tuple[tuple[str, ...], ...]
+    note: str = ""
 
     def markdown(self) -> str:
-        """A GitHub-flavoured Markdown table with its title as a bold caption."""
+        """A GitHub-flavoured Markdown table with its title as a bold caption and its note below."""
         lines = [f"**{self.title}**", "", "| " + " | ".join(self.headers) + " |"]
         lines.append("|" + "|".join("---" for _ in self.headers) + "|")
         lines += ["| " + " | ".join(row) + " |" for row in self.rows]
+        if self.note:
+            lines += ["", self.note]
         return "\n".join(lines) + "\n"
 
     def rich(self) -> RichTable:
-        """The table as a :class:`rich.table.Table`."""
-        table = RichTable(title=self.title)
+        """The table as a :class:`rich.table.Table`, its note as the caption."""
+        table = RichTable(title=self.title, caption=self.note or None)
         for header in self.headers:
             table.add_column(header)
         for row in self.rows:

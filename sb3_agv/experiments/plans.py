@@ -1,4 +1,5 @@
-"""Sweep plans: which runs a sweep does (layouts, methods, seeds), with which budgets.
+"""Sweep plans: which runs a sweep does (layouts, methods, seeds), with which budgets and env
+options, and what they cost.
 
 ``sb3-agv sweep --preset NAME`` picks one by name:
 
@@ -6,13 +7,22 @@
   (QMIX, A*-Distance Reward only, A*-Guided Selection only, A*-QMIX) plus VDN and MAPPO,
   five seeds each, 2000 training episodes with the Table 1 hyperparameters (learning rate
   1e-4, lowered to 1e-5 on the large and congested layouts as in section 4.1.3); CBS and
-  LaCAM once per layout.
+  LaCAM once per layout; the no-learning A*-greedy control (not in the paper) per seed.
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
   whole sweep and report take about a minute. The tests and the tutorial use it.
+
+A plan's ``env_kwargs`` (e.g. ``{"on_target": "finish"}``) go to every env of every run of
+the plan, training and test alike, and are recorded in each run's ``config.json``; both plans
+use the env's defaults for now.
+
+:data:`RUN_CPU_SECONDS` holds the measured cost of a run, from which ``sb3-agv sweep
+--dry-run`` estimates a plan's CPU time and wall time (:func:`estimate_sweep`).
 """
 
 from __future__ import annotations
 
+import heapq
+import os
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence
@@ -20,6 +30,31 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.runs import RunSpec
 from sb3_agv.methods import METHOD_NAMES, PLANNER_METHODS, QMIX_FAMILY, get_method
+
+#: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
+#: core, Table 1 settings. Where they come from: the QMIX family (QMIX, its ablation arms,
+#: VDN) on simple 314 s, complex 330 s and large 850 s were measured after the QMIX speed-ups
+#: (docs/results/README.md quotes the older, slower runs); congested 850 s is a guess (large's:
+#: same fleet size, not measured); MAPPO on simple 120 s was measured (README: 120-155 s);
+#: MAPPO elsewhere is a guess, simple's cost scaled by the QMIX family's ratio between layouts.
+#: Update these when runs get faster; nothing else holds run costs.
+RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
+    {
+        ("simple", "qmix"): 314.0,
+        ("complex", "qmix"): 330.0,
+        ("large", "qmix"): 850.0,
+        ("congested", "qmix"): 850.0,  # guess
+        ("simple", "mappo"): 120.0,
+        ("complex", "mappo"): 126.0,  # guess
+        ("large", "mappo"): 325.0,  # guess
+        ("congested", "mappo"): 325.0,  # guess
+    }
+)
+#: Training episodes behind :data:`RUN_CPU_SECONDS`; a run's cost scales with its budget.
+MEASURED_EPISODES = 2000
+#: CPU seconds of a run that is not trained (a planner or the control on any paper layout:
+#: about 1 s, mostly starting the run's interpreter); also the floor of a trained run's cost.
+UNTRAINED_RUN_SECONDS = 1.0
 
 #: The seed recorded for planner runs (one per layout: the task is fixed, the planners deterministic).
 PLANNER_SEED = 0
@@ -44,7 +79,9 @@ class SweepPlan:
         eval_episodes: greedy evaluation episodes per run (the default tasks are fixed and
             the greedy policies deterministic, so one episode already says everything).
         hyperparameters: ``f(layout, method) -> dict`` of keyword overrides for the
-            method's settings (learned methods) or planner constructor (planners).
+            method's settings (learned methods) or the planner's or control's constructor.
+        env_kwargs: env options of every run (see :data:`sb3_agv.experiments.runs.ENV_OPTIONS`),
+            for training and test alike; empty (default): the env's defaults.
     """
 
     name: str
@@ -55,6 +92,7 @@ class SweepPlan:
     episodes: int
     eval_episodes: int
     hyperparameters: Hyperparameters = field(repr=False, compare=False)
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def runs(
         self,
@@ -64,14 +102,14 @@ class SweepPlan:
     ) -> list[RunSpec]:
         """The run specifications of the plan, optionally restricted.
 
-        Learned methods get one run per seed; a planner gets one run per layout (seed
-        :data:`~sb3_agv.experiments.runs.PLANNER_SEED`), since the task is fixed and the
-        planners deterministic.
+        Learned methods and controls get one run per seed (controls with no training
+        episodes); a planner gets one run per layout (seed :data:`PLANNER_SEED`), since the
+        task is fixed and the planners deterministic. Every run gets the plan's ``env_kwargs``.
 
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).
             methods: subset of methods (any registered method).
-            seeds: seeds for the learned methods instead of the plan's.
+            seeds: seeds for the learned methods and controls instead of the plan's.
 
         Raises:
             ValueError: an unknown layout or method, or an empty selection.
@@ -89,19 +127,61 @@ class SweepPlan:
         specs = []
         for layout in layouts:
             for method in methods:
-                planner = not get_method(method).learned
-                for seed in (PLANNER_SEED,) if planner else seeds:
+                entry = get_method(method)
+                for seed in seeds if entry.seeded else (PLANNER_SEED,):
                     specs.append(
                         RunSpec(
                             layout=layout,
                             method=method,
                             seed=seed,
-                            episodes=0 if planner else self.episodes,
+                            episodes=self.episodes if entry.learned else 0,
                             eval_episodes=self.eval_episodes,
                             hyperparameters=self.hyperparameters(layout, method),
+                            env_kwargs=self.env_kwargs,
                         )
                     )
         return specs
+
+
+def run_cpu_seconds(spec: RunSpec) -> float:
+    """Estimated CPU seconds of a run: :data:`RUN_CPU_SECONDS` scaled to its training budget
+    (at least :data:`UNTRAINED_RUN_SECONDS`), or :data:`UNTRAINED_RUN_SECONDS` for planners
+    and controls. A layout or family missing from the table counts as the dearest known run
+    of its family (a pessimistic guess)."""
+    if not spec.is_trained:
+        return UNTRAINED_RUN_SECONDS
+    family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
+    known = [seconds for (_, name), seconds in RUN_CPU_SECONDS.items() if name == family]
+    full = RUN_CPU_SECONDS.get((spec.layout, family), max(known))
+    return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES)
+
+
+def available_cores() -> int:
+    """CPU cores this process may use (its affinity where the OS tells it, else ``os.cpu_count()``)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def estimate_sweep(specs: Sequence[RunSpec], workers: int, cores: Optional[int] = None) -> tuple[float, float]:
+    """``(cpu_seconds, wall_seconds)`` of doing ``specs`` with ``workers`` runs at a time.
+
+    CPU time is the sum of :func:`run_cpu_seconds`. Wall time schedules the runs dearest
+    first, each on the worker free soonest; with more workers than ``cores`` (default:
+    :func:`available_cores`) the workers share the cores, so every run takes
+    ``workers / cores`` times longer.
+
+    Raises:
+        ValueError: ``workers`` below 1.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    costs = sorted((run_cpu_seconds(spec) for spec in specs), reverse=True)
+    finish = [0.0] * min(workers, max(1, len(costs)))
+    for cost in costs:
+        heapq.heappush(finish, heapq.heappop(finish) + cost)
+    slowdown = max(1.0, workers / (cores or available_cores()))
+    return float(sum(costs)), max(finish) * slowdown
 
 
 def paper_hyperparameters(layout: str, method: str) -> dict:
@@ -112,7 +192,7 @@ def paper_hyperparameters(layout: str, method: str) -> dict:
         return {"learning_rate": 1e-5 if layout in LOW_LEARNING_RATE_LAYOUTS else 1e-4}
     if method in PLANNER_METHODS:
         return {"time_limit": 60.0}
-    return {}
+    return {}  # MAPPO and the control: their own defaults
 
 
 #: Tiny budgets: a batch of two episodes, so that gradient steps, target updates and the
@@ -137,7 +217,8 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
     {
         "paper": SweepPlan(
             name="paper",
-            description="section 4 of the paper: 4 layouts x 6 learned methods x 5 seeds x 2000 episodes, CBS, LaCAM",
+            description="section 4 of the paper: 4 layouts x 6 learned methods x 5 seeds x 2000 episodes, CBS, LaCAM, "
+            "and the A*-greedy control x 5 seeds",
             layouts=LAYOUTS,
             methods=METHOD_NAMES,
             seeds=(0, 1, 2, 3, 4),

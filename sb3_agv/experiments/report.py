@@ -10,16 +10,25 @@ listed and left out):
   on the same layout. Episodes to 90% is averaged over the seeds that reached it (``reached``
   says how many did); its test counts a seed that never reached it as one episode past the
   budget (a lower bound), so "QMIX never reaches 90%" enters the test too.
-* **Table 2** per (layout, learned method): the greedy test's success rate, arrival,
-  collision and deadlock rates, averaged over seeds (each seed's evaluation counts once);
-  path length (makespan) mean and standard deviation over the seeds whose test succeeded, or
-  N/A; training wall time and A* calls (distance-oracle lookups) during training, averaged
-  over seeds; executed collisions, which must be zero.
-* **Table 3** per (layout, method), learned methods and planners: success rate and path length.
+* **Table 2** per (layout, learned method or control): the greedy test's success rate and
+  the paper's per-AGV arrival, collision (AGVs with at least one blocked action) and
+  deadlock (AGVs that did not arrive, 1 - arrival) rates, then our own stuck rate (AGVs off
+  goal that stopped moving) and rule-pool interventions per AGV-step (see
+  :mod:`sb3_agv.evaluation.harness`), averaged over seeds (each seed's evaluation counts
+  once); path length (makespan) mean and standard deviation over the seeds whose test
+  succeeded, or N/A; training wall time and A* calls (distance-oracle lookups) during
+  training, averaged over seeds (none for the control); executed collisions, which must be
+  zero. Old ``eval.json`` files are read in these definitions
+  (:func:`sb3_agv.experiments.runs.upgrade_evaluation`); what they did not measure is N/A.
+* **Table 3** per (layout, method), learned methods, planners and the control: success rate
+  and path length.
+* **control comparison** per (layout, learned method): whether it beats the no-learning
+  A*-greedy control (:func:`beats`), a check the paper lacks.
 * **claims**: each of the paper's claims that these tables can test, with the verdict
   ``supported``, ``not supported`` or ``not tested`` (runs missing or too few seeds) and the
-  numbers behind it. Significance means p < :data:`ALPHA`; "solves" means a success rate of
-  at least :data:`SOLVED`, "fails" at most :data:`FAILED`.
+  numbers behind it, plus "A*-QMIX beats the no-learning control" per layout. Significance
+  means p < :data:`ALPHA`; "solves" means a success rate of at least :data:`SOLVED`, "fails"
+  at most :data:`FAILED`.
 """
 
 from __future__ import annotations
@@ -39,7 +48,7 @@ from sb3_agv.envs.layouts import LAYOUTS, load_layout
 from sb3_agv.experiments.formatting import TextTable, format_duration, format_p, format_percent, format_pm
 from sb3_agv.experiments.metrics import WINDOW, TrainingMetrics, mean_std, training_metrics, welch_p_value
 from sb3_agv.experiments.runs import RunRecord, find_runs, group_runs, load_run
-from sb3_agv.methods import ABLATION_METHODS, LEARNED_METHODS, METHODS, get_method
+from sb3_agv.methods import ABLATION_METHODS, CONTROL_METHODS, LEARNED_METHODS, METHODS, SEEDED_METHODS, get_method
 
 #: Significance level of the claims check.
 ALPHA = 0.05
@@ -52,8 +61,10 @@ FAILED = 0.2
 NEAR_OPTIMAL = 1.25
 #: The reference method of the Welch tests.
 BASELINE = "qmix"
-#: Table 3's method order (the paper's six first).
-TABLE3_METHODS = ("astar-qmix", "qmix", "vdn", "mappo", "cbs", "lacam", "astar-reward", "astar-selection")
+#: Table 3's method order (the paper's six first, then the other ablation arms, then the controls).
+TABLE3_METHODS = ("astar-qmix", "qmix", "vdn", "mappo", "cbs", "lacam", "astar-reward", "astar-selection", *CONTROL_METHODS)
+#: The control every learned method is compared with.
+CONTROL = CONTROL_METHODS[0]
 #: The configurations with A*-guided action selection.
 GUIDED = tuple(name for name, method in METHODS.items() if method.guided_exploration)
 #: Layouts where the paper finds every method succeeds (the others are the hard ones).
@@ -68,9 +79,18 @@ PAPER_MILESTONE = {
     "congested": "819 episodes; QMIX never",
 }
 
-# Fields of the evaluation harness's metrics (eval.json).
+# Fields of the evaluation harness's metrics (eval.json): the paper's Table 2 rates, then ours.
 _SUCCESS, _ARRIVAL, _COLLISION, _DEADLOCK = "success_rate", "arrival_rate", "collision_rate", "deadlock_rate"
+_STUCK, _INTERVENTIONS = "stuck_rate", "intervention_rate"
 _PATH_LENGTH, _EXECUTED = "makespan", "executed_collisions"
+#: What Table 2's rate columns mean, printed under it.
+TABLE2_NOTE = (
+    "Success: episodes in which every AGV arrives. Arrival, Collision, Deadlock: the paper's per-AGV rates "
+    "(Collision: AGVs whose intended action hit an obstacle or another AGV at least once, so the rule pool replaced "
+    "it; none is executed, see Exec. coll.; Deadlock: AGVs that did not arrive, 1 - Arrival). Ours, not the paper's: "
+    "Stuck: AGVs off goal that did not move in the last 5 steps (<= Deadlock; the rest wander); Interv./step: "
+    "rule-pool interventions per AGV-step. N/A: not measured (runs written before these columns existed)."
+)
 
 Key = tuple[str, str]
 
@@ -101,8 +121,9 @@ class Report:
         records: the complete runs.
         interrupted: folders of runs without a completion marker (left out).
         training: one dict per (layout, learned method), see :func:`training_rows`.
-        table2: one dict per (layout, learned method), see :func:`table2_rows`.
+        table2: one dict per (layout, learned method or control), see :func:`table2_rows`.
         table3: one dict per (layout, method), see :func:`table3_rows`.
+        control: one dict per (layout, learned method), see :func:`control_rows`.
         claims: the claims check.
     """
 
@@ -112,6 +133,7 @@ class Report:
     training: list[dict]
     table2: list[dict]
     table3: list[dict]
+    control: list[dict]
     claims: list[Claim]
 
 
@@ -127,6 +149,7 @@ def build_report(root: Union[str, PathLike]) -> Report:
     records = [load_run(folder) for folder in complete]
     groups = group_runs(records)
     training, table2, table3 = training_rows(groups), table2_rows(groups), table3_rows(groups)
+    control = control_rows(table2)
     return Report(
         root=Path(root),
         records=records,
@@ -134,7 +157,8 @@ def build_report(root: Union[str, PathLike]) -> Report:
         training=training,
         table2=table2,
         table3=table3,
-        claims=check_claims(training, table2, table3),
+        control=control,
+        claims=check_claims(training, table2, table3, control),
     )
 
 
@@ -182,32 +206,34 @@ def _censored(metrics: Sequence[TrainingMetrics]) -> list[float]:
 
 
 def table2_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
-    """Table 2 per (layout, learned method).
+    """Table 2 per (layout, learned method or control), in registry order.
 
     Each row: ``layout``, ``method``, ``label``, ``seeds``; ``success_rate``,
-    ``arrival_rate``, ``collision_rate``, ``deadlock_rate`` (means over seeds, in [0, 1]);
-    ``path_length_mean`` / ``path_length_std`` over the ``solved_seeds`` whose test
-    succeeded (None when none did); ``training_time_s`` and ``astar_calls`` (means over seeds);
-    ``executed_collisions`` (sum over seeds).
+    ``arrival_rate``, ``collision_rate``, ``deadlock_rate`` (the paper's), ``stuck_rate`` and
+    ``intervention_rate`` (ours), means over seeds, in [0, 1] (None when a run did not
+    measure it); ``path_length_mean`` / ``path_length_std`` over the ``solved_seeds`` whose
+    test succeeded (None when none did); ``training_time_s`` and ``astar_calls`` (means over
+    seeds; None for the control, which is not trained); ``executed_collisions`` (sum over seeds).
     """
     rows = []
     for (layout, method), runs in groups.items():
-        if method not in LEARNED_METHODS:
+        if method not in SEEDED_METHODS:
             continue
-        metrics = [training_metrics(r.progress) for r in runs]
         row = {"layout": layout, "method": method, "label": get_method(method).label, "seeds": len(runs)}
-        for name in (_SUCCESS, _ARRIVAL, _COLLISION, _DEADLOCK):
-            row[name] = mean_std([_eval(r, name) for r in runs])[0]
+        for name in (_SUCCESS, _ARRIVAL, _COLLISION, _DEADLOCK, _STUCK, _INTERVENTIONS):
+            values = [_eval(r, name, missing_ok=name in (_STUCK, _INTERVENTIONS)) for r in runs]
+            row[name] = None if None in values else mean_std(values)[0]
         row.update(_path_length(runs))
-        row["training_time_s"] = mean_std([m.training_seconds for m in metrics])[0]
-        row["astar_calls"] = mean_std([m.oracle_queries for m in metrics])[0]
+        metrics = [training_metrics(r.progress) for r in runs if r.progress is not None]
+        row["training_time_s"] = mean_std([m.training_seconds for m in metrics])[0] if metrics else None
+        row["astar_calls"] = mean_std([m.oracle_queries for m in metrics])[0] if metrics else None
         row["executed_collisions"] = int(sum(_eval(r, _EXECUTED) for r in runs))
         rows.append(row)
     return rows
 
 
 def table3_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
-    """Table 3 per (layout, method), learned and planners, in :data:`TABLE3_METHODS` order.
+    """Table 3 per (layout, method), learned, planners and controls, in :data:`TABLE3_METHODS` order.
 
     Each row: ``layout``, ``method``, ``label``, ``runs``, ``success_rate`` (mean over runs),
     ``path_length_mean`` / ``path_length_std`` / ``solved_seeds`` and ``executed_collisions``
@@ -227,12 +253,61 @@ def table3_rows(groups: dict[Key, list[RunRecord]]) -> list[dict]:
     return rows
 
 
-def _eval(record: RunRecord, name: str) -> float:
-    try:
-        value = record.evaluation[name]
-    except KeyError:
-        raise ValueError(f"{record.folder}: eval.json has no {name!r}") from None
+def _eval(record: RunRecord, name: str, missing_ok: bool = False) -> Optional[float]:
+    """A run's metric; None where ``missing_ok`` and the run did not measure it, else a
+    missing value is an error naming the file."""
+    value = record.evaluation.get(name)
+    if value is None:
+        if missing_ok:
+            return None
+        raise ValueError(f"{record.folder}: eval.json has no {name!r}")
     return float(value)
+
+
+def beats(learned: dict, control: dict) -> bool:
+    """Whether a learned method's Table 2 row beats the control's on the same layout: a higher
+    test success rate; at equal success, a higher arrival rate; at equal both, a shorter
+    path (a method that never succeeded has no path and is not shorter)."""
+    for name in (_SUCCESS, _ARRIVAL):
+        if not math.isclose(learned[name], control[name], abs_tol=1e-9):
+            return learned[name] > control[name]
+    ours, theirs = learned["path_length_mean"], control["path_length_mean"]
+    return ours is not None and (theirs is None or ours < theirs - 1e-9)
+
+
+def control_rows(table2: list[dict]) -> list[dict]:
+    """Per (layout, learned method) with runs of :data:`CONTROL` on the layout: ``layout``,
+    ``method``, ``label``, ``beats_control`` (:func:`beats`), and the success rates and path
+    lengths that decide it (``success_rate``, ``control_success_rate``, ``path_length_mean``,
+    ``control_path_length_mean``)."""
+    t2 = {(r["layout"], r["method"]): r for r in table2}
+    rows = []
+    for row in table2:
+        control = t2.get((row["layout"], CONTROL))
+        if row["method"] not in LEARNED_METHODS or control is None:
+            continue
+        rows.append({
+            "layout": row["layout"],
+            "method": row["method"],
+            "label": row["label"],
+            "beats_control": beats(row, control),
+            "success_rate": row[_SUCCESS],
+            "control_success_rate": control[_SUCCESS],
+            "path_length_mean": row["path_length_mean"],
+            "control_path_length_mean": control["path_length_mean"],
+        })
+    return rows
+
+
+def control_lines(control: Sequence[dict]) -> list[str]:
+    """One line per layout: ``learning beats the no-learning control on <layout>: <method> yes/no, ...``."""
+    lines = []
+    for layout in LAYOUTS:
+        rows = [r for r in control if r["layout"] == layout]
+        if rows:
+            verdicts = ", ".join(f"{r['label']} {'yes' if r['beats_control'] else 'no'}" for r in rows)
+            lines.append(f"learning beats the no-learning control on {layout}: {verdicts}")
+    return lines
 
 
 def _path_length(runs: Sequence[RunRecord]) -> dict:
@@ -242,14 +317,17 @@ def _path_length(runs: Sequence[RunRecord]) -> dict:
 
 
 # ----------------------------------------------------------------------------- claims
-def check_claims(training: list[dict], table2: list[dict], table3: list[dict]) -> list[Claim]:
+def check_claims(training: list[dict], table2: list[dict], table3: list[dict],
+                 control: Sequence[dict] = ()) -> list[Claim]:
     """Check the paper's claims that the tables can test (see the module docstring).
 
     Per layout present: A*-QMIX's global average reward beats QMIX's; A*-QMIX and A*-Guided
     Selection only reach 90% training success earlier than QMIX; the test success pattern of
     Table 2; guided configurations' paths no longer than QMIX's; their training time below
     QMIX's; the Table 3 pattern (every method solves the easy layouts; on the hard ones only
-    A*-QMIX does); A*-QMIX's path length against CBS's. Over all runs: no executed collision.
+    A*-QMIX does); A*-QMIX's path length against CBS's; A*-QMIX beats the no-learning control
+    (``control``, from :func:`control_rows`; not a claim of the paper, but what makes the
+    others mean something). Over all runs: no executed collision.
     """
     train = {(r["layout"], r["method"]): r for r in training}
     t2 = {(r["layout"], r["method"]): r for r in table2}
@@ -264,6 +342,7 @@ def check_claims(training: list[dict], table2: list[dict], table3: list[dict]) -
         claims.append(_training_time_claim(layout, t2))
         claims.append(_table3_claim(layout, t3))
         claims.append(_near_optimal_claim(layout, t3))
+        claims.append(_control_claim(layout, t2, control))
     claims.append(_safety_claim(table3))
     return claims
 
@@ -434,6 +513,25 @@ def _near_optimal_claim(layout: str, t3: dict) -> Claim:
     return Claim(layout, statement, _verdict(within(ours, best)), evidence)
 
 
+def _control_claim(layout: str, t2: dict, control: Sequence[dict]) -> Claim:
+    statement = (
+        f"A*-QMIX beats the no-learning control ({get_method(CONTROL).label}) on {layout} (higher test success, "
+        "then arrival, then a shorter path; not in the paper, which has no such control)"
+    )
+    missing = [m for m in ("astar-qmix", CONTROL) if (layout, m) not in t2]
+    if missing:
+        return _not_tested(layout, statement, missing)
+    rows = {r["method"]: r for r in control if r["layout"] == layout}
+    c = t2[(layout, CONTROL)]
+    evidence = (
+        f"{control_lines(list(rows.values()))[0]}; control success {format_percent(c[_SUCCESS])}, arrival "
+        f"{format_percent(c[_ARRIVAL])}, path {format_pm(c['path_length_mean'], c['path_length_std'])}; A*-QMIX "
+        f"{format_percent(rows['astar-qmix']['success_rate'])}, path "
+        f"{format_pm(rows['astar-qmix']['path_length_mean'], t2[(layout, 'astar-qmix')]['path_length_std'])}"
+    )
+    return Claim(layout, statement, _verdict(rows["astar-qmix"]["beats_control"]), evidence)
+
+
 def _safety_claim(table3: list[dict]) -> Claim:
     statement = "no executed collision (two AGVs in one cell, or a swap) in any greedy test or replayed plan, for any method"
     if not table3:
@@ -475,7 +573,7 @@ def training_tables(report: Report) -> list[TextTable]:
 
 
 def table2_table(report: Report) -> TextTable:
-    """Table 2 for display."""
+    """Table 2 for display, with :data:`TABLE2_NOTE` saying what each rate means."""
     body = tuple(
         (
             _layout_title(r["layout"]),
@@ -484,14 +582,17 @@ def table2_table(report: Report) -> TextTable:
             format_percent(r[_ARRIVAL]),
             format_percent(r[_COLLISION]),
             format_percent(r[_DEADLOCK]),
+            format_percent(r[_STUCK]),
+            "N/A" if r[_INTERVENTIONS] is None else f"{r[_INTERVENTIONS]:.3f}",
             format_pm(r["path_length_mean"], r["path_length_std"], 1),
-            f"{r['training_time_s']:.1f}",
-            f"{r['astar_calls']:,.0f}",
+            "-" if r["training_time_s"] is None else f"{r['training_time_s']:.1f}",
+            "-" if r["astar_calls"] is None else f"{r['astar_calls']:,.0f}",
         )
         for r in report.table2
     )
-    headers = ("Environment", "Method", "Success", "Arrival", "Collision", "Deadlock", "Path length", "Training time (s)", "A* calls (training)")
-    return TextTable("Table 2. MAPF evaluation metrics (greedy test, mean over seeds)", headers, body)
+    headers = ("Environment", "Method", "Success", "Arrival", "Collision", "Deadlock", "Stuck (ours)",
+               "Interv./step (ours)", "Path length", "Training time (s)", "A* calls (training)")
+    return TextTable("Table 2. MAPF evaluation metrics (greedy test, mean over seeds)", headers, body, TABLE2_NOTE)
 
 
 def table3_table(report: Report) -> TextTable:
@@ -509,6 +610,31 @@ def table3_table(report: Report) -> TextTable:
         body.append(tuple(row))
     headers = ("Method", *(f"{_layout_title(name)} {part}" for name in layouts for part in ("success", "path length")))
     return TextTable("Table 3. Comparison with existing methods", headers, tuple(body))
+
+
+def control_table(report: Report) -> TextTable:
+    """The control comparison for display: per (layout, learned method), success and path of
+    the method and of the control, and whether the method beats it."""
+    body = tuple(
+        (
+            _layout_title(r["layout"]),
+            r["label"],
+            format_percent(r["success_rate"]),
+            _length(r["path_length_mean"]),
+            format_percent(r["control_success_rate"]),
+            _length(r["control_path_length_mean"]),
+            "yes" if r["beats_control"] else "no",
+        )
+        for r in report.control
+    )
+    label = get_method(CONTROL).label
+    headers = ("Environment", "Method", "Success", "Path length", f"{label} success", f"{label} path length", "Beats it")
+    note = "Beats it: a higher test success rate; at equal success, a higher arrival rate; at equal both, a shorter path."
+    return TextTable("Learned methods against the no-learning control", headers, body, note)
+
+
+def _length(value: Optional[float]) -> str:
+    return "N/A" if value is None else f"{value:.1f}"
 
 
 def claims_markdown(claims: Sequence[Claim]) -> str:
@@ -542,7 +668,8 @@ def write_report(
     """Write the report's files to ``out`` (default ``<root>/report``).
 
     Files: ``training_metrics.{md,csv}``, ``table2.{md,csv}``, ``table3.{md,csv}``,
-    ``claims.md``, ``report.md`` (all of it, with the figures), and with ``figures=True`` the
+    ``control.{md,csv}`` (when the control ran), ``claims.md``, ``report.md`` (all of it, with
+    the figures), and with ``figures=True`` the
     PNG files of :func:`sb3_agv.experiments.figures.write_figures` under ``figures/``.
 
     Args:
@@ -559,6 +686,8 @@ def write_report(
     written = []
     tables = {"training_metrics": training_tables(report), "table2": [table2_table(report)], "table3": [table3_table(report)]}
     data = {"training_metrics": report.training, "table2": report.table2, "table3": report.table3}
+    if report.control:
+        tables["control"], data["control"] = [control_table(report)], report.control
     for name, parts in tables.items():
         written.append(_write(out / f"{name}.md", "\n".join(t.markdown() for t in parts)))
         written.append(_write(out / f"{name}.csv", _csv(data[name])))
@@ -589,6 +718,10 @@ def _report_markdown(report, tables, claims_text, figure_paths, out: Path, comma
     lines += ["", claims_text, "## Training metrics", ""]
     lines += [t.markdown() for t in tables["training_metrics"]]
     lines += ["## Table 2", "", tables["table2"][0].markdown(), "## Table 3", "", tables["table3"][0].markdown()]
+    if "control" in tables:
+        lines += ["## Learned methods against the no-learning control", ""]
+        lines += [f"- {line}" for line in control_lines(report.control)]
+        lines += ["", tables["control"][0].markdown()]
     if figure_paths:
         lines += ["## Figures", ""]
         lines += [f"![{path.stem}]({path.relative_to(out).as_posix()})" for path in figure_paths]
@@ -614,8 +747,11 @@ def _write(path: Path, text: str) -> Path:
 def print_report(report: Report, console: Optional[Console] = None) -> None:
     """Show the tables and the claims check as rich tables and text."""
     console = console or Console()
-    for table in (*training_tables(report), table2_table(report), table3_table(report)):
+    tables = (*training_tables(report), table2_table(report), table3_table(report))
+    for table in (*tables, *((control_table(report),) if report.control else ())):
         console.print(table.rich())
+    for line in control_lines(report.control):
+        console.print(escape(line))
     verdict_style = {"supported": "green", "not supported": "red", "not tested": "yellow"}
     console.print("[bold]Which of the paper's claims these runs support[/bold]")
     for claim in report.claims:

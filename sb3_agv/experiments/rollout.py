@@ -1,4 +1,4 @@
-"""The test phase of a run: evaluate the trained model (or the run's planner) with
+"""The test phase of a run: evaluate the trained model (or the run's planner or control) with
 :func:`sb3_agv.evaluation.evaluate` on the layout's default task, greedy, and write what it
 measured (``eval.json``) and the cells every AGV visited (``rollout.json``), both recorded by
 the harness. Importing it does not import torch, so planner runs start fast.
@@ -14,20 +14,21 @@ from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.evaluation import evaluate
 from sb3_agv.experiments.runs import EVAL_FILE, ROLLOUT_FILE, RunSpec, write_json
 
-#: The env's reward distance when a method has none (planners): the test metrics do not
-#: depend on it, only the rewards the env hands out do.
+#: The env's reward distance when a method has none (planners, controls): the test metrics
+#: do not depend on it, only the rewards the env hands out do.
 DEFAULT_REWARD_DISTANCE = "astar"
 
 
 def evaluation_env(spec: RunSpec) -> WarehouseEnv:
     """The env a run is tested on: the layout's default task, seeded with the run's seed, with
-    the reward distance the method trained with (:data:`DEFAULT_REWARD_DISTANCE` for planners)."""
+    the reward distance the method trained with (:data:`DEFAULT_REWARD_DISTANCE` for planners
+    and controls) and the plan's env options (``spec.env_kwargs``, as in training)."""
     reward_distance = spec.method_entry.reward_distance or DEFAULT_REWARD_DISTANCE
-    return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed)
+    return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **spec.env_kwargs)
 
 
 def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
-    """Test ``method`` (the trained model or the run's planner) for ``spec.eval_episodes``
+    """Test ``method`` (the trained model, the run's planner or control) for ``spec.eval_episodes``
     episodes and write ``eval.json`` and ``rollout.json`` (the AGVs' cells in the last test
     episode) to ``folder``.
 

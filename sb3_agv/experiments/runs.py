@@ -1,5 +1,5 @@
-"""What a run is: a method trained (or a planner run) on one layout with one seed, its folder,
-its files and, once complete, its record. The bottom layer of :mod:`sb3_agv.experiments`:
+"""What a run is: a method trained (or a planner or control run) on one layout with one seed and
+the plan's env options, its folder, its files and, once complete, its record. The bottom layer of :mod:`sb3_agv.experiments`:
 doing a run is :mod:`~sb3_agv.experiments.worker`'s job, planning many
 :mod:`~sb3_agv.experiments.plans`', reading them :mod:`~sb3_agv.experiments.report`'s.
 
@@ -9,8 +9,8 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
 * ``progress.csv``: one row per training episode (columns
   :data:`sb3_agv.experiments.metrics.PROGRESS_COLUMNS`), learned methods only;
 * ``model.zip``: the trained model (SB3 format), learned methods only;
-* ``eval.json``: the evaluation harness's metrics of the greedy policy (epsilon = 0) or of
-  the planner's plan, see :func:`sb3_agv.evaluation.evaluate`;
+* ``eval.json``: the evaluation harness's metrics of the greedy policy (epsilon = 0), of the
+  control or of the planner's plan, see :func:`sb3_agv.evaluation.evaluate`;
 * ``rollout.json``: the cells every AGV visits in one greedy episode (for the route figures);
 * ``complete.json``: the completion marker, written last. A folder without it is an
   interrupted run and is redone from scratch by the next sweep.
@@ -27,6 +27,7 @@ from typing import Any, Iterable, Literal, Mapping, Optional, Union
 
 import numpy as np
 
+from sb3_agv.envs.config import OPTION_NAMES
 from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.metrics import Progress, read_progress
 from sb3_agv.methods import METHOD_NAMES, Method, get_method
@@ -39,6 +40,11 @@ ROLLOUT_FILE = "rollout.json"
 COMPLETE_FILE = "complete.json"
 
 RunStatus = Literal["complete", "interrupted", "missing"]
+#: Env options a plan may set for all its runs: ``make_env``'s ``task`` and the
+#: :class:`~sb3_agv.envs.WarehouseConfig` options, except the ones each run sets itself
+#: (``seed``: the run's seed; ``reward_distance``: the method's; ``name``: the layout's) or
+#: that only concern display (``render_mode``).
+ENV_OPTIONS: tuple[str, ...] = ("task", *(n for n in OPTION_NAMES if n not in ("seed", "reward_distance", "name", "render_mode")))
 
 
 class RunConflictError(ValueError):
@@ -47,20 +53,24 @@ class RunConflictError(ValueError):
 
 @dataclass(frozen=True)
 class RunSpec:
-    """What a run is: a method on a layout with a seed and hyperparameters.
+    """What a run is: a method on a layout with a seed, hyperparameters and env options.
 
     Args:
         layout: one of :data:`sb3_agv.envs.LAYOUTS`.
         method: a name of the registry :data:`sb3_agv.methods.METHODS`.
-        seed: seed of the method (weights, exploration) and of the env.
-        episodes: training episodes (0 for planners).
+        seed: seed of the method (weights, exploration; the control's tie-break) and of the env.
+        episodes: training episodes (0 for planners and controls, which are not trained).
         eval_episodes: greedy evaluation episodes.
-        hyperparameters: keyword overrides of the method's preset (learned methods) or of
-            the planner's constructor (planners); JSON-serialisable values.
+        hyperparameters: keyword overrides of the method's preset (learned methods), of the
+            planner's or of the control's constructor; JSON-serialisable values.
+        env_kwargs: env options (names in :data:`ENV_OPTIONS`, e.g. ``{"on_target": "finish"}``)
+            of every env the run makes: for training and for the test. Empty: the env's
+            defaults. JSON-serialisable values.
 
     Raises:
         ValueError: an unknown layout or method, a negative budget, a learned method with
-            no training episodes, or hyperparameters that are not JSON values.
+            no training episodes (or another with some), hyperparameters or env options that
+            are not JSON values, or an env option not in :data:`ENV_OPTIONS`.
     """
 
     layout: str
@@ -69,6 +79,7 @@ class RunSpec:
     episodes: int
     eval_episodes: int = 1
     hyperparameters: Mapping[str, Any] = field(default_factory=dict)
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         if self.layout not in LAYOUTS:
@@ -76,15 +87,20 @@ class RunSpec:
         get_method(self.method)  # raises ValueError for an unknown name
         if self.eval_episodes < 1:
             raise ValueError(f"eval_episodes must be >= 1, got {self.eval_episodes}")
-        if self.is_planner != (self.episodes == 0) or self.episodes < 0:
-            kind = "a planner takes 0" if self.is_planner else "a learned method needs a positive number of"
+        if self.is_trained != (self.episodes > 0) or self.episodes < 0:
+            kind = "a learned method needs a positive number of" if self.is_trained else f"a {self.method_entry.kind} takes 0"
             raise ValueError(f"run {self.method} on {self.layout}: {kind} training episodes, got {self.episodes}")
-        try:
-            # Stored as its JSON form, so a spec read back from config.json compares equal.
-            normalised = json.loads(json.dumps(dict(self.hyperparameters)))
-        except TypeError as exc:
-            raise ValueError(f"run {self.method} on {self.layout}: hyperparameters must be JSON values: {exc}") from None
-        object.__setattr__(self, "hyperparameters", normalised)
+        unknown = sorted(set(self.env_kwargs) - set(ENV_OPTIONS))
+        if unknown:
+            raise ValueError(f"run {self.method} on {self.layout}: unknown env option(s) {', '.join(unknown)}; "
+                             f"a plan may set {', '.join(ENV_OPTIONS)}")
+        for name in ("hyperparameters", "env_kwargs"):
+            try:
+                # Stored as its JSON form, so a spec read back from config.json compares equal.
+                normalised = json.loads(json.dumps(dict(getattr(self, name))))
+            except TypeError as exc:
+                raise ValueError(f"run {self.method} on {self.layout}: {name} must be JSON values: {exc}") from None
+            object.__setattr__(self, name, normalised)
 
     @property
     def method_entry(self) -> Method:
@@ -92,9 +108,14 @@ class RunSpec:
         return get_method(self.method)
 
     @property
+    def is_trained(self) -> bool:
+        """Whether the method is trained (a learned method: the run has a progress file and a model)."""
+        return self.method_entry.learned
+
+    @property
     def is_planner(self) -> bool:
-        """Whether the method is a search-based planner (no training)."""
-        return not self.method_entry.learned
+        """Whether the method is a search-based planner (no training, one run per layout)."""
+        return self.method_entry.kind == "planner"
 
     @property
     def label(self) -> str:
@@ -115,11 +136,13 @@ class RunSpec:
             "episodes": self.episodes,
             "eval_episodes": self.eval_episodes,
             "hyperparameters": dict(self.hyperparameters),
+            "env_kwargs": dict(self.env_kwargs),
         }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "RunSpec":
-        """Inverse of :meth:`to_dict`.
+        """Inverse of :meth:`to_dict`. A config without ``env_kwargs`` (written before plans had
+        env options) was made with the env's defaults: it reads as no env options.
 
         Raises:
             ValueError: a missing field (named) or a bad value.
@@ -134,6 +157,7 @@ class RunSpec:
             episodes=int(data["episodes"]),
             eval_episodes=int(data.get("eval_episodes", 1)),
             hyperparameters=data.get("hyperparameters", {}),
+            env_kwargs=data.get("env_kwargs", {}),
         )
 
 
@@ -156,23 +180,52 @@ def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> 
 
     Args:
         folder: the run folder.
-        spec: when given, a complete run must have been made with exactly this spec.
+        spec: when given, a complete run must have been made with exactly this spec, and on
+            the task its env gets today (the starts and goals its ``rollout.json`` recorded),
+            so that a change of a layout's default task is not mistaken for the same run.
 
     Raises:
-        RunConflictError: a complete run in ``folder`` was made with another spec, so
-            skipping it would mix configurations (use another sweep root or delete it).
+        RunConflictError: a complete run in ``folder`` was made with another spec or on
+            another task, so skipping it would mix configurations (use another sweep root
+            or delete it).
     """
     folder = Path(folder)
     if not folder.exists():
         return "missing"
     if not (folder / COMPLETE_FILE).exists():
         return "interrupted"
-    if spec is not None and read_spec(folder) != spec:
+    stored = read_spec(folder) if spec is not None else None
+    if stored is not None and stored != spec:
+        # Name the fields that differ (hyperparameters, env options, budgets) before the configs.
+        old, new = stored.to_dict(), spec.to_dict()
+        differ = ", ".join(key for key in new if old.get(key) != new[key])
         raise RunConflictError(
-            f"{folder} holds a complete run with config {read_spec(folder).to_dict()}, "
-            f"not the requested {spec.to_dict()}; use another output folder or delete this run"
+            f"{folder} holds a complete run made with other {differ}: config {old}, "
+            f"not the requested {new}; use another output folder or delete this run"
         )
+    if spec is not None:
+        _check_task(folder, spec)
     return "complete"
+
+
+def _check_task(folder: Path, spec: RunSpec) -> None:
+    """Raise RunConflictError when the run's recorded starts and goals are not those of the
+    task ``spec``'s env has now (skipped for random tasks and runs without a rollout)."""
+    rollout = folder / ROLLOUT_FILE
+    if spec.env_kwargs.get("task") == "random" or not rollout.exists():
+        return
+    from sb3_agv.envs.warehouse import make_env
+
+    env = make_env(spec.layout, **spec.env_kwargs)
+    env.reset(seed=spec.seed)
+    recorded = _read_json(rollout)
+    expected = {"starts": [list(cell) for cell in env.starts], "goals": [list(cell) for cell in env.goals]}
+    if any(recorded.get(key) != value for key, value in expected.items()):
+        raise RunConflictError(
+            f"{folder} holds a complete run made on another task of {spec.layout} than the one its env has now "
+            f"(env options {dict(spec.env_kwargs) or 'none'}): the layout's default task may have changed; "
+            "set the plan's env_kwargs task to the one the run used, or use another output folder"
+        )
 
 
 def write_run_files(folder: Union[str, PathLike], files: Mapping[str, bytes]) -> None:
@@ -202,8 +255,9 @@ class RunRecord:
     Attributes:
         folder: the run folder.
         spec: its configuration.
-        progress: the training progress columns (None for planners).
-        evaluation: the ``eval.json`` metrics.
+        progress: the training progress columns (None for planners and controls).
+        evaluation: the ``eval.json`` metrics, in the current definitions
+            (:func:`upgrade_evaluation`).
         rollout: the ``rollout.json`` content: ``starts``, ``goals`` and ``paths`` (one list
             of ``[row, col]`` per AGV), or None when the rollout is missing.
         seconds: wall time of the whole run (training, saving, testing), from ``complete.json``;
@@ -228,16 +282,38 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
     if run_status(folder) != "complete":
         raise ValueError(f"{folder} is not a complete run (no {COMPLETE_FILE})")
     spec = read_spec(folder)
-    progress = None if spec.is_planner else read_progress(folder / PROGRESS_FILE)
+    progress = read_progress(folder / PROGRESS_FILE) if spec.is_trained else None
     rollout_path = folder / ROLLOUT_FILE
     return RunRecord(
         folder=folder,
         spec=spec,
         progress=progress,
-        evaluation=_read_json(folder / EVAL_FILE),
+        evaluation=upgrade_evaluation(_read_json(folder / EVAL_FILE)),
         rollout=_read_json(rollout_path) if rollout_path.exists() else None,
         seconds=_read_json(folder / COMPLETE_FILE).get("seconds"),
     )
+
+
+def upgrade_evaluation(values: Mapping[str, Any]) -> dict:
+    """``eval.json``'s metrics in the current definitions (see :mod:`sb3_agv.evaluation.harness`).
+
+    Files written before the paper's deadlock definition was adopted have no ``stuck_rate``:
+    their ``deadlock_rate`` was what is now the stuck rate, so it moves to ``stuck_rate``,
+    ``deadlock_rate`` becomes the paper's 1 - ``arrival_rate``, and ``intervention_rate``,
+    which they did not measure, is None (shown as missing, never guessed). Their
+    ``collision_rate`` already had the paper's definition and stays. ``legacy_metrics`` says
+    whether the file was such an old one. Episode entries are left as they are (in old files
+    an episode's ``deadlocked`` counts stuck AGVs).
+    """
+    values = dict(values)
+    legacy = "stuck_rate" not in values
+    if legacy:
+        values["stuck_rate"] = values.pop("deadlock_rate", None)
+        arrival = values.get("arrival_rate")
+        values["deadlock_rate"] = None if arrival is None else 1.0 - float(arrival)
+        values["intervention_rate"] = None
+    values["legacy_metrics"] = legacy
+    return values
 
 
 def find_runs(root: Union[str, PathLike]) -> tuple[list[Path], list[Path]]:

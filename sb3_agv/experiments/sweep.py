@@ -6,8 +6,10 @@ sweep resumes where it stopped, and a sweep can be spread over several sittings.
 
 Backends:
 
-* ``"local"``: one fresh Python process per run, at most ``workers`` at a time, torch and its
-  BLAS limited to one thread each so that parallel runs do not fight for cores.
+* ``"local"``: one fresh Python process per run, at most ``workers`` at a time (default: one
+  per core, :func:`~sb3_agv.experiments.plans.available_cores`, since more processes than
+  cores slow every run), torch and its BLAS limited to one thread each so that parallel runs
+  do not fight for cores.
 * ``"ray"``: one Ray task per run (one CPU each, a fresh worker process per task), at most
   ``workers`` in flight. ``ray_address`` joins a running cluster; without it a local Ray
   starts with ``workers`` CPUs. A task runs in a scratch folder on its worker and returns the
@@ -36,7 +38,7 @@ from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, T
 
 import sb3_agv
 from sb3_agv.experiments.formatting import format_duration
-from sb3_agv.experiments.plans import SweepPlan, get_plan
+from sb3_agv.experiments.plans import SweepPlan, available_cores, get_plan
 from sb3_agv.experiments.runs import RunSpec, run_status, write_run_files
 from sb3_agv.experiments.worker import execute_run_to_files
 
@@ -119,7 +121,7 @@ def run_sweep(
     plan: Union[str, SweepPlan],
     out: Union[str, PathLike],
     *,
-    workers: int = 1,
+    workers: Optional[int] = None,
     backend: Literal["local", "ray"] = "local",
     ray_address: Optional[str] = None,
     layouts: Optional[Sequence[str]] = None,
@@ -132,7 +134,8 @@ def run_sweep(
     Args:
         plan: a plan name (``"paper"``, ``"smoke"``) or a :class:`SweepPlan`.
         out: the sweep root; run folders go to ``out/<layout>/<method>/seed_<seed>``.
-        workers: runs at the same time (local processes, or Ray tasks in flight).
+        workers: runs at the same time (local processes, or Ray tasks in flight); default:
+            one per available core.
         backend: ``"local"`` or ``"ray"``.
         ray_address: address of a running Ray cluster (``"auto"``, ``"ray://host:10001"``);
             only with ``backend="ray"``.
@@ -147,6 +150,7 @@ def run_sweep(
         ValueError: bad ``workers``, backend, plan or selection.
         BackendUnavailable: ``backend="ray"`` without Ray installed.
     """
+    workers = available_cores() if workers is None else workers
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if backend not in BACKENDS:

@@ -4,9 +4,10 @@
   with ``learn(total_episodes=..., log_interval=1)``; the model's SB3 logger writes one row of
   ``progress.csv`` per episode through :class:`ProgressFormat` (the logger keys
   ``rollout/team_reward``, ``rollout/success``, ... that QMIX records per episode).
+  The run's env options (``spec.env_kwargs``) go to ``from_preset``'s ``env_kwargs``.
 * MAPPO: ``MAPPO_SETTINGS["mappo"].make_model(env, ...)`` of :mod:`sb3_agv.mappo` with
   ``learn(total_episodes=...)``; :class:`MAPPOProgress` turns the per-AGV episode ends of its
-  vector env into one row per fleet episode.
+  vector env into one row per fleet episode. Its env gets the run's env options too.
 
 The trained model is then evaluated by :mod:`sb3_agv.experiments.rollout`.
 
@@ -208,14 +209,14 @@ def train_and_record(spec: RunSpec, folder: Path):
 
 def _train_qmix(spec: RunSpec, writer: ProgressWriter):
     settings = {"device": DEFAULT_DEVICE, **spec.hyperparameters}
-    model = QMIX.from_preset(spec.method, spec.layout, seed=spec.seed, **settings)
+    model = QMIX.from_preset(spec.method, spec.layout, env_kwargs=dict(spec.env_kwargs), seed=spec.seed, **settings)
     model.set_logger(Logger(folder=None, output_formats=[ProgressFormat(writer)]))
     model.learn(total_episodes=spec.episodes, log_interval=1)
     return model
 
 
 def _train_mappo(spec: RunSpec, writer: ProgressWriter):
-    env = make_env(spec.layout, reward_distance=spec.method_entry.reward_distance, seed=spec.seed)
+    env = make_env(spec.layout, reward_distance=spec.method_entry.reward_distance, seed=spec.seed, **spec.env_kwargs)
     settings = {"device": DEFAULT_DEVICE, **spec.hyperparameters}
     model = MAPPO_SETTINGS[spec.method].make_model(env, seed=spec.seed, **settings)
     model.learn(total_episodes=spec.episodes, callback=MAPPOProgress(writer, spec.episodes))

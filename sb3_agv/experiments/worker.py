@@ -1,4 +1,4 @@
-"""Doing one run: train (or plan), save, test, and mark it complete.
+"""Doing one run: train (or plan, or build the control), save, test, and mark it complete.
 
 Run as ``python -m sb3_agv.experiments.worker CONFIG FOLDER``, it is the process of one run
 of a local sweep: ``CONFIG`` is the run's ``config.json`` content (a
@@ -18,12 +18,12 @@ from os import PathLike
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
-from sb3_agv.experiments.rollout import evaluate_and_record
+from sb3_agv.experiments.rollout import evaluate_and_record, evaluation_env
 from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, RunSpec, write_json
 
 
 def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
-    """Do the run: train (or plan), save, evaluate, and write the marker last.
+    """Do the run: train (or plan, or build the control), save, evaluate, and write the marker last.
 
     Whatever ``folder`` held before is removed first, so an interrupted run starts over.
     Torch is limited to one thread: runs of a sweep run side by side, one per core.
@@ -46,6 +46,11 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         from sb3_agv.planners import make_planner
 
         evaluate_and_record(spec, folder, make_planner(spec.method, **spec.hyperparameters))
+    elif not spec.is_trained:
+        from sb3_agv.evaluation.controls import make_control
+
+        grid = evaluation_env(spec).grid
+        evaluate_and_record(spec, folder, make_control(spec.method, grid, seed=spec.seed, **spec.hyperparameters))
     else:
         from sb3_agv.experiments.training import train_and_record  # torch: learned runs only
 

@@ -12,6 +12,7 @@ from sb3_agv.planners.base import Planner, PlanningFailed
 from sb3_agv.planners.cbs import CBS
 from sb3_agv.planners.lacam import LaCAM
 from sb3_agv.planners.validation import (
+    EarlyArrivalError,
     EndpointError,
     IllegalMoveError,
     InvalidPlanError,
@@ -43,6 +44,7 @@ def make_planner(name: str, **kwargs) -> Planner:
 
 __all__ = [
     "CBS",
+    "EarlyArrivalError",
     "EndpointError",
     "IllegalMoveError",
     "InvalidPlanError",

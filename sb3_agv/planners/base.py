@@ -11,6 +11,7 @@ from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
+from sb3_agv.envs.config import ON_TARGET
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import Cell, GridMap
 from sb3_agv.envs.scenarios import Scenario
@@ -41,6 +42,8 @@ class Problem:
         goals: flat goal index of each AGV.
         successors: ``successors[v]``: the cells reachable from cell ``v`` in one step, the
             wait (``v`` itself) first, then the moves in action order.
+        stay: plan under ``on_target="stay"``: an AGV parks at its goal the first time it
+            gets there, so it may be there only from its final arrival on.
     """
 
     grid: GridMap
@@ -48,6 +51,7 @@ class Problem:
     starts: tuple[int, ...]
     goals: tuple[int, ...]
     successors: list[list[int]]
+    stay: bool = False
 
     @property
     def n_agents(self) -> int:
@@ -87,11 +91,20 @@ class Planner(ABC):
 
     Args:
         time_limit: seconds per :meth:`solve` call, or None for no limit.
+        on_target: the env semantics to plan for, one of ``"nothing"``, ``"finish"`` (both
+            plan classical MAPF: an AGV may pass through its goal early) and ``"stay"`` (an
+            AGV parks at its goal the first time it gets there and the others must route
+            around it, so a plan replays unchanged through ``make_env(...,
+            on_target="stay")``). None (default): the env's ``on_target`` when :meth:`solve`
+            gets an env, else ``"nothing"``.
     """
 
-    def __init__(self, time_limit: Optional[float] = 60.0):
+    def __init__(self, time_limit: Optional[float] = 60.0, on_target: Optional[str] = None):
         Deadline(time_limit)  # validates the value now rather than at the first solve
+        if on_target is not None and on_target not in ON_TARGET:
+            raise ValueError(f"on_target must be None or {' or '.join(repr(c) for c in ON_TARGET)}, got {on_target!r}")
         self.time_limit = time_limit
+        self.on_target = on_target
         self.last_info: dict[str, Any] = {}
         self._oracle: Optional[DistanceOracle] = None
 
@@ -139,10 +152,12 @@ class Planner(ABC):
         """
 
     def _problem(self, grid_or_env, starts, goals) -> Problem:
+        on_target = self.on_target or "nothing"
         if isinstance(grid_or_env, WarehouseEnv):
             if starts is not None or goals is not None:
                 raise ValueError("pass either an env or a grid with starts and goals, not both")
             grid, task, oracle = grid_or_env.grid, grid_or_env.task, grid_or_env.oracle
+            on_target = self.on_target or grid_or_env.on_target
         elif isinstance(grid_or_env, GridMap):
             if starts is None or goals is None:
                 raise ValueError("solve(grid, starts, goals) needs starts and goals")
@@ -161,6 +176,7 @@ class Planner(ABC):
             starts=tuple(grid.index(c) for c in task.starts),
             goals=tuple(grid.index(c) for c in task.goals),
             successors=successors,
+            stay=on_target == "stay",
         )
 
 

@@ -25,7 +25,9 @@ and CBSH (Felner et al., ICAPS 2018; Li et al., IJCAI 2019) keep the tree small:
 
 The cost of an AGV is the time it last arrives at its goal and stays there. An AGV may pass
 through its goal before that; once it rests there, any AGV that enters the cell conflicts with
-it.
+it. With ``on_target="stay"`` (an AGV parks at its goal the first time it gets there) the low
+level never enters an AGV's goal before it can rest there for good, so its first arrival is
+its last; the target constraints then keep the others out of the parked AGV's cell.
 """
 
 from __future__ import annotations
@@ -120,6 +122,8 @@ class CBS(Planner):
         max_nodes: high-level nodes the search may generate before it gives up, or None.
         heuristic: ``"wdg"`` (default), ``"cg"`` or ``"none"``: the admissible high-level
             heuristic; all three return an optimal plan, they differ in speed.
+        on_target: ``"stay"`` plans for parking AGVs (optimal among such plans); see
+            :class:`~sb3_agv.planners.base.Planner`.
 
     :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``,
     ``nodes_generated``, ``nodes_expanded``, ``low_level_searches``, ``root_bound`` and
@@ -132,8 +136,9 @@ class CBS(Planner):
         time_limit: Optional[float] = 60.0,
         max_nodes: Optional[int] = 200_000,
         heuristic: Literal["wdg", "cg", "none"] = "wdg",
+        on_target: Optional[str] = None,
     ):
-        super().__init__(time_limit)
+        super().__init__(time_limit, on_target)
         if max_nodes is not None and max_nodes < 1:
             raise ValueError(f"max_nodes must be a positive integer or None, got {max_nodes!r}")
         if heuristic not in HEURISTICS:
@@ -192,6 +197,9 @@ class _SingleAgentSearch:
         edges = constraints.edge
         ranges = constraints.range_table()
         occupancy, resting = _avoidance_table(others, n_cells)
+        stay = self.problem.stay
+        if stay and start == goal:  # parked from time 0: it cannot move
+            return [start] if rest_from == 0 else None
 
         came_from: dict[int, int] = {}
         # Entries: (f, conflicts, -t, cell, t, parent key, waited on the goal); ties favour
@@ -220,6 +228,9 @@ class _SingleAgentSearch:
             if layer > last_layer:
                 layer = last_layer
             for u in successors[v]:
+                # stay: the goal is entered only when the AGV may park there for good
+                if stay and u == goal and t_next < rest_from:
+                    continue
                 waits_on_goal = u == v == goal
                 if layer + u + (waited_offset if waits_on_goal else 0) in came_from or t_next * n_cells + u in blocked:
                     continue
@@ -234,7 +245,11 @@ class _SingleAgentSearch:
     def earliest_arrival(self, agent: int, constraints: Constraints, target: int,
                          avoid: frozenset = frozenset()) -> int:
         """The earliest time ``agent`` can be at ``target`` under ``constraints`` without
-        entering the ``avoid`` cells; :data:`FOREVER` if it cannot."""
+        entering the ``avoid`` cells; :data:`FOREVER` if it cannot. With ``on_target="stay"``
+        the AGV's own goal is avoided too (unless it is the target): it would park there."""
+        goal = self.problem.goals[agent]
+        if self.problem.stay and target != goal and goal not in avoid:
+            avoid = avoid | {goal}
         key = (agent, constraints, target, avoid)
         cached = self._arrivals.get(key)
         if cached is not None:
@@ -311,6 +326,7 @@ class _SingleAgentSearch:
         blocked = constraints.vertex
         edges = constraints.edge
         ranges = constraints.range_table()
+        stay = self.problem.stay
         levels = [{start}]
         for t in range(1, cost + 1):
             slack = cost - t
@@ -318,6 +334,8 @@ class _SingleAgentSearch:
             for v in levels[-1]:
                 for u in successors[v]:
                     if h[u] > slack or (u, t) in blocked or (edges and (v, u, t) in edges):
+                        continue
+                    if stay and u == goal and t < cost:  # stay: the goal only at the end
                         continue
                     if u in ranges and any(first <= t <= last for first, last in ranges[u]):
                         continue

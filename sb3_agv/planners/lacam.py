@@ -19,6 +19,10 @@ goal (exact distance fields; random tie-breaking); an AGV whose preferred cell i
 asks the occupant to move first (priority inheritance) and backtracks to its next choice
 when the occupant cannot. Priorities grow each step an AGV is away from its goal, which is
 what lets every AGV eventually arrive.
+
+With ``on_target="stay"`` an AGV that reached its goal is fixed there from then on (it parked):
+its only successor is its own cell and PIBT never asks it to move, so the configurations
+searched are exactly those the env allows under that semantics.
 """
 
 from __future__ import annotations
@@ -76,14 +80,17 @@ class LaCAM(Planner):
             (it fails only if it found none).
         anytime: keep improving the plan until the time limit or until it is proven optimal.
         seed: seed of the tie-breaking and successor-order randomness.
+        on_target: ``"stay"`` fixes an AGV at its goal once it gets there; see
+            :class:`~sb3_agv.planners.base.Planner`.
 
     :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``,
     ``nodes_generated`` (configurations), ``low_level_nodes``, ``optimal`` (LaCAM* proved
     its plan optimal in sum of loss), ``first_solution_time``.
     """
 
-    def __init__(self, time_limit: Optional[float] = 60.0, anytime: bool = False, seed: int = 0):
-        super().__init__(time_limit)
+    def __init__(self, time_limit: Optional[float] = 60.0, anytime: bool = False, seed: int = 0,
+                 on_target: Optional[str] = None):
+        super().__init__(time_limit, on_target)
         self.anytime = anytime
         self.seed = seed
 
@@ -116,6 +123,7 @@ class _LaCAMSearch:
         self.starts = problem.starts
         self.goals = problem.goals
         self.successors = problem.successors
+        self.stay = problem.stay
         self.rng = rng
         self.dist = [array("q", row.tobytes()) for row in problem.distance_fields()]
         n_cells = problem.grid.height * problem.grid.width
@@ -157,7 +165,9 @@ class _LaCAMSearch:
             constraint = node.tree.popleft()
             if constraint.depth < self.n:
                 agent = node.order[constraint.depth]
-                cells = list(self.successors[node.config[agent]])
+                here = node.config[agent]
+                # stay: a parked AGV's only successor is its own cell
+                cells = [here] if self.stay and here == self.goals[agent] else list(self.successors[here])
                 self.rng.shuffle(cells)  # no systematic bias in which constraint is tried first
                 node.tree.extend(_Constraint(constraint, agent, cell) for cell in cells)
                 low_level_nodes += len(cells)
@@ -228,10 +238,19 @@ class _LaCAMSearch:
         for agent, cell in enumerate(config_from):
             occupied_now[cell] = agent
         valid = True
+        # stay: parked AGVs keep their cells before anything else is placed
+        if self.stay:
+            for agent, (cell, goal) in enumerate(zip(config_from, self.goals)):
+                if cell == goal:
+                    config_to[agent] = cell
+                    occupied_next[cell] = agent
         link = constraint
         # the constraints first: they fix some AGVs' next cells and must not collide
         while link.parent is not None:
             agent, cell = link.agent, link.cell
+            if config_to[agent] == cell:  # a parked AGV's constraint repeats its fixed cell
+                link = link.parent
+                continue
             other = occupied_now[cell]
             if occupied_next[cell] != _FREE or (other != _FREE and other != agent
                                                 and config_to[other] == config_from[agent]):
@@ -309,8 +328,8 @@ class _LaCAMSearch:
             return other
         for cell in self.successors[here][1:]:
             behind = occupied_now[cell]
-            if behind == _FREE or cell == best:
-                continue
+            if behind == _FREE or cell == best or (self.stay and self.goals[behind] == cell):
+                continue  # stay: a parked AGV cannot be pulled
             if self.swap_required(behind, agent, here, best) and self.swap_possible(best, here):
                 return behind
         return _FREE

@@ -3,6 +3,11 @@
 The conflict model is the env's (see :mod:`sb3_agv.envs.conflicts`): no two AGVs in one cell
 at one time (node conflict) and no two AGVs swapping cells in one step (head-on conflict);
 following an AGV into the cell it leaves, and rotations of three or more AGVs, are allowed.
+
+With ``on_target="stay"`` an AGV parks at its goal the first time it gets there (its cell
+becomes an obstacle for the others), so a valid plan also never brings an AGV to its goal
+before its final arrival; a parked AGV keeps its cell, which the padding of finished paths
+(an AGV stays at its last cell) and the node-conflict check already enforce.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from typing import Literal, NamedTuple, Optional, Sequence
 
 import numpy as np
 
+from sb3_agv.envs.config import ON_TARGET
 from sb3_agv.envs.grid import Cell, GridMap
 
 
@@ -47,6 +53,11 @@ class SwapConflictError(InvalidPlanError):
     """Two AGVs swap cells in one step (head-on conflict)."""
 
 
+class EarlyArrivalError(InvalidPlanError):
+    """With ``on_target="stay"``: an AGV is at its goal before its final arrival, where it
+    would have parked for good."""
+
+
 class PlanCost(NamedTuple):
     """Cost of a valid plan. An AGV's cost is the time it last arrives at its goal and stays."""
 
@@ -55,7 +66,11 @@ class PlanCost(NamedTuple):
 
 
 def validate_paths(
-    grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell], paths: Sequence[Sequence[Cell]]
+    grid: GridMap,
+    starts: Sequence[Cell],
+    goals: Sequence[Cell],
+    paths: Sequence[Sequence[Cell]],
+    on_target: str = "nothing",
 ) -> PlanCost:
     """Check a plan and return its makespan and sum of costs.
 
@@ -66,6 +81,10 @@ def validate_paths(
         starts: start cell of each AGV, ``(row, col)``.
         goals: goal cell of each AGV, ``(row, col)``.
         paths: one path per AGV, each a sequence of ``(row, col)`` cells from time 0.
+        on_target: the env semantics the plan must replay under: ``"nothing"`` (default) and
+            ``"finish"`` check the conflict model only; ``"stay"`` also rejects an AGV at its
+            goal before its final arrival (it would park there; with it, any AGV entering a
+            parked AGV's cell is a node conflict).
 
     Returns:
         :class:`PlanCost`.
@@ -76,7 +95,12 @@ def validate_paths(
         IllegalMoveError: a cell off the map or on an obstacle, or a jump.
         NodeConflictError, SwapConflictError: the earliest conflict in time (node before
             swap at the same time); the message names the agents, the time and the cells.
+        EarlyArrivalError: with ``on_target="stay"``, the earliest AGV to visit its goal
+            before its final arrival (checked after the conflicts).
+        ValueError: an unknown ``on_target``.
     """
+    if on_target not in ON_TARGET:
+        raise ValueError(f"on_target must be {' or '.join(repr(c) for c in ON_TARGET)}, got {on_target!r}")
     if len(paths) != len(starts) or len(goals) != len(starts):
         raise InvalidPlanError(f"{len(starts)} starts and {len(goals)} goals but {len(paths)} paths")
     for agent, path in enumerate(paths):
@@ -91,7 +115,29 @@ def validate_paths(
     _check_moves(grid, cells)
     flat = cells[:, :, 0] * grid.width + cells[:, :, 1]
     _check_conflicts(grid, flat)
-    return _plan_cost(flat, np.array([grid.index(g) for g in goals], dtype=np.int64))
+    goal_flat = np.array([grid.index(g) for g in goals], dtype=np.int64)
+    cost = _plan_cost(flat, goal_flat)
+    if on_target == "stay":
+        _check_parking(grid, flat, goal_flat)
+    return cost
+
+
+def _check_parking(grid: GridMap, flat: np.ndarray, goals: np.ndarray) -> None:
+    """Raise on the earliest AGV at its goal before its final arrival (``on_target="stay"``)."""
+    at_goal = flat == goals[:, None]
+    # the AGV's first arrival, and the time it stops leaving the goal (its cost)
+    first = np.argmax(at_goal, axis=1)
+    off_goal = ~at_goal
+    last_off = flat.shape[1] - 1 - np.argmax(off_goal[:, ::-1], axis=1)
+    cost = np.where(off_goal.any(axis=1), last_off + 1, 0)
+    early = np.flatnonzero(first < cost)
+    if early.size:
+        agent = int(early[np.argmin(first[early])])
+        time, cell = int(first[agent]), grid.cell(int(goals[agent]))
+        raise EarlyArrivalError(
+            f"agent {agent}: reaches its goal {cell} at time {time} but leaves it again (final arrival at "
+            f"time {int(cost[agent])}); with on_target='stay' it would park there at time {time}",
+            agents=(agent,), time=time, cells=(cell,))
 
 
 def _check_endpoints(cells: np.ndarray, starts: Sequence[Cell], goals: Sequence[Cell]) -> None:

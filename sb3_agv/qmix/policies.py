@@ -71,18 +71,38 @@ class AgentNetwork(nn.Module):
         self.register_buffer("_real_action_rows", real_action_rows, persistent=False)
         self.rnn = nn.GRU(hidden_dim, hidden_dim, batch_first=True) if use_rnn else nn.Linear(hidden_dim, hidden_dim)
         self.q_out = nn.Linear(hidden_dim, n_actions)
+        self._table: Optional[th.Tensor] = None
+        self._table_key: Optional[tuple] = None
 
-    def _embed(self, obs: th.Tensor, last_actions: Optional[th.Tensor], agent_ids: Optional[th.Tensor]) -> th.Tensor:
-        # The one-hot parts of the first layer: one row of a (previous action, agent id)
-        # table per input, so big batches pay for one lookup and one addition.
-        rows, index = self.obs_in.bias, None
+    def _input_table(self) -> th.Tensor:
+        """The one-hot part of the first layer: one bias row per (previous action, agent id) pair.
+
+        Acting without gradients reuses the table while the parameters stay unchanged (their
+        in-place version counters tell), so a collected step pays one row lookup for it.
+        """
+        tables = [table.weight for table in (self.last_action_in, self.agent_id_in) if table is not None]
+        key = (self.obs_in.bias.device, *(t._version for t in (self.obs_in.bias, *tables)))
+        cached = not th.is_grad_enabled()
+        if cached and self._table_key == key:
+            return self._table
+        rows = self.obs_in.bias
         if self.last_action_in is not None:
             rows = rows + self.last_action_in.weight * self._real_action_rows  # NO_ACTION stays a zero one-hot
+        if self.agent_id_in is not None:
+            rows = (rows[:, None] if self.last_action_in is not None else rows) + self.agent_id_in.weight
+        rows = rows.reshape(-1, self.hidden_dim)
+        if cached:
+            self._table, self._table_key = rows, key
+        return rows
+
+    def _embed(self, obs: th.Tensor, last_actions: Optional[th.Tensor], agent_ids: Optional[th.Tensor]) -> th.Tensor:
+        # A linear map of a one-hot vector is a row lookup: one table row per input.
+        rows = self._input_table()
+        index = None
+        if self.last_action_in is not None:
             index = last_actions
         if self.agent_id_in is not None:
-            rows = (rows[:, None] if index is not None else rows) + self.agent_id_in.weight
             index = agent_ids if index is None else last_actions * self.n_agents + agent_ids
-        rows = rows.reshape(-1, self.hidden_dim)
         x = th.mm(obs, self.obs_in.weight.t())
         x = x + (rows[0] if index is None else rows[index])
         return F.relu(x, inplace=True)
