@@ -257,6 +257,24 @@ def test_control_is_seeded_and_breaks_ties_at_random():
     assert all(run.executed_collisions == 0 for run in runs)
 
 
+def test_epsilon_control_explores_feasible_moves_only():
+    grid = GridMap.from_ascii("....\n.@@.\n....")
+    observations = make_env(grid, task=Scenario(((0, 1),), ((2, 3),))).reset()[0]
+    rows = np.stack(list(observations.values()))
+    greedy = AStarGreedyPolicy(grid, seed=0).act(rows)[0]
+    explorer = AStarGreedyPolicy(grid, seed=0, epsilon=1.0)
+    chosen = {int(explorer.act(rows)[0][0]) for _ in range(200)}
+    assert chosen == {2, 3, 4}  # left, right, stop: never up (off the map) or down (into the shelf)
+    assert chosen != {int(greedy[0])}
+    with pytest.raises(ValueError, match="epsilon"):
+        AStarGreedyPolicy(grid, epsilon=1.5)
+    # More exploration, fewer successes within the time limit: the measurement behind PAPER_ENV.
+    env = make_env("simple", on_target="stay", max_steps=100)
+    rates = [evaluate(AStarGreedyPolicy(env, seed=0, epsilon=eps), env, n_episodes=10).success_rate
+             for eps in (0.0, 0.9)]
+    assert rates[0] == 1.0 > rates[1]
+
+
 @pytest.mark.parametrize("on_target", ["nothing", "finish"])
 def test_control_solves_complex_with_every_on_target_mode(on_target):
     env = make_env("complex", on_target=on_target, seed=0)

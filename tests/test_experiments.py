@@ -185,7 +185,7 @@ def test_sweep_plans_follow_the_paper():
     controls = [r for r in runs if r.method == "astar-greedy"]
     assert len(controls) == 4 * 5 and all(r.episodes == 0 and not r.is_planner for r in controls)
     assert {r.seed for r in controls} == {0, 1, 2, 3, 4}
-    assert all(r.env_kwargs == {} for r in runs)  # the env's defaults until a plan sets options
+    assert all(r.env_kwargs == {"on_target": "stay", "max_steps": 100} for r in runs)  # AGVs park; 100-step episodes
     assert "astar-greedy" in get_plan("smoke").methods
     rates = {(r.layout, r.method): r.hyperparameters.get("learning_rate") for r in learned}
     assert rates[("simple", "astar-qmix")] == 1e-4 and rates[("large", "qmix")] == 1e-5
@@ -461,7 +461,7 @@ def test_smoke_sweep_writes_every_run(smoke_sweep):
     # The control is tested like a learned method but was never trained; its own lookups count.
     control = load_run(root / "simple" / "astar-greedy" / "seed_0")
     assert control.progress is None and not control.evaluation["legacy_metrics"] and control.evaluation["oracle_queries"] > 0
-    assert json.loads((control.folder / "config.json").read_text())["env_kwargs"] == {}
+    assert json.loads((control.folder / "config.json").read_text())["env_kwargs"] == {"on_target": "stay", "max_steps": 100}
 
 
 def test_interrupted_and_missing_runs_are_redone_with_the_same_result(smoke_sweep):

@@ -10,7 +10,7 @@ from stable_baselines3 import PPO
 
 from sb3_agv import MAPPO, make_env
 from sb3_agv.envs import GridMap, Scenario
-from sb3_agv.envs.actions import RIGHT, STOP
+from sb3_agv.envs.actions import LEFT, RIGHT, STOP
 from sb3_agv.mappo import MAPPO_SETTINGS, PAPER_EPISODES, MAPPOPolicy, centralised_observations, make_vec_env
 
 torch.set_num_threads(1)
@@ -162,12 +162,72 @@ def test_team_reward_gives_each_agv_the_fleet_sum():
     [
         ({"n_copies": 0}, "n_copies"),
         ({"reward": "mean"}, "reward"),
-        ({"on_target": "finish"}, "on_target"),
     ],
 )
 def test_vector_env_bad_input(kwargs, message):
     with pytest.raises(ValueError, match=message):
         make_vec_env("simple", **kwargs)
+
+
+# A room where AGV 0 is one step from its goal and AGV 1 far from its own: with
+# on_target="finish" or "stay" the fleet shrinks before the episode ends.
+STAGGERED = Scenario(((1, 0), (0, 0)), ((1, 1), (2, 4)))
+
+
+@pytest.mark.parametrize("on_target", ["stay", "finish"])
+def test_a_parked_agv_gets_zero_observations_and_rewards_until_the_episode_ends(on_target):
+    venv = make_vec_env(lambda: make_env(ROOM, task=STAGGERED, on_target=on_target, max_steps=6), n_copies=2, seed=0)
+    first = venv.reset()
+    assert np.all(first.any(axis=1))
+    # AGV 0 of each copy parks (or leaves) at step 1; AGV 1 stands still until the time limit.
+    actions = np.array([RIGHT, STOP] * 2)
+    observations, rewards, dones, infos = venv.step(actions)
+    assert not dones.any(), "the episode ends only when every AGV is done"
+    np.testing.assert_allclose(rewards, [1.0 + 1.0 - 0.01, -0.01] * 2)  # closer + arrival - step
+    assert not observations[0::2].any(), "the parked AGV's whole row is zero"
+    assert observations[1::2].any(axis=1).all()
+    assert all(info["TimeLimit.truncated"] is False for info in infos)
+    for _ in range(4):
+        observations, rewards, dones, infos = venv.step(np.array([RIGHT, STOP] * 2))  # parked AGV 0: action ignored
+        assert not dones.any()
+        assert not observations[0::2].any() and rewards[0::2].tolist() == [0.0, 0.0]
+        assert infos[0] == {} and infos[2] == {}
+        assert [positions[0] for positions in venv.get_attr("positions", indices=[0, 2])] == [(1, 1)] * 2
+    # Step 6 hits the limit: every entry ends at once; the parked AGV is terminated, not truncated.
+    observations, rewards, dones, infos = venv.step(actions)
+    assert dones.all() and rewards[0::2].tolist() == [0.0, 0.0]
+    assert [info["TimeLimit.truncated"] for info in infos] == [False, True] * 2
+    assert [info["is_success"] for info in infos] == [False] * 4
+    assert not infos[0]["terminal_observation"].any() and infos[1]["terminal_observation"].any()
+    # VecMonitor: each AGV's own return, the fleet's episode length.
+    assert [info["episode"]["l"] for info in infos] == [6] * 4
+    assert [info["episode"]["r"] for info in infos] == pytest.approx([1.99, -0.06] * 2)
+    np.testing.assert_array_equal(observations, first)  # the automatic reset
+
+
+def test_stay_episode_ends_when_every_agv_is_parked():
+    line = GridMap.from_ascii("....")
+    task = Scenario(((0, 0), (0, 3)), ((0, 1), (0, 2)))  # each AGV one step from its goal
+    venv = make_vec_env(lambda: make_env(line, task=task, on_target="stay"), n_copies=1, seed=0)
+    venv.reset()
+    _, _, dones, _ = venv.step(np.array([RIGHT, STOP]))
+    assert not dones.any()
+    _, rewards, dones, infos = venv.step(np.array([RIGHT, LEFT]))  # AGV 0's action is ignored
+    assert dones.all() and rewards[0] == 0.0
+    assert [info["is_success"] for info in infos] == [True, True]
+    assert [info["TimeLimit.truncated"] for info in infos] == [False, False]
+    assert [info["episode"]["l"] for info in infos] == [2, 2]
+    assert infos[1]["makespan"] == infos[0]["makespan"] == 2
+
+
+def test_stay_with_every_agv_parked_at_reset_ends_after_one_step():
+    line = GridMap.from_ascii("...")
+    task = Scenario(((0, 0), (0, 2)), ((0, 0), (0, 2)))
+    venv = make_vec_env(lambda: make_env(line, task=task, on_target="stay"), n_copies=1, seed=0)
+    assert not venv.reset().any()
+    _, rewards, dones, infos = venv.step(np.array([RIGHT, STOP]))
+    assert dones.all() and not rewards.any()
+    assert [info["is_success"] for info in infos] == [True, True]
 
 
 def test_env_kwargs_only_with_a_layout():
@@ -272,12 +332,7 @@ def test_act_follows_the_fleet_policy_protocol():
         model.act(observations, env.state()[:-1])
 
 
-# A room where AGV 0 is one step from its goal and AGV 1 far from its own: with
-# on_target="finish" the fleet shrinks before the episode ends.
-STAGGERED = Scenario(((1, 0), (0, 0)), ((1, 1), (2, 4)))
-
-
-@pytest.mark.parametrize("on_target", ["nothing", "finish"])
+@pytest.mark.parametrize("on_target", ["nothing", "finish", "stay"])
 def test_predict_runs_the_plain_pettingzoo_loop(on_target):
     model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
     model.learn(total_timesteps=256)
@@ -291,8 +346,8 @@ def test_predict_runs_the_plain_pettingzoo_loop(on_target):
         fleet_sizes.append(len(env.agents))
         observations, rewards, terminations, truncations, infos = env.step(actions)
     assert not env.agents and fleet_sizes[0] == 2
-    if on_target == "finish":
-        assert 1 in fleet_sizes  # AGVs left the map one by one, predict got only the live ones
+    if on_target != "nothing":
+        assert 1 in fleet_sizes  # AGVs parked or left one by one, predict got only the live ones
 
 
 def test_predict_on_a_dict_matches_act_and_arrays_still_work():
@@ -312,6 +367,29 @@ def test_predict_on_a_dict_matches_act_and_arrays_still_work():
         model.predict({"agv_2": observations["agv_0"]})
     with pytest.raises(ValueError, match="132 entries"):
         model.predict({"agv_0": observations["agv_0"][:5]})
+
+
+def test_short_training_runs_with_stay():
+    model = MAPPO("MAPPOPolicy", lambda: make_env("simple", on_target="stay", max_steps=40), seed=0, **SMALL)
+    model.learn(total_timesteps=256)
+    assert model.env_steps == 256
+    assert len(model.ep_info_buffer) > 0
+    assert all(info["l"] <= 40 for info in model.ep_info_buffer)
+
+
+def test_act_with_zero_rows_for_parked_agvs_under_stay():
+    model = MAPPO("MAPPOPolicy", lambda: room_env(on_target="stay"), seed=0, **SMALL)
+    env = make_env(ROOM, task=STAGGERED, on_target="stay", max_steps=100)
+    observations, _ = env.reset()
+    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    episode_start = True
+    while env.agents:
+        actions, _, _ = model.act(observations, env.state(), None, episode_start)
+        assert actions.shape == (2,)
+        observations, _, _, _, info = env.step_arrays(actions)
+        episode_start = False
+        assert not observations[~env.acting_mask].any()  # what the harness passes for parked AGVs
+    assert info["length"] <= 100
 
 
 def test_save_load_round_trip(tmp_path):
@@ -345,6 +423,7 @@ def test_mappo_settings_match_the_papers_budget():
     assert settings.total_timesteps(env) == PAPER_EPISODES * 66  # 3 x the longest distance, 22
     assert settings.model_kwargs["critic"] == "central" and settings.model_kwargs["gamma"] == 0.95
     assert MAPPO_SETTINGS["ippo"].model_kwargs["critic"] == "local"
+    assert settings.total_timesteps(make_env("simple", on_target="stay", max_steps=100)) == PAPER_EPISODES * 100
     model = settings.make_model(env, seed=1)
     assert (model.critic, model.gamma, model.n_epochs, model.ent_coef, model.seed) == ("central", 0.95, 4, 0.001, 1)
 

@@ -46,11 +46,27 @@ class AStarGreedyPolicy:
         seed: seed of the random tie-break among equally good actions.
         oracle_mode: the distance oracle's mode (``"field"``: a cached reverse search per goal,
             or ``"astar"``: one A* search per lookup); both give the exact A*-distance.
+        epsilon: probability that an AGV takes a uniformly random move that stays on the map
+            and off shelves instead of its greedy one (default 0: the control). With epsilon
+            > 0 it is the best an epsilon-greedy learner could do at that epsilon, which tells
+            what training success a given exploration rate allows (docs/paper_fidelity.md).
+
+    Raises:
+        ValueError: ``epsilon`` outside [0, 1].
     """
 
-    def __init__(self, world: Union[WarehouseEnv, GridMap], seed: Optional[int] = None, oracle_mode: str = "field"):
+    def __init__(
+        self,
+        world: Union[WarehouseEnv, GridMap],
+        seed: Optional[int] = None,
+        oracle_mode: str = "field",
+        epsilon: float = 0.0,
+    ):
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
         self.grid = world.grid if isinstance(world, WarehouseEnv) else world
         self.seed = seed
+        self.epsilon = float(epsilon)
         self.rng = np.random.default_rng(seed)
         self.oracle = DistanceOracle(self.grid, mode=oracle_mode)
 
@@ -80,6 +96,11 @@ class AStarGreedyPolicy:
             jitter = TIE_BREAK * self.rng.random(reduction.shape)
             scores[on_map] = np.where(blocked, BLOCKED_SCORE, reduction + jitter)
         actions = np.where(on_map, np.argmax(scores, axis=1), STOP).astype(np.int64)
+        if self.epsilon > 0.0 and on_map.any():
+            # Exploring AGVs take the highest of fresh random keys over their feasible moves.
+            explore = on_map & (self.rng.random(len(observations)) < self.epsilon)
+            keys = np.where(scores > BLOCKED_SCORE, self.rng.random(scores.shape), -1.0)
+            actions = np.where(explore, np.argmax(keys, axis=1), actions).astype(np.int64)
         return actions, scores, None
 
 

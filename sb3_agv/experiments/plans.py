@@ -11,9 +11,13 @@ options, and what they cost.
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
   whole sweep and report take about a minute. The tests and the tutorial use it.
 
-A plan's ``env_kwargs`` (e.g. ``{"on_target": "finish"}``) go to every env of every run of
-the plan, training and test alike, and are recorded in each run's ``config.json``; both plans
-use the env's defaults for now.
+A plan's ``env_kwargs`` go to every env of every run of the plan, training and test alike,
+and are recorded in each run's ``config.json``. Both plans use :data:`PAPER_ENV`: AGVs park at
+their goals (``on_target="stay"``) and an episode lasts at most 100 steps. The paper states
+neither; both are inferred by measurement (docs/paper_fidelity.md): with AGVs that keep acting
+on their goals, or with the env's default limit of three times the longest distance, even a
+perfect epsilon-greedy fleet cannot reach the 90% training success the paper reports at
+epsilon 0.57.
 
 :data:`RUN_CPU_SECONDS` holds the measured cost of a run, from which ``sb3-agv sweep
 --dry-run`` estimates a plan's CPU time and wall time (:func:`estimate_sweep`).
@@ -60,6 +64,9 @@ UNTRAINED_RUN_SECONDS = 1.0
 PLANNER_SEED = 0
 #: Layouts on which the paper lowers the learning rate from 1e-4 to 1e-5 (section 4.1.3, 4.1.4).
 LOW_LEARNING_RATE_LAYOUTS = ("large", "congested")
+
+#: Env options of the paper plan (see the module docstring for why).
+PAPER_ENV: Mapping[str, Any] = MappingProxyType({"on_target": "stay", "max_steps": 100})
 
 #: ``f(layout, method) -> dict`` of a run's keyword overrides.
 Hyperparameters = Callable[[str, str], dict]
@@ -225,6 +232,7 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             episodes=2000,
             eval_episodes=1,
             hyperparameters=paper_hyperparameters,
+            env_kwargs=PAPER_ENV,
         ),
         "smoke": SweepPlan(
             name="smoke",
@@ -235,6 +243,7 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             episodes=4,
             eval_episodes=1,
             hyperparameters=smoke_hyperparameters,
+            env_kwargs=PAPER_ENV,
         ),
     }
 )

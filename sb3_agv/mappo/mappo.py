@@ -92,8 +92,8 @@ class MAPPO(PPO):
     ``critic="local"`` the critic reads the local observation only: independent PPO (IPPO).
 
     To act in a plain PettingZoo loop, ``model.predict(observations)`` takes the env's
-    observation dict and returns an action dict for the AGVs on the map (``on_target``
-    either way); :meth:`act` is the array form the evaluation harness uses.
+    observation dict and returns an action dict for the AGVs still acting (any
+    ``on_target``); :meth:`act` is the array form the evaluation harness uses.
 
     Conflict resolution: PPO gives one action per AGV and no scores, so the env's rule pool
     resolves conflicts with its fallback order (the intended action, then stop, then the
@@ -109,8 +109,10 @@ class MAPPO(PPO):
     Args:
         policy: ``"MAPPOPolicy"`` or the :class:`MAPPOPolicy` class (or a subclass).
         env: a :class:`WarehouseEnv`, a zero-argument callable returning one, or a layout
-            name; MAPPO builds its vector env with :func:`make_vec_env`. ``on_target`` must
-            be ``"nothing"``. None only when loading.
+            name; MAPPO builds its vector env with :func:`make_vec_env`. Any ``on_target``:
+            with ``"stay"`` (the paper's) or ``"finish"`` an AGV that parks or leaves sees zero
+            observations and rewards until the episode ends (see
+            :class:`~sb3_agv.mappo.vec_env.ParkedAgents`). None only when loading.
         critic: ``"central"`` (MAPPO, default) or ``"local"`` (IPPO).
         n_copies: env copies stepped in lockstep (default 8); SB3's ``n_envs`` is
             ``n_copies * n_agents``.
@@ -140,8 +142,8 @@ class MAPPO(PPO):
 
     Raises:
         ValueError: an unknown ``critic`` or ``reward``, an env that is not a warehouse env
-            (a ready-made vector env included: pass the env itself), ``on_target="finish"``,
-            or ``policy_kwargs`` that set ``local_obs_dim`` or ``critic``.
+            (a ready-made vector env included: pass the env itself), or ``policy_kwargs``
+            that set ``local_obs_dim`` or ``critic``.
     """
 
     policy_aliases: ClassVar[dict[str, type[MAPPOPolicy]]] = {"MAPPOPolicy": MAPPOPolicy}
@@ -358,7 +360,9 @@ class MAPPO(PPO):
         the critic's part of the input, which the actor never reads.
 
         Args:
-            observations: float array ``(n_agents, obs_dim)``, the env's observations.
+            observations: float array ``(n_agents, obs_dim)``, the env's observations; the
+                all-zero rows of AGVs that parked or left (``on_target="stay"`` /
+                ``"finish"``) get an action too, which the env ignores.
             env_state: float array ``(state_dim,)``, ``env.state()``.
             hidden: recurrent state; the policy is feed-forward, so None in and out.
             episode_start: unused (no recurrent state to reset).
@@ -400,9 +404,9 @@ class MAPPO(PPO):
 
         Args:
             observation: the env's observations, ``{agent: local observation}``, as ``reset``
-                and ``step`` return them; with ``on_target="finish"`` the entries of AGVs that
-                just left the map (all zeros) get no action, so the actions are those of
-                ``env.agents``. Or, as in SB3, an array of vector-env observations
+                and ``step`` return them; with ``on_target="finish"`` or ``"stay"`` the entries
+                of AGVs that just left the map or parked (all zeros) get no action, so the
+                actions are those of ``env.agents``. Or, as in SB3, an array of vector-env observations
                 ``[local | global state | one-hot id]`` (see :func:`make_vec_env`).
             state: recurrent state; the policy is feed-forward, so None.
             episode_start: unused (no recurrent state).

@@ -6,7 +6,8 @@ Pipeline built by :func:`make_vec_env`, innermost first::
       -> TeamReward            (only with reward="team")
       -> EpisodeEndInfos       TimeLimit.truncated and is_success, the info keys SB3 reads
       -> CentralisedObservations   local observation + global state + one-hot agent id
-      -> supersuit.pettingzoo_env_to_vec_env_v1   one vector entry per AGV
+      -> ParkedAgents          every AGV in every step until the episode ends (black death)
+      -> supersuit MarkovVectorEnv (pettingzoo_env_to_vec_env_v1, black_death=True)  one entry per AGV
       -> supersuit.concat_vec_envs_v1(..., base_class="stable_baselines3")   n copies
       -> FleetAttributes       get_attr / set_attr / env_method reach each copy's env
       -> SeededVecEnv          seed() and seeded resets
@@ -33,9 +34,11 @@ from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices
+from supersuit.vector import MarkovVectorEnv
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 from sb3_agv.envs import WarehouseEnv, make_env
+from sb3_agv.envs.warehouse import SUMMARY_KEYS
 
 EnvSource = Union[str, WarehouseEnv, Callable[[], WarehouseEnv]]
 #: What each AGV learns from: its own reward, or the fleet's sum.
@@ -92,10 +95,12 @@ class CentralisedObservations(BaseParallelWrapper):
         return self._centralise(observations), rewards, terminations, truncations, infos
 
     def _centralise(self, observations: dict) -> dict:
-        agents = self.possible_agents
-        local = np.stack([observations[agent] for agent in agents])
+        # An AGV that parked or left before this step (on_target="stay" / "finish") has no
+        # entry; its local observation is all zeros (see WarehouseEnv) and it gets no row.
+        zeros = np.zeros(self.local_obs_dim, dtype=np.float32)
+        local = np.stack([observations.get(agent, zeros) for agent in self.possible_agents])
         full = centralised_observations(local, self.env.state())
-        return {agent: full[i] for i, agent in enumerate(agents) if agent in observations}
+        return {agent: full[i] for i, agent in enumerate(self.possible_agents) if agent in observations}
 
 
 class EpisodeEndInfos(BaseParallelWrapper):
@@ -125,6 +130,97 @@ class TeamReward(BaseParallelWrapper):
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         team = float(sum(rewards.values()))
         return observations, {agent: team for agent in rewards}, terminations, truncations, infos
+
+
+class ParkedAgents(BaseParallelWrapper):
+    """Keeps every AGV in every step until the episode ends: SuperSuit's "black death".
+
+    With ``on_target="stay"`` an AGV that reaches its goal parks there (its cell stays an
+    obstacle), and with ``"finish"`` it leaves the map; either way it is terminated and leaves
+    ``env.agents`` while the others drive on. SuperSuit's vector env has one fixed entry per
+    AGV, so from the step it parks until the episode ends, this wrapper gives that AGV an
+    all-zero observation (the whole ``[local | global state | one-hot id]`` row), reward 0
+    (with ``reward="team"`` too: the team reward goes to the AGVs still acting), an empty
+    info after its parking step, and ``terminated = truncated = False``; its actions are not
+    passed on.
+    The episode ends, for every entry at once, when the last AGV is done (or at the time
+    limit): then each AGV gets its own flags (an AGV parked earlier: terminated, not
+    truncated, so PPO does not bootstrap its return) and the episode-end infos
+    (``is_success`` and the summary keys; ``TimeLimit.truncated`` False for parked ones).
+    With ``on_target="nothing"`` no AGV leaves early and the wrapper changes nothing.
+
+    What PPO learns from a parked AGV: its entry stays in the rollout, so PPO still trains
+    on these transitions (SB3 has no per-sample mask). They carry no signal the policy can
+    act on: the input is all zeros (an acting AGV's row always holds its one-hot id, so the
+    two never mix), every reward is 0 and the episode ends terminated for it, so the critic
+    learns a value of 0 for the zero input and the advantages there are about 0. After
+    per-minibatch advantage normalisation they are not exactly 0, so they nudge the actor's
+    output for the all-zero input (and the entropy bonus applies to them); that input never
+    occurs while an AGV acts. The AGV's own arrival reward is in its last live transition,
+    whose next observation is the zero row, so GAE credits arriving through V(0) = 0.
+
+    Why not ``supersuit.black_death_v3``: it ends the episode only when every AGV is both
+    terminated *and* truncated (``(terminations & truncations).all()`` over the AGVs that
+    stepped), which the warehouse never reports, so the vector env would step a finished
+    episode; and it zeroes only AGVs absent from the dicts, not the centralised row (state
+    and id) of an AGV that just parked.
+
+    Args:
+        env: the wrapped warehouse env (its unwrapped env must be a :class:`WarehouseEnv`,
+            whose ``acting_mask`` says which AGVs still act).
+    """
+
+    def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
+        """Reset the wrapped env; AGVs parked from the start get zero observations."""
+        observations, infos = self.env.reset(seed=seed, options=options)
+        return self._zero_inactive(observations), {agent: infos.get(agent, {}) for agent in self.possible_agents}
+
+    def step(self, actions: dict):
+        """Step the AGVs still in ``env.agents`` (other actions are ignored); see the class
+        docstring for the entries of the others."""
+        agents = self.possible_agents
+        live = list(self.env.agents)
+        if not live:  # every AGV parked at reset ("stay", a task with starts on goals)
+            return self._empty_episode()
+        observations, rewards, terminations, truncations, infos = self.env.step(
+            {agent: actions[agent] for agent in live}
+        )
+        over = not self.env.agents
+        observations = self._zero_inactive(observations)
+        rewards = {agent: float(rewards.get(agent, 0.0)) for agent in agents}
+        if over:
+            terminations = {agent: bool(terminations.get(agent, True)) for agent in agents}
+            truncations = {agent: bool(truncations.get(agent, False)) for agent in agents}
+            # The episode-end keys, the same in every info that has them (EpisodeEndInfos).
+            ended = [info for info in infos.values() if "success" in info]
+            summary = {key: ended[0][key] for key in (*SUMMARY_KEYS, "is_success") if ended and key in ended[0]}
+            infos = {agent: infos.get(agent, {"TimeLimit.truncated": False, **summary}) for agent in agents}
+        else:
+            terminations = dict.fromkeys(agents, False)
+            truncations = dict.fromkeys(agents, False)
+            infos = {agent: infos.get(agent, {}) for agent in agents}
+        return observations, rewards, terminations, truncations, infos
+
+    def _zero_inactive(self, observations: dict) -> dict:
+        acting = self.unwrapped.acting_mask
+        box = self.observation_space(self.possible_agents[0])
+        zeros = np.zeros(box.shape, dtype=box.dtype)
+        return {
+            agent: observations[agent] if acting[i] and agent in observations else zeros.copy()
+            for i, agent in enumerate(self.possible_agents)
+        }
+
+    def _empty_episode(self):
+        agents = self.possible_agents
+        summary = self.unwrapped.episode_summary()
+        summary["is_success"] = summary["success"]
+        return (
+            self._zero_inactive({}),
+            dict.fromkeys(agents, 0.0),
+            dict.fromkeys(agents, True),
+            dict.fromkeys(agents, False),
+            {agent: {"TimeLimit.truncated": False, **summary} for agent in agents},
+        )
 
 
 class FleetAttributes(VecEnvWrapper):
@@ -266,23 +362,24 @@ def make_vec_env(
         copy and AGV by AGV within a copy. Each AGV gives one action and no scores, so the
         env's rule pool resolves conflicts with its fallback order (intended action, stop,
         then the remaining moves in action order).
+        Any ``on_target`` works: with ``"stay"`` or ``"finish"`` an AGV that parks or leaves
+        keeps its entry until the episode ends, with zero observations and rewards
+        (:class:`ParkedAgents`); every entry of a copy ends its episode at the same step.
 
     Raises:
         ValueError: ``n_copies`` below 1, an unknown ``reward``, ``env_kwargs`` with an env or
-            factory, a factory that does not return a :class:`WarehouseEnv`, or an env with
-            ``on_target="finish"`` (AGVs leave the fleet, which SuperSuit's vector env does
-            not support).
+            factory, or a factory that does not return a :class:`WarehouseEnv`.
     """
     if not isinstance(n_copies, (int, np.integer)) or n_copies < 1:
         raise ValueError(f"n_copies must be a positive integer, got {n_copies!r}")
     if reward not in REWARDS:
         raise ValueError(f"reward must be 'individual' or 'team', got {reward!r}")
     env = as_warehouse_env(layout_or_env_factory, **env_kwargs)
-    if env.on_target != "nothing":
-        raise ValueError(f"MAPPO needs on_target='nothing' (every AGV stays in play), got on_target={env.on_target!r}")
     wrapped = TeamReward(env) if reward == "team" else env
-    wrapped = CentralisedObservations(EpisodeEndInfos(wrapped))
-    per_agent = supersuit.pettingzoo_env_to_vec_env_v1(wrapped)
+    wrapped = ParkedAgents(CentralisedObservations(EpisodeEndInfos(wrapped)))
+    # pettingzoo_env_to_vec_env_v1 without its check that env.agents never shrinks: the
+    # black_death flag, which ParkedAgents makes true (every AGV in every step's dicts).
+    per_agent = MarkovVectorEnv(wrapped, black_death=True)
     copies = supersuit.concat_vec_envs_v1(per_agent, int(n_copies), base_class="stable_baselines3")
     return VecMonitor(SeededVecEnv(FleetAttributes(copies), seed=seed))
 

@@ -5,10 +5,12 @@ Why the env is not handed to SB3: ``BaseAlgorithm`` wraps any env into a single-
 therefore calls the SB3 constructor with ``env=None`` and explicit spaces (one AGV's), keeps
 its own :class:`~sb3_agv.qmix.runner.FleetEnvs` and replaces the parts of the SB3 loop that
 assume a ``VecEnv``: ``learn`` (with an episode or a step budget), ``set_env``, ``get_env``,
-``load_replay_buffer`` and the logging. Everything else (logger, callbacks, ``save``,
-``save_replay_buffer``, ``get_parameters``, learning-rate schedules, devices) is SB3's own.
-This module is to :mod:`sb3_agv.qmix.qmix` what SB3's ``off_policy_algorithm.py`` is to
-``dqn.py``: subclasses provide ``_attach``, ``collect_rollouts`` and ``train``.
+``load``, ``load_replay_buffer`` and the logging. Everything else (logger, callbacks,
+``save``, ``save_replay_buffer``, ``get_parameters``, learning-rate schedules, devices) is
+SB3's own. This module is to :mod:`sb3_agv.qmix.qmix` what SB3's ``off_policy_algorithm.py``
+is to ``dqn.py``: subclasses provide ``_setup_model``, ``collect_rollouts`` and ``train``, and
+register themselves with :meth:`FleetOffPolicyAlgorithm.register` so that ``load`` can
+rebuild them.
 """
 
 from __future__ import annotations
@@ -17,20 +19,22 @@ import io
 import pathlib
 import sys
 import time
+import zipfile
 from collections import deque
-from typing import Optional, TypeVar, Union
+from typing import Any, ClassVar, Optional, TypeVar, Union
 
 import numpy as np
+import torch as th
 from stable_baselines3.common import utils
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.save_util import load_from_pkl
+from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.common.utils import safe_mean
 
 from sb3_agv.qmix.buffers import EpisodeReplayBuffer
 from sb3_agv.qmix.callbacks import EpisodeProgressBar
-from sb3_agv.qmix.runner import EnvLike, FinishedEpisode, FleetEnvs, episode_stats, log_round
+from sb3_agv.qmix.runner import EnvLike, FinishedEpisode, FleetEnvs, episode_stats, fleet_copies, log_round
 
 SelfFleetAlgorithm = TypeVar("SelfFleetAlgorithm", bound="FleetOffPolicyAlgorithm")
 
@@ -38,16 +42,57 @@ SelfFleetAlgorithm = TypeVar("SelfFleetAlgorithm", bound="FleetOffPolicyAlgorith
 class FleetOffPolicyAlgorithm(OffPolicyAlgorithm):
     """An SB3 off-policy algorithm over :class:`FleetEnvs`, with budgets counted in episodes.
 
-    Subclasses set ``n_envs``, ``n_agents``, ``obs_dim``, ``state_dim``, ``oracle_queries``
-    and ``_pending_episodes`` in their constructor and implement ``_attach(env)`` (build the
-    fleet and take the spaces from it), ``collect_rollouts`` and ``train``.
+    Subclasses set ``algorithm`` (the saved class name), ``n_envs``, ``oracle_queries`` and
+    ``_pending_episodes`` in their constructor, implement ``_setup_model``,
+    ``collect_rollouts`` and ``train``, and register with :meth:`register`. ``_attach`` takes
+    ``n_agents``, ``obs_dim``, ``state_dim``, the spaces, ``agent_names`` and ``grid`` from
+    the env; a subclass extends it to drop what it built for the previous env.
     """
 
     env: Optional[FleetEnvs]
     replay_buffer: EpisodeReplayBuffer
+    #: saved ``algorithm`` name -> class, for :meth:`load` (filled by :meth:`register`).
+    _algorithms: ClassVar[dict[str, type[FleetOffPolicyAlgorithm]]] = {}
+
+    @staticmethod
+    def register(algorithm: type[SelfFleetAlgorithm]) -> type[SelfFleetAlgorithm]:
+        """Class decorator: let :meth:`load` and ``from_preset`` rebuild ``algorithm`` by its name."""
+        FleetOffPolicyAlgorithm._algorithms[algorithm.__name__] = algorithm
+        return algorithm
 
     def _attach(self, env: EnvLike) -> None:
-        raise NotImplementedError
+        """Build the fleet of env copies and take the spaces and sizes from it."""
+        copies = fleet_copies(env, self.n_envs)
+        first = copies[0]
+        if getattr(self, "n_agents", None) is not None:
+            saved = (self.n_agents, self.obs_dim, self.state_dim)
+            given = (first.n_agents, first.obs_dim, first.state_dim)
+            if saved != given:
+                raise ValueError(f"the env has (n_agents, obs_dim, state_dim) = {given}, the model was built for {saved}")
+        self.env = FleetEnvs(copies)
+        self.observation_space = first.observation_space(first.possible_agents[0])
+        self.action_space = first.action_space(first.possible_agents[0])
+        self.n_agents, self.obs_dim, self.state_dim = first.n_agents, first.obs_dim, first.state_dim
+        self.agent_names = tuple(first.possible_agents)
+        self.grid = first.grid
+
+    def _check_episode_counts(self, **counts: int) -> None:
+        """Check ``batch_size``, ``buffer_size`` and ``counts`` are positive integers, the
+        buffer holds a batch and ``learning_starts >= 0``.
+
+        Raises:
+            ValueError: naming the offending argument.
+        """
+        for name, value in (("batch_size", self.batch_size), ("buffer_size", self.buffer_size), *counts.items()):
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value}")
+        if self.buffer_size < self.batch_size:
+            raise ValueError(
+                f"buffer_size ({self.buffer_size} episodes) is smaller than batch_size ({self.batch_size}): "
+                "training could never start"
+            )
+        if self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}")
 
     def set_random_seed(self, seed: Optional[int] = None) -> None:
         """Seed torch, numpy, Python, the action and replay samplers and the env copies."""
@@ -201,8 +246,67 @@ class FleetOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.logger.record("rollout/oracle_queries_total", self.oracle_queries)
         self.logger.dump(step=timesteps)
 
+    # ------------------------------------------------------------------ saving, loading
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_action_rng", "_pending_episodes"]
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfFleetAlgorithm],
+        path: Union[str, pathlib.Path, io.BufferedIOBase],
+        env: Optional[EnvLike] = None,
+        device: Union[th.device, str] = "auto",
+        custom_objects: Optional[dict[str, Any]] = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs,
+    ) -> SelfFleetAlgorithm:
+        """Load a model saved with :meth:`save` (an SB3 zip file).
+
+        The file holds the algorithm class, the agent count and names, the observation and
+        state layout, the map and the full network architecture, so ``env`` is optional:
+        without it the model can still ``predict`` / ``act``; with it it can also train.
+
+        Args:
+            path: the ``.zip`` file (the suffix may be left out).
+            env: a ``WarehouseEnv`` or factory with the same agent count and layout.
+            device: where to put the networks.
+            custom_objects, print_system_info: as in SB3.
+            force_reset: accepted for SB3 compatibility (every round starts with a reset).
+            kwargs: attributes to override after loading (e.g. ``learning_rate``).
+
+        Returns:
+            the registered algorithm that was saved: for ``QMIX.load`` a :class:`QMIX` (or
+            :class:`VDN`, whatever was saved).
+
+        Raises:
+            ValueError: if the file is not a QMIX/VDN model, holds an algorithm that ``cls``
+                cannot be, or the env does not fit.
+        """
+        names = "/".join(cls._algorithms)
+        try:
+            data, params, _ = load_from_zip_file(
+                path, device=device, custom_objects=custom_objects, print_system_info=print_system_info
+            )
+        except (zipfile.BadZipFile, KeyError, ValueError) as error:
+            raise ValueError(f"{path} is not a {names} model file: {error}") from error
+        if not data or "n_agents" not in data or data.get("algorithm") not in cls._algorithms or params is None:
+            raise ValueError(f"{path} is not a {names} model file (no fleet model data in it)")
+        algorithm = cls._algorithms[data["algorithm"]]
+        if not issubclass(algorithm, cls):
+            raise ValueError(f"{path} holds a {data['algorithm']} model, which {cls.__name__}.load cannot return")
+        data["policy_kwargs"].pop("device", None)
+        model = algorithm(policy=data["policy_class"], env=None, device=device, _init_setup_model=False)
+        model.__dict__.update(data)
+        model.__dict__.update(kwargs)
+        if env is not None:
+            model._attach(env)
+        model._setup_model()
+        model.set_parameters(params, exact_match=True, device=device)
+        return model
 
     def load_replay_buffer(
         self, path: Union[str, pathlib.Path, io.BufferedIOBase], truncate_last_traj: bool = True
@@ -225,3 +329,9 @@ class FleetOffPolicyAlgorithm(OffPolicyAlgorithm):
             )
         buffer.device = self.device
         self.replay_buffer = buffer
+
+
+def check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
+    """Raise ``ValueError`` (naming ``name``) unless ``low <= value <= high`` (``low < value`` with ``low_open``)."""
+    if not (low < value if low_open else low <= value) or value > high:
+        raise ValueError(f"{name} must be in {'(' if low_open else '['}{low}, {high}], got {value}")

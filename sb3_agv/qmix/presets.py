@@ -10,12 +10,14 @@ from __future__ import annotations
 
 from os import PathLike
 from types import MappingProxyType
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping, Optional, TypeVar
 
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import Layout
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.methods import METHODS, QMIX_FAMILY, Method
+
+Model = TypeVar("Model")
 
 #: The arms by name (the QMIX family of :data:`sb3_agv.methods.METHODS`, in the paper's order).
 ABLATION_ARMS: Mapping[str, Method] = MappingProxyType({name: METHODS[name] for name in QMIX_FAMILY})
@@ -85,3 +87,30 @@ def check_arm_env(arm: Method, env: WarehouseEnv) -> None:
             f"this env has {env.reward_distance!r}; build it with make_env(..., reward_distance={arm.reward_distance!r}) "
             "or pass a layout name and let from_preset build it"
         )
+
+
+def build_arm(
+    cls: type[Model],
+    algorithms: Mapping[str, type],
+    preset: str,
+    env: Any,
+    env_kwargs: Optional[dict[str, Any]],
+    overrides: dict[str, Any],
+) -> Model:
+    """The body of ``QMIX.from_preset``: the model of arm ``preset``, built by its class in
+    ``algorithms`` (algorithm name -> class), which must be ``cls`` or a subclass.
+
+    Raises:
+        PresetMismatchError: if ``cls`` cannot build the arm, or the env or an override
+            contradicts it.
+        ValueError: unknown preset name.
+    """
+    arm = ablation_arm(preset)
+    algorithm = algorithms[arm.algorithm]
+    if not issubclass(algorithm, cls):
+        raise PresetMismatchError(f"preset {preset!r} builds {arm.algorithm}, which {cls.__name__} cannot be")
+    overrides = arm_overrides(arm, overrides)
+    policy = overrides.pop("policy", "QMixPolicy")
+    model = algorithm(policy, arm_env(arm, env, env_kwargs, seed=overrides.get("seed")), **overrides)
+    check_arm_env(arm, model.env.envs[0])
+    return model

@@ -10,14 +10,11 @@ The classes keep SB3's surface and delegate by role, as EPyMARL splits them: the
 (:mod:`.runner`) plays episodes on env copies in lockstep, the controller (:mod:`.controller`)
 turns observations into scores and actions, the learner (:mod:`.learner`) takes the TD steps,
 the buffer (:mod:`.buffers`) stores episodes; :mod:`.base` holds the SB3 plumbing without a
-``VecEnv`` (why there is none: see there).
+``VecEnv`` (why there is none: see there), including ``load`` and the env attachment.
 """
 
 from __future__ import annotations
 
-import io
-import pathlib
-import zipfile
 from os import PathLike
 from typing import Any, ClassVar, Mapping, Optional, TypeVar, Union
 
@@ -25,25 +22,25 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import RolloutReturn, Schedule
 
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import Layout
-from sb3_agv.qmix.base import FleetOffPolicyAlgorithm
+from sb3_agv.qmix.base import FleetOffPolicyAlgorithm, check_range
 from sb3_agv.qmix.buffers import EpisodeReplayBuffer
 from sb3_agv.qmix.controller import FleetController, FleetState
 from sb3_agv.qmix.exploration import LinearEpsilon, epsilon_greedy
 from sb3_agv.qmix.learner import QLearner
 from sb3_agv.qmix.policies import QMixPolicy
-from sb3_agv.qmix.presets import PresetMismatchError, ablation_arm, arm_env, arm_overrides, check_arm_env
-from sb3_agv.qmix.runner import EnvLike, EpisodeRunner, FleetEnvs, fleet_copies
+from sb3_agv.qmix.presets import build_arm
+from sb3_agv.qmix.runner import EnvLike, EpisodeRunner, FleetEnvs
 
 SelfQMIX = TypeVar("SelfQMIX", bound="QMIX")
 Observations = Union[np.ndarray, Mapping[str, np.ndarray]]
 
 
+@FleetOffPolicyAlgorithm.register
 class QMIX(FleetOffPolicyAlgorithm):
     """QMIX with A*-distance-guided exploration (the paper's A*-QMIX), for ``WarehouseEnv`` fleets.
 
@@ -170,18 +167,11 @@ class QMIX(FleetOffPolicyAlgorithm):
             sde_support=False,
             supported_action_spaces=(spaces.Discrete,),
         )
-        _check_range("gamma", gamma, 0.0, 1.0)
-        _check_range("eta", eta, 0.0, float("inf"))
-        _check_range("td_lambda", td_lambda, 0.0, 1.0)
-        _check_range("max_grad_norm", max_grad_norm, 0.0, float("inf"), low_open=True)
-        for name, value in (("batch_size", batch_size), ("buffer_size", buffer_size),
-                            ("target_update_interval", target_update_interval), ("n_envs", n_envs)):
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value}")
-        if buffer_size < batch_size:
-            raise ValueError(f"buffer_size ({buffer_size} episodes) is smaller than batch_size ({batch_size}): training could never start")
-        if self.learning_starts < 0:
-            raise ValueError(f"learning_starts must be >= 0, got {learning_starts}")
+        check_range("gamma", gamma, 0.0, 1.0)
+        check_range("eta", eta, 0.0, float("inf"))
+        check_range("td_lambda", td_lambda, 0.0, 1.0)
+        check_range("max_grad_norm", max_grad_norm, 0.0, float("inf"), low_open=True)
+        self._check_episode_counts(target_update_interval=target_update_interval, n_envs=n_envs)
         if not (isinstance(self.policy_class, type) and issubclass(self.policy_class, QMixPolicy)):
             raise ValueError(f"policy must be 'QMixPolicy' or a QMixPolicy subclass, got {policy!r}")
         LinearEpsilon(exploration_initial_eps, exploration_decay, exploration_final_eps)  # validates
@@ -216,20 +206,8 @@ class QMIX(FleetOffPolicyAlgorithm):
 
     # ------------------------------------------------------------------------------ setup
     def _attach(self, env: EnvLike) -> None:
-        """Build the fleet of env copies and take the spaces and sizes from it."""
-        copies = fleet_copies(env, self.n_envs)
-        first = copies[0]
-        if getattr(self, "n_agents", None) is not None:
-            saved = (self.n_agents, self.obs_dim, self.state_dim)
-            given = (first.n_agents, first.obs_dim, first.state_dim)
-            if saved != given:
-                raise ValueError(f"the env has (n_agents, obs_dim, state_dim) = {given}, the model was built for {saved}")
-        self.env = FleetEnvs(copies)
-        self.observation_space = first.observation_space(first.possible_agents[0])
-        self.action_space = first.action_space(first.possible_agents[0])
-        self.n_agents, self.obs_dim, self.state_dim = first.n_agents, first.obs_dim, first.state_dim
-        self.agent_names = tuple(first.possible_agents)
-        self.grid = first.grid
+        """Attach the fleet (see the base class) and drop the controller and runner of the old one."""
+        super()._attach(env)
         self._controller, self._runner = None, None
 
     def _setup_model(self) -> None:
@@ -278,22 +256,15 @@ class QMIX(FleetOffPolicyAlgorithm):
         env_kwargs: Optional[dict[str, Any]] = None,
         **overrides,
     ) -> SelfQMIX:
-        """A model configured as one of the paper's ablation arms (:data:`sb3_agv.qmix.ABLATION_ARMS`).
+        """A model configured as one of the paper's ablation arms, e.g.
+        ``QMIX.from_preset("astar-qmix", "simple", seed=0)``.
 
-        ========================  ===========================  ===============  ================
-        preset                    paper name                   reward distance  guided selection
-        ========================  ===========================  ===============  ================
-        ``"qmix"``                QMIX                         manhattan        no
-        ``"astar-reward"``        A*-Distance Reward only      astar            no
-        ``"astar-selection"``     A*-Guided Selection only     manhattan        yes
-        ``"astar-qmix"``          A*-QMIX (Full)               astar            yes
-        ``"vdn"``                 VDN (sum mixer)              manhattan        no
-        ========================  ===========================  ===============  ================
-
-        The reward distance is an env setting. Given a layout name, a map path, a
-        ``GridMap`` or a ``Layout``, the env is built here with ``make_env(...,
-        reward_distance=<preset's>, seed=<seed override>, **env_kwargs)``. Given a
-        ``WarehouseEnv`` or a factory, its ``reward_distance`` is checked instead.
+        The arms (paper name, algorithm, reward distance, guided selection) are the QMIX
+        family of the method registry :data:`sb3_agv.methods.METHODS`, listed in
+        :data:`sb3_agv.qmix.ABLATION_ARMS`. The reward distance is an env setting. Given a
+        layout name, a map path, a ``GridMap`` or a ``Layout``, the env is built here with
+        ``make_env(..., reward_distance=<preset's>, seed=<seed override>, **env_kwargs)``.
+        Given a ``WarehouseEnv`` or a factory, its ``reward_distance`` is checked instead.
 
         Args:
             preset: a name of :data:`sb3_agv.qmix.ABLATION_ARMS` (the QMIX family of
@@ -311,15 +282,7 @@ class QMIX(FleetOffPolicyAlgorithm):
                 the preset, or ``cls`` cannot build it (``VDN.from_preset("qmix", ...)``).
             ValueError: unknown preset name.
         """
-        arm = ablation_arm(preset)
-        algorithm = _ALGORITHMS[arm.algorithm]
-        if not issubclass(algorithm, cls):
-            raise PresetMismatchError(f"preset {preset!r} builds {arm.algorithm}, which {cls.__name__} cannot be")
-        overrides = arm_overrides(arm, overrides)
-        policy = overrides.pop("policy", "QMixPolicy")
-        model = algorithm(policy, arm_env(arm, env, env_kwargs, seed=overrides.get("seed")), **overrides)
-        check_arm_env(arm, model.env.envs[0])
-        return model
+        return build_arm(cls, cls._algorithms, preset, env, env_kwargs, overrides)
 
     def collect_rollouts(
         self,
@@ -476,65 +439,12 @@ class QMIX(FleetOffPolicyAlgorithm):
         actions = np.argmax(np.where(available, scores, -np.inf), axis=1).astype(np.int64)
         return actions, scores, next_state
 
-    # ------------------------------------------------------------------ saving, loading
+    # ------------------------------------------------------------------ saving
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "exploration_schedule", "_action_rng", "learner", "_controller",
-                "_runner", "_pending_episodes"]
-
-    @classmethod
-    def load(  # type: ignore[override]
-        cls: type[SelfQMIX],
-        path: Union[str, pathlib.Path, io.BufferedIOBase],
-        env: Optional[EnvLike] = None,
-        device: Union[th.device, str] = "auto",
-        custom_objects: Optional[dict[str, Any]] = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        **kwargs,
-    ) -> SelfQMIX:
-        """Load a model saved with :meth:`save` (an SB3 zip file).
-
-        The file holds the algorithm class, the agent count and names, the observation and
-        state layout, the map and the full network architecture, so ``env`` is optional:
-        without it the model can still ``predict`` / ``act``; with it it can also train.
-
-        Args:
-            path: the ``.zip`` file (the suffix may be left out).
-            env: a ``WarehouseEnv`` or factory with the same agent count and layout.
-            device: where to put the networks.
-            custom_objects, print_system_info: as in SB3.
-            force_reset: accepted for SB3 compatibility (every round starts with a reset).
-            kwargs: attributes to override after loading (e.g. ``learning_rate``).
-
-        Returns:
-            a :class:`QMIX` (or :class:`VDN`, whatever was saved).
-
-        Raises:
-            ValueError: if the file is not a QMIX/VDN model, holds an algorithm that ``cls``
-                cannot be, or the env does not fit.
-        """
-        try:
-            data, params, _ = load_from_zip_file(
-                path, device=device, custom_objects=custom_objects, print_system_info=print_system_info
-            )
-        except (zipfile.BadZipFile, KeyError, ValueError) as error:
-            raise ValueError(f"{path} is not a QMIX/VDN model file: {error}") from error
-        if not data or "n_agents" not in data or data.get("algorithm") not in _ALGORITHMS or params is None:
-            raise ValueError(f"{path} is not a QMIX/VDN model file (no fleet model data in it)")
-        algorithm = _ALGORITHMS[data["algorithm"]]
-        if not issubclass(algorithm, cls):
-            raise ValueError(f"{path} holds a {data['algorithm']} model, which {cls.__name__}.load cannot return")
-        data["policy_kwargs"].pop("device", None)
-        model = algorithm(policy=data["policy_class"], env=None, device=device, _init_setup_model=False)
-        model.__dict__.update(data)
-        model.__dict__.update(kwargs)
-        if env is not None:
-            model._attach(env)
-        model._setup_model()
-        model.set_parameters(params, exact_match=True, device=device)
-        return model
+        return [*super()._excluded_save_params(), "exploration_schedule", "learner", "_controller", "_runner"]
 
 
+@FleetOffPolicyAlgorithm.register
 class VDN(QMIX):
     """VDN (Sunehag et al. 2018): QMIX with the sum mixer, ``Q_tot = sum_i Q_i``.
 
@@ -557,10 +467,3 @@ class VDN(QMIX):
         policy_kwargs["mixer"] = "vdn"
         super().__init__(policy, env, policy_kwargs=policy_kwargs, **kwargs)
 
-
-_ALGORITHMS: dict[str, type[QMIX]] = {"QMIX": QMIX, "VDN": VDN}
-
-
-def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
-    if not (low < value if low_open else low <= value) or value > high:
-        raise ValueError(f"{name} must be in {'(' if low_open else '['}{low}, {high}], got {value}")
