@@ -717,3 +717,19 @@ def test_finish_mode_agents_leave_the_map():
     model.learn(total_episodes=5)
     result = evaluate(model, room_env(on_target="finish"), n_episodes=1)
     assert result.executed_collisions == 0
+
+
+@pytest.mark.parametrize("on_target", ["stay", "finish"])
+def test_agvs_that_act_no_more_may_only_stop(on_target):
+    # A parked or departed AGV observes zeros and always stops: the TD target's maximum must not
+    # range over the other Q-values of that input, which training never touches.
+    task = [((0, 0), (0, 0)), ((4, 0), (0, 5)), ((2, 2), (2, 3))]  # AGV 0 starts on its goal, AGV 2 next to it
+    model = tiny_model(env=make_env(ROOM, task=task, on_target=on_target, max_steps=30))
+    model.learn(total_episodes=2)
+    buffer = model.replay_buffer
+    inactive = ~buffer.observations[:2].any(axis=-1)  # (episodes, steps + 1, n): zero rows
+    rows = np.concatenate([buffer.available[e, : buffer.lengths[e] + 1][inactive[e, : buffer.lengths[e] + 1]]
+                           for e in range(2)])
+    assert len(rows) and (rows == (np.arange(5) == STOP)).all()
+    live = np.concatenate([buffer.available[e, : buffer.lengths[e]][~inactive[e, : buffer.lengths[e]]] for e in range(2)])
+    assert live[:, :STOP].any(axis=1).all()  # an AGV still driving has at least one move

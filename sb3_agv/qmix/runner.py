@@ -14,7 +14,7 @@ from typing import Any, Callable, Iterator, NamedTuple, Optional, Union
 
 import numpy as np
 
-from sb3_agv.envs.actions import N_ACTIONS
+from sb3_agv.envs.actions import N_ACTIONS, STOP
 from sb3_agv.envs.warehouse import WarehouseEnv
 from sb3_agv.qmix.buffers import Episode, EpisodeRecorder
 from sb3_agv.qmix.controller import FleetController
@@ -24,6 +24,8 @@ from sb3_agv.qmix.packing import NO_ACTION
 #: What QMIX accepts as an env: a ``WarehouseEnv`` (copied for ``n_envs > 1``) or a factory.
 EnvLike = Union[WarehouseEnv, Callable[[], WarehouseEnv]]
 #: The per-episode statistics logged under ``rollout/`` (means over the logged episodes).
+#: The available-action row of an AGV that acts no more: stop only.
+ONLY_STOP = np.arange(N_ACTIONS) == STOP
 EPISODE_KEYS = ("team_reward", "success", "arrivals", "ep_length", "epsilon", "oracle_queries")
 
 
@@ -153,8 +155,7 @@ class EpisodeRunner:
         available = np.ones((n_copies, n, N_ACTIONS), dtype=bool)
         for k, env_k in enumerate(envs):
             obs[k] = self.envs.reset_copy(k)
-            if mask:
-                available[k] = available_actions(env_k.grid.move_table, env_k.position_indices)
+            available[k] = acting_available(env_k, mask)
             recorders[k].start(obs[k], env_k.state(), available[k], env_k.max_steps)
             queries_at_start[k] = env_k.oracle.queries
         team_returns = np.zeros(n_copies)
@@ -189,8 +190,7 @@ class EpisodeRunner:
                 new_obs, rewards, _, truncated, info = env_k.step_arrays(actions[j], scores[j])
                 team_reward = float(rewards.sum())
                 team_returns[k] += team_reward
-                if mask:
-                    available[k] = available_actions(env_k.grid.move_table, env_k.position_indices)
+                available[k] = acting_available(env_k, mask)
                 recorders[k].add(info["actions"], team_reward, new_obs, env_k.state(), available[k])
                 obs[k], last_actions[k], infos[k] = new_obs, info["actions"], info
                 if not env_k.agents:
@@ -199,6 +199,22 @@ class EpisodeRunner:
                     episode = recorders[k].episode(terminated=not truncated)
                     finished.append(FinishedEpisode(k, episode, info, float(team_returns[k]), queries, j + 1))
             yield LockstepStep(live.size, actions, dones, infos, finished)
+
+
+def acting_available(env: WarehouseEnv, mask_invalid_moves: bool) -> np.ndarray:
+    """The actions each AGV of ``env`` may take now, bool ``(n, 5)``.
+
+    Moves off the map or into shelves are masked when ``mask_invalid_moves``. An AGV that
+    parked (``on_target="stay"``) or left (``"finish"``) acts no more: only stop is available
+    to it, as EPyMARL gives dead agents only the no-op, so the TD target's maximum never
+    ranges over Q-values that its all-zero observation was never trained on.
+    """
+    if mask_invalid_moves:
+        available = available_actions(env.grid.move_table, env.position_indices)
+    else:
+        available = np.ones((env.n_agents, N_ACTIONS), dtype=bool)
+    available[~env.acting_mask] = ONLY_STOP
+    return available
 
 
 def episode_stats(done: FinishedEpisode, epsilon: float, episode: int, timesteps: int) -> dict[str, Any]:
