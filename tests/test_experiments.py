@@ -268,9 +268,10 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(RunSpec("simple", "vdn", 0, 1000)) == RUN_CPU_SECONDS[("simple", "qmix")] / 2
     assert run_cpu_seconds(RunSpec("simple", "mappo", 0, 2000)) == RUN_CPU_SECONDS[("simple", "mappo")]
     assert run_cpu_seconds(RunSpec("congested", "cbs", 0, 0)) == run_cpu_seconds(RunSpec("large", "astar-greedy", 3, 0))
+    one = RUN_CPU_SECONDS[("simple", "qmix")]
     cpu, wall = estimate_sweep([qmix_simple] * 4, workers=2, cores=2)
-    assert cpu == 4 * 314.0 and wall == 2 * 314.0
-    assert estimate_sweep([qmix_simple] * 4, workers=4, cores=2)[1] == 2 * 314.0  # 4 workers share 2 cores
+    assert cpu == 4 * one and wall == 2 * one
+    assert estimate_sweep([qmix_simple] * 4, workers=4, cores=2)[1] == 2 * one  # 4 workers share 2 cores
     cpu, wall = estimate_sweep(paper.runs(), workers=1, cores=1)
     assert wall == cpu > 10 * 3600
     with pytest.raises(ValueError, match="workers"):

@@ -36,22 +36,23 @@ from sb3_agv.experiments.runs import RunSpec
 from sb3_agv.methods import METHOD_NAMES, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
-#: core, Table 1 settings. Where they come from: the QMIX family (QMIX, its ablation arms,
-#: VDN) on simple 314 s, complex 330 s and large 850 s were measured after the QMIX speed-ups
-#: (docs/results/README.md quotes the older, slower runs); congested 850 s is a guess (large's:
-#: same fleet size, not measured); MAPPO on simple 120 s was measured (README: 120-155 s);
-#: MAPPO elsewhere is a guess, simple's cost scaled by the QMIX family's ratio between layouts.
-#: Update these when runs get faster; nothing else holds run costs.
+#: core, the paper plan's settings (PAPER_ENV: AGVs park, 100-step episodes). Measured on the
+#: 2-core development machine with two runs at a time (docs/results/paper): the QMIX family
+#: (QMIX, its ablation arms, VDN) 355-376 s on simple, 312-389 s on complex, 1,013 s on large
+#: and 1,006 s on congested (A*-QMIX, lr 1e-5, which never succeeds there, so every episode
+#: runs the full 100 steps); MAPPO 34 s on simple, 93 s on complex; MAPPO on the 16-AGV layouts
+#: is a guess (complex's cost times the QMIX family's large/complex ratio). Update these when
+#: runs get faster; nothing else holds run costs.
 RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
     {
-        ("simple", "qmix"): 314.0,
-        ("complex", "qmix"): 330.0,
-        ("large", "qmix"): 850.0,
-        ("congested", "qmix"): 850.0,  # guess
-        ("simple", "mappo"): 120.0,
-        ("complex", "mappo"): 126.0,  # guess
-        ("large", "mappo"): 325.0,  # guess
-        ("congested", "mappo"): 325.0,  # guess
+        ("simple", "qmix"): 370.0,
+        ("complex", "qmix"): 350.0,
+        ("large", "qmix"): 1013.0,
+        ("congested", "qmix"): 1006.0,
+        ("simple", "mappo"): 34.0,
+        ("complex", "mappo"): 93.0,
+        ("large", "mappo"): 270.0,  # guess
+        ("congested", "mappo"): 270.0,  # guess
     }
 )
 #: Training episodes behind :data:`RUN_CPU_SECONDS`; a run's cost scales with its budget.
