@@ -24,7 +24,7 @@ Two finer measures of our own, under their own names (not the paper's columns):
   did not move during the last ``stuck_window`` steps. An AGV that still wanders at the end
   (a livelock) is not stuck, so stuck rate <= deadlock rate. (Before the paper's definition
   was adopted, ``eval.json`` files stored this number as ``deadlock_rate``; see
-  :func:`sb3_agv.experiments.report.read_evaluation`.)
+  :func:`sb3_agv.experiments.runs.upgrade_evaluation`, which reads old files.)
 
 And:
 

@@ -23,9 +23,9 @@ from sb3_agv.qmix.packing import NO_ACTION
 
 #: What QMIX accepts as an env: a ``WarehouseEnv`` (copied for ``n_envs > 1``) or a factory.
 EnvLike = Union[WarehouseEnv, Callable[[], WarehouseEnv]]
-#: The per-episode statistics logged under ``rollout/`` (means over the logged episodes).
 #: The available-action row of an AGV that acts no more: stop only.
 ONLY_STOP = np.arange(N_ACTIONS) == STOP
+#: The per-episode statistics logged under ``rollout/`` (means over the logged episodes).
 EPISODE_KEYS = ("team_reward", "success", "arrivals", "ep_length", "epsilon", "oracle_queries")
 
 
