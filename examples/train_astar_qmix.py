@@ -4,7 +4,8 @@ Run: ``python examples/train_astar_qmix.py [--layout simple] [--episodes 2000] [
 
 Table 1 settings (gamma 0.95, epsilon 1.0 - 0.5e-3 per episode, batch 64 episodes, target
 update every 100 episodes, eta 0.1) come with the ``"astar-qmix"`` preset; the learning rate
-is 1e-4, or 1e-5 on the large and congested layouts (section 4.1.3). A progress bar shows the
+(1e-4, or 1e-5 on the large and congested layouts, section 4.1.3) and the world (AGVs park at
+their goals, 100-step episodes: ``PAPER_ENV``) are the ``paper`` sweep plan's. A progress bar shows the
 episodes; the model is saved as ``<output>.zip``, loaded back and evaluated greedily
 (epsilon 0) through the package's evaluation harness.
 """
@@ -18,9 +19,7 @@ from rich.console import Console
 from sb3_agv import QMIX
 from sb3_agv.envs import LAYOUTS, make_env
 from sb3_agv.evaluation import evaluate, results_table
-
-#: Section 4.1.3: the learning rate drops to 1e-5 on the two 16-AGV layouts.
-PAPER_LEARNING_RATE = {"simple": 1e-4, "complex": 1e-4, "large": 1e-5, "congested": 1e-5}
+from sb3_agv.experiments.plans import PAPER_ENV, paper_hyperparameters
 
 
 def main() -> None:
@@ -41,9 +40,10 @@ def main() -> None:
     model = QMIX.from_preset(
         "astar-qmix",
         args.layout,
+        env_kwargs=dict(PAPER_ENV),
         seed=args.seed,
-        learning_rate=PAPER_LEARNING_RATE[args.layout],
         n_envs=args.n_envs,
+        **paper_hyperparameters(args.layout, "astar-qmix"),
         device=args.device,
     )
     console.print(f"Training A*-QMIX on the {args.layout} layout ({model.n_agents} AGVs) for {args.episodes} episodes")
@@ -54,9 +54,9 @@ def main() -> None:
     console.print(f"Saved {output}.zip after {seconds:.0f} s ({model.oracle_queries:,} oracle queries)")
 
     trained = QMIX.load(output)
-    env = make_env(args.layout, reward_distance="astar", seed=args.seed)
+    env = make_env(args.layout, reward_distance="astar", seed=args.seed, **PAPER_ENV)
     result = evaluate(trained, env, n_episodes=args.eval_episodes, name="A*-QMIX")
-    console.print(results_table([result], title=f"A*-QMIX on {args.layout}, greedy, {args.eval_episodes} episodes"))
+    console.print(results_table([result], title=f"A*-QMIX on {args.layout}, greedy, {args.eval_episodes} episodes", vertical=True))
     makespan = "n/a (no successful episode)" if result.makespan is None else f"{result.makespan:.1f}"
     console.print(f"success rate {result.success_rate:.0%}, makespan {makespan}")
 

@@ -2,7 +2,8 @@
 evaluate it greedily with the shared evaluation harness.
 
 The budget is that of the ``"mappo"`` settings (``MAPPO_SETTINGS``): 2000 episodes' worth of env steps (2000 times the
-layout's episode limit). The reward distance defaults to Manhattan, as for the paper's plain
+layout's episode limit) in the paper plan's world (``PAPER_ENV``: AGVs park at their goals, 100-step
+episodes). The reward distance defaults to Manhattan, as for the paper's plain
 QMIX, VDN and MAPPO baselines (the A*-distance reward is part of A*-QMIX).
 
 Run: ``python examples/train_mappo.py [--layout simple] [--seed 0] [--critic central]
@@ -20,6 +21,7 @@ from rich.console import Console
 from sb3_agv import MAPPO, make_env
 from sb3_agv.envs import LAYOUTS
 from sb3_agv.evaluation import evaluate, results_table
+from sb3_agv.experiments.plans import PAPER_ENV
 from sb3_agv.mappo import MAPPO_SETTINGS, PAPER_EPISODES
 
 
@@ -35,7 +37,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    env = make_env(args.layout, reward_distance=args.reward_distance, seed=args.seed)
+    env = make_env(args.layout, reward_distance=args.reward_distance, seed=args.seed, **PAPER_ENV)  # AGVs park, 100 steps
     settings = dataclasses.replace(MAPPO_SETTINGS["mappo" if args.critic == "central" else "ippo"], episodes=args.episodes)
     budget = settings.total_timesteps(env)
     model = settings.make_model(env, seed=args.seed, device="cpu")
@@ -48,9 +50,9 @@ def main() -> None:
     path = args.out or f"mappo_{args.layout}.zip"
     model.save(path)
     model = MAPPO.load(path, env=env)
-    eval_env = make_env(args.layout, reward_distance=args.reward_distance)
+    eval_env = make_env(args.layout, reward_distance=args.reward_distance, **PAPER_ENV)
     result = evaluate(model, eval_env, n_episodes=args.eval_episodes, seed=args.seed, name=settings.name.upper())
-    Console().print(results_table([result], title=f"Greedy evaluation on {args.layout} (model saved to {path})"))
+    Console().print(results_table([result], title=f"Greedy evaluation on {args.layout} (model saved to {path})", vertical=True))
 
 
 if __name__ == "__main__":
