@@ -188,8 +188,9 @@ def test_sweep_plans_follow_the_paper():
     assert all(r.env_kwargs == {"on_target": "stay", "max_steps": 100} for r in runs)  # AGVs park; 100-step episodes
     assert "astar-greedy" in get_plan("smoke").methods
     rates = {(r.layout, r.method): r.hyperparameters.get("learning_rate") for r in learned}
-    assert rates[("simple", "astar-qmix")] == 1e-4 and rates[("large", "qmix")] == 1e-5
-    assert rates[("congested", "vdn")] == 1e-5 and rates[("congested", "mappo")] is None
+    # 1e-4 everywhere: the paper's 1e-5 on large and congested does not learn (QMIX_LEARNING_RATE)
+    assert rates[("simple", "astar-qmix")] == 1e-4 and rates[("large", "qmix")] == 1e-4
+    assert rates[("congested", "vdn")] == 1e-4 and rates[("congested", "mappo")] is None
     with pytest.raises(ValueError, match="unknown sweep plan"):
         get_plan("huge")
     with pytest.raises(ValueError, match="unknown method"):

@@ -6,8 +6,9 @@ options, and what they cost.
 * ``"paper"``: the experiment of section 4 of the paper. Four layouts; the 2x2 ablation
   (QMIX, A*-Distance Reward only, A*-Guided Selection only, A*-QMIX) plus VDN and MAPPO,
   five seeds each, 2000 training episodes with the Table 1 hyperparameters (learning rate
-  1e-4, lowered to 1e-5 on the large and congested layouts as in section 4.1.3); CBS and
-  LaCAM once per layout; the no-learning A*-greedy control (not in the paper) per seed.
+  1e-4 on every layout: the paper's 1e-5 on large and congested does not learn here, see
+  ``QMIX_LEARNING_RATE``); CBS and LaCAM once per layout; the no-learning A*-greedy control
+  (not in the paper) per seed.
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
   whole sweep and report take about a minute. The tests and the tutorial use it.
 
@@ -63,8 +64,12 @@ UNTRAINED_RUN_SECONDS = 1.0
 
 #: The seed recorded for planner runs (one per layout: the task is fixed, the planners deterministic).
 PLANNER_SEED = 0
-#: Layouts on which the paper lowers the learning rate from 1e-4 to 1e-5 (section 4.1.3, 4.1.4).
-LOW_LEARNING_RATE_LAYOUTS = ("large", "congested")
+#: Learning rate of the QMIX family on every layout. The paper lowers it from 1e-4 to 1e-5 on
+#: large and congested (sections 4.1.3, 4.1.4); measured here (seed 0, PAPER_ENV), A*-QMIX at
+#: 1e-5 never succeeds on large in 2000 episodes (7 of 16 AGVs arrive in the greedy test) while
+#: at 1e-4 it solves large with CBS's optimal makespan 16 and 100% training success over its
+#: last 100 episodes, so the plan keeps 1e-4 (docs/paper_fidelity.md).
+QMIX_LEARNING_RATE = 1e-4
 
 #: Env options of the paper plan (see the module docstring for why).
 PAPER_ENV: Mapping[str, Any] = MappingProxyType({"on_target": "stay", "max_steps": 100})
@@ -193,11 +198,11 @@ def estimate_sweep(specs: Sequence[RunSpec], workers: int, cores: Optional[int] 
 
 
 def paper_hyperparameters(layout: str, method: str) -> dict:
-    """Overrides of the paper plan: Table 1's learning rate per layout for the QMIX family
-    (MAPPO keeps its own settings, whose learning rate is PPO's), a 60 s limit per planner
+    """Overrides of the paper plan: :data:`QMIX_LEARNING_RATE` for the QMIX family (MAPPO keeps
+    its own settings, whose learning rate is PPO's), a 60 s limit per planner
     call; everything else is the method's own defaults (Table 1)."""
     if method in QMIX_FAMILY:
-        return {"learning_rate": 1e-5 if layout in LOW_LEARNING_RATE_LAYOUTS else 1e-4}
+        return {"learning_rate": QMIX_LEARNING_RATE}
     if method in PLANNER_METHODS:
         return {"time_limit": 60.0}
     return {}  # MAPPO and the control: their own defaults

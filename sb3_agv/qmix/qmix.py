@@ -56,7 +56,8 @@ class QMIX(FleetOffPolicyAlgorithm):
         env: a :class:`~sb3_agv.envs.WarehouseEnv` or a zero-argument callable returning one.
             ``None`` only when loading.
         learning_rate: Adam learning rate, or a schedule of the remaining progress (1 -> 0).
-            The paper uses 1e-5 on its large and congested layouts.
+            The paper uses 1e-5 on its large and congested layouts; at 1e-5 A*-QMIX does not
+            learn there within 2000 episodes in our runs, so the ``paper`` plan keeps 1e-4.
         buffer_size: replay capacity in episodes (see :class:`EpisodeReplayBuffer` for memory).
         learning_starts: episodes collected before the first gradient step; default (None)
             ``batch_size``. Training never starts before a full batch is stored.
