@@ -9,7 +9,15 @@ from sb3_agv.envs.errors import MapFormatError, TaskError, UnreachableGoalError
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import LAYOUTS, TASKS, Layout, load_layout
 from sb3_agv.envs.scenarios import Scenario, read_scen, sample_task, write_scen
-from sb3_agv.envs.warehouse import WarehouseEnv, agent_names, live_observations, make_env, observation_cells
+from sb3_agv.envs.warehouse import (
+    WarehouseEnv,
+    agent_names,
+    live_actions,
+    live_observations,
+    make_env,
+    observation_cells,
+    observation_rows,
+)
 
 __all__ = [
     "ACTION_NAMES",
@@ -30,7 +38,9 @@ __all__ = [
     "agent_names",
     "distance_field",
     "fallback_scores",
+    "live_actions",
     "live_observations",
+    "observation_rows",
     "load_layout",
     "make_env",
     "manhattan",

@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 from os import PathLike
 from pathlib import Path
-from typing import Any, Literal, Optional, Union
+from typing import Any, Literal, Mapping, Optional, Sequence, Union
 
 import numpy as np
 from gymnasium import spaces
@@ -523,6 +523,37 @@ def live_observations(observations: dict[str, np.ndarray]) -> dict[str, np.ndarr
     ``env.agents``.
     """
     return {agent: obs for agent, obs in observations.items() if np.any(obs)}
+
+
+def observation_rows(observations: Mapping[str, np.ndarray], agents: Sequence[str], obs_dim: int) -> np.ndarray:
+    """An observation dict as float32 rows ``(len(agents), obs_dim)`` in the order of ``agents``.
+
+    Agents missing from the dict (they left the map or parked) get all-zero rows, as the env
+    gives them, so a row is live exactly when it is non-zero (see :func:`live_actions`).
+
+    Raises:
+        ValueError: for names that are not among ``agents`` (they are listed), or an
+            observation whose length is not ``obs_dim``.
+    """
+    unknown = sorted(set(observations) - set(agents))
+    if unknown:
+        fleet = f"{agents[0]}..{agents[-1]}" if agents else "none"
+        raise ValueError(f"observations for unknown agents {unknown}; the fleet's agents are {fleet}")
+    wrong = sorted(agent for agent, obs in observations.items() if np.size(obs) != obs_dim)
+    if wrong:
+        raise ValueError(f"each observation must have {obs_dim} entries; those of {wrong} do not")
+    rows = np.zeros((len(agents), obs_dim), dtype=np.float32)
+    for i, agent in enumerate(agents):
+        if agent in observations:
+            rows[i] = observations[agent]
+    return rows
+
+
+def live_actions(actions: np.ndarray, agents: Sequence[str], rows: np.ndarray) -> dict[str, int]:
+    """``actions (n,)`` as an ``env.step`` dict over the live agents: those whose observation
+    row in ``rows (n, obs_dim)`` is non-zero, which are ``env.agents``."""
+    live = rows.any(axis=1)
+    return {agent: int(actions[i]) for i, agent in enumerate(agents) if live[i]}
 
 
 def observation_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from stable_baselines3.common.type_aliases import MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm.auto import tqdm
 
-from sb3_agv.envs.warehouse import agent_names, live_observations
+from sb3_agv.envs.warehouse import agent_names, live_actions, observation_rows
 from sb3_agv.mappo.policies import CRITICS, MAPPOPolicy
 from sb3_agv.mappo.vec_env import (
     REWARDS,
@@ -422,27 +422,22 @@ class MAPPO(PPO):
         """
         if not isinstance(observation, dict):
             return super().predict(observation, state, episode_start, deterministic)
-        observation = live_observations(observation)
-        agents = list(observation)
-        if not agents:
-            return {}, None
-        index = {agent: i for i, agent in enumerate(agent_names(self.n_agents))}
-        unknown = [agent for agent in agents if agent not in index]
-        if unknown:
-            raise ValueError(f"this model drives agents agv_0..agv_{self.n_agents - 1}, got {unknown}")
+        agents = agent_names(self.n_agents)
         local_dim = self.policy.local_obs_dim
-        local = np.stack([np.asarray(observation[agent], dtype=np.float32).reshape(-1) for agent in agents])
-        if local.shape[1] != local_dim:
-            raise ValueError(f"each observation must have {local_dim} entries, got {local.shape[1]}")
+        rows = observation_rows(observation, agents, local_dim)
+        live = np.flatnonzero(rows.any(axis=1))  # AGVs that just left or parked observe zeros
+        if not live.size:
+            return {}, None
         # The vector-env layout [local | global state | one-hot id]. The actor reads only the
         # local part, so the global state, which a dict of local observations cannot give,
         # stays zero without changing any action.
-        full = np.zeros((len(agents), self.observation_space.shape[0]), dtype=np.float32)
-        full[:, :local_dim] = local
-        id_columns = self.observation_space.shape[0] - self.n_agents + np.array([index[a] for a in agents])
-        full[np.arange(len(agents)), id_columns] = 1.0
-        actions, _ = super().predict(full, state, episode_start, deterministic)
-        return {agent: int(action) for agent, action in zip(agents, np.asarray(actions).reshape(-1))}, None
+        full = np.zeros((self.n_agents, self.observation_space.shape[0]), dtype=np.float32)
+        full[:, :local_dim] = rows
+        full[np.arange(self.n_agents), self.observation_space.shape[0] - self.n_agents + np.arange(self.n_agents)] = 1.0
+        actions, _ = super().predict(full[live], state, episode_start, deterministic)
+        chosen = np.full(self.n_agents, -1, dtype=np.int64)
+        chosen[live] = np.asarray(actions).reshape(-1)
+        return live_actions(chosen, agents, rows), None
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import torch as th
 from sb3_agv.envs.actions import N_ACTIONS, actions_between
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.warehouse import observation_cells
+from sb3_agv.envs.warehouse import live_actions, observation_cells, observation_rows
 from sb3_agv.qmix.exploration import available_actions, guidance_for
 from sb3_agv.qmix.packing import NO_ACTION
 from sb3_agv.qmix.policies import QMixPolicy
@@ -112,14 +112,7 @@ class FleetController:
             ValueError: on a wrong shape or an unknown agent name.
         """
         if isinstance(observations, Mapping):
-            unknown = sorted(set(observations) - set(self.agent_names))
-            if unknown:
-                raise ValueError(f"observations for unknown agents {unknown}; the model's agents are {list(self.agent_names)}")
-            rows = np.zeros((self.n_agents, self.obs_dim), dtype=np.float32)
-            for i, agent in enumerate(self.agent_names):
-                if agent in observations:
-                    rows[i] = observations[agent]
-            return rows
+            return observation_rows(observations, self.agent_names, self.obs_dim)
         obs = np.asarray(observations, dtype=np.float32)
         if obs.shape != (self.n_agents, self.obs_dim):
             raise ValueError(
@@ -129,8 +122,7 @@ class FleetController:
 
     def named_actions(self, actions: np.ndarray, obs: np.ndarray) -> dict[str, int]:
         """``actions (n,)`` as an ``env.step`` dict over the live agents (non-zero observation rows)."""
-        live = obs.any(axis=1)
-        return {agent: int(actions[i]) for i, agent in enumerate(self.agent_names) if live[i]}
+        return live_actions(actions, self.agent_names, obs)
 
     def initial_hidden(self, fleets: int) -> th.Tensor:
         """Zero recurrent state of ``fleets`` fleets, ``(fleets, n, H)``."""
