@@ -30,12 +30,12 @@ from rich.table import Table
 
 from sb3_agv import QMIX
 from sb3_agv.envs import LAYOUTS
+from sb3_agv.experiments.plans import PAPER_ENV, paper_hyperparameters
 from sb3_agv.qmix.memory import retain_freed_memory
 
 PAPER_RUN = 2000
 #: The paper's reported training times (seconds) of a 2000-episode run.
 PAPER_SECONDS = {"simple": 5589.0, "large": 11317.0}
-PAPER_LEARNING_RATE = {"simple": 1e-4, "complex": 1e-4, "large": 1e-5, "congested": 1e-5}
 
 
 class StepMeter:
@@ -95,9 +95,11 @@ def matmul_gflops(model: QMIX, rows: int, transitions: int, repeats: int = 5) ->
 
 
 def bench(layout: str, episodes: int, n_envs: int, device: str, seed: int) -> dict:
-    """Train A*-QMIX on ``layout`` for ``episodes`` episodes; CPU times, rates and counts."""
+    """Train A*-QMIX on ``layout`` for ``episodes`` episodes as the ``paper`` plan does (its
+    world and learning rate); CPU times, rates and counts."""
     model = QMIX.from_preset(
-        "astar-qmix", layout, seed=seed, learning_rate=PAPER_LEARNING_RATE[layout], n_envs=n_envs, device=device
+        "astar-qmix", layout, env_kwargs=dict(PAPER_ENV), seed=seed, n_envs=n_envs, device=device,
+        **paper_hyperparameters(layout, "astar-qmix"),
     )
     meter = StepMeter(model)
     start = time.process_time()
