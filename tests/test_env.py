@@ -213,6 +213,54 @@ def test_parallel_api_stay_mode():
     parallel_api_test(make_env("simple", task="random", on_target="stay", seed=2), num_cycles=200)
 
 
+def test_restart_mode_gives_a_new_goal_at_every_arrival():
+    grid = GridMap.from_ascii("....\n....")
+    env = make_env(grid, task=[((0, 0), (0, 1)), ((1, 3), (1, 0))], on_target="restart", max_steps=3, seed=5)
+    env.reset(seed=5)
+    _, rewards, term, trunc, infos = env.step({"agv_0": RIGHT, "agv_1": LEFT})
+    # AGV 0 delivered: r2, and a new goal that is neither its cell nor AGV 1's goal
+    assert rewards["agv_0"] == pytest.approx(R_ARRIVAL + R_STEP + 1)
+    assert env.agents == ["agv_0", "agv_1"] and not any(term.values()) and not any(trunc.values())
+    assert env.deliveries == 1 and not infos["agv_0"]["at_goal"]
+    new_goal = env.goals[0]
+    assert new_goal not in ((0, 1), (1, 0)) and env.starts[0] == (0, 1)  # the new leg starts here
+    assert env.goal_indices[0] == env.grid.index(new_goal)
+    # the observation carries the new goal: own-goal channel and scaled goal position
+    obs = env._observations()[0]
+    assert obs[125 + 4: 125 + 6].tolist() == pytest.approx([new_goal[0] / 1, new_goal[1] / 3])
+    # the episode runs exactly max_steps and is summarised by deliveries, never success
+    env.step({"agv_0": STOP, "agv_1": LEFT})
+    _, _, term, trunc, infos = env.step({"agv_0": STOP, "agv_1": LEFT})
+    assert all(trunc.values()) and not any(term.values()) and env.agents == []
+    summary = infos["agv_1"]
+    assert summary["success"] is False and summary["length"] == 3
+    assert summary["deliveries"] == env.deliveries == 2  # AGV 1 reached (1, 0) at step 3
+    assert summary["throughput"] == pytest.approx(100 * 2 / 3)
+
+
+def test_restart_task_stream_is_seeded():
+    def goals_seen(seed):
+        env = make_env("simple", task="random", on_target="restart", max_steps=40, seed=0)
+        env.reset(seed=seed)
+        rng, seen = np.random.default_rng(0), []
+        while env.agents:
+            env.step_arrays(rng.integers(0, 5, env.n_agents))
+            seen.append(env.goal_indices)
+        return np.stack(seen)
+
+    assert (goals_seen(3) == goals_seen(3)).all()
+    assert not (goals_seen(3) == goals_seen(4)).all()
+
+
+def test_planners_refuse_a_lifelong_env():
+    from sb3_agv.planners import make_planner
+
+    env = make_env("simple", on_target="restart", max_steps=20)
+    env.reset()
+    with pytest.raises(ValueError, match="one-shot tasks.*LifelongPIBT"):
+        make_planner("cbs").solve(env)
+
+
 def test_observation_channels():
     grid = GridMap.from_ascii("@....\n.....\n.....")
     env = make_env(grid, task=[((1, 1), (1, 2)), ((1, 3), (2, 1)), ((0, 1), (0, 4))])
@@ -315,10 +363,11 @@ def test_bad_layout_and_options():
     "option, value, message",
     [
         ("reward_distance", "euclid", "reward_distance must be 'astar' or 'manhattan'"),
-        ("on_target", "park", "on_target must be 'nothing' or 'finish' or 'stay', got 'park'"),
+        ("on_target", "park", "on_target must be 'nothing' or 'finish' or 'stay' or 'restart', got 'park'"),
         ("render_mode", "human", "render_mode must be one of"),
         ("oracle_mode", "dijkstra", "unknown oracle mode"),
         ("max_steps", 0, "max_steps must be a positive integer"),
+        ("on_target", "restart", "set max_steps"),
     ],
 )
 def test_config_validates_each_option_in_one_place(option, value, message):
@@ -407,9 +456,10 @@ def test_render_modes():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.integers(1, 12), st.sampled_from(["nothing", "finish", "stay"]))
+@given(st.integers(0, 2**31 - 1), st.integers(1, 12), st.sampled_from(["nothing", "finish", "stay", "restart"]))
 def test_no_two_agvs_ever_share_a_cell_or_swap(seed, n_agents, on_target):
-    """Also with "stay": parked AGVs hold their cells (nobody enters them) and never move."""
+    """Also with "stay": parked AGVs hold their cells (nobody enters them) and never move; and
+    with "restart": goals stay distinct and free, and a delivered AGV's new goal is elsewhere."""
     rng = np.random.default_rng(seed)
     height, width = rng.integers(3, 9, size=2)
     obstacles = rng.random((height, width)) < 0.25
@@ -417,6 +467,10 @@ def test_no_two_agvs_ever_share_a_cell_or_swap(seed, n_agents, on_target):
     if grid.n_free == 0 or np.bincount(grid.components()[~obstacles]).max() < max(n_agents, 2):
         return
     env = make_env(grid, task="random", n_agents=n_agents, on_target=on_target, seed=seed, max_steps=30)
+    if on_target == "restart" and np.bincount(grid.components()[~obstacles]).max() == n_agents:
+        with pytest.raises(TaskError, match="more free cells than AGVs"):
+            env.reset()  # no cell would be left for a delivered AGV's next goal
+        return
     env.reset()
     while env.agents:
         before = env.position_indices
@@ -429,8 +483,12 @@ def test_no_two_agvs_ever_share_a_cell_or_swap(seed, n_agents, on_target):
         assert len(set(live_after.tolist())) == live_after.size
         assert (after[parked] == before[parked]).all() and (after[parked] == env.goal_indices[parked]).all()
         assert not (env.acting_mask & parked).any()
-        if on_target == "stay":
+        if on_target in ("stay", "restart"):
             assert active.all()  # every AGV stays on the map, parked ones included
+        if on_target == "restart":
+            goals = env.goal_indices
+            assert len(set(goals.tolist())) == n_agents and not grid.obstacles.ravel()[goals].any()
+            assert not (goals == after).any()  # an arrival is delivered and re-assigned at once
         for i in np.flatnonzero(active):
             for j in np.flatnonzero(active):
                 assert not (i != j and after[i] == before[j] and after[j] == before[i]), "swap"

@@ -14,7 +14,10 @@ from typing import Any, Literal, Optional
 #: Values of :attr:`WarehouseConfig.reward_distance`.
 REWARD_DISTANCES = ("astar", "manhattan")
 #: Values of :attr:`WarehouseConfig.on_target`.
-ON_TARGET = ("nothing", "finish", "stay")
+ON_TARGET = ("nothing", "finish", "stay", "restart")
+#: The values of :attr:`WarehouseConfig.on_target` of one-shot tasks, which planners solve
+#: and :func:`~sb3_agv.planners.validate_paths` checks (``"restart"`` never ends a task).
+ONE_SHOT_ON_TARGET = ("nothing", "finish", "stay")
 #: Values of :attr:`WarehouseConfig.render_mode` other than None.
 RENDER_MODES = ("ansi", "rgb_array")
 #: Values of :attr:`WarehouseConfig.oracle_mode`.
@@ -48,7 +51,12 @@ class WarehouseConfig:
     #: their field of view; an AGV that starts on its goal is parked from the reset. This is
     #: the semantics CBS and LaCAM plan for with ``on_target="stay"``; success is every AGV
     #: parked (or, with ``"finish"``, gone; with ``"nothing"``, on its goal at once).
-    on_target: Literal["nothing", "finish", "stay"] = "nothing"
+    #: ``"restart"`` is lifelong operation: an AGV that reaches its goal delivers (and earns
+    #: r2) and at once gets a new goal from the env's seeded task stream (a uniformly drawn
+    #: free cell of its region that is no other AGV's goal); no AGV ever leaves, the episode
+    #: runs exactly ``max_steps`` steps (which must be set) and is measured by its deliveries
+    #: (``throughput``: deliveries per 100 steps), never by success.
+    on_target: Literal["nothing", "finish", "stay", "restart"] = "nothing"
     #: Seed of the task sampler, used at the first reset without a seed (only matters with
     #: ``task="random"``).
     seed: Optional[int] = None
@@ -70,6 +78,8 @@ class WarehouseConfig:
             raise ValueError(f"unknown oracle mode {self.oracle_mode!r}; expected 'field' or 'astar'")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps}")
+        if self.on_target == "restart" and self.max_steps is None:
+            raise ValueError("on_target='restart' (lifelong) episodes run a fixed number of steps: set max_steps")
 
     @classmethod
     def build(cls, config: Optional["WarehouseConfig"] = None, **options: Any) -> "WarehouseConfig":
@@ -94,4 +104,7 @@ def _check_choice(option: str, value: Any, choices: tuple[str, ...]) -> None:
         raise ValueError(f"{option} must be {' or '.join(repr(c) for c in choices)}, got {value!r}")
 
 
-__all__ = ["WarehouseConfig", "OPTION_NAMES", "REWARD_DISTANCES", "ON_TARGET", "RENDER_MODES", "ORACLE_MODES"]
+__all__ = [
+    "WarehouseConfig", "OPTION_NAMES", "REWARD_DISTANCES", "ON_TARGET", "ONE_SHOT_ON_TARGET", "RENDER_MODES",
+    "ORACLE_MODES",
+]

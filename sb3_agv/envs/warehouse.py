@@ -9,7 +9,8 @@ Reward of AGV i per step (section 3.2), summed:
 
 * r1 = -0.5 when its intended action would hit an obstacle or another AGV, that is, when the
   rule pool replaced it;
-* r2 = +1 the first time it reaches its goal;
+* r2 = +1 the first time it reaches its goal (with ``on_target="restart"``: each goal of its
+  task stream);
 * r3 = -0.01 on every step it starts away from its goal (waiting included). An AGV resting on
   its goal is not charged: its reward then depends on its own conduct, not on how long its
   slowest teammate takes; r4 still charges it -1 for leaving the goal;
@@ -47,6 +48,8 @@ N_CHANNELS = 5  #: obstacles, own goal, higher-priority AGVs, lower-priority AGV
 _HALF = FOV // 2
 #: Keys of :meth:`WarehouseEnv.episode_summary`, added to every info at episode end.
 SUMMARY_KEYS = ("success", "arrivals", "makespan", "sum_of_costs", "length")
+#: Keys :meth:`WarehouseEnv.episode_summary` adds with ``on_target="restart"``.
+LIFELONG_SUMMARY_KEYS = ("deliveries", "throughput")
 
 
 class WarehouseEnv(ParallelEnv):
@@ -140,6 +143,7 @@ class WarehouseEnv(ParallelEnv):
         self._agent_ids = np.arange(self._n)
         self.agents: list[str] = []
         self._task: Optional[Scenario] = None
+        self._region: Optional[np.ndarray] = None  # connected-region label of every cell, for new goals
 
     # ------------------------------------------------------------------ PettingZoo API
     def observation_space(self, agent: str) -> spaces.Box:
@@ -191,6 +195,11 @@ class WarehouseEnv(ParallelEnv):
         self._active = ~self._parked
         self._reached = self._at_goal.copy()
         self._arrival = np.where(self._at_goal, 0, -1)
+        self._deliveries = 0
+        if self.on_target == "restart":
+            self._check_room_for_new_goals()
+        if self.on_target == "restart" and self._at_goal.any():
+            self._assign_new_goals(self._at_goal)  # an AGV that starts on its goal starts its next leg
         self.agents = [agent for i, agent in enumerate(self.possible_agents) if self._active[i]]
         observations = self._observations()
         infos = {agent: {"at_goal": bool(self._at_goal[i])} for i, agent in enumerate(self.possible_agents)}
@@ -211,9 +220,12 @@ class WarehouseEnv(ParallelEnv):
             ``(observations, rewards, terminations, truncations, infos)`` dicts for the AGVs
             that were live before the step. Each info holds the executed ``action``, the
             ``intended`` one, conflict ``events`` (bit flags, see ``conflicts``), whether the
-            rule pool ``intervened``, and ``at_goal``; at episode end also ``success``,
+            rule pool ``intervened``, and ``at_goal`` (with ``on_target="restart"`` also
+            ``delivered``: it reached its goal in this step, and ``at_goal`` then refers to its
+            new goal, so it is False); at episode end also ``success``,
             ``arrivals``, ``makespan``, ``sum_of_costs`` (None unless every AGV arrived) and
-            ``length``, see :meth:`episode_summary`.
+            ``length``, see :meth:`episode_summary` (with ``on_target="restart"`` also
+            ``deliveries`` and ``throughput``).
 
         Raises:
             ValueError: an action for an unknown or finished agent, a missing action, or an
@@ -256,8 +268,10 @@ class WarehouseEnv(ParallelEnv):
                 "intervened": bool(info["intervened"][i]),
                 "at_goal": bool(self._at_goal[i]),
             }
+            if "delivered" in info:
+                entry["delivered"] = bool(info["delivered"][i])
             if "success" in info:
-                entry.update({key: info[key] for key in SUMMARY_KEYS})
+                entry.update({key: info[key] for key in (*SUMMARY_KEYS, *LIFELONG_SUMMARY_KEYS) if key in info})
             infos[self.possible_agents[i]] = entry
         return observations, reward_dict, terminations, truncations, infos
 
@@ -278,6 +292,8 @@ class WarehouseEnv(ParallelEnv):
             its goal and the episode (on_target="nothing") or the AGV (on_target="finish" or
             "stay") is over; for on_target="nothing" the episode terminates when every entry
             is True. With "stay", a parked AGV's cell counts as an obstacle for the others.
+            With "restart", ``terminated`` is all False and the info also holds ``delivered``
+            (bool ``(n,)``: the AGV reached its goal in this step and got a new one).
         """
         if not self.agents:
             raise RuntimeError("step_arrays() called on a finished episode; call reset() first")
@@ -320,7 +336,14 @@ class WarehouseEnv(ParallelEnv):
         rewards[~self._active] = 0.0
         self._dist = new_dist
 
-        if self.on_target != "nothing":
+        delivered = None
+        if self.on_target == "restart":
+            delivered = self._at_goal.copy()
+            self._deliveries += int(delivered.sum())
+            self._assign_new_goals(delivered)
+            terminated = np.zeros(self._n, dtype=bool)
+            episode_over = False
+        elif self.on_target != "nothing":
             terminated = self._at_goal.copy()
             if self.on_target == "stay":
                 self._parked |= self._active & self._at_goal
@@ -331,6 +354,8 @@ class WarehouseEnv(ParallelEnv):
             episode_over = bool(terminated[0])
         truncated = self._t >= self.max_steps and not episode_over
         info: dict[str, Any] = {"actions": executed, "intended": intended, "events": events, "intervened": intervened}
+        if delivered is not None:
+            info["delivered"] = delivered
         if episode_over or truncated:
             info.update(self.episode_summary())
             self.agents = []
@@ -342,7 +367,14 @@ class WarehouseEnv(ParallelEnv):
         """``success`` (every AGV on its goal, or gone or parked there), ``arrivals`` (how many
         are), ``makespan`` and ``sum_of_costs`` (each AGV's cost is the time it last reached its
         goal and stayed, for "finish" and "stay" the time it finished or parked; both None
-        unless every AGV arrived), ``length`` (steps taken)."""
+        unless every AGV arrived), ``length`` (steps taken).
+
+        With ``on_target="restart"`` there is no final task to complete: ``success`` is False,
+        ``arrivals`` 0 and ``makespan``, ``sum_of_costs`` None; the measures are ``deliveries``
+        (goals reached in the episode) and ``throughput`` (deliveries per 100 steps)."""
+        if self.on_target == "restart":
+            return {"success": False, "arrivals": 0, "makespan": None, "sum_of_costs": None, "length": self._t,
+                    "deliveries": self._deliveries, "throughput": 100.0 * self._deliveries / max(self._t, 1)}
         arrived = self._at_goal if self.on_target == "nothing" else ~self._active | self._at_goal
         success = bool(arrived.all())
         return {
@@ -364,19 +396,29 @@ class WarehouseEnv(ParallelEnv):
 
     @property
     def task(self) -> Scenario:
-        """The current episode's task."""
+        """The current episode's task (with ``on_target="restart"``: the one it started with)."""
         self._require_reset()
         return self._task
 
     @property
     def starts(self) -> list[Cell]:
-        """Start cells of the current task, in agent order."""
-        return list(self.task.starts)
+        """Start cells of the current task, in agent order (with ``on_target="restart"``: where
+        each AGV's current leg began)."""
+        self._require_reset()
+        return [(int(r), int(c)) for r, c in self._start_cells]
 
     @property
     def goals(self) -> list[Cell]:
-        """Goal cells of the current task, in agent order."""
-        return list(self.task.goals)
+        """Goal cells of the current task, in agent order (with ``on_target="restart"``: each
+        AGV's current goal)."""
+        self._require_reset()
+        return [(int(r), int(c)) for r, c in self._goal_cells]
+
+    @property
+    def deliveries(self) -> int:
+        """Goals reached so far in the episode with ``on_target="restart"`` (0 otherwise)."""
+        self._require_reset()
+        return self._deliveries
 
     @property
     def positions(self) -> list[Cell]:
@@ -465,6 +507,38 @@ class WarehouseEnv(ParallelEnv):
     def _require_reset(self) -> None:
         if self._task is None:
             raise RuntimeError("the env has no episode yet; call reset() first")
+
+    def _check_room_for_new_goals(self) -> None:
+        """Lifelong operation needs, in every region with AGVs, a cell beyond their goals (a
+        delivered AGV's next goal is no other AGV's goal and not its own cell)."""
+        if self._region is None:
+            self._region = self.grid.components().ravel()
+        regions = self._region[self._pos]
+        for region in np.unique(regions).tolist():
+            size, fleet = int((self._region == region).sum()), int((regions == region).sum())
+            if size <= fleet:
+                raise TaskError(f"on_target='restart' needs more free cells than AGVs in a region: "
+                                f"{fleet} AGVs share a region of {size} cells, so a delivered AGV has no new goal")
+
+    def _assign_new_goals(self, arrived: np.ndarray) -> None:
+        """Lifelong operation: each AGV in ``arrived (n,)`` starts a new leg from its cell, to a
+        free cell of its own region that is no AGV's goal, drawn from the env's seeded stream."""
+        if not arrived.any():
+            return
+        for i in np.flatnonzero(arrived).tolist():
+            here = self._pos[i]
+            taken = np.zeros(self._region.shape, dtype=bool)
+            taken[self._goal] = True
+            taken[here] = True
+            candidates = np.flatnonzero((self._region == self._region[here]) & ~taken)
+            goal = int(self._rng.choice(candidates))
+            self._goal[i] = goal
+            self._goal_cells[i] = divmod(goal, self.grid.width)
+            self._start_cells[i] = divmod(int(here), self.grid.width)
+        self._at_goal = self._pos == self._goal
+        self._reached[arrived] = False
+        self._arrival[arrived] = -1
+        self._dist = self._distances(self._pos)
 
     def _distances(self, positions: np.ndarray) -> np.ndarray:
         if self.reward_distance == "astar":

@@ -6,17 +6,20 @@ Examples::
     sb3-agv solve --layout large --planner lacam --anytime --time-limit 5 --plot routes.png
     sb3-agv evaluate astar_qmix_large.zip --layout large --episodes 5
     sb3-agv evaluate astar-greedy --layout simple --episodes 5 --on-target finish
+    sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from sb3_agv.data import MOVINGAI_NAMES
 from sb3_agv.envs.config import ON_TARGET
 from sb3_agv.envs.layouts import LAYOUTS, TASKS
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, METHODS, PLANNER_METHODS, get_method
@@ -54,6 +57,27 @@ def register(subparsers) -> None:
     evaluate.add_argument("--seed", type=int, default=0,
                           help="seed of the first episode and of the control's tie-break (default 0)")
     evaluate.set_defaults(func=evaluate_command)
+
+    lifelong = subparsers.add_parser(
+        "lifelong",
+        help="throughput of lifelong operation (a new goal at every arrival): PIBT, the control or a saved model",
+        description="Run fleets lifelong (on_target='restart': every AGV that reaches its goal gets a new one from "
+        "a seeded task stream) on random starts and print goals reached per 100 steps.",
+    )
+    lifelong.add_argument("methods", nargs="+", metavar="MODEL_OR_METHOD",
+                          help=f"{LIFELONG_PIBT} (step-by-step PIBT), the control {', '.join(CONTROL_METHODS)}, "
+                               "or a saved model's .zip file")
+    lifelong.add_argument("--layout", default="large",
+                          help=f"a paper layout ({', '.join(LAYOUTS)}), a bundled MovingAI map "
+                               f"({', '.join(MOVINGAI_NAMES)}) or a .map file (default: large)")
+    lifelong.add_argument("--agents", type=int, nargs="+", default=None,
+                          help="fleet sizes to run (default: the layout's task size)")
+    lifelong.add_argument("--steps", type=int, default=500, help="steps per episode (default 500)")
+    lifelong.add_argument("--episodes", type=int, default=1, help="episodes per fleet size (default 1)")
+    lifelong.add_argument("--seed", type=int, default=0,
+                          help="seed of the first episode's task stream and of the methods' tie-breaks (default 0)")
+    lifelong.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    lifelong.set_defaults(func=lifelong_command)
 
 
 def _add_layout_arguments(parser: argparse.ArgumentParser) -> None:
@@ -128,6 +152,39 @@ def evaluate_command(args: argparse.Namespace) -> int:
         return 2
     console.print(f"[bold]{escape(title)} on {env.name} ({args.episodes} episodes)[/bold]", soft_wrap=True)
     console.print(results_table([result], title="", vertical=True))
+    return 0
+
+
+#: The name ``sb3-agv lifelong`` gives step-by-step PIBT.
+LIFELONG_PIBT = "pibt"
+
+
+def lifelong_command(args: argparse.Namespace) -> int:
+    """Run ``sb3-agv lifelong``; exit status 2 on bad input (map, method, fleet size, step count)."""
+    from sb3_agv.data import movingai_path
+    from sb3_agv.envs.warehouse import make_env
+    from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
+    from sb3_agv.planners import LifelongPIBT
+
+    console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
+    layout = movingai_path(args.layout, "map") if args.layout in MOVINGAI_NAMES else args.layout
+    results = []
+    try:
+        for n_agents in args.agents or [None]:
+            env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps)
+            for model in args.methods:
+                if model == LIFELONG_PIBT:
+                    method, name = LifelongPIBT(env, seed=args.seed), "PIBT"
+                else:
+                    method, name, _ = _method_to_evaluate(model, env, args.seed)
+                results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))
+    except ValueError as error:
+        console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
+        return 2
+    console.print(lifelong_table(results))
+    if args.json is not None:
+        args.json.write_text(json.dumps([result.to_dict() for result in results], indent=2) + "\n")
+        console.print(f"results written to {escape(str(args.json))}")
     return 0
 
 

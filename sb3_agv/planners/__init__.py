@@ -5,12 +5,15 @@
 goal cells or on a reset ``WarehouseEnv``, and return one ``(row, col)`` path per AGV padded
 to the makespan; ``validate_paths`` checks any plan against the env's conflict model.
 ``make_planner`` builds a planner by its name in the method registry (``sb3_agv.methods``).
+``LifelongPIBT`` plans one step at a time, as a fleet policy, for lifelong operation
+(``on_target="restart"``), where goals change as AGVs reach them.
 """
 
 from sb3_agv.methods import PLANNER_METHODS, get_method
 from sb3_agv.planners.base import Planner, PlanningFailed
 from sb3_agv.planners.cbs import CBS
 from sb3_agv.planners.lacam import LaCAM
+from sb3_agv.planners.pibt import PIBT, LifelongPIBT
 from sb3_agv.planners.validation import (
     EarlyArrivalError,
     EndpointError,
@@ -49,7 +52,9 @@ __all__ = [
     "IllegalMoveError",
     "InvalidPlanError",
     "LaCAM",
+    "LifelongPIBT",
     "NodeConflictError",
+    "PIBT",
     "PlanCost",
     "Planner",
     "PlanningFailed",

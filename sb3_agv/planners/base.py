@@ -11,7 +11,7 @@ from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
-from sb3_agv.envs.config import ON_TARGET
+from sb3_agv.envs.config import ONE_SHOT_ON_TARGET
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import Cell, GridMap
 from sb3_agv.envs.scenarios import Scenario
@@ -101,8 +101,8 @@ class Planner(ABC):
 
     def __init__(self, time_limit: Optional[float] = 60.0, on_target: Optional[str] = None):
         Deadline(time_limit)  # validates the value now rather than at the first solve
-        if on_target is not None and on_target not in ON_TARGET:
-            raise ValueError(f"on_target must be None or {' or '.join(repr(c) for c in ON_TARGET)}, got {on_target!r}")
+        if on_target is not None and on_target not in ONE_SHOT_ON_TARGET:
+            raise ValueError(f"on_target must be None or {' or '.join(repr(c) for c in ONE_SHOT_ON_TARGET)}, got {on_target!r}")
         self.time_limit = time_limit
         self.on_target = on_target
         self.last_info: dict[str, Any] = {}
@@ -130,6 +130,7 @@ class Planner(ABC):
             TaskError: a start or goal off the map, on an obstacle, duplicated, or a goal
                 unreachable from its start.
             PlanningFailed: the time or node limit ran out, or no plan exists.
+            ValueError: an env with ``on_target="restart"`` (lifelong: no task to solve).
         """
         problem = self._problem(grid_or_env, starts, goals)
         deadline = Deadline(self.time_limit)
@@ -158,6 +159,9 @@ class Planner(ABC):
                 raise ValueError("pass either an env or a grid with starts and goals, not both")
             grid, task, oracle = grid_or_env.grid, grid_or_env.task, grid_or_env.oracle
             on_target = self.on_target or grid_or_env.on_target
+            if on_target not in ONE_SHOT_ON_TARGET:
+                raise ValueError(f"planners solve one-shot tasks; this env runs on_target={on_target!r} (lifelong): "
+                                 "drive it step by step with sb3_agv.planners.LifelongPIBT")
         elif isinstance(grid_or_env, GridMap):
             if starts is None or goals is None:
                 raise ValueError("solve(grid, starts, goals) needs starts and goals")

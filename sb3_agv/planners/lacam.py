@@ -14,11 +14,8 @@ time it converges to a plan optimal in its cost (sum of loss: each step an AGV i
 resting on its goal costs 1, which equals the sum of costs unless an AGV leaves its goal
 after waiting there).
 
-PIBT itself: AGVs pick their next cell in priority order, preferring cells closer to their
-goal (exact distance fields; random tie-breaking); an AGV whose preferred cell is occupied
-asks the occupant to move first (priority inheritance) and backtracks to its next choice
-when the occupant cannot. Priorities grow each step an AGV is away from its goal, which is
-what lets every AGV eventually arrive.
+PIBT itself (priority inheritance with backtracking, and LaCAM2's swap operation) lives in
+:mod:`sb3_agv.planners.pibt`, which also runs it step by step for lifelong operation.
 
 With ``on_target="stay"`` an AGV that reached its goal is fixed there from then on (it parked):
 its only successor is its own cell and PIBT never asks it to move, so the configurations
@@ -34,8 +31,8 @@ from collections import deque
 from typing import Optional
 
 from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
-
-_FREE = -1  # no AGV in a cell / no next cell yet
+from sb3_agv.planners.pibt import FREE as _FREE
+from sb3_agv.planners.pibt import PIBT
 
 
 class _Constraint:
@@ -115,20 +112,15 @@ class LaCAM(Planner):
         return [list(path) for path in zip(*configs)]
 
 
-class _LaCAMSearch:
-    """The state of one LaCAM search."""
+class _LaCAMSearch(PIBT):
+    """The state of one LaCAM search (PIBT is its configuration generator)."""
 
     def __init__(self, problem: Problem, rng: random.Random):
+        dist = [array("q", row.tobytes()) for row in problem.distance_fields()]
+        super().__init__(problem.successors, dist, list(problem.goals), problem.stay, rng)
         self.n = problem.n_agents
         self.starts = problem.starts
         self.goals = problem.goals
-        self.successors = problem.successors
-        self.stay = problem.stay
-        self.rng = rng
-        self.dist = [array("q", row.tobytes()) for row in problem.distance_fields()]
-        n_cells = problem.grid.height * problem.grid.width
-        self.occupied_now = [_FREE] * n_cells
-        self.occupied_next = [_FREE] * n_cells
         self.exhausted = False
         self.info: dict = {}
 
@@ -272,107 +264,3 @@ class _LaCAMSearch:
             if cell != _FREE:
                 occupied_next[cell] = _FREE
         return tuple(config_to) if valid else None
-
-    def pibt(self, agent: int, config_from: list, config_to: list) -> bool:
-        """Assign ``agent`` a next cell, pushing the occupant of its choice first.
-
-        With the swap operation of LaCAM2 (Okumura, IJCAI 2023): when ``agent`` and a
-        neighbour must pass each other in a corridor, ``agent`` backs out towards a place
-        where they can and pulls the neighbour after it, instead of pushing it back and
-        forth.
-        """
-        here = config_from[agent]
-        dist = self.dist[agent]
-        rand = self.rng.random
-        cells = sorted(self.successors[here], key=lambda cell: dist[cell] + rand())
-        partner = self.swap_partner(agent, cells[0], here, config_to)
-        if partner != _FREE:
-            cells.reverse()
-        occupied_now, occupied_next = self.occupied_now, self.occupied_next
-        for rank, cell in enumerate(cells):
-            # vertex conflict: a higher-priority AGV has already claimed this cell
-            if occupied_next[cell] != _FREE:
-                continue
-            other = occupied_now[cell]
-            if other != _FREE and other != agent and config_to[other] == here:
-                continue  # a swap with an AGV already assigned
-            config_to[agent] = cell
-            occupied_next[cell] = agent
-            # priority inheritance: the occupant must move out first; if it cannot, this
-            # cell is lost and the next choice is tried
-            if other != _FREE and other != agent and config_to[other] == _FREE \
-                    and not self.pibt(other, config_from, config_to):
-                continue
-            if rank == 0 and partner != _FREE and config_to[partner] == _FREE and occupied_next[here] == _FREE \
-                    and config_from[partner] != cell:
-                config_to[partner] = here  # pull the partner into the cell left behind
-                occupied_next[here] = partner
-            return True
-        # no cell works: stay, and make the AGV that pushed this one try its next cell
-        config_to[agent] = here
-        occupied_next[here] = agent
-        return False
-
-    def swap_partner(self, agent: int, best: int, here: int, config_to: list) -> int:
-        """The AGV ``agent`` should swap with, or ``_FREE``.
-
-        Either the occupant of ``agent``'s preferred cell, when it wants to come the other
-        way through a corridor (LaCAM2's cases a and b), or a neighbour behind ``agent`` that
-        ``agent`` is blocking in a corridor (case c)."""
-        if best == here:
-            return _FREE
-        occupied_now = self.occupied_now
-        other = occupied_now[best]
-        if other != _FREE and config_to[other] == _FREE and self.swap_required(agent, other, here, best) \
-                and self.swap_possible(best, here):
-            return other
-        for cell in self.successors[here][1:]:
-            behind = occupied_now[cell]
-            if behind == _FREE or cell == best or (self.stay and self.goals[behind] == cell):
-                continue  # stay: a parked AGV cannot be pulled
-            if self.swap_required(behind, agent, here, best) and self.swap_possible(best, here):
-                return behind
-        return _FREE
-
-    def swap_required(self, pusher: int, puller: int, pusher_cell: int, puller_cell: int) -> bool:
-        """Whether pushing ``puller`` ahead along the corridor cannot let ``pusher`` pass,
-        while both would gain by exchanging places."""
-        dist_pusher, dist_puller = self.dist[pusher], self.dist[puller]
-        while dist_pusher[puller_cell] < dist_pusher[pusher_cell]:
-            exits = self.corridor_exits(puller_cell, pusher_cell)
-            if len(exits) >= 2:
-                return False  # the puller can step aside here
-            if not exits:
-                break
-            pusher_cell, puller_cell = puller_cell, exits[0]
-        return dist_puller[pusher_cell] < dist_puller[puller_cell] and (
-            dist_pusher[pusher_cell] == 0 or dist_pusher[puller_cell] < dist_pusher[pusher_cell])
-
-    def swap_possible(self, pusher_cell: int, puller_cell: int) -> bool:
-        """Whether backing out from ``puller_cell`` (away from ``pusher_cell``) reaches a
-        branching cell where two AGVs can pass each other."""
-        origin = pusher_cell
-        for _ in range(len(self.occupied_now)):
-            if puller_cell == origin:
-                return False
-            exits = self.corridor_exits(puller_cell, pusher_cell)
-            if len(exits) >= 2:
-                return True
-            if not exits:
-                return False
-            pusher_cell, puller_cell = puller_cell, exits[0]
-        return False
-
-    def corridor_exits(self, cell: int, came_from: int) -> list[int]:
-        """Neighbours of ``cell`` one can move on to, other than ``came_from`` and dead ends
-        where an AGV rests on its goal."""
-        successors, occupied_now, goals = self.successors, self.occupied_now, self.goals
-        exits = []
-        for u in successors[cell][1:]:
-            if u == came_from:
-                continue
-            occupant = occupied_now[u]
-            if len(successors[u]) == 2 and occupant != _FREE and goals[occupant] == u:
-                continue
-            exits.append(u)
-        return exits

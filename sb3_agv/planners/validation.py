@@ -16,7 +16,7 @@ from typing import Literal, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from sb3_agv.envs.config import ON_TARGET
+from sb3_agv.envs.config import ONE_SHOT_ON_TARGET
 from sb3_agv.envs.grid import Cell, GridMap
 
 
@@ -99,8 +99,8 @@ def validate_paths(
             before its final arrival (checked after the conflicts).
         ValueError: an unknown ``on_target``.
     """
-    if on_target not in ON_TARGET:
-        raise ValueError(f"on_target must be {' or '.join(repr(c) for c in ON_TARGET)}, got {on_target!r}")
+    if on_target not in ONE_SHOT_ON_TARGET:
+        raise ValueError(f"on_target must be {' or '.join(repr(c) for c in ONE_SHOT_ON_TARGET)}, got {on_target!r}")
     if len(paths) != len(starts) or len(goals) != len(starts):
         raise InvalidPlanError(f"{len(starts)} starts and {len(goals)} goals but {len(paths)} paths")
     for agent, path in enumerate(paths):

@@ -1,0 +1,235 @@
+"""PIBT (Okumura et al., AIJ 2022): one collision-free step of a whole fleet, the configuration
+generator inside LaCAM and, step by step, a lifelong planner of its own.
+
+AGVs pick their next cell in priority order, preferring cells closer to their goal (exact
+distance fields; random tie-breaking); an AGV whose preferred cell is occupied asks the
+occupant to move first (priority inheritance) and backtracks to its next choice when the
+occupant cannot. Priorities grow each step an AGV is away from its goal, which is what lets
+every AGV eventually arrive. The steps it produces never put two AGVs in one cell and never
+swap two AGVs, the env's conflict model, so the rule pool never has to intervene.
+
+:class:`LifelongPIBT` runs it as a fleet policy (the ``act`` protocol of
+:func:`sb3_agv.evaluation.evaluate`): the baseline of lifelong operation
+(``on_target="restart"``), where every AGV that reaches its goal gets a new one.
+"""
+
+from __future__ import annotations
+
+import random
+from array import array
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from sb3_agv.envs.actions import action_between
+from sb3_agv.envs.distance import DistanceOracle
+from sb3_agv.envs.grid import GridMap
+from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells
+
+FREE = -1  #: no AGV in a cell / no next cell yet
+
+
+class PIBT:
+    """The PIBT step over flat cell indices, with LaCAM2's swap operation.
+
+    Args:
+        successors: ``successors[v]``: the cells reachable from ``v`` in one step, ``v``
+            itself first (see :class:`~sb3_agv.planners.base.Problem`).
+        dist: per AGV, the distance of every cell to its goal (indexable by cell).
+        goals: flat goal cell of each AGV.
+        stay: AGVs on their goals are parked (``on_target="stay"``) and are never pulled.
+        rng: the tie-breaking randomness.
+
+    ``config_from`` / ``config_to`` below are per-AGV flat cells (``FREE`` for "not assigned
+    yet"); :attr:`occupied_now` and :attr:`occupied_next` map cells to AGVs and must be
+    filled for ``config_from`` (and left empty again) by the caller of :meth:`pibt`.
+    """
+
+    def __init__(self, successors: list[list[int]], dist: list, goals: list[int], stay: bool, rng: random.Random):
+        self.successors = successors
+        self.dist = dist
+        self.goals = goals
+        self.stay = stay
+        self.rng = rng
+        self.occupied_now = [FREE] * len(successors)
+        self.occupied_next = [FREE] * len(successors)
+
+    def pibt(self, agent: int, config_from: list, config_to: list) -> bool:
+        """Assign ``agent`` a next cell, pushing the occupant of its choice first.
+
+        With the swap operation of LaCAM2 (Okumura, IJCAI 2023): when ``agent`` and a
+        neighbour must pass each other in a corridor, ``agent`` backs out towards a place
+        where they can and pulls the neighbour after it, instead of pushing it back and
+        forth.
+        """
+        here = config_from[agent]
+        dist = self.dist[agent]
+        rand = self.rng.random
+        cells = sorted(self.successors[here], key=lambda cell: dist[cell] + rand())
+        partner = self.swap_partner(agent, cells[0], here, config_to)
+        if partner != FREE:
+            cells.reverse()
+        occupied_now, occupied_next = self.occupied_now, self.occupied_next
+        for rank, cell in enumerate(cells):
+            # vertex conflict: a higher-priority AGV has already claimed this cell
+            if occupied_next[cell] != FREE:
+                continue
+            other = occupied_now[cell]
+            if other != FREE and other != agent and config_to[other] == here:
+                continue  # a swap with an AGV already assigned
+            config_to[agent] = cell
+            occupied_next[cell] = agent
+            # priority inheritance: the occupant must move out first; if it cannot, this
+            # cell is lost and the next choice is tried
+            if other != FREE and other != agent and config_to[other] == FREE \
+                    and not self.pibt(other, config_from, config_to):
+                continue
+            if rank == 0 and partner != FREE and config_to[partner] == FREE and occupied_next[here] == FREE \
+                    and config_from[partner] != cell:
+                config_to[partner] = here  # pull the partner into the cell left behind
+                occupied_next[here] = partner
+            return True
+        # no cell works: stay, and make the AGV that pushed this one try its next cell
+        config_to[agent] = here
+        occupied_next[here] = agent
+        return False
+
+    def swap_partner(self, agent: int, best: int, here: int, config_to: list) -> int:
+        """The AGV ``agent`` should swap with, or ``FREE``.
+
+        Either the occupant of ``agent``'s preferred cell, when it wants to come the other
+        way through a corridor (LaCAM2's cases a and b), or a neighbour behind ``agent`` that
+        ``agent`` is blocking in a corridor (case c)."""
+        if best == here:
+            return FREE
+        occupied_now = self.occupied_now
+        other = occupied_now[best]
+        if other != FREE and config_to[other] == FREE and self.swap_required(agent, other, here, best) \
+                and self.swap_possible(best, here):
+            return other
+        for cell in self.successors[here][1:]:
+            behind = occupied_now[cell]
+            if behind == FREE or cell == best or (self.stay and self.goals[behind] == cell):
+                continue  # stay: a parked AGV cannot be pulled
+            if self.swap_required(behind, agent, here, best) and self.swap_possible(best, here):
+                return behind
+        return FREE
+
+    def swap_required(self, pusher: int, puller: int, pusher_cell: int, puller_cell: int) -> bool:
+        """Whether pushing ``puller`` ahead along the corridor cannot let ``pusher`` pass,
+        while both would gain by exchanging places."""
+        dist_pusher, dist_puller = self.dist[pusher], self.dist[puller]
+        while dist_pusher[puller_cell] < dist_pusher[pusher_cell]:
+            exits = self.corridor_exits(puller_cell, pusher_cell)
+            if len(exits) >= 2:
+                return False  # the puller can step aside here
+            if not exits:
+                break
+            pusher_cell, puller_cell = puller_cell, exits[0]
+        return dist_puller[pusher_cell] < dist_puller[puller_cell] and (
+            dist_pusher[pusher_cell] == 0 or dist_pusher[puller_cell] < dist_pusher[pusher_cell])
+
+    def swap_possible(self, pusher_cell: int, puller_cell: int) -> bool:
+        """Whether backing out from ``puller_cell`` (away from ``pusher_cell``) reaches a
+        branching cell where two AGVs can pass each other."""
+        origin = pusher_cell
+        for _ in range(len(self.occupied_now)):
+            if puller_cell == origin:
+                return False
+            exits = self.corridor_exits(puller_cell, pusher_cell)
+            if len(exits) >= 2:
+                return True
+            if not exits:
+                return False
+            pusher_cell, puller_cell = puller_cell, exits[0]
+        return False
+
+    def corridor_exits(self, cell: int, came_from: int) -> list[int]:
+        """Neighbours of ``cell`` one can move on to, other than ``came_from`` and dead ends
+        where an AGV rests on its goal."""
+        successors, occupied_now, goals = self.successors, self.occupied_now, self.goals
+        exits = []
+        for u in successors[cell][1:]:
+            if u == came_from:
+                continue
+            occupant = occupied_now[u]
+            if len(successors[u]) == 2 and occupant != FREE and goals[occupant] == u:
+                continue
+            exits.append(u)
+        return exits
+
+
+class LifelongPIBT:
+    """PIBT as a fleet policy: every call plans one step of the whole fleet from the AGVs'
+    current cells and goals (decoded from their observations), so goals may change between
+    steps, as they do with ``on_target="restart"``.
+
+    Priorities are the policy's recurrent state (``hidden``): they start at each AGV's
+    distance to its goal over the fleet size, grow by one per step spent away from the goal
+    and drop back to their fractional tie-breaker when the AGV arrives.
+
+    Args:
+        world: the env (its map is used) or the map the observations come from.
+        seed: seed of PIBT's random tie-breaking.
+
+    Attributes:
+        oracle: the distance oracle whose fields PIBT reads (one per goal, cached).
+    """
+
+    def __init__(self, world: Union[WarehouseEnv, GridMap], seed: Optional[int] = 0):
+        self.grid = world.grid if isinstance(world, WarehouseEnv) else world
+        self.seed = seed
+        self.rng = random.Random(seed)
+        self.oracle = DistanceOracle(self.grid)
+        moves = self.grid.move_table
+        self._successors = [[v] + [u for u in moves[v, :4].tolist() if u >= 0]
+                            for v in range(self.grid.height * self.grid.width)]
+        self._fields: dict[int, array] = {}
+
+    def act(self, observations: np.ndarray, env_state: Any = None, hidden: Optional[list] = None,
+            episode_start: bool = False):
+        """One PIBT step of the fleet.
+
+        Args:
+            observations: float ``(n, obs_dim)``, one row per AGV, every AGV on the map.
+            env_state: unused.
+            hidden: the priorities returned by the previous call, or None at an episode start.
+            episode_start: start from fresh priorities.
+
+        Returns:
+            ``(actions int64 (n,), None, priorities)``: the moves of one conflict-free step (no
+            scores: the rule pool has nothing to re-select).
+
+        Raises:
+            ValueError: an all-zero observation row (an AGV that left the map or parked: PIBT
+                drives fleets that all stay in play, ``on_target="restart"`` or ``"nothing"``).
+        """
+        observations = np.asarray(observations)
+        if not observations.any(axis=1).all():
+            raise ValueError("LifelongPIBT needs every AGV on the map (on_target 'restart' or 'nothing'); "
+                             f"rows {np.flatnonzero(~observations.any(axis=1)).tolist()} are all zeros")
+        positions, goals = (index.tolist() for index in observation_cells(observations, self.grid))
+        n = len(positions)
+        dist = [self._field(goal) for goal in goals]
+        priorities = list(hidden) if hidden is not None and not episode_start else [
+            dist[i][v] / n for i, v in enumerate(positions)]
+        step = PIBT(self._successors, dist, goals, False, self.rng)
+        for agent, cell in enumerate(positions):
+            step.occupied_now[cell] = agent
+        config_to = [FREE] * n
+        for agent in sorted(range(n), key=priorities.__getitem__, reverse=True):
+            if config_to[agent] == FREE:
+                step.pibt(agent, positions, config_to)
+        cell = self.grid.cell
+        actions = np.array([action_between(cell(a), cell(b)) for a, b in zip(positions, config_to)], dtype=np.int64)
+        priorities = [p + 1 if dist[i][v] != 0 else p - int(p) for i, (p, v) in enumerate(zip(priorities, config_to))]
+        return actions, None, priorities
+
+    def _field(self, goal: int) -> array:
+        field = self._fields.get(goal)
+        if field is None:
+            field = self._fields[goal] = array("q", self.oracle.field(self.grid.cell(goal)).astype(np.int64).tobytes())
+        return field
+
+
+__all__ = ["FREE", "PIBT", "LifelongPIBT"]

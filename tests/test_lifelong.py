@@ -1,0 +1,95 @@
+"""Lifelong operation (``on_target="restart"``): step-by-step PIBT, the lifelong evaluation and
+``sb3-agv lifelong``."""
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sb3_agv.cli import main
+from sb3_agv.envs import GridMap, make_env
+from sb3_agv.evaluation import AStarGreedyPolicy, evaluate
+from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
+from sb3_agv.planners import LaCAM, LifelongPIBT
+
+# Two AGVs that must pass each other in a one-cell corridor with a single passing bay.
+BAY = GridMap.from_ascii(
+    """
+@@.@@
+.....
+""")
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(2, 10))
+def test_pibt_steps_never_need_the_rule_pool(seed, n_agents):
+    """Every PIBT step is conflict-free under the env's model: no intervention, no executed
+    collision, on random maps with random task streams."""
+    rng = np.random.default_rng(seed)
+    height, width = rng.integers(3, 9, size=2)
+    grid = GridMap(rng.random((height, width)) < 0.25)
+    if grid.n_free == 0 or np.bincount(grid.components()[~grid.obstacles]).max() <= n_agents:
+        return
+    env = make_env(grid, task="random", n_agents=n_agents, on_target="restart", max_steps=40)
+    result = evaluate_lifelong(LifelongPIBT(env, seed=seed), env, seed=seed)
+    assert result.intervention_rate == 0.0 and result.executed_collisions == 0
+    assert len(result.deliveries) == 1 and result.steps == 40
+
+
+def test_pibt_passes_in_a_corridor_where_greedy_agvs_block_each_other():
+    # AGV 0 goes right along the bottom row, AGV 1 left: one of them must step into the bay.
+    env = make_env(BAY, task=[((1, 0), (1, 4)), ((1, 4), (1, 0))], on_target="restart", max_steps=30, seed=0)
+    pibt = evaluate_lifelong(LifelongPIBT(env, seed=0), env, seed=0)
+    greedy = evaluate_lifelong(AStarGreedyPolicy(env, seed=0), env, seed=0)
+    assert pibt.deliveries[0] >= 2 and pibt.executed_collisions == 0
+    assert greedy.deliveries[0] < pibt.deliveries[0]
+
+
+def test_pibt_policy_solves_a_one_shot_task_step_by_step():
+    # Run on a one-shot task, step-by-step PIBT reaches every goal, near the optimum (CBS: 22).
+    env = make_env("simple", on_target="nothing")
+    result = evaluate(LifelongPIBT(env, seed=0), env)
+    assert result.success_rate == 1.0 and result.intervention_rate == 0.0
+    assert result.makespan <= 2 * 22
+
+
+def test_lifelong_evaluation_is_seeded_and_counts_deliveries():
+    env = make_env("large", task="random", on_target="restart", max_steps=60)
+    first = evaluate_lifelong(AStarGreedyPolicy(env, seed=1), env, n_episodes=2, seed=7, name="greedy")
+    again = evaluate_lifelong(AStarGreedyPolicy(env, seed=1), env, n_episodes=2, seed=7, name="greedy")
+    assert first.deliveries == again.deliveries and len(first.deliveries) == 2
+    assert first.throughput == pytest.approx(np.mean([100 * d / 60 for d in first.deliveries]))
+    assert min(first.deliveries) > 0 and first.executed_collisions == 0 and first.decision_ms > 0
+    row = dict(zip([c.header for c in lifelong_table([first]).columns], first.row()))
+    assert row["Method"] == "greedy" and row["AGVs"] == "16" and row["Steps"] == "60"
+    assert json.loads(json.dumps(first.to_dict()))["deliveries"] == first.deliveries
+
+
+def test_lifelong_evaluation_rejects_one_shot_envs_planners_and_parked_fleets():
+    one_shot = make_env("simple", on_target="stay")
+    with pytest.raises(ValueError, match="on_target='restart'"):
+        evaluate_lifelong(AStarGreedyPolicy(one_shot), one_shot)
+    lifelong = make_env("simple", task="random", on_target="restart", max_steps=10)
+    with pytest.raises(ValueError, match="fleet policy.*LifelongPIBT"):
+        evaluate_lifelong(LaCAM(), lifelong)
+    with pytest.raises(ValueError, match="n_episodes"):
+        evaluate_lifelong(LifelongPIBT(lifelong), lifelong, n_episodes=0)
+    observations = np.zeros((5, lifelong.obs_dim), dtype=np.float32)
+    with pytest.raises(ValueError, match=r"every AGV on the map.*rows \[0, 1, 2, 3, 4\]"):
+        LifelongPIBT(lifelong).act(observations)
+
+
+def test_lifelong_command_prints_and_writes_throughput(tmp_path, capsys):
+    out = tmp_path / "lifelong.json"
+    argv = ["lifelong", "pibt", "astar-greedy", "--layout", "empty-8-8", "--agents", "4", "8", "--steps", "50",
+            "--json", str(out)]
+    assert main(argv) == 0
+    assert "Lifelong operation" in capsys.readouterr().out
+    results = json.loads(out.read_text())
+    assert [(r["method"], r["n_agents"]) for r in results] == [
+        ("PIBT", 4), ("A*-greedy (no learning)", 4), ("PIBT", 8), ("A*-greedy (no learning)", 8)]
+    assert all(r["steps"] == 50 and r["executed_collisions"] == 0 and sum(r["deliveries"]) > 0 for r in results)
+    assert main(["lifelong", "pibt", "--layout", "nowhere"]) == 2
+    assert main(["lifelong", "pibt", "--layout", "simple", "--steps", "0"]) == 2
