@@ -9,6 +9,11 @@ options, and what they cost.
   1e-4 on every layout: the paper's 1e-5 on large and congested does not learn here, see
   ``QMIX_LEARNING_RATE``); CBS and LaCAM once per layout; the no-learning A*-greedy control
   (not in the paper) per seed.
+* ``"random-tasks"``: beyond the paper, fleets that solve tasks they never saw. A*-QMIX and
+  MAPPO train on a new random task every episode (``task="random"``, otherwise the paper
+  plan's world and settings) for :data:`RANDOM_TASK_EPISODES` episodes; then every method,
+  CBS (10 s per task), LaCAM and the control included, is tested on the same 100 unseen tasks
+  (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`).
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
   whole sweep and report take about a minute. The tests and the tutorial use it.
 
@@ -73,6 +78,15 @@ QMIX_LEARNING_RATE = 1e-4
 
 #: Env options of the paper plan (see the module docstring for why).
 PAPER_ENV: Mapping[str, Any] = MappingProxyType({"on_target": "stay", "max_steps": 100})
+
+#: Env options of the random-task plan: a new task every episode, in the paper plan's world.
+RANDOM_TASK_ENV: Mapping[str, Any] = MappingProxyType({"task": "random", **PAPER_ENV})
+#: Training episodes of the random-task plan: twice the paper's budget, so that after the
+#: Table 1 epsilon schedule has reached its floor (episode 1,900) as many episodes again train
+#: at epsilon 0.05 on tasks that keep changing.
+RANDOM_TASK_EPISODES = 4000
+#: Time limit (seconds) of CBS and LaCAM per unseen task in the random-task plan.
+RANDOM_TASK_PLANNER_SECONDS = 10.0
 
 #: ``f(layout, method) -> dict`` of a run's keyword overrides.
 Hyperparameters = Callable[[str, str], dict]
@@ -220,6 +234,14 @@ _SMOKE_OVERRIDES: Mapping[str, Mapping[str, Any]] = MappingProxyType(
 )
 
 
+def random_task_hyperparameters(layout: str, method: str) -> dict:
+    """Overrides of the random-task plan: the paper plan's, with
+    :data:`RANDOM_TASK_PLANNER_SECONDS` per planner call."""
+    if method in PLANNER_METHODS:
+        return {"time_limit": RANDOM_TASK_PLANNER_SECONDS}
+    return paper_hyperparameters(layout, method)
+
+
 def smoke_hyperparameters(layout: str, method: str) -> dict:
     """Overrides of the smoke plan: small batches and buffers (see ``_SMOKE_OVERRIDES``)."""
     return dict(_SMOKE_OVERRIDES.get(method, {}))
@@ -239,6 +261,18 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             eval_episodes=1,
             hyperparameters=paper_hyperparameters,
             env_kwargs=PAPER_ENV,
+        ),
+        "random-tasks": SweepPlan(
+            name="random-tasks",
+            description=f"train on random tasks ({RANDOM_TASK_EPISODES} episodes), test on 100 unseen tasks beside CBS, "
+            "LaCAM and the A*-greedy control",
+            layouts=("simple", "complex", "large"),
+            methods=("astar-qmix", "mappo", "cbs", "lacam", "astar-greedy"),
+            seeds=(0, 1, 2),
+            episodes=RANDOM_TASK_EPISODES,
+            eval_episodes=100,
+            hyperparameters=random_task_hyperparameters,
+            env_kwargs=RANDOM_TASK_ENV,
         ),
         "smoke": SweepPlan(
             name="smoke",

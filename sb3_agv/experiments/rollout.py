@@ -1,5 +1,6 @@
 """The test phase of a run: evaluate the trained model (or the run's planner or control) with
-:func:`sb3_agv.evaluation.evaluate` on the layout's default task, greedy, and write what it
+:func:`sb3_agv.evaluation.evaluate` on the layout's default task (or, for a run that trains on
+random tasks, on unseen ones: :data:`UNSEEN_TASK_SEED`), greedy, and write what it
 measured (``eval.json``) and the cells every AGV visited (``rollout.json``), both recorded by
 the harness. Importing it does not import torch, so planner runs start fast.
 """
@@ -19,6 +20,20 @@ from sb3_agv.experiments.runs import EVAL_FILE, ROLLOUT_FILE, RunSpec, write_jso
 DEFAULT_REWARD_DISTANCE = "astar"
 
 
+#: Reset seed of the first test episode of a run that trains on random tasks
+#: (``env_kwargs["task"] == "random"``); episode ``k`` resets with ``UNSEEN_TASK_SEED + k``.
+#: A training env draws its tasks from the one stream of the run's seed and never reseeds, so
+#: the test tasks are ones no training episode saw, and every method of a plan (planners and
+#: control included) is tested on the same tasks.
+UNSEEN_TASK_SEED = 1_000_000
+
+
+def evaluation_seed(spec: RunSpec) -> int:
+    """The reset seed of a run's first test episode: the run's seed, or :data:`UNSEEN_TASK_SEED`
+    for random-task runs."""
+    return UNSEEN_TASK_SEED if spec.env_kwargs.get("task") == "random" else spec.seed
+
+
 def evaluation_env(spec: RunSpec) -> WarehouseEnv:
     """The env a run is tested on: the layout's default task, seeded with the run's seed, with
     the reward distance the method trained with (:data:`DEFAULT_REWARD_DISTANCE` for planners
@@ -36,7 +51,7 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
         the evaluation metrics as a dict (the content of ``eval.json``).
     """
     env = evaluation_env(spec)
-    result = evaluate(method, env, n_episodes=spec.eval_episodes, seed=spec.seed, record_paths=True)
+    result = evaluate(method, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec), record_paths=True)
     values = result.to_dict()
     write_json(folder / EVAL_FILE, values)
     rollout = {
