@@ -595,3 +595,38 @@ def test_ray_backend_gives_the_local_results(smoke_sweep, tmp_path):
         local = json.loads((local_root / "simple" / method / "seed_0" / "eval.json").read_text())
         remote = json.loads((ray_root / "simple" / method / "seed_0" / "eval.json").read_text())
         assert _without_wall_times(local) == _without_wall_times(remote)
+
+
+# ------------------------------------------------------------------ random-task sweeps
+def test_random_task_plan_tests_every_method_on_the_same_unseen_tasks(tmp_path, capsys):
+    from sb3_agv.envs import make_env
+    from sb3_agv.experiments.plans import RANDOM_TASK_ENV, RANDOM_TASK_EPISODES
+    from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+    from sb3_agv.experiments.unseen import build_unseen_report
+
+    plan = get_plan("random-tasks")
+    learned = [r for r in plan.runs() if r.is_trained]
+    assert {r.method for r in learned} == {"astar-qmix", "mappo"} and all(r.episodes == RANDOM_TASK_EPISODES for r in learned)
+    assert all(r.env_kwargs == RANDOM_TASK_ENV and r.eval_episodes == 100 for r in plan.runs())
+    assert [r.hyperparameters["time_limit"] for r in plan.runs() if r.is_planner][0] == 10.0
+    small = SweepPlan(name="unseen", description="", layouts=("simple",), methods=("cbs", "lacam", "astar-greedy"),
+                      seeds=(0, 1), episodes=0, eval_episodes=4, hyperparameters=lambda layout, method: {},
+                      env_kwargs=RANDOM_TASK_ENV)
+    root = tmp_path / "runs"
+    assert not run_sweep(small, root, workers=1, console=_quiet_console()).failed
+    # the last test task of every run is the one of reset seed UNSEEN_TASK_SEED + 3
+    env = make_env("simple", **RANDOM_TASK_ENV)
+    env.reset(seed=UNSEEN_TASK_SEED + 3)
+    for folder in sorted(root.glob("simple/*/seed_*")):
+        rollout = json.loads((folder / "rollout.json").read_text())
+        assert rollout["starts"] == [list(c) for c in env.starts] and rollout["goals"] == [list(c) for c in env.goals]
+    rows = {row["method"]: row for row in build_unseen_report(root).rows}
+    assert rows["cbs"]["success"] == 1.0 and rows["cbs"]["soc_ratio"] == rows["cbs"]["makespan_ratio"] == 1.0
+    assert rows["lacam"]["soc_ratio"] >= 1.0 and rows["lacam"]["tasks_vs_cbs"] == round(4 * rows["lacam"]["success"])
+    control = rows["astar-greedy"]
+    assert control["seeds"] == 2 and control["tasks_vs_cbs"] == round(8 * control["success"])
+    assert control["soc_ratio"] is None or control["soc_ratio"] >= 1.0  # CBS is optimal in sum of costs
+    assert cli_main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
+    text = (tmp_path / "report" / "unseen_tasks.md").read_text()
+    assert "Fleets on tasks they never saw" in text and "| simple | CBS | 5 | 1 | 100.0% | 1.000 | 1.000 | 4 |" in text
+    assert "Unseen tasks" in capsys.readouterr().out

@@ -122,9 +122,16 @@ def _print_estimate(console: Console, planned, workers: int) -> None:
 def report_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv report``; exit status 2 when ``runs`` holds no complete run or a bad file."""
     from sb3_agv.experiments.report import build_report, print_report, write_report
+    from sb3_agv.experiments.unseen import build_unseen_report, unseen_task_table, write_unseen_report
 
     console = Console()
     try:
+        if _random_task_sweep(args.runs):
+            unseen = build_unseen_report(args.runs)
+            written = write_unseen_report(unseen, args.out, command=args.command)
+            console.print(unseen_task_table(unseen.rows).rich())
+            console.print(f"wrote {len(written)} files to {written[0].parent}")
+            return 0
         report = build_report(args.runs)
     except ValueError as exc:  # no runs there, or an unreadable run file
         console.print(f"[red]error:[/red] {escape(str(exc))}")
@@ -135,3 +142,12 @@ def report_command(args: argparse.Namespace) -> int:
         console.print(f"[yellow]{len(report.interrupted)} interrupted runs left out[/yellow] (rerun the sweep to redo them)")
     console.print(f"wrote {len(written)} files to {written[0].parent}")
     return 0
+
+
+def _random_task_sweep(root: Path) -> bool:
+    """Whether the complete runs below ``root`` are a random-task sweep (``--preset random-tasks``),
+    whose report is the unseen-task table instead of the paper's."""
+    from sb3_agv.experiments.runs import find_runs, read_spec
+
+    complete, _ = find_runs(root)
+    return bool(complete) and all(read_spec(folder).env_kwargs.get("task") == "random" for folder in complete)

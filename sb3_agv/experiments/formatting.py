@@ -5,6 +5,9 @@ share these, so both print a number the same way.
 
 from __future__ import annotations
 
+import csv
+import io
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -35,6 +38,18 @@ def format_p(p: Optional[float]) -> str:
     if p is None:
         return "n/a"
     return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
+
+
+def csv_text(rows: list[dict]) -> str:
+    """Rows of dicts (the keys of the first are the columns) as CSV text; None and NaN as empty cells."""
+    if not rows:
+        return ""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: "" if v is None or (isinstance(v, float) and math.isnan(v)) else v for k, v in row.items()})
+    return buffer.getvalue()
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,6 @@ listed and left out):
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass, field
 from os import PathLike
@@ -45,7 +43,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from sb3_agv.envs.layouts import LAYOUTS, load_layout
-from sb3_agv.experiments.formatting import TextTable, format_duration, format_p, format_percent, format_pm
+from sb3_agv.experiments.formatting import TextTable, csv_text, format_duration, format_p, format_percent, format_pm
 from sb3_agv.experiments.metrics import WINDOW, TrainingMetrics, mean_std, training_metrics, welch_p_value
 from sb3_agv.experiments.runs import RunRecord, find_runs, group_runs, load_run
 from sb3_agv.methods import ABLATION_METHODS, CONTROL_METHODS, LEARNED_METHODS, METHODS, SEEDED_METHODS, get_method
@@ -690,7 +688,7 @@ def write_report(
         tables["control"], data["control"] = [control_table(report)], report.control
     for name, parts in tables.items():
         written.append(_write(out / f"{name}.md", "\n".join(t.markdown() for t in parts)))
-        written.append(_write(out / f"{name}.csv", _csv(data[name])))
+        written.append(_write(out / f"{name}.csv", csv_text(data[name])))
     claims_text = claims_markdown(report.claims)
     written.append(_write(out / "claims.md", claims_text))
     figure_paths = []
@@ -726,17 +724,6 @@ def _report_markdown(report, tables, claims_text, figure_paths, out: Path, comma
         lines += ["## Figures", ""]
         lines += [f"![{path.stem}]({path.relative_to(out).as_posix()})" for path in figure_paths]
     return "\n".join(lines) + "\n"
-
-
-def _csv(rows: list[dict]) -> str:
-    if not rows:
-        return ""
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: "" if v is None or (isinstance(v, float) and math.isnan(v)) else v for k, v in row.items()})
-    return buffer.getvalue()
 
 
 def _write(path: Path, text: str) -> Path:

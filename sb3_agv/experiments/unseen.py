@@ -1,0 +1,171 @@
+"""The report of a random-task sweep (plan ``random-tasks``): how fleets trained on random tasks
+do on tasks they never saw, beside CBS, LaCAM and the no-learning control.
+
+Every method of such a sweep is tested on the same unseen tasks (reset seeds from
+:data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`, one per test episode), so episode ``k``
+of every run is the same task and methods compare task by task. Per (layout, method), over
+its seeds (each seed's test counts once):
+
+* **success**: the share of unseen tasks solved (every AGV parked on its goal within the
+  episode limit), mean and standard deviation over seeds;
+* **makespan / CBS** and **SoC / CBS**: on the tasks that both the method and CBS solved, the
+  method's summed makespans (sums of costs) over CBS's, so 1.00 is optimal in sum of costs
+  (CBS's objective) and the makespan ratio may dip below 1;
+* **tasks vs CBS**: how many tasks those ratios are taken over (summed over seeds);
+* **ms / step**: wall-clock milliseconds per fleet step of the test, the method's decisions or
+  planning included (a planner's search is spread over the steps of its plan);
+* **beats control**: a learned method's mean success above the control's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+from sb3_agv.experiments.formatting import TextTable, csv_text, format_percent, format_pm
+from sb3_agv.experiments.runs import RunRecord, find_runs, group_runs, load_run
+from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, get_method
+
+#: The planner every ratio is relative to (optimal in sum of costs).
+REFERENCE = "cbs"
+#: The no-learning control the learned methods are checked against.
+CONTROL = CONTROL_METHODS[0]
+
+
+def is_random_task_sweep(records: Sequence[RunRecord]) -> bool:
+    """Whether every run trained and was tested on random tasks (``env_kwargs["task"] == "random"``)."""
+    return bool(records) and all(record.spec.env_kwargs.get("task") == "random" for record in records)
+
+
+def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
+    """One dict per (layout, method) with the measures of the module docstring.
+
+    Raises:
+        ValueError: the runs of one layout were tested on different numbers of tasks (they
+            would not be the same tasks).
+    """
+    groups = group_runs(records)
+    rows = []
+    for (layout, method), runs in groups.items():
+        tests = {len(run.evaluation["episodes"]) for layout_method, group in groups.items() if layout_method[0] == layout
+                 for run in group}
+        if len(tests) > 1:
+            raise ValueError(f"the runs on {layout} were tested on different numbers of tasks {sorted(tests)}: "
+                             "they cannot be compared task by task")
+        reference = groups.get((layout, REFERENCE))
+        reference_episodes = reference[0].evaluation["episodes"] if reference else None
+        success = [float(np.mean([e["success"] for e in run.evaluation["episodes"]])) for run in runs]
+        ours_makespan = ours_soc = cbs_makespan = cbs_soc = 0.0
+        pairs = 0
+        for run in runs:
+            for episode, optimal in zip(run.evaluation["episodes"], reference_episodes or ()):
+                if episode["success"] and optimal["success"]:
+                    pairs += 1
+                    ours_makespan += episode["makespan"]
+                    ours_soc += episode["sum_of_costs"]
+                    cbs_makespan += optimal["makespan"]
+                    cbs_soc += optimal["sum_of_costs"]
+        steps = sum(e["length"] for run in runs for e in run.evaluation["episodes"])
+        seconds = sum(e["wall_time"] for run in runs for e in run.evaluation["episodes"])
+        rows.append({
+            "layout": layout,
+            "method": method,
+            "label": get_method(method).label,
+            "n_agents": runs[0].evaluation["n_agents"],
+            "seeds": len(runs),
+            "tasks": len(runs[0].evaluation["episodes"]),
+            "success": float(np.mean(success)),
+            "success_std": float(np.std(success, ddof=1)) if len(success) > 1 else None,
+            "makespan_ratio": ours_makespan / cbs_makespan if pairs else None,
+            "soc_ratio": ours_soc / cbs_soc if pairs else None,
+            "tasks_vs_cbs": pairs,
+            "ms_per_step": 1e3 * seconds / max(steps, 1),
+        })
+    control = {row["layout"]: row["success"] for row in rows if row["method"] == CONTROL}
+    for row in rows:
+        row["beats_control"] = (row["success"] > control[row["layout"]]
+                                if row["method"] in LEARNED_METHODS and row["layout"] in control else None)
+    return rows
+
+
+def unseen_task_table(rows: Sequence[dict]) -> TextTable:
+    """The rows as a table."""
+    def ratio(value: Optional[float]) -> str:
+        return "N/A" if value is None else f"{value:.3f}"
+
+    def verdict(value: Optional[bool]) -> str:
+        return "-" if value is None else ("yes" if value else "no")
+
+    tasks = sorted({row["tasks"] for row in rows})
+    return TextTable(
+        title=f"Unseen tasks ({'/'.join(map(str, tasks))} per layout, the same for every method)",
+        headers=("Layout", "Method", "AGVs", "Seeds", "Success", "Makespan / CBS", "SoC / CBS", "Tasks vs CBS",
+                 "ms / step", "Beats control"),
+        rows=tuple(
+            (row["layout"], row["label"], str(row["n_agents"]), str(row["seeds"]),
+             format_percent(row["success"]) if row["success_std"] is None
+             else format_pm(100 * row["success"], 100 * row["success_std"], 1) + "%",
+             ratio(row["makespan_ratio"]), ratio(row["soc_ratio"]), str(row["tasks_vs_cbs"]),
+             f"{row['ms_per_step']:.2f}", verdict(row["beats_control"]))
+            for row in rows
+        ),
+        note="Success: unseen tasks solved (mean ± std over seeds). Makespan / CBS, SoC / CBS: summed over the tasks "
+             "both the method and CBS solved. ms / step: wall time per fleet step of the test, planning included.",
+    )
+
+
+@dataclass
+class UnseenReport:
+    """A random-task sweep's report.
+
+    Attributes:
+        root: the sweep root.
+        records: the complete runs.
+        interrupted: folders of runs without a completion marker (left out).
+        rows: see :func:`unseen_task_rows`.
+    """
+
+    root: Path
+    records: list[RunRecord] = field(repr=False)
+    interrupted: list[Path]
+    rows: list[dict]
+
+
+def build_unseen_report(root: Union[str, PathLike]) -> UnseenReport:
+    """Load every complete run below ``root`` and compute the unseen-task table.
+
+    Raises:
+        ValueError: ``root`` holds no complete run, or runs that are not random-task runs.
+    """
+    complete, interrupted = find_runs(root)
+    records = [load_run(folder) for folder in complete]
+    if not is_random_task_sweep(records):
+        raise ValueError(f"{root} holds no complete random-task runs only (sb3-agv sweep --preset random-tasks)")
+    return UnseenReport(Path(root), records, interrupted, unseen_task_rows(records))
+
+
+def write_unseen_report(report: UnseenReport, out: Union[str, PathLike, None] = None,
+                        command: Optional[str] = None) -> list[Path]:
+    """Write ``unseen_tasks.md`` and ``unseen_tasks.csv`` to ``out`` (default ``<root>/report``)
+    and return their paths."""
+    out = Path(out) if out is not None else report.root / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["# Fleets on tasks they never saw", "",
+             f"Runs: {len(report.records)} complete below `{report.root}`"
+             + (f", {len(report.interrupted)} interrupted (left out)." if report.interrupted else "."), ""]
+    if command:
+        lines += [f"Made with: `{command}`", ""]
+    markdown, table = out / "unseen_tasks.md", out / "unseen_tasks.csv"
+    markdown.write_text("\n".join([*lines, unseen_task_table(report.rows).markdown()]))
+    table.write_text(csv_text(report.rows))
+    return [markdown, table]
+
+
+__all__ = [
+    "REFERENCE", "UnseenReport", "build_unseen_report", "is_random_task_sweep", "unseen_task_rows", "unseen_task_table",
+    "write_unseen_report",
+]
