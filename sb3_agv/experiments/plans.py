@@ -236,9 +236,14 @@ _SMOKE_OVERRIDES: Mapping[str, Mapping[str, Any]] = MappingProxyType(
 
 def random_task_hyperparameters(layout: str, method: str) -> dict:
     """Overrides of the random-task plan: the paper plan's, with
-    :data:`RANDOM_TASK_PLANNER_SECONDS` per planner call."""
+    :data:`RANDOM_TASK_PLANNER_SECONDS` per planner call, and a QMIX agent network without the
+    agent-id input: with a new task every episode an AGV's index says nothing about its role
+    (its priority is in its observation), and without it the trained network drives a fleet
+    of any size (:meth:`sb3_agv.QMIX.policy_for`)."""
     if method in PLANNER_METHODS:
         return {"time_limit": RANDOM_TASK_PLANNER_SECONDS}
+    if method in QMIX_FAMILY:
+        return {**paper_hyperparameters(layout, method), "policy_kwargs": {"obs_agent_id": False}}
     return paper_hyperparameters(layout, method)
 
 
