@@ -733,3 +733,26 @@ def test_agvs_that_act_no_more_may_only_stop(on_target):
     assert len(rows) and (rows == (np.arange(5) == STOP)).all()
     live = np.concatenate([buffer.available[e, : buffer.lengths[e]][~inactive[e, : buffer.lengths[e]]] for e in range(2)])
     assert live[:, :STOP].any(axis=1).all()  # an AGV still driving has at least one move
+
+
+def test_a_model_without_agent_ids_drives_other_maps_and_fleet_sizes():
+    from sb3_agv.evaluation import evaluate
+
+    world = dict(task="random", on_target="stay", max_steps=30)
+    model = QMIX.from_preset("astar-qmix", "simple", env_kwargs=world, seed=0, batch_size=2, buffer_size=8,
+                             policy_kwargs={"obs_agent_id": False})
+    model.learn(total_episodes=3)
+    # on its own env, policy_for acts exactly as act does
+    env = make_env("simple", seed=4, **world)
+    own = evaluate(model, env, n_episodes=2, seed=4, record_paths=True)
+    same = evaluate(model.policy_for(env), env, n_episodes=2, seed=4, record_paths=True)
+    assert [e.paths for e in own.episodes] == [e.paths for e in same.episodes]
+    # twice the fleet, on another map: every AGV acts, and the fleet stays collision-free
+    bigger = make_env("complex", n_agents=10, seed=1, **world)
+    result = evaluate(model.policy_for(bigger), bigger, n_episodes=2, seed=1)
+    assert result.n_agents == 10 and result.executed_collisions == 0 and result.oracle_queries > 0
+    # a network with agent ids is tied to its fleet size, and observations must match
+    with_ids = QMIX.from_preset("astar-qmix", "simple", env_kwargs=world, seed=0, batch_size=2, buffer_size=8)
+    with pytest.raises(ValueError, match="trained for 5 AGVs and feeds agent ids.*obs_agent_id"):
+        with_ids.policy_for(bigger)
+    assert with_ids.policy_for(make_env("complex", **world)).controller.n_agents == 5

@@ -190,11 +190,12 @@ def lifelong_command(args: argparse.Namespace) -> int:
 
 def _method_to_evaluate(model: str, env, seed: int):
     """``(method, name in the table, title)`` for ``sb3-agv evaluate MODEL_OR_METHOD``: a
-    registered control or planner by name, otherwise a saved model file.
+    registered control or planner by name, otherwise a saved model file (a QMIX / VDN model
+    acts through :meth:`~sb3_agv.QMIX.policy_for` on ``env``'s map and fleet).
 
     Raises:
-        ValueError: a learned method's name (it needs its trained model file), or a file that
-            is not a fleet model.
+        ValueError: a learned method's name (it needs its trained model file), a file that is
+            not a fleet model, or a model that cannot drive ``env``'s fleet.
     """
     from sb3_agv.evaluation.loading import load_model
 
@@ -207,4 +208,6 @@ def _method_to_evaluate(model: str, env, seed: int):
     if model in LEARNED_METHODS and not Path(model).exists():
         raise ValueError(f"{model} is a learned method: give the .zip file of a trained {get_method(model).label} model")
     loaded = load_model(model)
-    return loaded, type(loaded).__name__, Path(model).name
+    # QMIX / VDN drive the given env's fleet on its own map (any size without agent ids)
+    method = loaded.policy_for(env) if hasattr(loaded, "policy_for") else loaded
+    return method, type(loaded).__name__, Path(model).name

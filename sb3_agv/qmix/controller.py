@@ -61,6 +61,32 @@ def executed_actions(previous_cells: np.ndarray, observations: np.ndarray, grid:
         raise ValueError(f"{error}: pass episode_start=True (or state=None) at the start of an episode") from None
 
 
+class FleetPolicy:
+    """A trained QMIX / VDN model driving a fleet of another env (the fleet-policy protocol of
+    :func:`sb3_agv.evaluation.evaluate`): another map, and with an agent network without
+    agent ids (``policy_kwargs={"obs_agent_id": False}``) any number of AGVs, since each AGV
+    acts on its local observation, its own history and the map alone.
+
+    Built by :meth:`sb3_agv.QMIX.policy_for`.
+
+    Args:
+        controller: the :class:`FleetController` on the env's map and fleet.
+        guided: add the A*-distance guidance ``G`` to the Q-values, as the model does.
+    """
+
+    def __init__(self, controller: "FleetController", guided: bool):
+        self.controller, self.guided = controller, guided
+
+    @property
+    def oracle(self) -> DistanceOracle:
+        """The distance oracle of ``G`` on the env's map (its lookups count as A* calls)."""
+        return self.controller.oracle
+
+    def act(self, observations, env_state=None, hidden: Optional[FleetState] = None, episode_start: bool = False):
+        """Greedy actions, scores and the next state, as :meth:`sb3_agv.QMIX.act`."""
+        return self.controller.greedy(observations, None if hidden is None or episode_start else hidden, self.guided)
+
+
 class FleetController:
     """Scores ``Q (+ G)``, available actions and greedy or epsilon-greedy actions of a fleet.
 
@@ -71,6 +97,13 @@ class FleetController:
         eta: guiding coefficient of ``G``.
         mask_invalid_moves: restrict choices to moves that stay on the map and off obstacles.
         device: where the agent network runs.
+
+    The fleet may be larger or smaller than the one the networks were trained for
+    (``len(agent_names)`` AGVs) when the agent network has no agent-id input.
+
+    Raises:
+        ValueError: another fleet size than the policy's with an agent network that feeds
+            agent ids (its id table has one row per trained AGV).
 
     Attributes:
         oracle: the :class:`~sb3_agv.envs.DistanceOracle` on ``grid`` that ``G`` queries
@@ -90,7 +123,12 @@ class FleetController:
             policy, grid, eta, mask_invalid_moves, device
         )
         self.agent_names = tuple(agent_names)
-        self.n_agents = policy.n_agents
+        self.n_agents = len(self.agent_names)
+        if self.n_agents != policy.n_agents and policy.net_kwargs["obs_agent_id"]:
+            raise ValueError(
+                f"the model was trained for {policy.n_agents} AGVs and feeds agent ids, so it cannot drive {self.n_agents}; "
+                "train with policy_kwargs={'obs_agent_id': False} for a network that runs at any fleet size"
+            )
         self.obs_dim = int(policy.observation_space.shape[0])
         self._oracle: Optional[DistanceOracle] = None
         self._agent_ids: dict[int, th.Tensor] = {}
@@ -124,9 +162,27 @@ class FleetController:
         """``actions (n,)`` as an ``env.step`` dict over the live agents (non-zero observation rows)."""
         return live_actions(actions, self.agent_names, obs)
 
+    def greedy(
+        self, observations: Union[np.ndarray, Mapping[str, np.ndarray]], state: Optional[FleetState], guided: bool
+    ) -> tuple[np.ndarray, np.ndarray, FleetState]:
+        """Greedy (epsilon 0) actions over the available ones: the fleet-policy step of ``act``.
+
+        Args:
+            observations: rows ``(n, obs_dim)`` or an env observation dict.
+            state: the previous step's state, None at an episode's start.
+            guided: add ``G`` to the Q-values.
+
+        Returns:
+            ``(actions int64 (n,), scores float64 (n, 5), next_state)``.
+        """
+        obs = self.observation_rows(observations)
+        scores, available, next_state = self.scores(obs, state, guided)
+        actions = np.argmax(np.where(available, scores, -np.inf), axis=1).astype(np.int64)
+        return actions, scores, next_state
+
     def initial_hidden(self, fleets: int) -> th.Tensor:
         """Zero recurrent state of ``fleets`` fleets, ``(fleets, n, H)``."""
-        return self.policy.initial_hidden(fleets * self.n_agents).view(fleets, self.n_agents, -1)
+        return self.policy.agent.initial_hidden(fleets * self.n_agents, self.device).view(fleets, self.n_agents, -1)
 
     def agent_q(self, obs: np.ndarray, last_actions: np.ndarray, hidden: th.Tensor) -> tuple[np.ndarray, th.Tensor]:
         """Q-values of ``m`` fleets' observations for the online agent network, one batched pass.
@@ -166,7 +222,7 @@ class FleetController:
             ``(scores float64 (n, 5), available bool (n, 5), next_state)``.
         """
         if state is None:
-            hidden = self.policy.initial_hidden(self.n_agents)
+            hidden = self.policy.agent.initial_hidden(self.n_agents, self.device)
             last_actions = np.full(self.n_agents, NO_ACTION, dtype=np.int64)
         else:
             hidden_array, previous_cells = state  # a FleetState, or the plain pair it replaces

@@ -27,9 +27,10 @@ from stable_baselines3.common.type_aliases import RolloutReturn, Schedule
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import Layout
+from sb3_agv.envs.warehouse import WarehouseEnv
 from sb3_agv.qmix.base import FleetOffPolicyAlgorithm, check_range
 from sb3_agv.qmix.buffers import EpisodeReplayBuffer
-from sb3_agv.qmix.controller import FleetController, FleetState
+from sb3_agv.qmix.controller import FleetController, FleetPolicy, FleetState
 from sb3_agv.qmix.exploration import LinearEpsilon, epsilon_greedy
 from sb3_agv.qmix.learner import QLearner
 from sb3_agv.qmix.policies import QMixPolicy
@@ -434,11 +435,25 @@ class QMIX(FleetOffPolicyAlgorithm):
             ``(actions int64 (n,), scores float64 (n, 5), hidden)``: greedy actions, the
             scores Q (+ G) for the env's rule pool, and the next recurrent state.
         """
-        obs = self.controller.observation_rows(observations)
         guided = self.guided_exploration and self.guide_at_eval
-        scores, available, next_state = self.controller.scores(obs, None if hidden is None or episode_start else hidden, guided)
-        actions = np.argmax(np.where(available, scores, -np.inf), axis=1).astype(np.int64)
-        return actions, scores, next_state
+        return self.controller.greedy(observations, None if hidden is None or episode_start else hidden, guided)
+
+    def policy_for(self, env: WarehouseEnv) -> FleetPolicy:
+        """This model driving ``env``'s fleet greedily, as :meth:`act` drives the model's own.
+
+        ``env`` may have another map, and, when the agent network has no agent-id input
+        (``policy_kwargs={"obs_agent_id": False}``), another number of AGVs: the network sees
+        only each AGV's local observation and history, and ``G`` reads the new map.
+
+        Raises:
+            ValueError: an observation length other than the model's, or another fleet size
+                with an agent network that feeds agent ids.
+        """
+        if env.obs_dim != self.obs_dim:
+            raise ValueError(f"the env's observations have {env.obs_dim} entries, the model's {self.obs_dim}")
+        controller = FleetController(self.policy, env.grid, env.possible_agents, self.eta, self.mask_invalid_moves,
+                                     self.device)
+        return FleetPolicy(controller, self.guided_exploration and self.guide_at_eval)
 
     # ------------------------------------------------------------------ saving
     def _excluded_save_params(self) -> list[str]:
