@@ -1,0 +1,115 @@
+"""How far does a fleet trained on random tasks carry: other fleet sizes, another map, lifelong?
+
+A*-QMIX trained on random tasks without agent ids (the ``random-tasks`` plan) drives, through
+``model.policy_for(env)``, worlds it was not trained in. This script measures it beside the
+no-learning control and the planners, every method on the same unseen tasks (reset seeds from
+``UNSEEN_TASK_SEED``):
+
+* one-shot tasks (AGVs park at their goals): the training layout with twice its AGVs, and the
+  MovingAI warehouse-10-20-10-2-1 map with 32 and 64 AGVs, beside LaCAM (and CBS where it
+  finishes), success rate and seconds per task;
+* lifelong operation (``on_target="restart"``): throughput (goals per 100 steps) of the
+  learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse.
+
+    python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--out docs/results/random_tasks]
+
+It writes ``transfer.json`` and ``transfer.md`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from rich.console import Console
+
+from sb3_agv.data import movingai_path
+from sb3_agv.envs import make_env
+from sb3_agv.evaluation import AStarGreedyPolicy, evaluate, load_model
+from sb3_agv.evaluation.lifelong import LIFELONG_COLUMNS, evaluate_lifelong, lifelong_table
+from sb3_agv.experiments.formatting import TextTable, format_percent
+from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+from sb3_agv.planners import CBS, LaCAM, LifelongPIBT
+
+WAREHOUSE = "warehouse-10-20-10-2-1"
+#: Seconds per task of the planners.
+PLANNER_SECONDS = 10.0
+
+
+def one_shot_worlds(layout: str, n_agents: int) -> list[tuple[str, object, int, bool]]:
+    """``(label, map, AGVs, run CBS)`` of the one-shot transfer tests."""
+    return [
+        (layout, layout, 2 * n_agents, True),
+        (WAREHOUSE, movingai_path(WAREHOUSE, "map"), 32, False),
+        (WAREHOUSE, movingai_path(WAREHOUSE, "map"), 64, False),
+    ]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("model", type=Path, help="a QMIX model trained without agent ids (random-tasks plan)")
+    parser.add_argument("--tasks", type=int, default=20, help="unseen one-shot tasks per world (default 20)")
+    parser.add_argument("--steps", type=int, default=500, help="steps per lifelong episode (default 500)")
+    parser.add_argument("--episodes", type=int, default=3, help="lifelong episodes per fleet size (default 3)")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/random_tasks"))
+    args = parser.parse_args()
+    console = Console(width=200)
+    model = load_model(args.model)
+    trained_on = model.grid
+    layout = json.loads((args.model.parent / "config.json").read_text())["layout"]
+
+    # one-shot tasks: twice the fleet, another map
+    one_shot = []
+    for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents):
+        env = make_env(world, task="random", n_agents=n_agents, on_target="stay", name=label)
+        methods = {"A*-QMIX": model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
+                   "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
+        if with_cbs:
+            methods["CBS"] = CBS(time_limit=PLANNER_SECONDS)
+        for name, method in methods.items():
+            result = evaluate(method, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
+            one_shot.append({"world": label, "n_agents": n_agents, "max_steps": env.max_steps, "method": name,
+                             "success": result.success_rate, "arrival": result.arrival_rate,
+                             "makespan": result.makespan, "sum_of_costs": result.sum_of_costs,
+                             "seconds_per_task": result.wall_time / args.tasks,
+                             "executed_collisions": result.executed_collisions})
+            console.print(f"{label}, {n_agents} AGVs, {name}: {result.success_rate:.0%}")
+    table = TextTable(
+        title=f"One-shot unseen tasks ({args.tasks} per world), A*-QMIX trained on {layout} with {model.n_agents} AGVs",
+        headers=("World", "AGVs", "Method", "Success", "Arrival", "Makespan", "Sum of costs", "s / task"),
+        rows=tuple((r["world"], str(r["n_agents"]), r["method"], format_percent(r["success"]), format_percent(r["arrival"]),
+                    "N/A" if r["makespan"] is None else f"{r['makespan']:.1f}",
+                    "N/A" if r["sum_of_costs"] is None else f"{r['sum_of_costs']:.1f}",
+                    f"{r['seconds_per_task']:.2f}") for r in one_shot),
+        note="Makespan and sum of costs: mean over each method's own solved tasks.",
+    )
+    console.print(table.rich())
+
+    # lifelong: the learned fleet, PIBT and the control
+    lifelong = []
+    for n_agents in (16, 32, 64):
+        env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
+                       max_steps=args.steps, name=WAREHOUSE)
+        fleets = {"A*-QMIX": model.policy_for(env), "PIBT": LifelongPIBT(env, seed=0),
+                  "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0)}
+        lifelong += [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
+                     for name, fleet in fleets.items()]
+    console.print(lifelong_table(lifelong))
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    record = {"model": str(args.model), "trained_on": {"layout": layout, "n_agents": model.n_agents,
+                                                       "shape": list(trained_on.shape)},
+              "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong]}
+    (args.out / "transfer.json").write_text(json.dumps(record, indent=2) + "\n")
+    rows = tuple(tuple(r.row()) for r in lifelong)
+    lifelong_md = TextTable(title=f"Lifelong operation, {args.steps} steps x {args.episodes} episodes",
+                            headers=LIFELONG_COLUMNS, rows=rows)
+    (args.out / "transfer.md").write_text(
+        f"# Transfer of `{args.model}`\n\nMade with: `python tools/measure_transfer.py {args.model} --tasks {args.tasks} "
+        f"--steps {args.steps} --episodes {args.episodes}`\n\n" + table.markdown() + "\n" + lifelong_md.markdown())
+    console.print(f"wrote {args.out / 'transfer.json'} and {args.out / 'transfer.md'}")
+
+
+if __name__ == "__main__":
+    main()
