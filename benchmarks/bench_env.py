@@ -1,22 +1,57 @@
-"""Env speed with random actions, and the oracle's field lookups against per-query A*.
+"""Env speed with random actions, side by side with POGEMA, and the oracle's field lookups
+against per-query A*.
 
-Run: ``python benchmarks/bench_env.py [--seconds S]``. Prints env-steps/s and AGV-steps/s
-for each paper layout (PettingZoo dict API and the array API that learners use), for 16 AGVs
-on the MovingAI random-32-32-10 map (the size of POGEMA's usual benchmark), and the oracle's
-queries/s in both modes on the large layout.
+Run: ``python benchmarks/bench_env.py [--seconds S] [--pogema-python PATH]``. Prints env-steps/s
+and AGV-steps/s for each paper layout (PettingZoo dict API and the array API that learners
+use), for 16 AGVs on the MovingAI random-32-32-10 map, and for POGEMA's usual configuration
+(16 AGVs, 32x32, 24% random obstacles, 5x5 view, 64-step episodes, arrived AGVs leave), and
+the oracle's queries/s in both modes on the large layout.
+
+POGEMA 1.4 pins ``gymnasium==0.28.1`` and ``numpy<=1.26.4``, which this project's environment
+cannot share, so it is measured in its own interpreter: give ``--pogema-python`` a Python that
+has it (``python -m venv pogema-venv && pogema-venv/bin/pip install pogema==1.4.0``). Both
+sides then run in this one benchmark call, one after the other, for the same time, with
+uniformly random actions; the table gives our rates over POGEMA's.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from sb3_agv.data import movingai_path
-from sb3_agv.envs import LAYOUTS, DistanceOracle, load_layout, make_env
+from sb3_agv.envs import LAYOUTS, DistanceOracle, GridMap, load_layout, make_env
+
+#: POGEMA's usual configuration, which both sides of the comparison run.
+POGEMA_AGENTS, POGEMA_SIZE, POGEMA_DENSITY, POGEMA_EPISODE = 16, 32, 0.24, 64
+#: What ``--pogema-python`` runs: POGEMA 1.4's own (list) API, random actions.
+POGEMA_SCRIPT = f"""
+import json, sys, time
+import numpy as np
+from pogema import GridConfig, pogema_v0
+seconds = float(sys.argv[1])
+config = GridConfig(num_agents={POGEMA_AGENTS}, size={POGEMA_SIZE}, density={POGEMA_DENSITY}, obs_radius=2,
+                    max_episode_steps={POGEMA_EPISODE}, seed=0, on_target="finish")
+env = pogema_v0(grid_config=config)
+env.reset()
+rng = np.random.default_rng(0)
+steps, start = 0, time.perf_counter()
+while time.perf_counter() - start < seconds:
+    _, _, terminated, truncated, _ = env.step(rng.integers(0, 5, {POGEMA_AGENTS}).tolist())
+    steps += 1
+    if all(terminated) or all(truncated):
+        env.reset()
+elapsed = time.perf_counter() - start
+import pogema
+print(json.dumps({{"version": pogema.__version__, "agv_steps": steps * {POGEMA_AGENTS} / elapsed}}))
+"""
 
 
 def time_env(env, seconds: float, dict_api: bool) -> tuple[float, float]:
@@ -35,6 +70,27 @@ def time_env(env, seconds: float, dict_api: bool) -> tuple[float, float]:
             steps += 1
     elapsed = time.perf_counter() - start
     return steps / elapsed, steps * n / elapsed
+
+
+def pogema_like_env():
+    """Our env in POGEMA's usual configuration: a seeded 32x32 map with 24% random obstacles,
+    16 AGVs on random tasks, 64-step episodes, arrived AGVs leave (``on_target="finish"``)."""
+    rng = np.random.default_rng(0)
+    grid = GridMap(rng.random((POGEMA_SIZE, POGEMA_SIZE)) < POGEMA_DENSITY)
+    return make_env(grid, task="random", n_agents=POGEMA_AGENTS, on_target="finish", max_steps=POGEMA_EPISODE, seed=0,
+                    name="32x32, 24% obstacles")
+
+
+def time_pogema(python: Path, seconds: float) -> dict:
+    """POGEMA's AGV-steps/s (and version), measured by ``python``, which must have POGEMA.
+
+    Raises:
+        RuntimeError: the interpreter failed (its error output is included).
+    """
+    done = subprocess.run([str(python), "-c", POGEMA_SCRIPT, str(seconds)], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"{python} could not run POGEMA:\n{done.stderr.strip()}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def time_oracle(layout: str, n_queries: int) -> dict[str, float]:
@@ -73,19 +129,34 @@ def time_oracle(layout: str, n_queries: int) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
+    parser.add_argument("--pogema-python", type=Path, default=None,
+                        help="a Python interpreter with pogema 1.4 installed, to measure it side by side")
     args = parser.parse_args()
-    console = Console()
+    console = Console(width=160)
 
     table = Table(title="Env speed, uniformly random actions (1 process)")
     for column in ("map", "AGVs", "env-steps/s (dict)", "AGV-steps/s (dict)", "env-steps/s (array)", "AGV-steps/s (array)"):
         table.add_column(column, justify="right")
     envs = [(name, make_env(name, seed=0)) for name in LAYOUTS]
     envs.append(("random-32-32-10", make_env(movingai_path("random-32-32-10"), task="random", n_agents=16, seed=0)))
+    envs.append(("32x32, 24% obstacles (POGEMA's)", pogema_like_env()))
+    rates = {}
     for name, env in envs:
         dict_rate = time_env(env, args.seconds, dict_api=True)
         array_rate = time_env(env, args.seconds, dict_api=False)
+        rates[name] = (dict_rate[1], array_rate[1])
         table.add_row(name, str(env.n_agents), *(f"{v:,.0f}" for v in (*dict_rate, *array_rate)))
     console.print(table)
+    if args.pogema_python is not None:
+        pogema = time_pogema(args.pogema_python, args.seconds)
+        ours_dict, ours_array = rates["32x32, 24% obstacles (POGEMA's)"]
+        table = Table(title=f"16 AGVs, 32x32, 24% obstacles, 5x5 view: ours against POGEMA {pogema['version']}")
+        for column in ("env", "AGV-steps/s", "vs POGEMA"):
+            table.add_column(column, justify="right")
+        table.add_row(f"POGEMA {pogema['version']} (its list API)", f"{pogema['agv_steps']:,.0f}", "1.00x")
+        table.add_row("sb3-agv, PettingZoo dict API", f"{ours_dict:,.0f}", f"{ours_dict / pogema['agv_steps']:.2f}x")
+        table.add_row("sb3-agv, array API", f"{ours_array:,.0f}", f"{ours_array / pogema['agv_steps']:.2f}x")
+        console.print(table)
 
     rates = time_oracle("large", 20000)
     table = Table(title="A*-distance oracle on the large layout")

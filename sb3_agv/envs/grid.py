@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections import deque
 from os import PathLike
 from pathlib import Path
-from typing import Iterable, Union
+from typing import Iterable, Optional, Union
 
 import numpy as np
 
@@ -44,6 +44,7 @@ class GridMap:
         self._obstacles.setflags(write=False)
         self.height, self.width = self._obstacles.shape
         self.move_table = self._build_move_table()
+        self._components: Optional[np.ndarray] = None
 
     # ----------------------------------------------------------------------------- loaders
     @classmethod
@@ -171,7 +172,15 @@ class GridMap:
 
     def components(self) -> np.ndarray:
         """Label of each cell's 4-connected free component, shape ``(height, width)``;
-        -1 on obstacles, labels 0, 1, ... in row-major order of first appearance."""
+        -1 on obstacles, labels 0, 1, ... in row-major order of first appearance.
+
+        Read-only and computed once per map (a random task is drawn from it at every reset)."""
+        if self._components is None:
+            self._components = self._label_components()
+            self._components.setflags(write=False)
+        return self._components
+
+    def _label_components(self) -> np.ndarray:
         labels = np.full(self.height * self.width, -1, dtype=np.int64)
         free = np.flatnonzero(~self._obstacles.ravel())
         label = 0
