@@ -128,7 +128,7 @@ def report_command(args: argparse.Namespace) -> int:
     try:
         if _random_task_sweep(args.runs):
             unseen = build_unseen_report(args.runs)
-            written = write_unseen_report(unseen, args.out, command=args.command)
+            written = write_unseen_report(unseen, args.out, command=args.command, figures=not args.no_figures)
             console.print(unseen_task_table(unseen.rows).rich())
             console.print(f"wrote {len(written)} files to {written[0].parent}")
             return 0

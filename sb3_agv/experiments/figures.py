@@ -8,6 +8,8 @@
 * ``routes_<layout>_<method>.png`` (Figures 9-12 and the like): the greedy test episode of a
   representative run as a 2D route map and as a 3D space-time trajectory.
 * ``layouts.png``: the four layouts with their default tasks.
+* ``unseen_tasks.png`` (random-task sweeps, :mod:`sb3_agv.experiments.unseen`): the share of
+  unseen tasks each method solves, per layout, with the spread over seeds.
 
 Curves: the reward and loss panels show a trailing mean over :data:`SMOOTHING` episodes, the
 success panel the window-100 success rate used by "episodes to 90%".
@@ -194,3 +196,28 @@ def write_figures(records: Iterable[RunRecord], folder: Path) -> list[Path]:
             title = f"{get_method(method).label} on {layout}, {episode} ({outcome})"
             written.append(plot_routes(grid, run.rollout, title, folder / f"routes_{layout}_{method}.png"))
     return written
+
+
+def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
+    """Grouped bars of :func:`sb3_agv.experiments.unseen.unseen_task_rows`: per layout, the
+    success rate on unseen tasks of each method (error bars: standard deviation over seeds)."""
+    layouts = list(dict.fromkeys(row["layout"] for row in rows))
+    methods = list(dict.fromkeys(row["method"] for row in rows))
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(layouts), 3.6))
+    for k, method in enumerate(methods):
+        cells = {row["layout"]: row for row in rows if row["method"] == method}
+        x = np.array([i for i, layout in enumerate(layouts) if layout in cells]) + (k - (len(methods) - 1) / 2) * width
+        values = [100 * cells[layout]["success"] for layout in layouts if layout in cells]
+        spread = [100 * (cells[layout]["success_std"] or 0.0) for layout in layouts if layout in cells]
+        ax.bar(x, values, width, yerr=spread, capsize=2, color=METHOD_COLORS[method], label=get_method(method).label)
+    ax.set_xticks(range(len(layouts)), [f"{layout} ({next(r['n_agents'] for r in rows if r['layout'] == layout)} AGVs)"
+                                        for layout in layouts])
+    ax.set_ylabel("unseen tasks solved (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title("Trained on random tasks, tested on tasks never seen")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path

@@ -149,20 +149,27 @@ def build_unseen_report(root: Union[str, PathLike]) -> UnseenReport:
 
 
 def write_unseen_report(report: UnseenReport, out: Union[str, PathLike, None] = None,
-                        command: Optional[str] = None) -> list[Path]:
-    """Write ``unseen_tasks.md`` and ``unseen_tasks.csv`` to ``out`` (default ``<root>/report``)
-    and return their paths."""
+                        command: Optional[str] = None, figures: bool = True) -> list[Path]:
+    """Write ``unseen_tasks.md`` and ``unseen_tasks.csv`` to ``out`` (default ``<root>/report``),
+    with ``figures=True`` also ``figures/unseen_tasks.png``, and return their paths."""
     out = Path(out) if out is not None else report.root / "report"
     out.mkdir(parents=True, exist_ok=True)
+    figure = []
+    if figures:
+        from sb3_agv.experiments.figures import plot_unseen_success
+
+        (out / "figures").mkdir(exist_ok=True)
+        figure = [plot_unseen_success(report.rows, out / "figures" / "unseen_tasks.png")]
     lines = ["# Fleets on tasks they never saw", "",
              f"Runs: {len(report.records)} complete below `{report.root}`"
              + (f", {len(report.interrupted)} interrupted (left out)." if report.interrupted else "."), ""]
     if command:
         lines += [f"Made with: `{command}`", ""]
     markdown, table = out / "unseen_tasks.md", out / "unseen_tasks.csv"
-    markdown.write_text("\n".join([*lines, unseen_task_table(report.rows).markdown()]))
+    images = [f"![unseen tasks]({path.relative_to(out).as_posix()})" for path in figure]
+    markdown.write_text("\n".join([*lines, unseen_task_table(report.rows).markdown(), *images, ""]))
     table.write_text(csv_text(report.rows))
-    return [markdown, table]
+    return [markdown, table, *figure]
 
 
 __all__ = [
