@@ -137,8 +137,14 @@ class WarehouseEnv(ParallelEnv):
         # Static lookups for the hot path.
         h, w = grid.shape
         self._scale = np.array([max(h - 1, 1), max(w - 1, 1)], dtype=np.float32)
-        self._obstacle_pad = np.pad(grid.obstacles, _HALF, constant_values=True).astype(np.float32)
-        self._fov_rows, self._fov_cols = np.meshgrid(np.arange(FOV), np.arange(FOV), indexing="ij")
+        # Fields of view read the map padded by _HALF cells of outside (obstacle), through flat
+        # indices: the window of the AGV at (r, c) is (r * padded_width + c) + _fov_offsets.
+        self._padded_width = w + 2 * _HALF
+        self._obstacle_pad = np.pad(grid.obstacles, _HALF, constant_values=True).astype(np.float32).ravel()
+        fov_rows, fov_cols = np.meshgrid(np.arange(FOV), np.arange(FOV), indexing="ij")
+        self._fov_offsets = (fov_rows * self._padded_width + fov_cols).ravel()
+        self._occupant = np.full((h + 2 * _HALF) * self._padded_width, -1, dtype=np.int64)
+        self._goal_of = np.full_like(self._occupant, -1)
         self._priority = (np.arange(self._n) / max(self._n - 1, 1)).astype(np.float32)
         self._agent_ids = np.arange(self._n)
         self.agents: list[str] = []
@@ -548,37 +554,36 @@ class WarehouseEnv(ParallelEnv):
 
     def _observations(self) -> np.ndarray:
         """Observations of all AGVs, float32 ``(n, obs_dim)``; zeros for finished or parked AGVs."""
-        n, h, w = self._n, self.grid.height, self.grid.width
+        n, w, pw = self._n, self.grid.width, self._padded_width
         rows, cols = np.divmod(self._pos, w)
-        occupant = np.full((h + 2 * _HALF, w + 2 * _HALF), -1, dtype=np.int64)
-        goal_of = np.full_like(occupant, -1)
         live = np.flatnonzero(self._active)
-        occupant[rows[live] + _HALF, cols[live] + _HALF] = live
-        goal_of[self._goal_cells[live, 0] + _HALF, self._goal_cells[live, 1] + _HALF] = live
-        win_r = rows[:, None, None] + self._fov_rows[None]
-        win_c = cols[:, None, None] + self._fov_cols[None]
+        # who stands on / aims at each padded cell (the two tables are emptied again below)
+        occupant, goal_of = self._occupant, self._goal_of
+        here_flat = (rows[live] + _HALF) * pw + cols[live] + _HALF
+        goal_flat = (self._goal_cells[live, 0] + _HALF) * pw + self._goal_cells[live, 1] + _HALF
+        occupant[here_flat] = live
+        goal_of[goal_flat] = live
+        window = (rows * pw + cols)[:, None] + self._fov_offsets  # (n, 25) flat padded cells
         walls = self._obstacle_pad
         if self._parked.any():  # parked AGVs ("stay") are seen as obstacles
             walls = walls.copy()
-            walls[rows[self._parked] + _HALF, cols[self._parked] + _HALF] = 1.0
-        occ = occupant[win_r, win_c]
-        gl = goal_of[win_r, win_c]
-        ids = self._agent_ids[:, None, None]
-        fov = np.stack(
-            [walls[win_r, win_c], gl == ids, (occ >= 0) & (occ < ids), occ > ids, (gl >= 0) & (gl != ids)],
-            axis=1,
-        ).reshape(n, -1)
-        here = np.stack([rows, cols], axis=1).astype(np.float32) / self._scale
-        obs = np.concatenate(
-            [
-                fov.astype(np.float32),
-                here,
-                self._start_cells.astype(np.float32) / self._scale,
-                self._goal_cells.astype(np.float32) / self._scale,
-                self._priority[:, None],
-            ],
-            axis=1,
-        )
+            walls[(rows[self._parked] + _HALF) * pw + cols[self._parked] + _HALF] = 1.0
+        occ, gl = occupant[window], goal_of[window]
+        occupant[here_flat] = -1
+        goal_of[goal_flat] = -1
+        ids = self._agent_ids[:, None]
+        obs = np.empty((n, self.obs_dim), dtype=np.float32)
+        cells = FOV * FOV
+        for channel, values in enumerate(
+            (walls[window], gl == ids, (occ >= 0) & (occ < ids), occ > ids, (gl >= 0) & (gl != ids))
+        ):
+            obs[:, channel * cells : (channel + 1) * cells] = values
+        base = N_CHANNELS * cells
+        obs[:, base] = rows.astype(np.float32) / self._scale[0]
+        obs[:, base + 1] = cols.astype(np.float32) / self._scale[1]
+        obs[:, base + 2 : base + 4] = self._start_cells.astype(np.float32) / self._scale
+        obs[:, base + 4 : base + 6] = self._goal_cells.astype(np.float32) / self._scale
+        obs[:, base + 6] = self._priority
         obs[~self._active] = 0.0
         return obs
 
