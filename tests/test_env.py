@@ -507,3 +507,45 @@ def test_supersuit_vector_env_runs_sb3_ppo():
     model = PPO("MlpPolicy", vec, n_steps=32, batch_size=64, n_epochs=1, device="cpu")
     model.learn(total_timesteps=320)
     assert model.num_timesteps >= 320
+
+
+def observation_by_definition(env, agent):
+    """AGV ``agent``'s observation computed cell by cell from the env's documented layout."""
+    grid, n = env.grid, env.n_agents
+    if not env.acting_mask[agent]:
+        return np.zeros(env.obs_dim, dtype=np.float32)
+    positions, goals, starts = env.positions, env.goals, env.starts
+    acting, parked = env.acting_mask, env.parked_mask
+    row, col = positions[agent]
+    fov = np.zeros((5, 5, 5), dtype=np.float32)
+    for i in range(5):
+        for j in range(5):
+            cell = (row + i - 2, col + j - 2)
+            inside = 0 <= cell[0] < grid.height and 0 <= cell[1] < grid.width
+            fov[0, i, j] = not inside or grid.obstacles[cell] or any(
+                parked[k] and positions[k] == cell for k in range(n))
+            for k in range(n):
+                if acting[k] and positions[k] == cell and k != agent:
+                    fov[2 if k < agent else 3, i, j] = 1
+                if acting[k] and goals[k] == cell:
+                    fov[1 if k == agent else 4, i, j] = 1
+    scale = np.array([grid.height - 1, grid.width - 1], dtype=np.float32)
+    tail = [*(np.float32(positions[agent]) / scale), *(np.float32(starts[agent]) / scale),
+            *(np.float32(goals[agent]) / scale), agent / (n - 1)]
+    return np.concatenate([fov.ravel(), np.array(tail, dtype=np.float32)])
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(2, 8), st.sampled_from(["nothing", "finish", "stay", "restart"]))
+def test_observations_follow_their_definition(seed, n_agents, on_target):
+    rng = np.random.default_rng(seed)
+    height, width = rng.integers(3, 9, size=2)
+    grid = GridMap(rng.random((height, width)) < 0.2)
+    if grid.n_free == 0 or np.bincount(grid.components()[~grid.obstacles]).max() <= n_agents:
+        return
+    env = make_env(grid, task="random", n_agents=n_agents, on_target=on_target, seed=seed, max_steps=12)
+    env.reset()
+    while env.agents:
+        observations, *_ = env.step_arrays(rng.integers(0, 5, n_agents))
+        for agent in range(n_agents):
+            np.testing.assert_allclose(observations[agent], observation_by_definition(env, agent), atol=1e-6)
