@@ -76,6 +76,8 @@ def test_lifelong_evaluation_rejects_one_shot_envs_planners_and_parked_fleets():
         evaluate_lifelong(LaCAM(), lifelong)
     with pytest.raises(ValueError, match="n_episodes"):
         evaluate_lifelong(LifelongPIBT(lifelong), lifelong, n_episodes=0)
+    with pytest.raises(ValueError, match="one-shot tasks.*evaluate_lifelong"):
+        evaluate(LifelongPIBT(lifelong), lifelong)
     observations = np.zeros((5, lifelong.obs_dim), dtype=np.float32)
     with pytest.raises(ValueError, match=r"every AGV on the map.*rows \[0, 1, 2, 3, 4\]"):
         LifelongPIBT(lifelong).act(observations)

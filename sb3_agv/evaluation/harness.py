@@ -261,11 +261,15 @@ def evaluate(
         :class:`EvaluationResult`.
 
     Raises:
-        ValueError: ``method`` is none of the above, or bad arguments.
+        ValueError: ``method`` is none of the above, bad arguments, or a lifelong env
+            (``on_target="restart"``: see :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`).
         InvalidPlanError: a planner returned a plan that breaks the conflict model.
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
+    if env.on_target == "restart":
+        raise ValueError("evaluate measures one-shot tasks; a lifelong env (on_target='restart') has no task to "
+                         "complete: use sb3_agv.evaluation.lifelong.evaluate_lifelong")
     if stuck_window < 1:
         raise ValueError(f"stuck_window must be at least 1, got {stuck_window}")
     run_episode = _episode_runner(method)
