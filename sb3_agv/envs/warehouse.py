@@ -204,7 +204,6 @@ class WarehouseEnv(ParallelEnv):
         self._deliveries = 0
         if self.on_target == "restart":
             self._check_room_for_new_goals()
-        if self.on_target == "restart" and self._at_goal.any():
             self._assign_new_goals(self._at_goal)  # an AGV that starts on its goal starts its next leg
         self.agents = [agent for i, agent in enumerate(self.possible_agents) if self._active[i]]
         observations = self._observations()

@@ -10,7 +10,7 @@ and :mod:`.mixers` (networks), :mod:`.exploration` (epsilon and the guidance G),
 
 from sb3_agv.qmix.buffers import Episode, EpisodeBatch, EpisodeRecorder, EpisodeReplayBuffer
 from sb3_agv.qmix.callbacks import EpisodeProgressBar
-from sb3_agv.qmix.controller import FleetController, FleetState, executed_actions
+from sb3_agv.qmix.controller import FleetController, FleetPolicy, FleetState, executed_actions
 from sb3_agv.qmix.exploration import LinearEpsilon, epsilon_greedy, guidance, guidance_for
 from sb3_agv.qmix.learner import QLearner, TargetQCache, td_lambda_targets, td_loss
 from sb3_agv.qmix.mixers import QMixer, VDNMixer
@@ -29,6 +29,7 @@ __all__ = [
     "EpisodeReplayBuffer",
     "EpisodeRunner",
     "FleetController",
+    "FleetPolicy",
     "FleetEnvs",
     "FleetState",
     "LinearEpsilon",
