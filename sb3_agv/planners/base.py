@@ -172,8 +172,7 @@ class Planner(ABC):
         else:
             raise ValueError(f"solve() takes a GridMap or a WarehouseEnv, got {type(grid_or_env).__name__}")
         task.validate(grid)
-        moves = grid.move_table
-        successors = [[v] + [u for u in moves[v, :4].tolist() if u >= 0] for v in range(grid.height * grid.width)]
+        successors = successor_lists(grid)
         return Problem(
             grid=grid,
             oracle=oracle,
@@ -182,6 +181,13 @@ class Planner(ABC):
             successors=successors,
             stay=on_target == "stay",
         )
+
+
+def successor_lists(grid: GridMap) -> list[list[int]]:
+    """``successors[v]``: the flat cells reachable from cell ``v`` in one step, the wait (``v``
+    itself) first, then the moves in action order (see :attr:`Problem.successors`)."""
+    moves = grid.move_table
+    return [[v] + [u for u in moves[v, :4].tolist() if u >= 0] for v in range(grid.height * grid.width)]
 
 
 def path_cost(path: list[int], goal: int) -> int:

@@ -129,8 +129,7 @@ class _LaCAMSearch(PIBT):
         """Search until the first plan (or, anytime, until optimal or out of time); returns
         the goal node or None."""
         starts = self.starts
-        priorities = [self.dist[i][v] / self.n for i, v in enumerate(starts)]
-        root = _Node(starts, priorities, None, 0, self.heuristic(starts))
+        root = _Node(starts, self.initial_priorities(starts), None, 0, self.heuristic(starts))
         explored = {starts: root}
         open_stack = [root]
         goal_node: Optional[_Node] = None
@@ -177,7 +176,7 @@ class _LaCAMSearch(PIBT):
                     self.rewire(node, goal_node, open_stack)
                 continue
             # new configuration: searched next (depth-first), with PIBT priorities updated
-            child = _Node(config, self.child_priorities(node, config), node,
+            child = _Node(config, self.next_priorities(node.priorities, config), node,
                           node.g + self.edge_cost(node.config, config), self.heuristic(config))
             node.neighbors[config] = child
             explored[config] = child
@@ -213,12 +212,6 @@ class _LaCAMSearch(PIBT):
     def heuristic(self, config: tuple[int, ...]) -> int:
         """Sum of the AGVs' distances to their goals."""
         return sum(dist[v] for dist, v in zip(self.dist, config))
-
-    def child_priorities(self, node: _Node, config: tuple[int, ...]) -> list[float]:
-        """PIBT priorities: +1 for each step away from the goal, reset to the fractional
-        tie-breaker on arrival."""
-        return [p + 1 if self.dist[i][v] != 0 else p - int(p)
-                for i, (p, v) in enumerate(zip(node.priorities, config))]
 
     # ------------------------------------------------------------------------ low level
     def next_config(self, node: _Node, constraint: _Constraint) -> Optional[tuple[int, ...]]:

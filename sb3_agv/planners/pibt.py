@@ -25,6 +25,7 @@ from sb3_agv.envs.actions import action_between
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells
+from sb3_agv.planners.base import successor_lists
 
 FREE = -1  #: no AGV in a cell / no next cell yet
 
@@ -53,6 +54,16 @@ class PIBT:
         self.rng = rng
         self.occupied_now = [FREE] * len(successors)
         self.occupied_next = [FREE] * len(successors)
+
+    def initial_priorities(self, config: tuple[int, ...]) -> list[float]:
+        """Priorities at the start: each AGV's distance to its goal over the fleet size (farther
+        AGVs first; the fractional part stays as the tie-breaker)."""
+        return [self.dist[i][v] / len(config) for i, v in enumerate(config)]
+
+    def next_priorities(self, priorities: list[float], config: tuple[int, ...]) -> list[float]:
+        """Priorities after a step to ``config``: +1 for each AGV still away from its goal, back
+        to the fractional tie-breaker for each AGV on it."""
+        return [p + 1 if self.dist[i][v] != 0 else p - int(p) for i, (p, v) in enumerate(zip(priorities, config))]
 
     def pibt(self, agent: int, config_from: list, config_to: list) -> bool:
         """Assign ``agent`` a next cell, pushing the occupant of its choice first.
@@ -181,9 +192,7 @@ class LifelongPIBT:
         self.seed = seed
         self.rng = random.Random(seed)
         self.oracle = DistanceOracle(self.grid)
-        moves = self.grid.move_table
-        self._successors = [[v] + [u for u in moves[v, :4].tolist() if u >= 0]
-                            for v in range(self.grid.height * self.grid.width)]
+        self._successors = successor_lists(self.grid)
         self._fields: dict[int, array] = {}
 
     def act(self, observations: np.ndarray, env_state: Any = None, hidden: Optional[list] = None,
@@ -211,9 +220,8 @@ class LifelongPIBT:
         positions, goals = (index.tolist() for index in observation_cells(observations, self.grid))
         n = len(positions)
         dist = [self._field(goal) for goal in goals]
-        priorities = list(hidden) if hidden is not None and not episode_start else [
-            dist[i][v] / n for i, v in enumerate(positions)]
         step = PIBT(self._successors, dist, goals, False, self.rng)
+        priorities = list(hidden) if hidden is not None and not episode_start else step.initial_priorities(positions)
         for agent, cell in enumerate(positions):
             step.occupied_now[cell] = agent
         config_to = [FREE] * n
@@ -222,8 +230,7 @@ class LifelongPIBT:
                 step.pibt(agent, positions, config_to)
         cell = self.grid.cell
         actions = np.array([action_between(cell(a), cell(b)) for a, b in zip(positions, config_to)], dtype=np.int64)
-        priorities = [p + 1 if dist[i][v] != 0 else p - int(p) for i, (p, v) in enumerate(zip(priorities, config_to))]
-        return actions, None, priorities
+        return actions, None, step.next_priorities(priorities, config_to)
 
     def _field(self, goal: int) -> array:
         field = self._fields.get(goal)
