@@ -150,4 +150,4 @@ def _random_task_sweep(root: Path) -> bool:
     from sb3_agv.experiments.runs import find_runs, read_spec
 
     complete, _ = find_runs(root)
-    return bool(complete) and all(read_spec(folder).env_kwargs.get("task") == "random" for folder in complete)
+    return bool(complete) and all(read_spec(folder).random_tasks for folder in complete)

@@ -31,7 +31,7 @@ UNSEEN_TASK_SEED = 1_000_000
 def evaluation_seed(spec: RunSpec) -> int:
     """The reset seed of a run's first test episode: the run's seed, or :data:`UNSEEN_TASK_SEED`
     for random-task runs."""
-    return UNSEEN_TASK_SEED if spec.env_kwargs.get("task") == "random" else spec.seed
+    return UNSEEN_TASK_SEED if spec.random_tasks else spec.seed
 
 
 def evaluation_env(spec: RunSpec) -> WarehouseEnv:

@@ -118,6 +118,11 @@ class RunSpec:
         return self.method_entry.kind == "planner"
 
     @property
+    def random_tasks(self) -> bool:
+        """Whether the run trains and tests on random tasks (``env_kwargs["task"] == "random"``)."""
+        return self.env_kwargs.get("task") == "random"
+
+    @property
     def label(self) -> str:
         """The method's name in the paper's tables."""
         return self.method_entry.label
@@ -212,7 +217,7 @@ def _check_task(folder: Path, spec: RunSpec) -> None:
     """Raise RunConflictError when the run's recorded starts and goals are not those of the
     task ``spec``'s env has now (skipped for random tasks and runs without a rollout)."""
     rollout = folder / ROLLOUT_FILE
-    if spec.env_kwargs.get("task") == "random" or not rollout.exists():
+    if spec.random_tasks or not rollout.exists():
         return
     from sb3_agv.envs.warehouse import make_env
 

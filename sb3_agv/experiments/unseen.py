@@ -37,8 +37,8 @@ CONTROL = CONTROL_METHODS[0]
 
 
 def is_random_task_sweep(records: Sequence[RunRecord]) -> bool:
-    """Whether every run trained and was tested on random tasks (``env_kwargs["task"] == "random"``)."""
-    return bool(records) and all(record.spec.env_kwargs.get("task") == "random" for record in records)
+    """Whether every run trained and was tested on random tasks (:attr:`~sb3_agv.experiments.runs.RunSpec.random_tasks`)."""
+    return bool(records) and all(record.spec.random_tasks for record in records)
 
 
 def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
@@ -49,13 +49,13 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
             would not be the same tasks).
     """
     groups = group_runs(records)
-    rows = []
-    for (layout, method), runs in groups.items():
-        tests = {len(run.evaluation["episodes"]) for layout_method, group in groups.items() if layout_method[0] == layout
-                 for run in group}
+    for layout in {record.spec.layout for record in records}:
+        tests = {len(record.evaluation["episodes"]) for record in records if record.spec.layout == layout}
         if len(tests) > 1:
             raise ValueError(f"the runs on {layout} were tested on different numbers of tasks {sorted(tests)}: "
                              "they cannot be compared task by task")
+    rows = []
+    for (layout, method), runs in groups.items():
         reference = groups.get((layout, REFERENCE))
         reference_episodes = reference[0].evaluation["episodes"] if reference else None
         success = [float(np.mean([e["success"] for e in run.evaluation["episodes"]])) for run in runs]
