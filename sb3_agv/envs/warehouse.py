@@ -149,7 +149,8 @@ class WarehouseEnv(ParallelEnv):
         self._agent_ids = np.arange(self._n)
         self.agents: list[str] = []
         self._task: Optional[Scenario] = None
-        self._region: Optional[np.ndarray] = None  # connected-region label of every cell, for new goals
+        # lifelong operation draws each new goal from the delivering AGV's connected region
+        self._region = grid.components().ravel() if config.on_target == "restart" else None
 
     # ------------------------------------------------------------------ PettingZoo API
     def observation_space(self, agent: str) -> spaces.Box:
@@ -516,8 +517,6 @@ class WarehouseEnv(ParallelEnv):
     def _check_room_for_new_goals(self) -> None:
         """Lifelong operation needs, in every region with AGVs, a cell beyond their goals (a
         delivered AGV's next goal is no other AGV's goal and not its own cell)."""
-        if self._region is None:
-            self._region = self.grid.components().ravel()
         regions = self._region[self._pos]
         for region in np.unique(regions).tolist():
             size, fleet = int((self._region == region).sum()), int((regions == region).sum())

@@ -280,9 +280,7 @@ def evaluate(
     episodes = []
     for episode in range(n_episodes):
         episode_start = time.perf_counter()
-        # Reset: episode k uses seed + k, so a random task differs per episode yet repeats per call.
-        observations, _ = env.reset(seed=None if seed is None else seed + episode)
-        tracker = _Tracker(env, np.stack([observations[agent] for agent in env.possible_agents]), stuck_window)
+        tracker = _start_episode(env, seed, episode, stuck_window)
         # Act: the method drives the env through the tracker until the episode ends.
         record = run_episode(method, tracker)
         # Record: the tracker's tallies, timed with the planning.
@@ -318,6 +316,13 @@ def _episode_runner(method: Any) -> Callable[[Any, "_Tracker"], EpisodeRecord]:
 def _oracles(method: Any, env: WarehouseEnv) -> list[DistanceOracle]:
     own = getattr(method, "oracle", None) if callable(getattr(method, "act", None)) else None
     return [env.oracle] + ([own] if isinstance(own, DistanceOracle) and own is not env.oracle else [])
+
+
+def _start_episode(env: WarehouseEnv, seed: Optional[int], episode: int, stuck_window: int) -> "_Tracker":
+    """Reset ``env`` for episode ``episode`` and track it. Episode k resets with ``seed + k``, so
+    a random task differs per episode yet repeats per call (None: no reseeding)."""
+    observations, _ = env.reset(seed=None if seed is None else seed + episode)
+    return _Tracker(env, np.stack([observations[agent] for agent in env.possible_agents]), stuck_window)
 
 
 def _policy_episode(policy: Any, tracker: "_Tracker") -> EpisodeRecord:

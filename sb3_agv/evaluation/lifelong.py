@@ -23,7 +23,7 @@ import numpy as np
 from rich.table import Table
 
 from sb3_agv.envs.warehouse import WarehouseEnv
-from sb3_agv.evaluation.harness import _episode_runner, _Tracker
+from sb3_agv.evaluation.harness import _episode_runner, _start_episode
 
 #: Column headers of :meth:`LifelongResult.row`, in order.
 LIFELONG_COLUMNS = (
@@ -113,8 +113,7 @@ def evaluate_lifelong(
     started = time.perf_counter()
     deliveries, throughputs, interventions, agent_steps, collisions = [], [], 0, 0, 0
     for episode in range(n_episodes):
-        observations, _ = env.reset(seed=None if seed is None else seed + episode)
-        tracker = _Tracker(env, np.stack([observations[agent] for agent in env.possible_agents]), stuck_window=1)
+        tracker = _start_episode(env, seed, episode, stuck_window=1)
         record = run_episode(timed, tracker)
         deliveries.append(int(tracker.summary["deliveries"]))
         throughputs.append(float(tracker.summary["throughput"]))

@@ -192,7 +192,8 @@ class LifelongPIBT:
         self.seed = seed
         self.rng = random.Random(seed)
         self.oracle = DistanceOracle(self.grid)
-        self._successors = successor_lists(self.grid)
+        # one PIBT step generator, its occupancy tables emptied again after every step
+        self._step = PIBT(successor_lists(self.grid), [], [], False, self.rng)
         self._fields: dict[int, array] = {}
 
     def act(self, observations: np.ndarray, env_state: Any = None, hidden: Optional[list] = None,
@@ -219,8 +220,8 @@ class LifelongPIBT:
                              f"rows {np.flatnonzero(~observations.any(axis=1)).tolist()} are all zeros")
         positions, goals = (index.tolist() for index in observation_cells(observations, self.grid))
         n = len(positions)
-        dist = [self._field(goal) for goal in goals]
-        step = PIBT(self._successors, dist, goals, False, self.rng)
+        step = self._step
+        step.dist, step.goals = [self._field(goal) for goal in goals], goals
         priorities = list(hidden) if hidden is not None and not episode_start else step.initial_priorities(positions)
         for agent, cell in enumerate(positions):
             step.occupied_now[cell] = agent
@@ -228,6 +229,8 @@ class LifelongPIBT:
         for agent in sorted(range(n), key=priorities.__getitem__, reverse=True):
             if config_to[agent] == FREE:
                 step.pibt(agent, positions, config_to)
+        for before, after in zip(positions, config_to):
+            step.occupied_now[before] = step.occupied_next[after] = FREE
         cell = self.grid.cell
         actions = np.array([action_between(cell(a), cell(b)) for a, b in zip(positions, config_to)], dtype=np.int64)
         return actions, None, step.next_priorities(priorities, config_to)
@@ -235,7 +238,7 @@ class LifelongPIBT:
     def _field(self, goal: int) -> array:
         field = self._fields.get(goal)
         if field is None:
-            field = self._fields[goal] = array("q", self.oracle.field(self.grid.cell(goal)).astype(np.int64).tobytes())
+            field = self._fields[goal] = array("q", self.oracle.field(self.grid.cell(goal)).tobytes())  # int64
         return field
 
 

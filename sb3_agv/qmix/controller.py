@@ -182,7 +182,7 @@ class FleetController:
 
     def initial_hidden(self, fleets: int) -> th.Tensor:
         """Zero recurrent state of ``fleets`` fleets, ``(fleets, n, H)``."""
-        return self.policy.agent.initial_hidden(fleets * self.n_agents, self.device).view(fleets, self.n_agents, -1)
+        return self.policy.initial_hidden(fleets * self.n_agents).view(fleets, self.n_agents, -1)
 
     def agent_q(self, obs: np.ndarray, last_actions: np.ndarray, hidden: th.Tensor) -> tuple[np.ndarray, th.Tensor]:
         """Q-values of ``m`` fleets' observations for the online agent network, one batched pass.
@@ -222,7 +222,7 @@ class FleetController:
             ``(scores float64 (n, 5), available bool (n, 5), next_state)``.
         """
         if state is None:
-            hidden = self.policy.agent.initial_hidden(self.n_agents, self.device)
+            hidden = self.policy.initial_hidden(self.n_agents)
             last_actions = np.full(self.n_agents, NO_ACTION, dtype=np.int64)
         else:
             hidden_array, previous_cells = state  # a FleetState, or the plain pair it replaces

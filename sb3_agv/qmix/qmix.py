@@ -435,8 +435,7 @@ class QMIX(FleetOffPolicyAlgorithm):
             ``(actions int64 (n,), scores float64 (n, 5), hidden)``: greedy actions, the
             scores Q (+ G) for the env's rule pool, and the next recurrent state.
         """
-        guided = self.guided_exploration and self.guide_at_eval
-        return self.controller.greedy(observations, None if hidden is None or episode_start else hidden, guided)
+        return FleetPolicy(self.controller, self._guided_at_eval).act(observations, env_state, hidden, episode_start)
 
     def policy_for(self, env: WarehouseEnv) -> FleetPolicy:
         """This model driving ``env``'s fleet greedily, as :meth:`act` drives the model's own.
@@ -453,7 +452,12 @@ class QMIX(FleetOffPolicyAlgorithm):
             raise ValueError(f"the env's observations have {env.obs_dim} entries, the model's {self.obs_dim}")
         controller = FleetController(self.policy, env.grid, env.possible_agents, self.eta, self.mask_invalid_moves,
                                      self.device)
-        return FleetPolicy(controller, self.guided_exploration and self.guide_at_eval)
+        return FleetPolicy(controller, self._guided_at_eval)
+
+    @property
+    def _guided_at_eval(self) -> bool:
+        """Whether greedy acting adds ``G`` (a guided arm with ``guide_at_eval``)."""
+        return self.guided_exploration and self.guide_at_eval
 
     # ------------------------------------------------------------------ saving
     def _excluded_save_params(self) -> list[str]:
