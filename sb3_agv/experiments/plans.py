@@ -271,7 +271,7 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             name="random-tasks",
             description=f"train on random tasks ({RANDOM_TASK_EPISODES} episodes), test on 100 unseen tasks beside CBS, "
             "LaCAM and the A*-greedy control",
-            layouts=("simple", "complex", "large"),
+            layouts=LAYOUTS,
             methods=("astar-qmix", "mappo", "cbs", "lacam", "astar-greedy"),
             seeds=(0, 1, 2),
             episodes=RANDOM_TASK_EPISODES,
