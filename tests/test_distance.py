@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sb3_agv.envs import DistanceOracle, GridMap, TaskError, UnreachableGoalError, manhattan, read_scen
-from sb3_agv.envs.distance import UNREACHABLE
+from sb3_agv.envs.distance import UNREACHABLE, manhattan_lure
 
 
 @st.composite
@@ -108,3 +108,39 @@ def test_bad_cells_are_named():
         oracle.distance((5, 0), (0, 0))
     with pytest.raises(ValueError, match="unknown oracle mode"):
         DistanceOracle(grid, mode="dijkstra")
+
+
+# ------------------------------------------------------------------ Manhattan lure
+def test_manhattan_lure_scores_the_pocket_a_descending_walk_enters():
+    # Walking down or right from (0, 0) towards (3, 3) can enter the pocket (1, 0)-(1, 1):
+    # from (1, 1) the goal is 6 away, where a shortest path would have 4 left.
+    pocket = GridMap.from_ascii("....\n..@.\n@@@.\n....")
+    assert manhattan_lure(pocket, (0, 0), (3, 3)) == 2
+    filled = GridMap.from_ascii("....\n@@@.\n@@@.\n....")
+    assert manhattan_lure(filled, (0, 0), (3, 3)) == 0
+    # A route that must start by moving away is the A*-minus-Manhattan gap, not a lure.
+    wall = GridMap.from_ascii("...\n@@.\n...")
+    assert DistanceOracle(wall).distance((0, 0), (2, 0)) == 6 and manhattan_lure(wall, (0, 0), (2, 0)) == 0
+
+
+def test_manhattan_lure_names_bad_cells():
+    grid = GridMap.from_ascii("..@..")
+    with pytest.raises(UnreachableGoalError, match=r"goal \(0, 4\) cannot be reached from \(0, 0\)"):
+        manhattan_lure(grid, (0, 0), (0, 4))
+    with pytest.raises(TaskError, match=r"start \(0, 2\) is on an obstacle"):
+        manhattan_lure(grid, (0, 2), (0, 0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_maps(), st.integers(0, 2**31 - 1))
+def test_manhattan_lure_is_even_and_zero_without_obstacles(grid, seed):
+    rng = np.random.default_rng(seed)
+    labels = grid.components()
+    free = grid.free_cells()
+    start = free[rng.integers(len(free))]
+    same = [c for c in free if labels[c] == labels[start]]
+    goal = same[rng.integers(len(same))]
+    lure = manhattan_lure(grid, start, goal)
+    # A*- and Manhattan distances of two cells have the same parity on a 4-connected grid.
+    assert lure >= 0 and lure % 2 == 0
+    assert manhattan_lure(GridMap(np.zeros_like(grid.obstacles)), start, goal) == 0

@@ -8,6 +8,7 @@ import pytest
 
 from sb3_agv.envs import GridMap, TaskError, load_layout, make_env, read_scen, sample_task
 from sb3_agv.envs.actions import STOP
+from sb3_agv.envs.distance import manhattan_lure
 from sb3_agv.planners import CBS, LaCAM, PlanningFailed, validate_paths
 from sb3_agv.planners.validation import (
     EarlyArrivalError,
@@ -228,7 +229,7 @@ def test_cbs_solves_the_dead_end_by_backing_out():
 
 def test_cbs_is_optimal_on_the_small_paper_layouts():
     for name, task, lower_bound in (("simple", "crossed", 119), ("complex", "crossed", 140),
-                                    ("simple", "paper", 90), ("complex", "paper", 71)):
+                                    ("simple", "paper", 90), ("complex", "paper", 73)):
         layout = load_layout(name, task)
         plan = CBS(time_limit=30).solve(layout.grid, layout.task.starts, layout.task.goals)
         # The sum of the AGVs' distances is a lower bound; reaching it proves optimality.
@@ -362,7 +363,10 @@ def test_make_planner_builds_the_registry_planners():
 TABLE_3_CBS = {"simple": 22, "complex": 20, "large": 16, "congested": 13}
 PAPER_TASK_LACAM = {"simple": 22, "complex": 20, "large": 18, "congested": 24}
 #: (sum of A*-distances, sum of Manhattan distances) of each paper task.
-PAPER_TASK_SUMS = {"simple": (90, 90), "complex": (71, 63), "large": (141, 141), "congested": (81, 81)}
+PAPER_TASK_SUMS = {"simple": (90, 90), "complex": (73, 65), "large": (141, 141), "congested": (81, 81)}
+#: The largest Manhattan lure of an AGV of each paper task: the paper's Manhattan-reward
+#: learners solve simple and complex, so no AGV there is drawn into a pocket (tools/make_layouts.py).
+PAPER_TASK_MAX_LURE = {"simple": 2, "complex": 2, "large": 6, "congested": 4}
 
 
 @pytest.mark.parametrize("name", list(TABLE_3_CBS))
@@ -381,6 +385,7 @@ def test_paper_tasks_reproduce_table_3(name):
     astar = sum(env.oracle.distance(s, g) for s, g in zip(starts, goals))
     manhattan = sum(abs(s[0] - g[0]) + abs(s[1] - g[1]) for s, g in zip(starts, goals))
     assert (astar, manhattan) == PAPER_TASK_SUMS[name]
+    assert max(manhattan_lure(layout.grid, s, g) for s, g in zip(starts, goals)) == PAPER_TASK_MAX_LURE[name]
 
 
 # ------------------------------------------------------------------ on_target="stay"

@@ -32,7 +32,7 @@ from typing import Optional
 
 import numpy as np
 
-from sb3_agv.envs.distance import DistanceOracle
+from sb3_agv.envs.distance import DistanceOracle, manhattan_lure
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.scenarios import Scenario, write_scen
 from sb3_agv.planners import CBS, LaCAM, PlanningFailed
@@ -58,6 +58,11 @@ class TaskSpec:
         exact_manhattan: every AGV's Manhattan distance equals its A*-distance.
         min_distance: shortest start-to-goal A*-distance drawn.
         max_distances: an AGV's longest A*-distance is drawn from these (uniformly).
+        max_lure: the largest :func:`~sb3_agv.envs.distance.manhattan_lure` an AGV may have
+            (None: any). Complex has 2: the paper's Manhattan-reward learners (QMIX, VDN,
+            MAPPO) all solve its complex task, so no AGV there is drawn into a pocket by
+            Manhattan progress; on our first complex task one was (lure 8) and every
+            Manhattan learner failed it (docs/paper_fidelity.md).
     """
 
     n_agents: int
@@ -70,6 +75,7 @@ class TaskSpec:
     exact_manhattan: bool
     min_distance: int
     max_distances: tuple[int, ...]
+    max_lure: Optional[int] = None
 
 
 #: Final reward ~= sum of start distances + n - 0.01 * sum of costs (r4 telescopes), so the
@@ -78,12 +84,12 @@ class TaskSpec:
 #: the distance sums below.
 PAPER_TASKS = {
     "simple": TaskSpec(5, 22, 22, 0, 89, 89, 1, True, 12, (22,)),
-    "complex": TaskSpec(5, 20, 20, 0, 72, 64, 1, False, 8, (20,)),
+    "complex": TaskSpec(5, 20, 20, 0, 72, 64, 1, False, 8, (20,), max_lure=2),
     "large": TaskSpec(16, 16, 18, 0, 140, 140, 1, True, 3, (16,)),
     "congested": TaskSpec(16, 13, 24, 0, None, 82, 1, False, 1, (5, 8, 13)),
 }
 #: The first candidate of each layout that meets its targets (``--search`` finds them again).
-FIRST_MATCH = {"simple": 3, "complex": 0, "large": 24, "congested": 4048}
+FIRST_MATCH = {"simple": 3, "complex": 12, "large": 24, "congested": 4048}
 
 
 def simple_obstacles() -> np.ndarray:
@@ -152,7 +158,7 @@ class TaskSampler:
         self.manhattan = np.abs(cells[:, None, :] - cells[None, :, :]).sum(axis=2)
 
     def draw(self, rng: np.random.Generator) -> Scenario:
-        """The first draw of ``rng`` whose distance sums are within tolerance."""
+        """The first draw of ``rng`` whose distance sums are within tolerance and whose lures within ``max_lure``."""
         spec, n_free = self.spec, len(self.free)
         while True:
             starts = rng.choice(n_free, size=spec.n_agents, replace=False)
@@ -170,9 +176,12 @@ class TaskSampler:
             else:
                 astar_sum = int(self.astar[starts, goals].sum())
                 manhattan_sum = int(self.manhattan[starts, goals].sum())
+                task = Scenario(tuple(self.free[i] for i in starts.tolist()), tuple(self.free[g] for g in goals))
                 if abs(manhattan_sum - spec.manhattan_sum) <= spec.tolerance and (
-                        spec.astar_sum is None or abs(astar_sum - spec.astar_sum) <= spec.tolerance):
-                    return Scenario(tuple(self.free[i] for i in starts.tolist()), tuple(self.free[g] for g in goals))
+                        spec.astar_sum is None or abs(astar_sum - spec.astar_sum) <= spec.tolerance) and (
+                        spec.max_lure is None
+                        or max(manhattan_lure(self.grid, s, g) for s, g in task.pairs) <= spec.max_lure):
+                    return task
 
 
 def planner_makespans(grid: GridMap, task: Scenario) -> tuple[Optional[int], int]:

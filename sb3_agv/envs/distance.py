@@ -53,6 +53,45 @@ def distance_field(grid: GridMap, goal: Cell) -> np.ndarray:
     return field
 
 
+def manhattan_lure(grid: GridMap, start: Cell, goal: Cell) -> int:
+    """How far a walk that only ever gets closer to ``goal`` in Manhattan terms can lead astray.
+
+    Over every cell that such a walk from ``start`` reaches (each move lowers the Manhattan
+    distance to ``goal``), the most by which the cell's A*-distance exceeds what a shortest path
+    has left after as many moves. 0 when every Manhattan-descending walk stays on a shortest
+    path; a walk into a dead-end pocket scores the extra steps it costs to get out. A learner
+    rewarded for Manhattan progress (the paper's r4) is drawn into such pockets: it must give
+    back ``lure`` steps' worth of reward more than a shortest route demands
+    (docs/paper_fidelity.md). A route that must begin by moving away scores 0 here: that cost
+    is the A*-minus-Manhattan gap itself, not a lure.
+
+    Raises:
+        TaskError: ``start`` or ``goal`` off the map or on an obstacle.
+        UnreachableGoalError: no path joins them.
+    """
+    _check_free(grid, start, "start")
+    field = distance_field(grid, goal)
+    origin = grid.index(start)
+    if field[origin] == UNREACHABLE:
+        raise UnreachableGoalError(f"goal {tuple(goal)} cannot be reached from {tuple(start)}")
+    rows, cols = np.divmod(np.arange(grid.height * grid.width), grid.width)
+    to_goal = np.abs(rows - goal[0]) + np.abs(cols - goal[1])
+    moves = grid.move_table[:, :4]
+    reached = np.zeros(to_goal.size, dtype=bool)
+    reached[origin] = True
+    frontier = np.array([origin])
+    while frontier.size:
+        nxt = moves[frontier]
+        closer = (nxt >= 0) & (to_goal[nxt] < to_goal[frontier][:, None])
+        nxt = np.unique(nxt[closer])
+        nxt = nxt[~reached[nxt]]
+        reached[nxt] = True
+        frontier = nxt
+    cells = np.flatnonzero(reached)
+    left_on_a_shortest_path = field[origin] - (to_goal[origin] - to_goal[cells])
+    return int((field[cells] - left_on_a_shortest_path).max())
+
+
 class DistanceOracle:
     """Exact A*-distance between cells of one static map.
 

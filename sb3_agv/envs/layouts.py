@@ -16,8 +16,10 @@ Each layout has two tasks (``tools/make_layouts.py`` generated both):
   the optimal CBS makespan equals the paper's Table 3 (simple 22, complex 20, large 16,
   congested 13), LaCAM's makespan matches it too (22, 20, 18, 24: how much the AGVs get in
   each other's way), and the start-to-goal distance sums fit the paper's converged final
-  rewards (simple: A* 90, Manhattan = A* for every AGV; complex: A* 71, Manhattan 63; large:
-  A* 141 = Manhattan; congested: Manhattan 82).
+  rewards (simple: A* 90, Manhattan = A* for every AGV; complex: A* 73, Manhattan 65; large:
+  A* 141 = Manhattan; congested: Manhattan 82). On complex, where the paper's Manhattan-reward
+  learners all succeed, no AGV can be drawn into a dead-end pocket by Manhattan progress
+  (:func:`sb3_agv.envs.distance.manhattan_lure` at most 2).
 * ``"crossed"`` (``<name>-crossed.scen``), the package's first default: starts on the left,
   goals on the right in crossed order, as in a pick-up / drop-off warehouse, so AGVs must
   cross each other's paths; longer and more crossed than the paper's (CBS makespan 27, 32,
