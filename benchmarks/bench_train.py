@@ -10,7 +10,11 @@ core spends; wall time on a shared machine is not a measure of the code):
 - seconds per gradient step, and the GFLOP/s of a gradient step (its matrix-product FLOPs,
   counted from the batch shapes, over its time) next to the GFLOP/s of plain matrix products
   of the same shapes on this CPU (the ceiling for a one-thread fp32 step);
-- milliseconds per collected episode.
+- milliseconds per collected episode;
+- the matmul floor: the seconds the run's gradient steps would take if they were nothing but
+  their matrix products at that plain-matmul rate (no elementwise work, no per-op overhead).
+  With the collection time added it bounds from below what any fp32 implementation of the
+  same arithmetic can reach on this CPU.
 
 A shorter run (``--episodes 500``) also prints a projection of the full run: collection at the
 measured ms per episode and gradient steps at the measured seconds per step. It overestimates:
@@ -108,6 +112,7 @@ def bench(layout: str, episodes: int, n_envs: int, device: str, seed: int) -> di
     collect = cpu - meter.cpu
     updates = max(model._n_updates, 1)
     per_step = meter.cpu / updates
+    matmul = matmul_gflops(model, meter.rows // updates, meter.transitions // updates)
     return {
         "agents": model.n_agents,
         "episodes": episodes,
@@ -117,7 +122,8 @@ def bench(layout: str, episodes: int, n_envs: int, device: str, seed: int) -> di
         "per_step": per_step,
         "updates": model._n_updates,
         "step_gflops": meter.flops / max(meter.cpu, 1e-9) / 1e9,
-        "matmul_gflops": matmul_gflops(model, meter.rows // updates, meter.transitions // updates),
+        "matmul_gflops": matmul,
+        "matmul_floor": meter.flops / (matmul * 1e9) if meter.flops else 0.0,
         "projection": collect / episodes * PAPER_RUN + per_step * max(PAPER_RUN - model.learning_starts + 1, 0),
         "success": sum(model.ep_success_buffer) / max(len(model.ep_success_buffer), 1),
     }
@@ -140,7 +146,7 @@ def main() -> None:
     table = Table(title=f"A*-QMIX training, process CPU time ({torch.get_num_threads()} torch thread(s), "
                         f"n_envs={args.n_envs}, {args.device}, freed memory kept: {retained})")
     columns = ("layout", "AGVs", "episodes", "env steps", "CPU s", f"{PAPER_RUN}-ep. projection s", "paper s",
-               "paper / ours", "s / gradient step", "step GFLOP/s", "matmul GFLOP/s", "ms / episode",
+               "paper / ours", "s / gradient step", "step GFLOP/s", "matmul GFLOP/s", "matmul floor s", "ms / episode",
                "success (last 100)")
     for column in columns:
         table.add_column(column, justify="right")
@@ -153,7 +159,7 @@ def main() -> None:
             "-" if r["episodes"] == PAPER_RUN else f"{r['projection']:.0f}",
             "-" if paper is None else f"{paper:.0f}",
             "-" if paper is None or r["episodes"] != PAPER_RUN else f"{paper / full:.1f}",
-            f"{r['per_step']:.3f}", f"{r['step_gflops']:.1f}", f"{r['matmul_gflops']:.1f}",
+            f"{r['per_step']:.3f}", f"{r['step_gflops']:.1f}", f"{r['matmul_gflops']:.1f}", f"{r['matmul_floor']:.0f}",
             f"{r['collect_ms']:.1f}", f"{r['success']:.2f}",
         )
         console.print(f"{layout}: {r['cpu']:.1f} CPU s")
