@@ -116,7 +116,7 @@ def _print_estimate(console: Console, planned, workers: int) -> None:
         cpu, wall = estimate_sweep(specs, workers)
         console.print(f"estimate, {what} ({len(specs)}): {format_duration(cpu)} CPU time, "
                       f"{format_duration(wall)} wall time with {workers} workers on {available_cores()} cores")
-    console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS; some are guesses)")
+    console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS, measured)")
 
 
 def report_command(args: argparse.Namespace) -> int:

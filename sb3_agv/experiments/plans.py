@@ -46,9 +46,9 @@ from sb3_agv.methods import METHOD_NAMES, PLANNER_METHODS, QMIX_FAMILY, get_meth
 #: 2-core development machine with two runs at a time (docs/results/paper): the QMIX family
 #: (QMIX, its ablation arms, VDN) 355-376 s on simple, 312-389 s on complex, 1,013 s on large
 #: and 1,006 s on congested (A*-QMIX, lr 1e-5, which never succeeds there, so every episode
-#: runs the full 100 steps); MAPPO 34 s on simple, 93 s on complex; MAPPO on the 16-AGV layouts
-#: is a guess (complex's cost times the QMIX family's large/complex ratio). Update these when
-#: runs get faster; nothing else holds run costs.
+#: runs the full 100 steps); MAPPO 34 s on simple, 27-30 s on complex, 56-83 s on large and
+#: 280-343 s on congested (where it never succeeds), measured with three or four runs on the
+#: two cores. Update these when runs get faster; nothing else holds run costs.
 RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
     {
         ("simple", "qmix"): 370.0,
@@ -56,9 +56,9 @@ RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
         ("large", "qmix"): 1013.0,
         ("congested", "qmix"): 1006.0,
         ("simple", "mappo"): 34.0,
-        ("complex", "mappo"): 93.0,
-        ("large", "mappo"): 270.0,  # guess
-        ("congested", "mappo"): 270.0,  # guess
+        ("complex", "mappo"): 30.0,
+        ("large", "mappo"): 70.0,
+        ("congested", "mappo"): 300.0,
     }
 )
 #: Training episodes behind :data:`RUN_CPU_SECONDS`; a run's cost scales with its budget.
