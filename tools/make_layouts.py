@@ -13,7 +13,8 @@ Each layout has two tasks:
 * ``<name>.scen``, the paper task (the default): seeded random ``(start, goal)`` pairs drawn
   until the task reproduces the paper's Table 3 (optimal CBS makespan 22 / 20 / 16 / 13,
   LaCAM makespan 22 / 20 / 18 / 24) and the start-to-goal distance sums implied by the
-  paper's converged final rewards (see :data:`PAPER_TASKS`). Candidate ``k`` of a layout is
+  paper's converged final rewards, and on complex no AGV with a Manhattan lure above 2 (see
+  :data:`PAPER_TASKS`). Candidate ``k`` of a layout is
   drawn from ``numpy.random.default_rng([TASK_SEED, layout number, k])``; the first one that
   meets every target is kept.
 * ``<name>-crossed.scen``, the task the package shipped first: starts on the left, goals on
