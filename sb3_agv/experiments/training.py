@@ -219,5 +219,8 @@ def _train_mappo(spec: RunSpec, writer: ProgressWriter):
     env = make_env(spec.layout, reward_distance=spec.method_entry.reward_distance, seed=spec.seed, **spec.env_kwargs)
     settings = {"device": DEFAULT_DEVICE, **spec.hyperparameters}
     model = MAPPO_SETTINGS[spec.method].make_model(env, seed=spec.seed, **settings)
+    # progress goes through the callback; a logger of its own keeps SB3 from making a
+    # dated folder in the system's temporary directory for every run
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_episodes=spec.episodes, callback=MAPPOProgress(writer, spec.episodes))
     return model
