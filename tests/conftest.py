@@ -16,10 +16,9 @@ def sb3_log_folder(tmp_path_factory):
     temporary directory (``SB3-<date>``), one per call; without this the suite would leave
     dozens there on every run.
     """
-    mp = pytest.MonkeyPatch()
-    mp.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3_logs")))
-    yield
-    mp.undo()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3_logs")))
+        yield
 
 
 @pytest.fixture(scope="session")
