@@ -1,0 +1,41 @@
+"""VDN on simple under the paper plan's settings, with one thing changed, written like a sweep run.
+
+    python docs/results/fidelity/vdn_probes/probe.py VARIANT SEED FOLDER
+
+VARIANT:
+  ``parked-out``: parked AGVs' Q-values are left out of the sum (zero), in Q_tot and in the
+  TD target, instead of their Q-value of the all-zero observation (the default, as EPyMARL
+  keeps dead agents in its mixer).
+  ``nothing``: ``on_target="nothing"`` (AGVs stay in play on their goals) instead of ``"stay"``.
+FOLDER gets the run's files (``progress.csv``, ``eval.json``, ...), as ``sb3-agv sweep`` writes them.
+"""
+
+import sys
+
+import torch
+
+from sb3_agv.envs.actions import STOP
+from sb3_agv.experiments.plans import PAPER_ENV
+from sb3_agv.experiments.runs import RunSpec
+from sb3_agv.experiments.worker import execute_run
+from sb3_agv.qmix import learner
+
+variant, seed, folder = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+env_kwargs = dict(PAPER_ENV)
+if variant == "parked-out":
+    agent_q = learner.packed_q
+
+    def packed_q_without_parked(agent, batch):
+        """The agent network's Q-values, zero for AGVs that only may stop (parked ones)."""
+        acting = batch.available[..., :STOP].any(dim=-1)
+        return agent_q(agent, batch) * acting[..., None]
+
+    learner.packed_q = packed_q_without_parked  # the TD loss and the target cache both call it
+elif variant == "nothing":
+    env_kwargs["on_target"] = "nothing"
+else:
+    raise SystemExit(f"unknown variant {variant!r}; expected parked-out or nothing")
+torch.set_num_threads(1)
+spec = RunSpec(layout="simple", method="vdn", seed=seed, episodes=2000, hyperparameters={"learning_rate": 1e-4},
+               env_kwargs=env_kwargs)
+print(execute_run(spec, folder))
