@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sb3_agv.envs import DistanceOracle, GridMap, TaskError, UnreachableGoalError, manhattan, read_scen
-from sb3_agv.envs.distance import UNREACHABLE, manhattan_lure
+from sb3_agv.envs.distance import UNREACHABLE, ParkingTrap, manhattan_lure, parking_traps
 
 
 @st.composite
@@ -144,3 +144,57 @@ def test_manhattan_lure_is_even_and_zero_without_obstacles(grid, seed):
     # A*- and Manhattan distances of two cells have the same parity on a 4-connected grid.
     assert lure >= 0 and lure % 2 == 0
     assert manhattan_lure(GridMap(np.zeros_like(grid.obstacles)), start, goal) == 0
+
+
+# ------------------------------------------------------------------ parking traps
+def test_parking_trap_needs_a_sealed_route_and_a_blocker_that_parks_first():
+    # AGV 0 runs along the top aisle (5 steps); AGV 1 parks on (0, 2) after 1 step, before AGV 0
+    # passes, and the way round the shelf row takes 4 more steps.
+    loop = GridMap.from_ascii("......\n.@@@@.\n......")
+    assert parking_traps(loop, [(0, 0), (0, 3)], [(0, 5), (0, 2)]) == [ParkingTrap(0, 1, 4)]
+    # From (2, 1) AGV 1 needs 4 steps to (0, 2): AGV 0 is past it after 2, so no trap.
+    assert parking_traps(loop, [(0, 0), (2, 1)], [(0, 5), (0, 2)]) == []
+    # An AGV that starts on the other's goal leaves it before that one can park there.
+    assert parking_traps(loop, [(0, 2), (0, 3)], [(0, 5), (0, 2)]) == []
+    # In a single aisle there is no way round: the route is sealed.
+    aisle = GridMap.from_ascii(".....")
+    assert parking_traps(aisle, [(0, 0), (0, 3)], [(0, 4), (0, 2)]) == [ParkingTrap(0, 1, None)]
+
+
+def test_parking_traps_name_bad_tasks():
+    grid = GridMap.from_ascii("..@..")
+    with pytest.raises(TaskError, match="2 starts but 1 goals"):
+        parking_traps(grid, [(0, 0), (0, 1)], [(0, 1)])
+    with pytest.raises(TaskError, match=r"start \(0, 2\) is on an obstacle"):
+        parking_traps(grid, [(0, 2)], [(0, 0)])
+    with pytest.raises(UnreachableGoalError, match=r"goal \(0, 4\) cannot be reached from \(0, 0\)"):
+        parking_traps(grid, [(0, 0)], [(0, 4)])
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_maps(max_side=7), st.integers(0, 2**31 - 1), st.integers(2, 4))
+def test_parking_traps_match_walling_every_goal_in_turn(grid, seed, n_agents):
+    rng = np.random.default_rng(seed)
+    labels = grid.components()
+    free = grid.free_cells()
+    start = free[rng.integers(len(free))]
+    same = [c for c in free if labels[c] == labels[start]]
+    if len(same) < 2 * n_agents:
+        return
+    cells = [same[k] for k in rng.choice(len(same), size=2 * n_agents, replace=False)]
+    starts, goals = cells[:n_agents], cells[n_agents:]
+    oracle = DistanceOracle(grid)
+    expected = []
+    for i in range(n_agents):
+        for j in range(n_agents):
+            # by definition: j reaches its goal no later than i reaches that cell, and walling it
+            # off lengthens (or cuts) i's route
+            if j == i or oracle.distance(starts[j], goals[j]) > oracle.distance(starts[i], goals[j]):
+                continue
+            walled = grid.obstacles.copy()
+            walled[goals[j]] = True
+            around = DistanceOracle(GridMap(walled)).field(goals[i])[grid.index(starts[i])]
+            base = oracle.distance(starts[i], goals[i])
+            if around != base:
+                expected.append(ParkingTrap(i, j, None if around == UNREACHABLE else int(around - base)))
+    assert parking_traps(grid, starts, goals) == expected

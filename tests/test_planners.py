@@ -8,7 +8,7 @@ import pytest
 
 from sb3_agv.envs import GridMap, TaskError, load_layout, make_env, read_scen, sample_task
 from sb3_agv.envs.actions import STOP
-from sb3_agv.envs.distance import manhattan_lure
+from sb3_agv.envs.distance import manhattan_lure, parking_traps
 from sb3_agv.planners import CBS, LaCAM, PlanningFailed, validate_paths
 from sb3_agv.planners.validation import (
     EarlyArrivalError,
@@ -386,6 +386,8 @@ def test_paper_tasks_reproduce_table_3(name):
     manhattan = sum(abs(s[0] - g[0]) + abs(s[1] - g[1]) for s, g in zip(starts, goals))
     assert (astar, manhattan) == PAPER_TASK_SUMS[name]
     assert max(manhattan_lure(layout.grid, s, g) for s, g in zip(starts, goals)) == PAPER_TASK_MAX_LURE[name]
+    # No AGV is sealed in by another parked on its goal (with on_target="stay").
+    assert parking_traps(layout.grid, starts, goals) == []
 
 
 # ------------------------------------------------------------------ on_target="stay"

@@ -13,10 +13,10 @@ Each layout has two tasks:
 * ``<name>.scen``, the paper task (the default): seeded random ``(start, goal)`` pairs drawn
   until the task reproduces the paper's Table 3 (optimal CBS makespan 22 / 20 / 16 / 13,
   LaCAM makespan 22 / 20 / 18 / 24) and the start-to-goal distance sums implied by the
-  paper's converged final rewards, and on complex no AGV with a Manhattan lure above 2 (see
-  :data:`PAPER_TASKS`). Candidate ``k`` of a layout is
-  drawn from ``numpy.random.default_rng([TASK_SEED, layout number, k])``; the first one that
-  meets every target is kept.
+  paper's converged final rewards, on complex no AGV with a Manhattan lure above 2, and on
+  congested no AGV that another seals in by parking on its goal (see :data:`PAPER_TASKS`).
+  Candidate ``k`` of a layout is drawn from ``numpy.random.default_rng([TASK_SEED, layout
+  number, k])``; the first one that meets every target is kept.
 * ``<name>-crossed.scen``, the task the package shipped first: starts on the left, goals on
   the right in crossed order, so AGVs must cross each other's paths (longer and more crossed
   than the paper's; kept so that older results stay comparable). The large task spreads its
@@ -33,7 +33,7 @@ from typing import Optional
 
 import numpy as np
 
-from sb3_agv.envs.distance import DistanceOracle, manhattan_lure
+from sb3_agv.envs.distance import DistanceOracle, manhattan_lure, parking_traps
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.scenarios import Scenario, write_scen
 from sb3_agv.planners import CBS, LaCAM, PlanningFailed
@@ -52,7 +52,7 @@ class TaskSpec:
         makespan: optimal CBS makespan, Table 3 (met exactly).
         lacam_makespan: LaCAM's makespan, Table 3.
         lacam_tolerance: how far LaCAM's makespan may miss it (0 everywhere today; an exact
-            24 on congested is rare: candidate 4048 is the first).
+            24 on congested is rare: candidate 2635 is the first).
         astar_sum: sum over AGVs of the start-to-goal A*-distance, or None for no target.
         manhattan_sum: sum of the start-to-goal Manhattan distances.
         tolerance: how far each sum may miss its target.
@@ -64,6 +64,12 @@ class TaskSpec:
             MAPPO) all solve its complex task, so no AGV there is drawn into a pocket by
             Manhattan progress; on our first complex task one was (lure 8) and every
             Manhattan learner failed it (docs/paper_fidelity.md).
+        no_parking_traps: the task may hold no :func:`~sb3_agv.envs.distance.parking_traps`
+            pair (an AGV whose every shortest route is sealed once another parks on its goal).
+            Congested has it: on our first congested task one AGV was so trapped, and every
+            learner and the no-learning control failed on it, where the paper's A*-QMIX
+            solves congested (docs/paper_fidelity.md). The other three tasks have no trap
+            without being asked (tests/test_planners.py checks all four).
     """
 
     n_agents: int
@@ -77,6 +83,7 @@ class TaskSpec:
     min_distance: int
     max_distances: tuple[int, ...]
     max_lure: Optional[int] = None
+    no_parking_traps: bool = False
 
 
 #: Final reward ~= sum of start distances + n - 0.01 * sum of costs (r4 telescopes), so the
@@ -87,10 +94,10 @@ PAPER_TASKS = {
     "simple": TaskSpec(5, 22, 22, 0, 89, 89, 1, True, 12, (22,)),
     "complex": TaskSpec(5, 20, 20, 0, 72, 64, 1, False, 8, (20,), max_lure=2),
     "large": TaskSpec(16, 16, 18, 0, 140, 140, 1, True, 3, (16,)),
-    "congested": TaskSpec(16, 13, 24, 0, None, 82, 1, False, 1, (5, 8, 13)),
+    "congested": TaskSpec(16, 13, 24, 0, None, 82, 1, False, 1, (5, 8, 13), no_parking_traps=True),
 }
 #: The first candidate of each layout that meets its targets (``--search`` finds them again).
-FIRST_MATCH = {"simple": 3, "complex": 12, "large": 24, "congested": 4048}
+FIRST_MATCH = {"simple": 3, "complex": 12, "large": 24, "congested": 2635}
 
 
 def simple_obstacles() -> np.ndarray:
@@ -159,7 +166,8 @@ class TaskSampler:
         self.manhattan = np.abs(cells[:, None, :] - cells[None, :, :]).sum(axis=2)
 
     def draw(self, rng: np.random.Generator) -> Scenario:
-        """The first draw of ``rng`` whose distance sums are within tolerance and whose lures within ``max_lure``."""
+        """The first draw of ``rng`` whose distance sums are within tolerance, whose lures within
+        ``max_lure``, and without parking traps where the spec forbids them."""
         spec, n_free = self.spec, len(self.free)
         while True:
             starts = rng.choice(n_free, size=spec.n_agents, replace=False)
@@ -181,7 +189,8 @@ class TaskSampler:
                 if abs(manhattan_sum - spec.manhattan_sum) <= spec.tolerance and (
                         spec.astar_sum is None or abs(astar_sum - spec.astar_sum) <= spec.tolerance) and (
                         spec.max_lure is None
-                        or max(manhattan_lure(self.grid, s, g) for s, g in task.pairs) <= spec.max_lure):
+                        or max(manhattan_lure(self.grid, s, g) for s, g in task.pairs) <= spec.max_lure) and (
+                        not spec.no_parking_traps or not parking_traps(self.grid, task.starts, task.goals)):
                     return task
 
 

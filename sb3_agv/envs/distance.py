@@ -10,7 +10,7 @@ query, as the paper does, and exists to reproduce its "A* calls" and to cross-ch
 from __future__ import annotations
 
 import heapq
-from typing import Literal
+from typing import Literal, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -90,6 +90,60 @@ def manhattan_lure(grid: GridMap, start: Cell, goal: Cell) -> int:
     cells = np.flatnonzero(reached)
     left_on_a_shortest_path = field[origin] - (to_goal[origin] - to_goal[cells])
     return int((field[cells] - left_on_a_shortest_path).max())
+
+
+class ParkingTrap(NamedTuple):
+    """AGV ``agent``'s shortest routes all cross the goal of AGV ``blocker``, which can park there first."""
+
+    agent: int  #: the AGV whose route is sealed
+    blocker: int  #: the AGV that parks on it
+    detour: Optional[int]  #: extra steps of ``agent``'s shortest route around the parked AGV (None: none exists)
+
+
+def parking_traps(grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell]) -> list[ParkingTrap]:
+    """The pairs of a task in which one AGV, parked on its goal (``on_target="stay"``), seals another's route.
+
+    A pair ``(i, j)`` is a trap when every shortest route of AGV ``i`` passes through AGV
+    ``j``'s goal and ``j`` can be parked there before ``i`` gets to it (``j``'s A*-distance to
+    its goal is no more than ``i``'s to that cell). Then ``i`` has to take the detour, or ``j``
+    has to hold back: a fleet that follows the A*-distance, which knows only the shelves,
+    runs ``i`` into the parked AGV and keeps it there (docs/paper_fidelity.md).
+
+    Args:
+        grid: the map.
+        starts, goals: the task, one cell per AGV each.
+
+    Returns:
+        The traps, ordered by ``(agent, blocker)``.
+
+    Raises:
+        TaskError: a start or goal off the map or on an obstacle, or ``starts`` and ``goals``
+            of different lengths.
+        UnreachableGoalError: an AGV whose goal no path reaches.
+    """
+    if len(starts) != len(goals):
+        raise TaskError(f"{len(starts)} starts but {len(goals)} goals")
+    for start in starts:
+        _check_free(grid, start, "start")
+    fields = [distance_field(grid, goal) for goal in goals]
+    at_start = [grid.index(start) for start in starts]
+    for i, field in enumerate(fields):
+        if field[at_start[i]] == UNREACHABLE:
+            raise UnreachableGoalError(f"goal {tuple(goals[i])} cannot be reached from {tuple(starts[i])}")
+    traps = []
+    for i, field in enumerate(fields):
+        for j, blocker_goal in enumerate(goals):
+            to_blocker = fields[j][at_start[i]]
+            if j == i or to_blocker == 0 or fields[j][at_start[j]] > to_blocker:
+                continue  # the same AGV, i starts on j's goal (it leaves first), or i gets there first
+            if to_blocker + field[grid.index(blocker_goal)] != field[at_start[i]]:
+                continue  # j's goal is on none of i's shortest routes
+            walled = grid.obstacles.copy()
+            walled[tuple(blocker_goal)] = True
+            around = distance_field(GridMap(walled), goals[i])[at_start[i]]
+            if around != field[at_start[i]]:
+                traps.append(ParkingTrap(i, j, None if around == UNREACHABLE else int(around - field[at_start[i]])))
+    return traps
 
 
 class DistanceOracle:
