@@ -19,7 +19,9 @@ Each layout has two tasks (``tools/make_layouts.py`` generated both):
   rewards (simple: A* 90, Manhattan = A* for every AGV; complex: A* 73, Manhattan 65; large:
   A* 141 = Manhattan; congested: Manhattan 82). On complex, where the paper's Manhattan-reward
   learners all succeed, no AGV can be drawn into a dead-end pocket by Manhattan progress
-  (:func:`sb3_agv.envs.distance.manhattan_lure` at most 2).
+  (:func:`sb3_agv.envs.distance.manhattan_lure` at most 2). No paper task has an AGV whose
+  every shortest route another seals by parking on its goal first
+  (:func:`sb3_agv.envs.distance.parking_traps`; asked of congested, whose first task had one).
 * ``"crossed"`` (``<name>-crossed.scen``), the package's first default: starts on the left,
   goals on the right in crossed order, as in a pick-up / drop-off warehouse, so AGVs must
   cross each other's paths; longer and more crossed than the paper's (CBS makespan 27, 32,
