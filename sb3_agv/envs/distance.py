@@ -105,9 +105,10 @@ def parking_traps(grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell]) 
 
     A pair ``(i, j)`` is a trap when every shortest route of AGV ``i`` passes through AGV
     ``j``'s goal and ``j`` can be parked there before ``i`` gets to it (``j``'s A*-distance to
-    its goal is no more than ``i``'s to that cell). Then ``i`` has to take the detour, or ``j``
-    has to hold back: a fleet that follows the A*-distance, which knows only the shelves,
-    runs ``i`` into the parked AGV and keeps it there (docs/paper_fidelity.md).
+    its goal is no more than ``i``'s to that cell; an AGV that starts on ``j``'s goal leaves it
+    first, so that is no trap). Then ``i`` has to take the detour, or ``j`` has to hold back:
+    a fleet that follows the A*-distance, which knows only the shelves, runs ``i`` into the
+    parked AGV and keeps it there (docs/paper_fidelity.md).
 
     Args:
         grid: the map.
