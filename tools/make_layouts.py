@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Optional
 
@@ -96,7 +97,9 @@ PAPER_TASKS = {
     "large": TaskSpec(16, 16, 18, 0, 140, 140, 1, True, 3, (16,)),
     "congested": TaskSpec(16, 13, 24, 0, None, 82, 1, False, 1, (5, 8, 13), no_parking_traps=True),
 }
-#: The first candidate of each layout that meets its targets (``--search`` finds them again).
+#: The candidate of each layout's committed paper task. ``--search`` finds the same ones
+#: again except on complex: there it stops at candidate 1 (A* 72, Manhattan 64), which meets
+#: today's targets too; candidate 12 stays, as the complex runs in docs/results were made on it.
 FIRST_MATCH = {"simple": 3, "complex": 12, "large": 24, "congested": 2635}
 
 
@@ -183,15 +186,21 @@ class TaskSampler:
                     break
                 goals.append(int(rng.choice(options)))
             else:
-                astar_sum = int(self.astar[starts, goals].sum())
-                manhattan_sum = int(self.manhattan[starts, goals].sum())
-                task = Scenario(tuple(self.free[i] for i in starts.tolist()), tuple(self.free[g] for g in goals))
-                if abs(manhattan_sum - spec.manhattan_sum) <= spec.tolerance and (
-                        spec.astar_sum is None or abs(astar_sum - spec.astar_sum) <= spec.tolerance) and (
-                        spec.max_lure is None
-                        or max(manhattan_lure(self.grid, s, g) for s, g in task.pairs) <= spec.max_lure) and (
-                        not spec.no_parking_traps or not parking_traps(self.grid, task.starts, task.goals)):
-                    return task
+                if self.meets_targets(starts, goals):
+                    return Scenario(tuple(self.free[i] for i in starts.tolist()), tuple(self.free[g] for g in goals))
+
+    def meets_targets(self, starts: np.ndarray, goals: list[int]) -> bool:
+        """Whether the task of free-cell indices ``starts`` -> ``goals`` meets the spec's distance
+        sums, lure bound and parking-trap rule (the cheap checks first)."""
+        spec = self.spec
+        if abs(int(self.manhattan[starts, goals].sum()) - spec.manhattan_sum) > spec.tolerance:
+            return False
+        if spec.astar_sum is not None and abs(int(self.astar[starts, goals].sum()) - spec.astar_sum) > spec.tolerance:
+            return False
+        start_cells, goal_cells = [self.free[i] for i in starts.tolist()], [self.free[g] for g in goals]
+        if spec.max_lure is not None and max(map(partial(manhattan_lure, self.grid), start_cells, goal_cells)) > spec.max_lure:
+            return False
+        return not (spec.no_parking_traps and parking_traps(self.grid, start_cells, goal_cells))
 
 
 def planner_makespans(grid: GridMap, task: Scenario) -> tuple[Optional[int], int]:

@@ -133,17 +133,18 @@ def parking_traps(grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell]) 
             raise UnreachableGoalError(f"goal {tuple(goals[i])} cannot be reached from {tuple(starts[i])}")
     traps = []
     for i, field in enumerate(fields):
+        shortest = field[at_start[i]]
         for j, blocker_goal in enumerate(goals):
             to_blocker = fields[j][at_start[i]]
             if j == i or to_blocker == 0 or fields[j][at_start[j]] > to_blocker:
                 continue  # the same AGV, i starts on j's goal (it leaves first), or i gets there first
-            if to_blocker + field[grid.index(blocker_goal)] != field[at_start[i]]:
+            if to_blocker + field[grid.index(blocker_goal)] != shortest:
                 continue  # j's goal is on none of i's shortest routes
             walled = grid.obstacles.copy()
             walled[tuple(blocker_goal)] = True
             around = distance_field(GridMap(walled), goals[i])[at_start[i]]
-            if around != field[at_start[i]]:
-                traps.append(ParkingTrap(i, j, None if around == UNREACHABLE else int(around - field[at_start[i]])))
+            if around != shortest:
+                traps.append(ParkingTrap(i, j, None if around == UNREACHABLE else int(around - shortest)))
     return traps
 
 

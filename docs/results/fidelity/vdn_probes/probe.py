@@ -10,18 +10,18 @@ VARIANT:
 FOLDER gets the run's files (``progress.csv``, ``eval.json``, ...), as ``sb3-agv sweep`` writes them.
 """
 
+import dataclasses
 import sys
 
 import torch
 
 from sb3_agv.envs.actions import STOP
-from sb3_agv.experiments.plans import PAPER_ENV
-from sb3_agv.experiments.runs import RunSpec
+from sb3_agv.experiments.plans import get_plan
 from sb3_agv.experiments.worker import execute_run
 from sb3_agv.qmix import learner
 
 variant, seed, folder = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-env_kwargs = dict(PAPER_ENV)
+(spec,) = get_plan("paper").runs(["simple"], ["vdn"], [seed])  # the paper plan's VDN run
 if variant == "parked-out":
     agent_q = learner.packed_q
 
@@ -32,10 +32,8 @@ if variant == "parked-out":
 
     learner.packed_q = packed_q_without_parked  # the TD loss and the target cache both call it
 elif variant == "nothing":
-    env_kwargs["on_target"] = "nothing"
+    spec = dataclasses.replace(spec, env_kwargs={**spec.env_kwargs, "on_target": "nothing"})
 else:
     raise SystemExit(f"unknown variant {variant!r}; expected parked-out or nothing")
 torch.set_num_threads(1)
-spec = RunSpec(layout="simple", method="vdn", seed=seed, episodes=2000, hyperparameters={"learning_rate": 1e-4},
-               env_kwargs=env_kwargs)
 print(execute_run(spec, folder))
