@@ -43,23 +43,30 @@ def blocked_oracle(oracle, parked_cells):
     return blocked
 
 
-def parked_action_distances(oracle, positions, goals, parked_cells):
-    """``oracle.action_distances`` on the map with ``parked_cells`` as obstacles (rows whose goal
-    those cells seal off keep the static distances)."""
-    static = oracle.action_distances(positions, goals)
+def around_parked(oracle, parked_cells, positions, goals, static, dest):
+    """``static`` (one row per AGV) with each driving AGV's row replaced by the distances from
+    its cells ``dest`` to its goal around ``parked_cells``, unless those seal its goal off."""
     if parked_cells.size == 0:
         return static
     blocked = blocked_oracle(oracle, np.unique(parked_cells))
     result = static.copy()
-    dest = blocked.grid.move_table[positions]
-    dest = np.where(dest >= 0, dest, positions[:, None])  # a move into a parked AGV stays put
     for i, (cell, goal) in enumerate(zip(positions.tolist(), goals.tolist())):
-        if cell == goal:  # parked: it may only stop
+        if cell == goal:  # parked ("stay"): it may only stop
             continue
         field = blocked.field(blocked.grid.cell(goal))
         if field[cell] != UNREACHABLE:
             result[i] = field[dest[i]]
     return result
+
+
+def parked_action_distances(oracle, positions, goals, parked_cells):
+    """``oracle.action_distances`` around ``parked_cells``; a move into a parked AGV stays put."""
+    static = oracle.action_distances(positions, goals)
+    if parked_cells.size == 0:
+        return static
+    dest = oracle.grid.move_table[positions]
+    dest = np.where((dest >= 0) & ~np.isin(dest, parked_cells), dest, positions[:, None])
+    return around_parked(oracle, parked_cells, positions, goals, static, dest)
 
 
 def training_guidance_for(oracle, positions, goals, eta):
@@ -80,7 +87,8 @@ fleet_act = controller.FleetPolicy.act
 
 
 def act_reading_parked(self, observations, env_state=None, hidden=None, episode_start=False):
-    """Decode the parked AGVs' cells from the global state (cells, goals, at-goal flags, time)."""
+    """Decode the parked AGVs' cells from the global state (the layout of ``WarehouseEnv.state``:
+    cells and goals scaled by the map's size - 1, at-goal flags, time)."""
     global test_parked_cells
     grid = self.controller.grid
     n = self.controller.n_agents
@@ -97,15 +105,8 @@ static_distances = WarehouseEnv._distances
 def parked_distances(self, positions):
     """Each AGV's distance around the AGVs parked so far (0 for the parked ones)."""
     static = static_distances(self, positions)
-    if not self._parked.any():
-        return static
-    blocked = blocked_oracle(self.oracle, np.unique(self._pos[self._parked]))
-    result = static.copy()
-    for i in np.flatnonzero(~self._parked).tolist():
-        value = blocked.field(blocked.grid.cell(int(self._goal[i])))[positions[i]]
-        if value != UNREACHABLE:
-            result[i] = value
-    return result
+    parked_cells = self._pos[self._parked]
+    return around_parked(self.oracle, parked_cells, positions, self._goal, static, positions)
 
 
 reset = WarehouseEnv.reset
