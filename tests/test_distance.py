@@ -4,6 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sb3_agv.envs import DistanceOracle, GridMap, TaskError, UnreachableGoalError, manhattan, read_scen
+from sb3_agv.envs.actions import STOP
 from sb3_agv.envs.distance import UNREACHABLE, ParkingTrap, manhattan_lure, parking_traps
 
 
@@ -198,3 +199,64 @@ def test_parking_traps_match_walling_every_goal_in_turn(grid, seed, n_agents):
             if around != base:
                 expected.append(ParkingTrap(i, j, None if around == UNREACHABLE else int(around - base)))
     assert parking_traps(grid, starts, goals) == expected
+
+
+# ------------------------------------------------------------------ distances around parked AGVs
+LOOP = GridMap.from_ascii("......\n.@@@@.\n......")
+
+
+def test_distances_around_parked_agvs_take_the_detour():
+    oracle = DistanceOracle(LOOP)
+    index = LOOP.index
+    parked = np.array([index((0, 2))])
+    # AGV 0 at (0, 0) -> (0, 5) must go round the shelf row (9 steps instead of 5); AGV 1 at
+    # (0, 1) -> (0, 5) too, and its move right, into the parked AGV, leaves it where it is.
+    positions, goals = np.array([index((0, 0)), index((0, 1))]), np.array([index((0, 5))] * 2)
+    assert oracle.distances(positions, goals).tolist() == [5, 4]
+    assert oracle.distances(positions, goals, parked=parked).tolist() == [9, 10]
+    #                                        up  down left right stop
+    assert oracle.action_distances(positions, goals, parked=parked).tolist() == [[9, 8, 9, 10, 9],
+                                                                                 [10, 10, 9, 10, 10]]
+    assert oracle.action_distances(positions, goals).tolist() == [[5, 6, 5, 4, 5], [4, 4, 5, 3, 4]]
+
+
+def test_distances_stay_static_for_a_sealed_goal_and_for_the_parked_agvs_themselves():
+    aisle = GridMap.from_ascii(".....")
+    oracle = DistanceOracle(aisle)
+    positions, goals = np.array([0, 2]), np.array([4, 2])  # AGV 1 is parked on (0, 2), sealing (0, 4) off
+    static = oracle.action_distances(positions, goals)
+    np.testing.assert_array_equal(oracle.action_distances(positions, goals, parked=np.array([2])), static)
+    assert oracle.distances(positions, goals, parked=np.array([2])).tolist() == [4, 0]
+    assert oracle.around([2]) is oracle.around(np.array([2, 2]))  # cached per cell set
+    assert oracle.around([2]).grid.obstacles.tolist() == [[False, False, True, False, False]]
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_maps(max_side=7), st.integers(0, 2**31 - 1), st.integers(1, 3), st.integers(1, 4))
+def test_distances_around_parked_agvs_match_the_walled_map(grid, seed, n_parked, n_driving):
+    rng = np.random.default_rng(seed)
+    free = [grid.index(c) for c in grid.free_cells()]
+    if len(free) < n_parked + 2 * n_driving:
+        return
+    cells = rng.choice(free, size=n_parked + 2 * n_driving, replace=False)
+    parked, positions, goals = cells[:n_parked], cells[n_parked : n_parked + n_driving], cells[n_parked + n_driving :]
+    oracle = DistanceOracle(grid)
+    labels = grid.components().ravel()
+    reachable = labels[positions] == labels[goals]
+    positions, goals = positions[reachable], goals[reachable]
+    if not positions.size:
+        return
+    walled = grid.obstacles.copy()
+    walled.ravel()[parked] = True
+    around = DistanceOracle(GridMap(walled))
+    static = oracle.action_distances(positions, goals)
+    result = oracle.action_distances(positions, goals, parked=parked)
+    for i, (cell, goal) in enumerate(zip(positions.tolist(), goals.tolist())):
+        field = around.field(grid.cell(goal))
+        if field[cell] == UNREACHABLE:
+            assert result[i].tolist() == static[i].tolist()
+        else:
+            dest = [cell if d < 0 or d in parked else d for d in grid.move_table[cell].tolist()]
+            assert result[i].tolist() == field[dest].tolist()
+            assert result[i, STOP] >= static[i, STOP]  # parked AGVs only ever lengthen a route
+    np.testing.assert_array_equal(oracle.distances(positions, goals, parked=parked), result[:, STOP])

@@ -209,6 +209,24 @@ def test_stay_mode_parks_an_agv_that_starts_on_its_goal_and_summarises_truncatio
     assert (infos["agv_1"]["success"], infos["agv_1"]["arrivals"], infos["agv_1"]["makespan"]) == (False, 1, None)
 
 
+def test_parked_distance_map_steers_round_a_parked_agv_without_charging_its_parking():
+    # AGV 1 parks on (0, 2) in step 1, closing the top aisle on AGV 0's way to (0, 5): around
+    # the shelf row it is 10 steps from (0, 1), where the static map says 4.
+    loop = GridMap.from_ascii("......\n.@@@@.\n......")
+    task = [((0, 0), (0, 5)), ((0, 3), (0, 2))]
+    static, parked = (make_env(loop, task=task, on_target="stay", distance_map=m) for m in ("static", "parked"))
+    for env in (static, parked):
+        env.reset()
+    np.testing.assert_array_equal(parked.action_distances(), static.action_distances())  # nothing parked yet
+    first = [env.step({"agv_0": RIGHT, "agv_1": LEFT})[1]["agv_0"] for env in (static, parked)]
+    assert first[0] == first[1] == pytest.approx(R_STEP + 1)  # r4 of step 1 is measured before the parking
+    #                                                  up down left right stop
+    assert static.action_distances()[0].tolist() == [4, 4, 5, 3, 4]
+    assert parked.action_distances()[0].tolist() == [10, 10, 9, 10, 10]
+    back = [env.step({"agv_0": LEFT})[1]["agv_0"] for env in (static, parked)]
+    assert back == [pytest.approx(R_STEP - 1), pytest.approx(R_STEP + 1)]  # turning back is progress round the shelf
+
+
 def test_parallel_api_stay_mode():
     parallel_api_test(make_env("simple", task="random", on_target="stay", seed=2), num_cycles=200)
 
@@ -368,6 +386,8 @@ def test_bad_layout_and_options():
         ("oracle_mode", "dijkstra", "unknown oracle mode"),
         ("max_steps", 0, "max_steps must be a positive integer"),
         ("on_target", "restart", "set max_steps"),
+        ("distance_map", "dynamic", "distance_map must be 'static' or 'parked'"),
+        ("distance_map", "parked", "only on_target='stay' has; got on_target='nothing'"),
     ],
 )
 def test_config_validates_each_option_in_one_place(option, value, message):

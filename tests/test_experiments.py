@@ -597,6 +597,21 @@ def test_ray_backend_gives_the_local_results(smoke_sweep, tmp_path):
         assert _without_wall_times(local) == _without_wall_times(remote)
 
 
+# ------------------------------------------------------------------ parked-distance sweeps
+def test_parked_distance_plan_trains_and_tests_its_arms_around_parked_agvs(tmp_path):
+    from sb3_agv.experiments.plans import PAPER_ENV, PARKED_DISTANCE_ENV, smoke_hyperparameters
+
+    plan = get_plan("parked-distance")
+    assert {r.method for r in plan.runs()} == {"astar-qmix", "astar-selection", "astar-reward"}
+    assert all(r.env_kwargs == {**PAPER_ENV, "distance_map": "parked"} and r.episodes == 2000 for r in plan.runs())
+    small = SweepPlan(name="parked", description="", layouts=("congested",), methods=("astar-qmix",), seeds=(0,),
+                      episodes=4, eval_episodes=1, hyperparameters=smoke_hyperparameters, env_kwargs=PARKED_DISTANCE_ENV)
+    assert not run_sweep(small, tmp_path, workers=1, console=_quiet_console()).failed
+    run = tmp_path / "congested" / "astar-qmix" / "seed_0"
+    assert json.loads((run / CONFIG_FILE).read_text())["env_kwargs"]["distance_map"] == "parked"
+    assert load_run(run).evaluation is not None  # the greedy test drove the fleet with the env's state
+
+
 # ------------------------------------------------------------------ random-task sweeps
 def test_random_task_plan_tests_every_method_on_the_same_unseen_tasks(tmp_path, capsys):
     from sb3_agv.envs import make_env

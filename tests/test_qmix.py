@@ -11,7 +11,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.logger import configure
 
 from sb3_agv import QMIX, VDN
-from sb3_agv.envs import GridMap, make_env
+from sb3_agv.envs import GridMap, make_env, parked_cells
 from sb3_agv.envs.actions import DOWN, LEFT, RIGHT, STOP, UP
 from sb3_agv.evaluation import FleetEvalCallback
 from sb3_agv.methods import QMIX_FAMILY
@@ -28,7 +28,6 @@ from sb3_agv.qmix import (
     VDNMixer,
     epsilon_greedy,
     guidance,
-    guidance_for,
 )
 from sb3_agv.qmix.controller import executed_actions
 from sb3_agv.qmix.exploration import available_actions
@@ -295,7 +294,7 @@ def test_guidance_uses_the_obstacle_aware_distance():
     env = make_env(grid, task=[((2, 1), (0, 1))])
     env.reset()
     before = env.oracle.queries
-    g = guidance_for(env.oracle, env.position_indices, env.goal_indices, eta=0.1)[0]
+    g = guidance(env.action_distances(), eta=0.1)[0]
     assert g[UP] == 0 and g[STOP] == 0  # blocked move = staying
     assert g[LEFT] > 0 and g[RIGHT] > 0  # around the wall gets closer (Manhattan would say not)
     assert g[DOWN] == 0  # off the map
@@ -570,8 +569,37 @@ def test_guidance_at_evaluation_is_switchable():
     scores_without = tiny_model(guide_at_eval=False).act(*_first_step(), None, True)[1]
     env = room_env()
     env.reset()
-    g = guidance_for(env.oracle, env.position_indices, env.goal_indices, 0.1)
+    g = guidance(env.action_distances(), 0.1)
     np.testing.assert_allclose(scores_with - scores_without, g, atol=1e-6)
+
+
+def test_a_model_on_the_parked_distance_map_guides_round_parked_agvs_at_test_time_as_in_training(tmp_path):
+    # AGV 1 parks on (0, 2) in the first step, closing the top aisle on AGV 0's way to (0, 5).
+    loop = GridMap.from_ascii("......\n.@@@@.\n......")
+    env = make_env(loop, task=[((0, 0), (0, 5)), ((0, 3), (0, 2))], on_target="stay", distance_map="parked")
+    env.reset()
+    observations = env.step({"agv_0": RIGHT, "agv_1": LEFT})[0]
+    obs, state = as_rows(observations, env), env.state()
+    assert parked_cells(state, env.grid, 2).tolist() == [loop.index((0, 2))]
+    guided, unguided = tiny_model(env=env), tiny_model(env=env, guide_at_eval=False)
+    assert guided.distance_map == "parked"
+    difference = guided.act(obs, state, None, True)[1] - unguided.act(obs, state, None, True)[1]
+    # the training runner's G, from the env: round the shelf row for AGV 0; none for the parked AGV 1
+    np.testing.assert_allclose(difference[0], guidance(env.action_distances(), 0.1)[0], atol=1e-6)
+    assert difference[0].argmax() == LEFT and not difference[1].any()
+    with pytest.raises(ValueError, match="distance_map='parked'.*env_state=env.state"):
+        guided.predict(obs, deterministic=True)
+    guided.save(tmp_path / "parked")
+    loaded = QMIX.load(tmp_path / "parked")
+    assert loaded.distance_map == "parked"
+    np.testing.assert_array_equal(loaded.act(obs, state, None, True)[1], guided.act(obs, state, None, True)[1])
+    # driving a static-map env, the same model measures G on that env's map
+    static_env = make_env(loop, task=[((0, 0), (0, 5)), ((0, 3), (0, 2))], on_target="stay")
+    static_env.reset()
+    static_obs = as_rows(static_env.step({"agv_0": RIGHT, "agv_1": LEFT})[0], static_env)
+    difference = guided.policy_for(static_env).act(static_obs)[1] - unguided.policy_for(static_env).act(static_obs)[1]
+    np.testing.assert_allclose(difference[0], guidance(static_env.action_distances(), 0.1)[0], atol=1e-6)
+    assert difference[0].argmax() == RIGHT
 
 
 def _first_step():

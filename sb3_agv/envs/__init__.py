@@ -17,6 +17,7 @@ from sb3_agv.envs.warehouse import (
     make_env,
     observation_cells,
     observation_rows,
+    parked_cells,
 )
 
 __all__ = [
@@ -45,6 +46,7 @@ __all__ = [
     "make_env",
     "manhattan",
     "observation_cells",
+    "parked_cells",
     "read_scen",
     "resolve_conflicts",
     "sample_task",

@@ -22,6 +22,8 @@ ONE_SHOT_ON_TARGET = ("nothing", "finish", "stay")
 RENDER_MODES = ("ansi", "rgb_array")
 #: Values of :attr:`WarehouseConfig.oracle_mode`.
 ORACLE_MODES = ("field", "astar")
+#: Values of :attr:`WarehouseConfig.distance_map`.
+DISTANCE_MAPS = ("static", "parked")
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,17 @@ class WarehouseConfig:
     #: How the distance oracle answers: ``"field"`` (default, one cached BFS field per goal)
     #: or ``"astar"`` (one A* search per query), see :class:`~sb3_agv.envs.DistanceOracle`.
     oracle_mode: Literal["field", "astar"] = "field"
+    #: The map the A*-distances are measured on: those of the progress reward r4 (with
+    #: ``reward_distance="astar"``) and of the guidance G that a guided QMIX adds to its
+    #: Q-values (:meth:`WarehouseEnv.action_distances`). ``"static"`` (default, the paper's):
+    #: the shelves alone. ``"parked"`` (needs ``on_target="stay"``): the shelves and every
+    #: parked AGV, so a driving AGV is steered round an aisle that a parked AGV has closed
+    #: (an AGV whose goal the parked AGVs seal off keeps its static distance, see
+    #: :meth:`~sb3_agv.envs.DistanceOracle.around_parked`). Beyond the paper: on the congested
+    #: layout the static distance rates a closed aisle as good as an open one
+    #: (docs/paper_fidelity.md). r4 compares the distances before and after a step under one
+    #: parked set (the one before the step), so an AGV parking never costs another AGV reward.
+    distance_map: Literal["static", "parked"] = "static"
     #: A label for the map, shown in ``repr`` and used by the experiment tools;
     #: :func:`~sb3_agv.envs.make_env` sets the layout name or the map file's stem.
     name: str = "custom"
@@ -78,6 +91,10 @@ class WarehouseConfig:
             raise ValueError(f"unknown oracle mode {self.oracle_mode!r}; expected 'field' or 'astar'")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps}")
+        _check_choice("distance_map", self.distance_map, DISTANCE_MAPS)
+        if self.distance_map == "parked" and self.on_target != "stay":
+            raise ValueError(f"distance_map='parked' measures distances around AGVs parked on their goals, which "
+                             f"only on_target='stay' has; got on_target={self.on_target!r}")
         if self.on_target == "restart" and self.max_steps is None:
             raise ValueError("on_target='restart' (lifelong) episodes run a fixed number of steps: set max_steps")
 
@@ -106,5 +123,5 @@ def _check_choice(option: str, value: Any, choices: tuple[str, ...]) -> None:
 
 __all__ = [
     "WarehouseConfig", "OPTION_NAMES", "REWARD_DISTANCES", "ON_TARGET", "ONE_SHOT_ON_TARGET", "RENDER_MODES",
-    "ORACLE_MODES",
+    "ORACLE_MODES", "DISTANCE_MAPS",
 ]

@@ -173,6 +173,7 @@ class DistanceOracle:
         self.astar_calls = 0
         self._fields: dict[int, np.ndarray] = {}
         self._stacks: dict[bytes, np.ndarray] = {}
+        self._around: dict[bytes, DistanceOracle] = {}
 
     def reset_counters(self) -> None:
         """Set ``fields_built``, ``queries`` and ``astar_calls`` back to zero (caches stay)."""
@@ -209,12 +210,14 @@ class DistanceOracle:
         return value
 
     # ------------------------------------------------------------------------ batch queries
-    def distances(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    def distances(self, positions: np.ndarray, goals: np.ndarray, parked: Optional[np.ndarray] = None) -> np.ndarray:
         """Distance from ``positions[i]`` to ``goals[i]`` for every agent ``i``.
 
         Args:
             positions: flat cell indices, shape ``(n,)``.
             goals: flat cell indices, shape ``(n,)``.
+            parked: optional flat cells of parked AGVs: each agent not among them is measured
+                around them, see :meth:`around_parked`. None (default): the static map.
 
         Returns:
             int64 array ``(n,)``.
@@ -230,9 +233,13 @@ class DistanceOracle:
         else:
             result = self._stack(goals)[np.arange(positions.size), positions]
         self._check_reachable(result, positions, goals)
+        if parked is not None and len(parked):
+            result = self.around_parked(parked, positions, goals, result[:, None], positions[:, None])[:, 0]
         return result
 
-    def action_distances(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    def action_distances(
+        self, positions: np.ndarray, goals: np.ndarray, parked: Optional[np.ndarray] = None
+    ) -> np.ndarray:
         """Distance to each agent's goal from the cell each of the five actions leads to.
 
         A move off the map or into an obstacle leaves the AGV where it is, so its entry equals
@@ -242,6 +249,9 @@ class DistanceOracle:
         Args:
             positions: flat cell indices, shape ``(n,)``.
             goals: flat cell indices, shape ``(n,)``.
+            parked: optional flat cells of parked AGVs: each agent not among them is measured
+                around them, and a move into one leaves it where it is, see
+                :meth:`around_parked`. None (default): the static map.
 
         Returns:
             int64 array ``(n, 5)`` in action order.
@@ -258,7 +268,59 @@ class DistanceOracle:
         else:
             result = self._stack(goals)[np.arange(positions.size)[:, None], dest]
         self._check_reachable(result[:, N_ACTIONS - 1], positions, goals)
+        if parked is not None and len(parked):
+            dest = np.where(np.isin(dest, parked), positions[:, None], dest)
+            result = self.around_parked(parked, positions, goals, result, dest)
         return result
+
+    def around_parked(
+        self, parked: np.ndarray, positions: np.ndarray, goals: np.ndarray, static: np.ndarray, dest: np.ndarray
+    ) -> np.ndarray:
+        """Distances on the map with the parked AGVs' cells as obstacles, where they leave a way.
+
+        On the static map an AGV parked in a one-cell aisle lengthens no distance, although no
+        AGV can pass it (``on_target="stay"``, docs/paper_fidelity.md). Here each agent that is
+        not itself parked (its cell is not in ``parked``) and can still reach its goal around
+        the parked cells gets its row measured on :meth:`around` ``parked``; an agent whose
+        goal they seal off keeps its static row (it must wait for no one: parked AGVs never
+        move, so the static distance is the only finite measure it has).
+
+        Args:
+            parked: flat cells of the parked AGVs, any order.
+            positions: flat cells of the agents, ``(n,)``.
+            goals: flat goal cells of the agents, ``(n,)``.
+            static: int64 ``(n, k)``, the static distances from the cells ``dest``.
+            dest: int64 ``(n, k)``, the cells each row's entries are measured from.
+
+        Returns:
+            int64 ``(n, k)``: ``static`` with the rows of the agents that drive around the
+            parked cells replaced.
+        """
+        parked = np.unique(np.asarray(parked, dtype=np.int64))
+        detour = self.around(parked)
+        result = static.copy()
+        driving = ~np.isin(positions, parked)
+        for i in np.flatnonzero(driving).tolist():
+            field = detour.field(self.grid.cell(int(goals[i])))
+            if field[positions[i]] != UNREACHABLE:
+                result[i] = field[dest[i]]
+        return result
+
+    def around(self, cells: np.ndarray) -> "DistanceOracle":
+        """The oracle of this map with the flat ``cells`` as extra obstacles (cached per cell set).
+
+        Its counters are its own: lookups on it do not count in this oracle's ``queries``.
+        """
+        cells = np.unique(np.asarray(cells, dtype=np.int64))
+        key = cells.tobytes()
+        oracle = self._around.get(key)
+        if oracle is None:
+            if len(self._around) > 4096:  # parked sets of past episodes
+                self._around.clear()
+            obstacles = self.grid.obstacles.copy()
+            obstacles.ravel()[cells] = True
+            oracle = self._around[key] = DistanceOracle(GridMap(obstacles), mode=self.mode)
+        return oracle
 
     # ----------------------------------------------------------------------------- internal
     def _stack(self, goals: np.ndarray) -> np.ndarray:

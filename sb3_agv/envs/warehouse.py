@@ -190,7 +190,6 @@ class WarehouseEnv(ParallelEnv):
         self._goal_cells = np.array(task.goals, dtype=np.int64)
         self._start_cells = np.array(task.starts, dtype=np.int64)
         self._pos = self._start.copy()
-        self._dist = self._distances(self._pos)
         if self._config.max_steps is not None:
             self.max_steps = self._config.max_steps
         else:
@@ -200,6 +199,7 @@ class WarehouseEnv(ParallelEnv):
         # _active: the AGV still acts; _parked: it keeps its goal cell without acting ("stay").
         self._parked = self._at_goal.copy() if self.on_target == "stay" else np.zeros(self._n, dtype=bool)
         self._active = ~self._parked
+        self._dist = self._distances(self._pos)  # under the parked set, for distance_map="parked"
         self._reached = self._at_goal.copy()
         self._arrival = np.where(self._at_goal, 0, -1)
         self._deliveries = 0
@@ -352,7 +352,10 @@ class WarehouseEnv(ParallelEnv):
         elif self.on_target != "nothing":
             terminated = self._at_goal.copy()
             if self.on_target == "stay":
-                self._parked |= self._active & self._at_goal
+                newly_parked = self._active & self._at_goal
+                self._parked |= newly_parked
+                if self._config.distance_map == "parked" and newly_parked.any():
+                    self._dist = self._distances(self._pos)  # the next step's r4 starts from the new parked set
             self._active &= ~self._at_goal
             episode_over = not self._active.any()
         else:
@@ -443,6 +446,15 @@ class WarehouseEnv(ParallelEnv):
         """Flat goal index of every AGV, int64 ``(n,)`` (a copy)."""
         self._require_reset()
         return self._goal.copy()
+
+    def action_distances(self) -> np.ndarray:
+        """Every AGV's A*-distance to its goal from the cell each action leads to, on the env's
+        :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`: int64 ``(n, 5)`` in action order,
+        the stop column being the current distance (see
+        :meth:`~sb3_agv.envs.DistanceOracle.action_distances`). The guidance G of a guided
+        QMIX is computed from it."""
+        self._require_reset()
+        return self.oracle.action_distances(self._pos, self._goal, parked=self._distance_obstacles())
 
     @property
     def active_mask(self) -> np.ndarray:
@@ -545,10 +557,15 @@ class WarehouseEnv(ParallelEnv):
         self._dist = self._distances(self._pos)
 
     def _distances(self, positions: np.ndarray) -> np.ndarray:
+        """r4's distance of every AGV from ``positions`` to its goal, on the env's distance map."""
         if self.reward_distance == "astar":
-            return self.oracle.distances(positions, self._goal)
+            return self.oracle.distances(positions, self._goal, parked=self._distance_obstacles())
         rows, cols = np.divmod(positions, self.grid.width)
         return np.abs(rows - self._goal_cells[:, 0]) + np.abs(cols - self._goal_cells[:, 1])
+
+    def _distance_obstacles(self) -> Optional[np.ndarray]:
+        """The parked AGVs' flat cells with ``distance_map="parked"``, else None (the static map)."""
+        return self._pos[self._parked] if self._config.distance_map == "parked" else None
 
     def _observations(self) -> np.ndarray:
         """Observations of all AGVs, float32 ``(n, obs_dim)``; zeros for finished or parked AGVs."""
@@ -631,6 +648,34 @@ def live_actions(actions: np.ndarray, agents: Sequence[str], rows: np.ndarray) -
     row in ``rows (n, obs_dim)`` is non-zero, which are ``env.agents``."""
     live = rows.any(axis=1)
     return {agent: int(actions[i]) for i, agent in enumerate(agents) if live[i]}
+
+
+def parked_cells(state: np.ndarray, grid: GridMap, n_agents: int) -> np.ndarray:
+    """The flat cells of the AGVs parked on their goals, read from the env's global state.
+
+    With ``on_target="stay"`` an AGV on its goal is parked there, and :meth:`WarehouseEnv.state`
+    holds every AGV's scaled cell and its at-goal flag: this is how a fleet policy that is given
+    the state (:meth:`sb3_agv.QMIX.act`) measures its distances around the parked AGVs
+    (``distance_map="parked"``), as a warehouse's control system knows which AGVs have delivered.
+
+    Args:
+        state: float ``(5 n + 1,)``, a :meth:`WarehouseEnv.state` of ``grid``.
+        grid: the env's map.
+        n_agents: the env's AGVs ``n``.
+
+    Returns:
+        int64 ``(p,)`` flat cells, in agent order.
+
+    Raises:
+        ValueError: a state of another length than ``5 n_agents + 1``.
+    """
+    state = np.asarray(state, dtype=np.float64)
+    if state.shape != (5 * n_agents + 1,):
+        raise ValueError(f"a global state of {n_agents} AGVs has shape ({5 * n_agents + 1},), got {state.shape}")
+    scale = [max(grid.height - 1, 1), max(grid.width - 1, 1)]
+    cells = np.rint(state[: 2 * n_agents].reshape(n_agents, 2) * scale).astype(np.int64)
+    at_goal = state[4 * n_agents : 5 * n_agents] > 0.5
+    return cells[at_goal, 0] * grid.width + cells[at_goal, 1]
 
 
 def observation_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,10 @@ options, and what they cost.
   plan's world and settings) for :data:`RANDOM_TASK_EPISODES` episodes; then every method,
   CBS (10 s per task), LaCAM and the control included, is tested on the same 100 unseen tasks
   (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`).
+* ``"parked-distance"``: beyond the paper, the paper plan's three guided or A*-rewarded arms
+  with A*-distances measured around parked AGVs (:data:`PARKED_DISTANCE_ENV`): on congested
+  the static distance of the paper rates an aisle that a parked AGV has closed as good as an
+  open one, and every QMIX arm of the paper plan fails there on that (docs/paper_fidelity.md).
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
   whole sweep and report take about a minute. The tests and the tutorial use it.
 
@@ -78,6 +82,11 @@ QMIX_LEARNING_RATE = 1e-4
 
 #: Env options of the paper plan (see the module docstring for why).
 PAPER_ENV: Mapping[str, Any] = MappingProxyType({"on_target": "stay", "max_steps": 100})
+
+#: Env options of the parked-distance plan: the paper plan's world, with the A*-distances of
+#: r4 and G measured on the map with every parked AGV as an obstacle
+#: (:attr:`sb3_agv.envs.WarehouseConfig.distance_map`).
+PARKED_DISTANCE_ENV: Mapping[str, Any] = MappingProxyType({**PAPER_ENV, "distance_map": "parked"})
 
 #: Env options of the random-task plan: a new task every episode, in the paper plan's world.
 RANDOM_TASK_ENV: Mapping[str, Any] = MappingProxyType({"task": "random", **PAPER_ENV})
@@ -278,6 +287,18 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             eval_episodes=100,
             hyperparameters=random_task_hyperparameters,
             env_kwargs=RANDOM_TASK_ENV,
+        ),
+        "parked-distance": SweepPlan(
+            name="parked-distance",
+            description="the paper plan's A*-QMIX, A*-Guided Selection only and A*-Distance Reward only with "
+            "A*-distances around parked AGVs: 4 layouts x 5 seeds x 2000 episodes",
+            layouts=LAYOUTS,
+            methods=("astar-qmix", "astar-selection", "astar-reward"),
+            seeds=(0, 1, 2, 3, 4),
+            episodes=2000,
+            eval_episodes=1,
+            hyperparameters=paper_hyperparameters,
+            env_kwargs=PARKED_DISTANCE_ENV,
         ),
         "smoke": SweepPlan(
             name="smoke",

@@ -11,7 +11,7 @@ and :mod:`.mixers` (networks), :mod:`.exploration` (epsilon and the guidance G),
 from sb3_agv.qmix.buffers import Episode, EpisodeBatch, EpisodeRecorder, EpisodeReplayBuffer
 from sb3_agv.qmix.callbacks import EpisodeProgressBar
 from sb3_agv.qmix.controller import FleetController, FleetPolicy, FleetState, executed_actions
-from sb3_agv.qmix.exploration import LinearEpsilon, epsilon_greedy, guidance, guidance_for
+from sb3_agv.qmix.exploration import LinearEpsilon, epsilon_greedy, guidance
 from sb3_agv.qmix.learner import QLearner, TargetQCache, td_lambda_targets, td_loss
 from sb3_agv.qmix.mixers import QMixer, VDNMixer
 from sb3_agv.qmix.policies import AgentNetwork, QMixPolicy
@@ -44,7 +44,6 @@ __all__ = [
     "epsilon_greedy",
     "executed_actions",
     "guidance",
-    "guidance_for",
     "td_lambda_targets",
     "td_loss",
 ]

@@ -45,12 +45,17 @@ class FleetOffPolicyAlgorithm(OffPolicyAlgorithm):
     Subclasses set ``algorithm`` (the saved class name), ``n_envs``, ``oracle_queries`` and
     ``_pending_episodes`` in their constructor, implement ``_setup_model``,
     ``collect_rollouts`` and ``train``, and register with :meth:`register`. ``_attach`` takes
-    ``n_agents``, ``obs_dim``, ``state_dim``, the spaces, ``agent_names`` and ``grid`` from
-    the env; a subclass extends it to drop what it built for the previous env.
+    ``n_agents``, ``obs_dim``, ``state_dim``, the spaces, ``agent_names``, ``grid`` and
+    ``distance_map`` from the env; a subclass extends it to drop what it built for the previous
+    env.
     """
 
     env: Optional[FleetEnvs]
     replay_buffer: EpisodeReplayBuffer
+    #: The env's :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`, which the guidance G of
+    #: ``predict`` / ``act`` follows; saved with the model (files saved before the option
+    #: existed were all trained on the static map, hence this default).
+    distance_map: str = "static"
     #: saved ``algorithm`` name -> class, for :meth:`load` (filled by :meth:`register`).
     _algorithms: ClassVar[dict[str, type[FleetOffPolicyAlgorithm]]] = {}
 
@@ -75,6 +80,7 @@ class FleetOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.n_agents, self.obs_dim, self.state_dim = first.n_agents, first.obs_dim, first.state_dim
         self.agent_names = tuple(first.possible_agents)
         self.grid = first.grid
+        self.distance_map = first.config.distance_map
 
     def _check_episode_counts(self, **counts: int) -> None:
         """Check ``batch_size``, ``buffer_size`` and ``counts`` are positive integers, the

@@ -3,7 +3,9 @@
 It plays the role of EPyMARL's multi-agent controller: one batched pass of the shared agent
 network for every AGV, plus the paper's A*-distance guidance ``G`` and the mask of moves into
 shelves or off the map. Execution is decentralised: each AGV uses only its own observation,
-its own history and the static map (its cell and goal are read from its observation).
+its own history and the static map (its cell and goal are read from its observation); with
+``distance_map="parked"`` G also needs the cells of the parked AGVs, which :meth:`FleetPolicy.act`
+reads from the env's global state.
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ import torch as th
 from sb3_agv.envs.actions import N_ACTIONS, actions_between
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.warehouse import live_actions, observation_cells, observation_rows
-from sb3_agv.qmix.exploration import available_actions, guidance_for
+from sb3_agv.envs.warehouse import live_actions, observation_cells, observation_rows, parked_cells
+from sb3_agv.qmix.exploration import available_actions, guidance
 from sb3_agv.qmix.packing import NO_ACTION
 from sb3_agv.qmix.policies import QMixPolicy
 
@@ -83,8 +85,17 @@ class FleetPolicy:
         return self.controller.oracle
 
     def act(self, observations, env_state=None, hidden: Optional[FleetState] = None, episode_start: bool = False):
-        """Greedy actions, scores and the next state, as :meth:`sb3_agv.QMIX.act`."""
-        return self.controller.greedy(observations, None if hidden is None or episode_start else hidden, self.guided)
+        """Greedy actions, scores and the next state, as :meth:`sb3_agv.QMIX.act`.
+
+        Raises:
+            ValueError: a guided policy with ``distance_map="parked"`` and no ``env_state``
+                (the parked AGVs' cells are read from it).
+        """
+        controller, parked = self.controller, None
+        if controller.distance_map == "parked" and env_state is not None:
+            parked = parked_cells(env_state, controller.grid, controller.n_agents)
+        state = None if hidden is None or episode_start else hidden
+        return controller.greedy(observations, state, self.guided, parked)
 
 
 class FleetController:
@@ -97,6 +108,9 @@ class FleetController:
         eta: guiding coefficient of ``G``.
         mask_invalid_moves: restrict choices to moves that stay on the map and off obstacles.
         device: where the agent network runs.
+        distance_map: the map G's distances are measured on, as the env option
+            :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`: ``"static"`` (default) or
+            ``"parked"`` (then :meth:`scores` needs the parked AGVs' cells).
 
     The fleet may be larger or smaller than the one the networks were trained for
     (``len(agent_names)`` AGVs) when the agent network has no agent-id input.
@@ -118,10 +132,12 @@ class FleetController:
         eta: float,
         mask_invalid_moves: bool,
         device: th.device,
+        distance_map: str = "static",
     ):
         self.policy, self.grid, self.eta, self.mask_invalid_moves, self.device = (
             policy, grid, eta, mask_invalid_moves, device
         )
+        self.distance_map = distance_map
         self.agent_names = tuple(agent_names)
         self.n_agents = len(self.agent_names)
         if self.n_agents != policy.n_agents and policy.net_kwargs["obs_agent_id"]:
@@ -163,7 +179,11 @@ class FleetController:
         return live_actions(actions, self.agent_names, obs)
 
     def greedy(
-        self, observations: Union[np.ndarray, Mapping[str, np.ndarray]], state: Optional[FleetState], guided: bool
+        self,
+        observations: Union[np.ndarray, Mapping[str, np.ndarray]],
+        state: Optional[FleetState],
+        guided: bool,
+        parked: Optional[np.ndarray] = None,
     ) -> tuple[np.ndarray, np.ndarray, FleetState]:
         """Greedy (epsilon 0) actions over the available ones: the fleet-policy step of ``act``.
 
@@ -171,12 +191,13 @@ class FleetController:
             observations: rows ``(n, obs_dim)`` or an env observation dict.
             state: the previous step's state, None at an episode's start.
             guided: add ``G`` to the Q-values.
+            parked: the parked AGVs' flat cells, see :meth:`scores`.
 
         Returns:
             ``(actions int64 (n,), scores float64 (n, 5), next_state)``.
         """
         obs = self.observation_rows(observations)
-        scores, available, next_state = self.scores(obs, state, guided)
+        scores, available, next_state = self.scores(obs, state, guided, parked)
         actions = np.argmax(np.where(available, scores, -np.inf), axis=1).astype(np.int64)
         return actions, scores, next_state
 
@@ -209,7 +230,7 @@ class FleetController:
         return q_values.reshape(m, n, N_ACTIONS).cpu().numpy().astype(np.float64), next_hidden.reshape(m, n, -1)
 
     def scores(
-        self, obs: np.ndarray, state: Optional[FleetState], guided: bool
+        self, obs: np.ndarray, state: Optional[FleetState], guided: bool, parked: Optional[np.ndarray] = None
     ) -> tuple[np.ndarray, np.ndarray, FleetState]:
         """Every AGV's scores, available actions and next recurrent state.
 
@@ -217,9 +238,15 @@ class FleetController:
             obs: float32 ``(n, obs_dim)``; an all-zero row is an AGV that has left the map.
             state: the state of the previous step, None at an episode's start.
             guided: add ``G`` to the Q-values.
+            parked: int ``(p,)`` flat cells of the parked AGVs (e.g. from
+                :func:`~sb3_agv.envs.parked_cells`), which G's distances go around; needed
+                when guided with ``distance_map="parked"``, ignored otherwise.
 
         Returns:
             ``(scores float64 (n, 5), available bool (n, 5), next_state)``.
+
+        Raises:
+            ValueError: guided with ``distance_map="parked"`` and ``parked`` None.
         """
         if state is None:
             hidden = self.policy.initial_hidden(self.n_agents)
@@ -233,7 +260,13 @@ class FleetController:
         positions, goals = observation_cells(obs, self.grid)
         active = obs.any(axis=1)
         if guided:
-            scores[active] += guidance_for(self.oracle, positions[active], goals[active], self.eta)
+            if self.distance_map == "static":
+                parked = None
+            elif parked is None:
+                raise ValueError("G is measured around parked AGVs (distance_map='parked'), whose cells come from the "
+                                 "env's global state: act through act(observations, env_state=env.state())")
+            distances = self.oracle.action_distances(positions[active], goals[active], parked=parked)
+            scores[active] += guidance(distances, self.eta)
         available = np.ones_like(scores, dtype=bool)
         if self.mask_invalid_moves:
             available[active] = available_actions(self.grid.move_table, positions[active])

@@ -22,7 +22,6 @@ from typing import Optional
 import numpy as np
 
 from sb3_agv.envs.actions import N_ACTIONS, STOP
-from sb3_agv.envs.distance import DistanceOracle
 
 
 @dataclass(frozen=True)
@@ -68,6 +67,7 @@ def guidance(action_distances: np.ndarray, eta: float) -> np.ndarray:
     Args:
         action_distances: int array ``(n, 5)``, the distance to each agent's goal from the
             cell each action leads to, as returned by
+            :meth:`sb3_agv.envs.WarehouseEnv.action_distances` (on the env's distance map) or
             :meth:`sb3_agv.envs.DistanceOracle.action_distances`. The stop column is the
             current distance ``d_t``.
         eta: the guiding coefficient (Table 1: 0.1).
@@ -80,18 +80,6 @@ def guidance(action_distances: np.ndarray, eta: float) -> np.ndarray:
         raise ValueError(f"action_distances must have shape (n, {N_ACTIONS}), got {distances.shape}")
     current = distances[:, STOP : STOP + 1]
     return eta * (current - distances) / np.maximum(1.0, current)
-
-
-def guidance_for(oracle: DistanceOracle, positions: np.ndarray, goals: np.ndarray, eta: float) -> np.ndarray:
-    """G for agents at flat cells ``positions`` heading to flat cells ``goals``.
-
-    One vectorised :meth:`DistanceOracle.action_distances` lookup for all agents and actions
-    (``5 n`` oracle queries); no search runs in the loop.
-
-    Returns:
-        float64 array ``(n, 5)``, see :func:`guidance`.
-    """
-    return guidance(oracle.action_distances(positions, goals), eta)
 
 
 def available_actions(move_table: np.ndarray, positions: np.ndarray) -> np.ndarray:

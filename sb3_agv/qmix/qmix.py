@@ -237,7 +237,8 @@ class QMIX(FleetOffPolicyAlgorithm):
         """The fleet controller on the model's map, networks, ``eta`` and move masking."""
         if self._controller is None:
             self._controller = FleetController(
-                self.policy, self.grid, self.agent_names, self.eta, self.mask_invalid_moves, self.device
+                self.policy, self.grid, self.agent_names, self.eta, self.mask_invalid_moves, self.device,
+                self.distance_map,
             )
         return self._controller
 
@@ -382,7 +383,9 @@ class QMIX(FleetOffPolicyAlgorithm):
         """All AGVs' actions from their observations, carrying the recurrent state (decentralised).
 
         Each AGV uses only its own observation, its own history and the static map (for G,
-        with its cell and goal decoded by :func:`sb3_agv.envs.observation_cells`).
+        with its cell and goal decoded by :func:`sb3_agv.envs.observation_cells`). A guided
+        model trained with ``distance_map="parked"`` also needs the parked AGVs' cells, which
+        observations alone do not hold: drive it with :meth:`act` and the env's state.
 
         Args:
             observation: the env's observation dict (agent name -> ``(obs_dim,)``, as
@@ -402,9 +405,9 @@ class QMIX(FleetOffPolicyAlgorithm):
             ``(n_agents,)``. Pass ``state`` to the next call.
 
         Raises:
-            ValueError: on a wrong observation shape or agent name, or observations that do
+            ValueError: on a wrong observation shape or agent name, observations that do
                 not follow from the previous ones by one move per AGV (a new episode without
-                episode_start).
+                episode_start), or a guided model with ``distance_map="parked"``.
         """
         obs = self.controller.observation_rows(observation)
         start = state is None or (episode_start is not None and bool(np.any(episode_start)))
@@ -427,7 +430,10 @@ class QMIX(FleetOffPolicyAlgorithm):
 
         Args:
             observations: float ``(n_agents, obs_dim)``.
-            env_state: the env's global state; unused (execution is decentralised).
+            env_state: the env's global state (:meth:`~sb3_agv.envs.WarehouseEnv.state`).
+                Used only by a guided model with ``distance_map="parked"``, for the cells of
+                the parked AGVs (:func:`~sb3_agv.envs.parked_cells`); the agent network
+                never sees it (execution is decentralised).
             hidden: the state returned by the previous call, None at an episode's start.
             episode_start: True at the first step of an episode.
 
@@ -442,7 +448,8 @@ class QMIX(FleetOffPolicyAlgorithm):
 
         ``env`` may have another map, and, when the agent network has no agent-id input
         (``policy_kwargs={"obs_agent_id": False}``), another number of AGVs: the network sees
-        only each AGV's local observation and history, and ``G`` reads the new map.
+        only each AGV's local observation and history, and ``G`` reads the new map, measured
+        on ``env``'s :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`.
 
         Raises:
             ValueError: an observation length other than the model's, or another fleet size
@@ -451,7 +458,7 @@ class QMIX(FleetOffPolicyAlgorithm):
         if env.obs_dim != self.obs_dim:
             raise ValueError(f"the env's observations have {env.obs_dim} entries, the model's {self.obs_dim}")
         controller = FleetController(self.policy, env.grid, env.possible_agents, self.eta, self.mask_invalid_moves,
-                                     self.device)
+                                     self.device, env.config.distance_map)
         return FleetPolicy(controller, self._guided_at_eval)
 
     @property

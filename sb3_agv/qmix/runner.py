@@ -18,7 +18,7 @@ from sb3_agv.envs.actions import N_ACTIONS, STOP
 from sb3_agv.envs.warehouse import WarehouseEnv
 from sb3_agv.qmix.buffers import Episode, EpisodeRecorder
 from sb3_agv.qmix.controller import FleetController
-from sb3_agv.qmix.exploration import available_actions, epsilon_greedy, guidance_for
+from sb3_agv.qmix.exploration import available_actions, epsilon_greedy, guidance
 from sb3_agv.qmix.packing import NO_ACTION
 
 #: What QMIX accepts as an env: a ``WarehouseEnv`` (copied for ``n_envs > 1``) or a factory.
@@ -146,7 +146,7 @@ class EpisodeRunner:
             n_copies: how many copies play.
             epsilon: float ``(n_copies,)``, each copy's exploration rate.
             rng: the action sampler.
-            guided: add the guidance G (from each copy's own env oracle) to the Q-values.
+            guided: add the guidance G (from each copy's own env, on its distance map) to the Q-values.
         """
         envs, recorders = self.envs.envs[:n_copies], self.recorders
         n, mask = controller.n_agents, controller.mask_invalid_moves
@@ -178,8 +178,7 @@ class EpisodeRunner:
             scores = q_values
             if guided:
                 for j, k in enumerate(live):
-                    env_k = envs[k]
-                    scores[j] += guidance_for(env_k.oracle, env_k.position_indices, env_k.goal_indices, controller.eta)
+                    scores[j] += guidance(envs[k].action_distances(), controller.eta)
             actions = epsilon_greedy(scores, epsilon[live, None], rng, available if every else available[live])
             # env steps (the rule pool re-selects blocked moves by the scores) and recording
             dones = np.zeros(n_copies, dtype=bool)
