@@ -8,6 +8,7 @@ import io
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -610,6 +611,26 @@ def test_parked_distance_plan_trains_and_tests_its_arms_around_parked_agvs(tmp_p
     run = tmp_path / "congested" / "astar-qmix" / "seed_0"
     assert json.loads((run / CONFIG_FILE).read_text())["env_kwargs"]["distance_map"] == "parked"
     assert load_run(run).evaluation is not None  # the greedy test drove the fleet with the env's state
+
+
+@pytest.mark.slow
+def test_parked_distance_option_reproduces_the_probe_run_it_replaced(tmp_path):
+    """The first 80 episodes (16 with gradient steps) of congested A*-QMIX seed 0 under the
+    parked-distance plan, value for value as the probe that patched the library recorded them
+    (docs/results/fidelity/parked_distance/both)."""
+    import dataclasses
+
+    from sb3_agv.experiments.worker import execute_run
+
+    (spec,) = get_plan("parked-distance").runs(["congested"], ["astar-qmix"], [0])
+    execute_run(dataclasses.replace(spec, episodes=80), tmp_path)
+    probe = Path(__file__).parents[1] / "docs/results/fidelity/parked_distance/both/seed_0/progress.csv"
+    with open(tmp_path / "progress.csv") as ours, open(probe) as recorded:
+        ours, recorded = list(csv.DictReader(ours)), list(csv.DictReader(recorded))[:80]
+    assert len(ours) == 80 and any(row["loss"] for row in ours)
+    for row in (*ours, *recorded):
+        del row["wall_time"]
+    assert ours == recorded
 
 
 # ------------------------------------------------------------------ random-task sweeps
