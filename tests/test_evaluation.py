@@ -248,6 +248,25 @@ def test_control_follows_the_astar_distance_and_avoids_walls():
     assert scores[0, actions[0]] == scores.max() and scores[0, actions[0]] >= 1.0
 
 
+def test_control_on_the_parked_distance_map_goes_round_a_parked_agv():
+    # AGV 1 parks on (0, 2) in the first step, closing the top aisle on AGV 0's way to (0, 5).
+    loop = GridMap.from_ascii("......\n.@@@@.\n......")
+    task = Scenario(((0, 0), (0, 3)), ((0, 5), (0, 2)))
+    chosen = {}
+    for distance_map in ("static", "parked"):
+        env = make_env(loop, task=task, on_target="stay", distance_map=distance_map)
+        env.reset()
+        rows = np.stack(list(env.step({"agv_0": RIGHT, "agv_1": LEFT})[0].values()))
+        chosen[distance_map] = int(AStarGreedyPolicy(env, seed=0).act(rows, env.state())[0][0])
+    assert chosen == {"static": RIGHT, "parked": LEFT}  # into the parked AGV, or back and round the shelf
+    with pytest.raises(ValueError, match="distance_map='parked'.*env_state=env.state"):
+        AStarGreedyPolicy(env, seed=0).act(rows)
+    # Around parked AGVs the control solves large, which it fails on the static map with seed 2.
+    results = [evaluate(AStarGreedyPolicy(env, seed=2), env).success_rate
+               for env in (make_env("large", on_target="stay", max_steps=100, distance_map=m) for m in ("static", "parked"))]
+    assert results == [0.0, 1.0]
+
+
 def test_control_is_seeded_and_breaks_ties_at_random():
     env = make_env("simple", seed=0)
     runs = [evaluate(AStarGreedyPolicy(env, seed=seed), env, record_paths=True) for seed in (1, 1, 2, 3, 4)]

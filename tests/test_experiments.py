@@ -603,14 +603,19 @@ def test_parked_distance_plan_trains_and_tests_its_arms_around_parked_agvs(tmp_p
     from sb3_agv.experiments.plans import PAPER_ENV, PARKED_DISTANCE_ENV, smoke_hyperparameters
 
     plan = get_plan("parked-distance")
-    assert {r.method for r in plan.runs()} == {"astar-qmix", "astar-selection", "astar-reward"}
-    assert all(r.env_kwargs == {**PAPER_ENV, "distance_map": "parked"} and r.episodes == 2000 for r in plan.runs())
-    small = SweepPlan(name="parked", description="", layouts=("congested",), methods=("astar-qmix",), seeds=(0,),
-                      episodes=4, eval_episodes=1, hyperparameters=smoke_hyperparameters, env_kwargs=PARKED_DISTANCE_ENV)
+    assert {r.method for r in plan.runs()} == {"astar-qmix", "astar-selection", "astar-reward", "astar-greedy"}
+    assert all(r.env_kwargs == {**PAPER_ENV, "distance_map": "parked"} for r in plan.runs())
+    assert {r.episodes for r in plan.runs() if r.is_trained} == {2000}
+    small = SweepPlan(name="parked", description="", layouts=("congested",), methods=("astar-qmix", "astar-greedy"),
+                      seeds=(0,), episodes=4, eval_episodes=1, hyperparameters=smoke_hyperparameters,
+                      env_kwargs=PARKED_DISTANCE_ENV)
     assert not run_sweep(small, tmp_path, workers=1, console=_quiet_console()).failed
     run = tmp_path / "congested" / "astar-qmix" / "seed_0"
     assert json.loads((run / CONFIG_FILE).read_text())["env_kwargs"]["distance_map"] == "parked"
     assert load_run(run).evaluation is not None  # the greedy test drove the fleet with the env's state
+    # Around parked AGVs the control solves congested (seed 0), which it fails on the static map.
+    control = load_run(tmp_path / "congested" / "astar-greedy" / "seed_0").evaluation
+    assert control["success_rate"] == 1.0
 
 
 @pytest.mark.slow

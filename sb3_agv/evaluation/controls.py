@@ -13,7 +13,9 @@ paper's A* ingredient and nothing learned:
 It is decentralised like QMIX: each AGV's cell and goal are decoded from its own observation
 (:func:`sb3_agv.envs.observation_cells`) and the distances come from the policy's own
 :class:`~sb3_agv.envs.DistanceOracle` on the static map (one batched lookup per step), whose
-queries the harness counts as A* calls. An all-zero observation row is an AGV that is no
+queries the harness counts as A* calls. On an env with ``distance_map="parked"`` they are
+measured around the parked AGVs, read from the env's global state, as a guided QMIX on that
+env measures its G. An all-zero observation row is an AGV that is no
 longer on the map (``on_target="finish"``); it gets stop and zero scores, which the env
 ignores.
 """
@@ -27,7 +29,7 @@ import numpy as np
 from sb3_agv.envs.actions import N_ACTIONS, STOP
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells
+from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells, parked_cells
 from sb3_agv.methods import CONTROL_METHODS
 
 #: Score of a move into an obstacle or off the map: below every real distance reduction
@@ -42,7 +44,8 @@ class AStarGreedyPolicy:
     """A fleet that steps every AGV along its A*-distance gradient (the fleet-policy protocol).
 
     Args:
-        world: the env (its map is used) or the map the observations come from.
+        world: the env (its map and its :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`
+            are used) or the map the observations come from (the static distance map).
         seed: seed of the random tie-break among equally good actions.
         oracle_mode: the distance oracle's mode (``"field"``: a cached reverse search per goal,
             or ``"astar"``: one A* search per lookup); both give the exact A*-distance.
@@ -65,6 +68,7 @@ class AStarGreedyPolicy:
         if not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
         self.grid = world.grid if isinstance(world, WarehouseEnv) else world
+        self.distance_map = world.config.distance_map if isinstance(world, WarehouseEnv) else "static"
         self.seed = seed
         self.epsilon = float(epsilon)
         self.rng = np.random.default_rng(seed)
@@ -75,7 +79,8 @@ class AStarGreedyPolicy:
 
         Args:
             observations: float ``(n, obs_dim)``; all-zero rows are AGVs off the map.
-            env_state: unused (decentralised).
+            env_state: the env's global state; read only with ``distance_map="parked"``, for
+                the parked AGVs' cells (:func:`~sb3_agv.envs.parked_cells`).
             hidden: unused (no memory); returned as None.
             episode_start: unused.
 
@@ -89,7 +94,7 @@ class AStarGreedyPolicy:
         scores = np.zeros((len(observations), N_ACTIONS))
         if on_map.any():
             positions, goals = observation_cells(observations[on_map], self.grid)
-            distances = self.oracle.action_distances(positions, goals)
+            distances = self.oracle.action_distances(positions, goals, parked=self._parked(env_state, len(observations)))
             reduction = distances[:, STOP : STOP + 1] - distances
             blocked = self.grid.move_table[positions] < 0
             # The tie-break is drawn for every AGV on the map, every step: seeded, reproducible.
@@ -102,6 +107,15 @@ class AStarGreedyPolicy:
             keys = np.where(scores > BLOCKED_SCORE, self.rng.random(scores.shape), -1.0)
             actions = np.where(explore, np.argmax(keys, axis=1), actions).astype(np.int64)
         return actions, scores, None
+
+    def _parked(self, env_state: Any, n_agents: int) -> Optional[np.ndarray]:
+        """The parked AGVs' cells with ``distance_map="parked"`` (None: the static map)."""
+        if self.distance_map == "static":
+            return None
+        if env_state is None:
+            raise ValueError("this control measures distances around parked AGVs (distance_map='parked'), whose "
+                             "cells come from the env's global state: pass env_state=env.state()")
+        return parked_cells(env_state, self.grid, n_agents)
 
 
 def make_control(name: str, world: Union[WarehouseEnv, GridMap], seed: Optional[int] = None, **options: Any):

@@ -15,7 +15,8 @@ options, and what they cost.
   CBS (10 s per task), LaCAM and the control included, is tested on the same 100 unseen tasks
   (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`).
 * ``"parked-distance"``: beyond the paper, the paper plan's three guided or A*-rewarded arms
-  with A*-distances measured around parked AGVs (:data:`PARKED_DISTANCE_ENV`): on congested
+  and the control with A*-distances measured around parked AGVs (:data:`PARKED_DISTANCE_ENV`,
+  which the control follows too): on congested
   the static distance of the paper rates an aisle that a parked AGV has closed as good as an
   open one, and every QMIX arm of the paper plan fails there on that (docs/paper_fidelity.md).
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
@@ -290,10 +291,10 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
         ),
         "parked-distance": SweepPlan(
             name="parked-distance",
-            description="the paper plan's A*-QMIX, A*-Guided Selection only and A*-Distance Reward only with "
-            "A*-distances around parked AGVs: 4 layouts x 5 seeds x 2000 episodes",
+            description="the paper plan's A*-QMIX, A*-Guided Selection only, A*-Distance Reward only and the "
+            "A*-greedy control with A*-distances around parked AGVs: 4 layouts x 5 seeds x 2000 episodes",
             layouts=LAYOUTS,
-            methods=("astar-qmix", "astar-selection", "astar-reward"),
+            methods=("astar-qmix", "astar-selection", "astar-reward", "astar-greedy"),
             seeds=(0, 1, 2, 3, 4),
             episodes=2000,
             eval_episodes=1,

@@ -49,8 +49,8 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     elif not spec.is_trained:
         from sb3_agv.evaluation.controls import make_control
 
-        grid = evaluation_env(spec).grid
-        evaluate_and_record(spec, folder, make_control(spec.method, grid, seed=spec.seed, **spec.hyperparameters))
+        env = evaluation_env(spec)  # the control follows its map and distance map
+        evaluate_and_record(spec, folder, make_control(spec.method, env, seed=spec.seed, **spec.hyperparameters))
     else:
         from sb3_agv.experiments.training import train_and_record  # torch: learned runs only
 
