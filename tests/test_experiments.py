@@ -520,6 +520,21 @@ def test_sweep_dry_run_lists_the_plan(smoke_sweep, capsys):
     assert "RUN_CPU_SECONDS" in out
 
 
+def test_sweep_env_options_reach_every_run_and_bad_ones_are_named(tmp_path, capsys):
+    args = ["sweep", "--preset", "smoke", "--out", str(tmp_path), "--dry-run", "--methods", "astar-qmix"]
+    assert cli_main([*args, "--env", "distance_map=parked", "max_steps=60"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "'distance_map': 'parked'" in out and "'max_steps': 60" in out and "'on_target': 'stay'" in out
+    plan = get_plan("smoke").with_env_options({"distance_map": "parked", "max_steps": 60})
+    assert all(run.env_kwargs["distance_map"] == "parked" and run.env_kwargs["max_steps"] == 60 for run in plan.runs())
+    for bad, message in (("distance_map=parkd", "distance_map must be 'static' or 'parked'"),
+                         ("distance_mapp=parked", "unknown env option"), ("parked", "KEY=VALUE"),
+                         ("on_target=finish", "only on_target='stay' has")):
+        extra = ["distance_map=parked"] if bad.startswith("on_target") else []
+        assert cli_main([*args, "--env", bad, *extra]) == 2
+        assert message in " ".join(capsys.readouterr().out.split())
+
+
 @pytest.mark.slow
 def test_the_whole_smoke_plan_with_the_command_line(tmp_path):
     root = tmp_path / "runs"

@@ -6,12 +6,14 @@ Examples::
     sb3-agv sweep --preset paper --out runs/ --dry-run --workers 16
     sb3-agv sweep --preset paper --out runs/ --workers 8 --layouts simple complex
     sb3-agv sweep --preset paper --out runs/ --backend ray --ray-address auto
+    sb3-agv sweep --preset random-tasks --out runs/ --env distance_map=parked --layouts congested
     sb3-agv report runs/ --out docs/results
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from rich.console import Console
@@ -43,6 +45,9 @@ def register(subparsers) -> None:
     sweep.add_argument("--methods", nargs="+", choices=METHOD_NAMES, metavar="METHOD", help=f"only these methods ({', '.join(METHOD_NAMES)})")
     sweep.add_argument("--seeds", nargs="+", type=int, metavar="SEED",
                        help="these seeds for the learned methods and the control instead of the plan's")
+    sweep.add_argument("--env", nargs="+", default=[], metavar="KEY=VALUE",
+                       help="env options added to the plan's for every run, e.g. distance_map=parked "
+                            "(values are read as JSON where they parse, else as text)")
     sweep.add_argument("--dry-run", action="store_true",
                        help="list the runs and their status and estimate the CPU and wall time, run nothing")
     sweep.set_defaults(func=sweep_command)
@@ -66,10 +71,10 @@ def sweep_command(args: argparse.Namespace) -> int:
     from sb3_agv.experiments.sweep import BackendUnavailable, plan_sweep, run_sweep
 
     console = Console()
-    plan = get_plan(args.plan)
     try:
+        plan = get_plan(args.plan).with_env_options(_env_options(args.env))
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
-    except ValueError as exc:  # a bad selection, or complete runs made with other settings
+    except (TypeError, ValueError) as exc:  # a bad env option or selection, or complete runs made with other settings
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     workers = available_cores() if args.workers is None else args.workers
@@ -107,6 +112,25 @@ def sweep_command(args: argparse.Namespace) -> int:
     for folder, error in result.failed:
         console.print(f"[red]failed[/red] {folder}: {escape(error)}")
     return 1 if result.failed else 0
+
+
+def _env_options(pairs: list[str]) -> dict:
+    """``--env`` arguments ``KEY=VALUE`` as a dict; a value is JSON where it parses (``100``,
+    ``null``), else the text itself (``parked``).
+
+    Raises:
+        ValueError: an argument without ``=``.
+    """
+    options = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--env takes KEY=VALUE pairs, got {pair!r}")
+        try:
+            options[key] = json.loads(text)
+        except json.JSONDecodeError:
+            options[key] = text
+    return options
 
 
 def _print_estimate(console: Console, planned, workers: int) -> None:

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import heapq
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence
 
@@ -130,6 +130,22 @@ class SweepPlan:
     eval_episodes: int
     hyperparameters: Hyperparameters = field(repr=False, compare=False)
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    def with_env_options(self, options: Mapping[str, Any]) -> "SweepPlan":
+        """The plan with ``options`` added to (or replacing) its env options, for every run.
+
+        ``sb3-agv sweep --env KEY=VALUE`` uses it, e.g. the paper plan with A*-distances around
+        parked AGVs: ``--preset paper --env distance_map=parked``.
+
+        Raises:
+            TypeError: an option that is not an env option (they are listed).
+            ValueError: a bad value (see :class:`sb3_agv.envs.WarehouseConfig`).
+        """
+        from sb3_agv.envs.config import WarehouseConfig
+
+        merged = {**self.env_kwargs, **options}
+        WarehouseConfig.build(**{key: value for key, value in merged.items() if key != "task"})
+        return replace(self, env_kwargs=MappingProxyType(merged))
 
     def runs(
         self,
