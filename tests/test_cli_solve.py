@@ -81,6 +81,18 @@ def test_evaluate_the_no_learning_control_by_name(capsys):
     assert "LaCAM" in capsys.readouterr().out
 
 
+def test_evaluate_on_the_parked_distance_map(capsys):
+    # The control fails large with seed 2 on the static map (an AGV waits behind a parked one).
+    argv = ["evaluate", "astar-greedy", "--layout", "large", "--on-target", "stay", "--seed", "2"]
+    lengths = []
+    for extra in ([], ["--distance-map", "parked"]):
+        assert main([*argv, *extra]) == 0
+        lengths.append(next(line for line in capsys.readouterr().out.splitlines() if "Path length" in line))
+    assert "N/A" in lengths[0] and "16.0" in lengths[1]
+    assert main(["evaluate", "astar-greedy", "--layout", "large", "--distance-map", "parked"]) == 2
+    assert "only on_target='stay' has" in capsys.readouterr().out
+
+
 def test_evaluate_names_what_a_learned_method_needs(capsys):
     assert main(["evaluate", "astar-qmix", "--layout", "simple"]) == 2
     assert "is a learned method: give the .zip file" in capsys.readouterr().out

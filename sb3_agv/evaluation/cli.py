@@ -20,7 +20,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.data import MOVINGAI_NAMES
-from sb3_agv.envs.config import ON_TARGET
+from sb3_agv.envs.config import DISTANCE_MAPS, ON_TARGET
 from sb3_agv.envs.layouts import LAYOUTS, TASKS
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, METHODS, PLANNER_METHODS, get_method
 
@@ -90,13 +90,17 @@ def _add_layout_arguments(parser: argparse.ArgumentParser) -> None:
                              "longer one)")
     parser.add_argument("--on-target", choices=ON_TARGET, default=None,
                         help="what happens to an AGV that arrives (default: the env's default, 'nothing')")
+    parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
+                        help="the map the A*-distances are measured on: 'static' (the default, the paper's) or "
+                             "'parked' (round the parked AGVs; needs --on-target stay)")
 
 
 def _env_from_arguments(args: argparse.Namespace):
-    """The env that ``--layout``, ``--agents``, ``--task`` and ``--on-target`` describe."""
+    """The env that ``--layout``, ``--agents``, ``--task``, ``--on-target`` and ``--distance-map`` describe."""
     from sb3_agv.envs.warehouse import make_env
 
-    options = {name: value for name, value in (("task", args.task), ("on_target", args.on_target)) if value is not None}
+    given = (("task", args.task), ("on_target", args.on_target), ("distance_map", args.distance_map))
+    options = {name: value for name, value in given if value is not None}
     return make_env(args.layout, n_agents=args.agents, **options)
 
 
