@@ -11,7 +11,8 @@ no-learning control and the planners, every method on the same unseen tasks (res
 * lifelong operation (``on_target="restart"``): throughput (goals per 100 steps) of the
   learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse.
 
-    python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--out docs/results/random_tasks]
+    python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--distance-map static|parked]
+        [--out docs/results/random_tasks]
 
 It writes ``transfer.json`` and ``transfer.md`` to ``--out``.
 """
@@ -26,6 +27,7 @@ from rich.console import Console
 
 from sb3_agv.data import movingai_path
 from sb3_agv.envs import make_env
+from sb3_agv.envs.config import DISTANCE_MAPS
 from sb3_agv.evaluation import AStarGreedyPolicy, evaluate, load_model
 from sb3_agv.evaluation.lifelong import LIFELONG_COLUMNS, evaluate_lifelong, lifelong_table
 from sb3_agv.experiments.formatting import TextTable, format_percent
@@ -52,6 +54,9 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=20, help="unseen one-shot tasks per world (default 20)")
     parser.add_argument("--steps", type=int, default=500, help="steps per lifelong episode (default 500)")
     parser.add_argument("--episodes", type=int, default=3, help="lifelong episodes per fleet size (default 3)")
+    parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default="static",
+                        help="the one-shot worlds' distance map: 'static' (default) or 'parked' (A*-distances "
+                             "round parked AGVs, for the learned fleet's G and the control alike)")
     parser.add_argument("--out", type=Path, default=Path("docs/results/random_tasks"))
     args = parser.parse_args()
     console = Console(width=200)
@@ -62,7 +67,8 @@ def main() -> None:
     # one-shot tasks: twice the fleet, another map
     one_shot = []
     for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents):
-        env = make_env(world, task="random", n_agents=n_agents, on_target="stay", name=label)
+        env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
+                       name=label)
         methods = {"A*-QMIX": model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
                    "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
         if with_cbs:
@@ -100,6 +106,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     record = {"model": str(args.model), "trained_on": {"layout": layout, "n_agents": model.n_agents,
                                                        "shape": list(trained_on.shape)},
+              "distance_map": args.distance_map,
               "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong]}
     (args.out / "transfer.json").write_text(json.dumps(record, indent=2) + "\n")
     rows = tuple(tuple(r.row()) for r in lifelong)
@@ -107,7 +114,7 @@ def main() -> None:
                             headers=LIFELONG_COLUMNS, rows=rows)
     (args.out / "transfer.md").write_text(
         f"# Transfer of `{args.model}`\n\nMade with: `python tools/measure_transfer.py {args.model} --tasks {args.tasks} "
-        f"--steps {args.steps} --episodes {args.episodes}`\n\n" + table.markdown() + "\n" + lifelong_md.markdown())
+        f"--steps {args.steps} --episodes {args.episodes} --distance-map {args.distance_map}`\n\n" + table.markdown() + "\n" + lifelong_md.markdown())
     console.print(f"wrote {args.out / 'transfer.json'} and {args.out / 'transfer.md'}")
 
 
