@@ -1,9 +1,10 @@
 """The A*-distance oracle: exact obstacle-aware shortest-path lengths.
 
 The paper runs A* for every distance it needs (millions of calls per training run). On a
-static map with unit costs, a reverse breadth-first search from a goal gives the exact A*
-result for every cell at once, so mode ``"field"`` builds one such distance field per goal,
-caches it, and answers each query by an array lookup. Mode ``"astar"`` runs one A* search per
+static map with unit costs, one shortest-path search from a goal gives the exact A* result
+for every cell at once (scipy's compiled graph search, many goals per call), so mode
+``"field"`` builds one such distance field per goal, caches it, and answers each query by an
+array lookup. Mode ``"astar"`` runs one A* search per
 query, as the paper does, and exists to reproduce its "A* calls" and to cross-check the fields.
 """
 
@@ -28,7 +29,7 @@ def manhattan(cell: Cell, goal: Cell) -> int:
 
 
 def distance_field(grid: GridMap, goal: Cell) -> np.ndarray:
-    """Shortest 4-connected path length from every cell to ``goal``, by breadth-first search.
+    """Shortest 4-connected path length from every cell to ``goal``.
 
     Returns:
         int64 array of shape ``(height * width,)`` indexed by flat cell index, with
@@ -37,20 +38,43 @@ def distance_field(grid: GridMap, goal: Cell) -> np.ndarray:
     Raises:
         TaskError: if ``goal`` is off the map or on an obstacle.
     """
-    _check_free(grid, goal, "goal")
-    field = np.full(grid.height * grid.width, UNREACHABLE, dtype=np.int64)
-    frontier = np.array([grid.index(goal)])
-    field[frontier] = 0
-    moves = grid.move_table[:, :4]
-    depth = 0
-    while frontier.size:
-        depth += 1
-        nxt = moves[frontier].ravel()
-        nxt = nxt[nxt >= 0]
-        nxt = np.unique(nxt[field[nxt] == UNREACHABLE])
-        field[nxt] = depth
-        frontier = nxt
-    return field
+    return distance_fields(grid, [goal])[0]
+
+
+def distance_fields(grid: GridMap, goals: Sequence[Cell], graph=None) -> np.ndarray:
+    """:func:`distance_field` of each of ``goals``, all in one breadth-first pass of scipy's
+    compiled graph search (the moves are symmetric, so a search from the goal gives every
+    cell's distance to it).
+
+    Args:
+        grid: the map.
+        goals: ``k`` goal cells.
+        graph: the map's :func:`move_graph`, when the caller keeps one (default: built here).
+
+    Returns:
+        int64 array ``(k, height * width)``.
+
+    Raises:
+        TaskError: a goal off the map or on an obstacle.
+    """
+    from scipy.sparse.csgraph import shortest_path
+
+    for goal in goals:
+        _check_free(grid, goal, "goal")
+    lengths = shortest_path(move_graph(grid) if graph is None else graph, method="D", unweighted=True,
+                            indices=[grid.index(goal) for goal in goals])
+    return np.where(np.isinf(lengths), UNREACHABLE, lengths).astype(np.int64).reshape(len(goals), -1)
+
+
+def move_graph(grid: GridMap):
+    """The map's moves as a scipy sparse adjacency matrix over flat cells (obstacles have none)."""
+    from scipy.sparse import csr_matrix
+
+    cells = grid.height * grid.width
+    sources = np.repeat(np.arange(cells), 4)
+    targets = grid.move_table[:, :4].ravel()
+    real = targets >= 0
+    return csr_matrix((np.ones(int(real.sum()), dtype=np.int8), (sources[real], targets[real])), shape=(cells, cells))
 
 
 def manhattan_lure(grid: GridMap, start: Cell, goal: Cell) -> int:
@@ -174,6 +198,7 @@ class DistanceOracle:
         self._fields: dict[int, np.ndarray] = {}
         self._stacks: dict[bytes, np.ndarray] = {}
         self._around: dict[bytes, DistanceOracle] = {}
+        self._graph = None
 
     def reset_counters(self) -> None:
         """Set ``fields_built``, ``queries`` and ``astar_calls`` back to zero (caches stay)."""
@@ -185,11 +210,28 @@ class DistanceOracle:
         key = self.grid.index(goal) if self.grid.in_bounds(goal) else -1
         field = self._fields.get(key)
         if field is None:
-            field = distance_field(self.grid, goal)
-            field.setflags(write=False)
-            self._fields[key] = field
-            self.fields_built += 1
+            self.build_fields([goal])
+            field = self._fields[key]
         return field
+
+    def build_fields(self, goals: Sequence[Cell]) -> None:
+        """Build the fields of those ``goals`` that are not cached yet, in one search.
+
+        Raises:
+            TaskError: a goal off the map or on an obstacle.
+        """
+        for goal in goals:
+            _check_free(self.grid, goal, "goal")
+        missing = {self.grid.index(goal): goal for goal in goals}
+        missing = [goal for key, goal in missing.items() if key not in self._fields]
+        if not missing:
+            return
+        if self._graph is None:
+            self._graph = move_graph(self.grid)
+        for goal, field in zip(missing, distance_fields(self.grid, missing, self._graph)):
+            field.setflags(write=False)
+            self._fields[self.grid.index(goal)] = field
+        self.fields_built += len(missing)
 
     def distance(self, cell: Cell, goal: Cell) -> int:
         """Exact shortest-path length from ``cell`` to ``goal``.
@@ -300,6 +342,7 @@ class DistanceOracle:
         detour = self.around(parked)
         result = static.copy()
         driving = ~np.isin(positions, parked)
+        detour.build_fields([self.grid.cell(int(goal)) for goal in goals[driving]])
         for i in np.flatnonzero(driving).tolist():
             field = detour.field(self.grid.cell(int(goals[i])))
             if field[positions[i]] != UNREACHABLE:
@@ -332,7 +375,9 @@ class DistanceOracle:
         if stack is None:
             if len(self._stacks) > 256:
                 self._stacks.clear()
-            stack = np.stack([self.field(self.grid.cell(g)) for g in goals.tolist()])
+            cells = [self.grid.cell(g) for g in goals.tolist()]
+            self.build_fields(cells)
+            stack = np.stack([self.field(cell) for cell in cells])
             self._stacks[key] = stack
         return stack
 
