@@ -4,8 +4,8 @@ The paper runs A* for every distance it needs (millions of calls per training ru
 static map with unit costs, one shortest-path search from a goal gives the exact A* result
 for every cell at once (scipy's compiled graph search, many goals per call), so mode
 ``"field"`` builds one such distance field per goal, caches it, and answers each query by an
-array lookup. Mode ``"astar"`` runs one A* search per
-query, as the paper does, and exists to reproduce its "A* calls" and to cross-check the fields.
+array lookup. Mode ``"astar"`` runs one A* search per query, as the paper does, and exists to
+reproduce its "A* calls" and to cross-check the fields.
 """
 
 from __future__ import annotations
@@ -42,9 +42,9 @@ def distance_field(grid: GridMap, goal: Cell) -> np.ndarray:
 
 
 def distance_fields(grid: GridMap, goals: Sequence[Cell], graph=None) -> np.ndarray:
-    """:func:`distance_field` of each of ``goals``, all in one breadth-first pass of scipy's
-    compiled graph search (the moves are symmetric, so a search from the goal gives every
-    cell's distance to it).
+    """:func:`distance_field` of each of ``goals``, in one call of scipy's compiled
+    shortest-path search with unit edge lengths (the moves are symmetric, so a search from the
+    goal gives every cell's distance to it).
 
     Args:
         grid: the map.

@@ -15,9 +15,8 @@ It is decentralised like QMIX: each AGV's cell and goal are decoded from its own
 :class:`~sb3_agv.envs.DistanceOracle` on the static map (one batched lookup per step), whose
 queries the harness counts as A* calls. On an env with ``distance_map="parked"`` they are
 measured around the parked AGVs, read from the env's global state, as a guided QMIX on that
-env measures its G. An all-zero observation row is an AGV that is no
-longer on the map (``on_target="finish"``); it gets stop and zero scores, which the env
-ignores.
+env measures its G. An all-zero observation row is an AGV that is no longer on the map
+(``on_target="finish"``); it gets stop and zero scores, which the env ignores.
 """
 
 from __future__ import annotations

@@ -16,14 +16,15 @@ options, and what they cost.
   (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`).
 * ``"parked-distance"``: beyond the paper, the paper plan's three guided or A*-rewarded arms
   and the control with A*-distances measured around parked AGVs (:data:`PARKED_DISTANCE_ENV`,
-  which the control follows too): on congested
-  the static distance of the paper rates an aisle that a parked AGV has closed as good as an
-  open one, and every QMIX arm of the paper plan fails there on that (docs/paper_fidelity.md).
+  which the control follows too): on congested the static distance of the paper rates an
+  aisle that a parked AGV has closed as good as an open one, and every QMIX arm of the paper
+  plan fails there on that (docs/paper_fidelity.md).
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
   whole sweep and report take about a minute. The tests and the tutorial use it.
 
 A plan's ``env_kwargs`` go to every env of every run of the plan, training and test alike,
-and are recorded in each run's ``config.json``. Both plans use :data:`PAPER_ENV`: AGVs park at
+and are recorded in each run's ``config.json`` (``sb3-agv sweep --env KEY=VALUE`` adds to them,
+:meth:`SweepPlan.with_env_options`). Every plan builds on :data:`PAPER_ENV`: AGVs park at
 their goals (``on_target="stay"``) and an episode lasts at most 100 steps. The paper states
 neither; both are inferred by measurement (docs/paper_fidelity.md): with AGVs that keep acting
 on their goals, or with the env's default limit of three times the longest distance, even a
