@@ -150,7 +150,7 @@ def parking_traps(grid: GridMap, starts: Sequence[Cell], goals: Sequence[Cell]) 
         raise TaskError(f"{len(starts)} starts but {len(goals)} goals")
     for start in starts:
         _check_free(grid, start, "start")
-    fields = [distance_field(grid, goal) for goal in goals]
+    fields = distance_fields(grid, goals)
     at_start = [grid.index(start) for start in starts]
     for i, field in enumerate(fields):
         if field[at_start[i]] == UNREACHABLE:
@@ -338,7 +338,6 @@ class DistanceOracle:
             int64 ``(n, k)``: ``static`` with the rows of the agents that drive around the
             parked cells replaced.
         """
-        parked = np.unique(np.asarray(parked, dtype=np.int64))
         detour = self.around(parked)
         result = static.copy()
         driving = ~np.isin(positions, parked)

@@ -136,7 +136,7 @@ class WarehouseEnv(ParallelEnv):
 
         # Static lookups for the hot path.
         h, w = grid.shape
-        self._scale = np.array([max(h - 1, 1), max(w - 1, 1)], dtype=np.float32)
+        self._scale = cell_scale(grid).astype(np.float32)
         # Fields of view read the map padded by _HALF cells of outside (obstacle), through flat
         # indices: the window of the AGV at (r, c) is (r * padded_width + c) + _fov_offsets.
         self._padded_width = w + 2 * _HALF
@@ -650,13 +650,26 @@ def live_actions(actions: np.ndarray, agents: Sequence[str], rows: np.ndarray) -
     return {agent: int(actions[i]) for i, agent in enumerate(agents) if live[i]}
 
 
-def parked_cells(state: np.ndarray, grid: GridMap, n_agents: int) -> np.ndarray:
+def cell_scale(grid: GridMap) -> np.ndarray:
+    """What observations and the global state divide a cell's (row, col) by: ``(height - 1,
+    width - 1)``, at least 1 each, so every coordinate lies in [0, 1]."""
+    return np.array([max(grid.height - 1, 1), max(grid.width - 1, 1)])
+
+
+def _unscaled_cells(scaled: np.ndarray, grid: GridMap) -> np.ndarray:
+    """Flat cell indices of scaled ``(row, col)`` pairs, float ``(n, 2)`` -> int64 ``(n,)``."""
+    cells = np.rint(np.asarray(scaled, dtype=np.float64) * cell_scale(grid)).astype(np.int64)
+    return cells[:, 0] * grid.width + cells[:, 1]
+
+
+def parked_cells(state: Optional[np.ndarray], grid: GridMap, n_agents: int) -> np.ndarray:
     """The flat cells of the AGVs parked on their goals, read from the env's global state.
 
     With ``on_target="stay"`` an AGV on its goal is parked there, and :meth:`WarehouseEnv.state`
     holds every AGV's scaled cell and its at-goal flag: this is how a fleet policy that is given
-    the state (:meth:`sb3_agv.QMIX.act`) measures its distances around the parked AGVs
-    (``distance_map="parked"``), as a warehouse's control system knows which AGVs have delivered.
+    the state (:meth:`sb3_agv.QMIX.act`, the A*-greedy control) measures its distances around
+    the parked AGVs (``distance_map="parked"``), as a warehouse's control system knows which
+    AGVs have delivered.
 
     Args:
         state: float ``(5 n + 1,)``, a :meth:`WarehouseEnv.state` of ``grid``.
@@ -667,15 +680,16 @@ def parked_cells(state: np.ndarray, grid: GridMap, n_agents: int) -> np.ndarray:
         int64 ``(p,)`` flat cells, in agent order.
 
     Raises:
-        ValueError: a state of another length than ``5 n_agents + 1``.
+        ValueError: no state (None), or a state of another length than ``5 n_agents + 1``.
     """
+    if state is None:
+        raise ValueError("distances around parked AGVs (distance_map='parked') need the parked AGVs' cells, "
+                         "which come from the env's global state: act through act(observations, env_state=env.state())")
     state = np.asarray(state, dtype=np.float64)
     if state.shape != (5 * n_agents + 1,):
         raise ValueError(f"a global state of {n_agents} AGVs has shape ({5 * n_agents + 1},), got {state.shape}")
-    scale = [max(grid.height - 1, 1), max(grid.width - 1, 1)]
-    cells = np.rint(state[: 2 * n_agents].reshape(n_agents, 2) * scale).astype(np.int64)
     at_goal = state[4 * n_agents : 5 * n_agents] > 0.5
-    return cells[at_goal, 0] * grid.width + cells[at_goal, 1]
+    return _unscaled_cells(state[: 2 * n_agents].reshape(n_agents, 2), grid)[at_goal]
 
 
 def observation_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:
@@ -693,10 +707,7 @@ def observation_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarr
     """
     observations = np.asarray(observations, dtype=np.float64)
     base = FOV * FOV * N_CHANNELS
-    scale = np.array([max(grid.height - 1, 1), max(grid.width - 1, 1)])
-    here = np.rint(observations[:, base : base + 2] * scale).astype(np.int64)
-    goal = np.rint(observations[:, base + 4 : base + 6] * scale).astype(np.int64)
-    return here[:, 0] * grid.width + here[:, 1], goal[:, 0] * grid.width + goal[:, 1]
+    return _unscaled_cells(observations[:, base : base + 2], grid), _unscaled_cells(observations[:, base + 4 : base + 6], grid)
 
 
 def _check_action(agent: str, action) -> int:

@@ -93,7 +93,8 @@ class AStarGreedyPolicy:
         scores = np.zeros((len(observations), N_ACTIONS))
         if on_map.any():
             positions, goals = observation_cells(observations[on_map], self.grid)
-            distances = self.oracle.action_distances(positions, goals, parked=self._parked(env_state, len(observations)))
+            parked = None if self.distance_map == "static" else parked_cells(env_state, self.grid, len(observations))
+            distances = self.oracle.action_distances(positions, goals, parked=parked)
             reduction = distances[:, STOP : STOP + 1] - distances
             blocked = self.grid.move_table[positions] < 0
             # The tie-break is drawn for every AGV on the map, every step: seeded, reproducible.
@@ -106,15 +107,6 @@ class AStarGreedyPolicy:
             keys = np.where(scores > BLOCKED_SCORE, self.rng.random(scores.shape), -1.0)
             actions = np.where(explore, np.argmax(keys, axis=1), actions).astype(np.int64)
         return actions, scores, None
-
-    def _parked(self, env_state: Any, n_agents: int) -> Optional[np.ndarray]:
-        """The parked AGVs' cells with ``distance_map="parked"`` (None: the static map)."""
-        if self.distance_map == "static":
-            return None
-        if env_state is None:
-            raise ValueError("this control measures distances around parked AGVs (distance_map='parked'), whose "
-                             "cells come from the env's global state: pass env_state=env.state()")
-        return parked_cells(env_state, self.grid, n_agents)
 
 
 def make_control(name: str, world: Union[WarehouseEnv, GridMap], seed: Optional[int] = None, **options: Any):

@@ -91,11 +91,8 @@ class FleetPolicy:
             ValueError: a guided policy with ``distance_map="parked"`` and no ``env_state``
                 (the parked AGVs' cells are read from it).
         """
-        controller, parked = self.controller, None
-        if controller.distance_map == "parked" and env_state is not None:
-            parked = parked_cells(env_state, controller.grid, controller.n_agents)
         state = None if hidden is None or episode_start else hidden
-        return controller.greedy(observations, state, self.guided, parked)
+        return self.controller.greedy(observations, state, self.guided, env_state)
 
 
 class FleetController:
@@ -183,7 +180,7 @@ class FleetController:
         observations: Union[np.ndarray, Mapping[str, np.ndarray]],
         state: Optional[FleetState],
         guided: bool,
-        parked: Optional[np.ndarray] = None,
+        env_state: Optional[np.ndarray] = None,
     ) -> tuple[np.ndarray, np.ndarray, FleetState]:
         """Greedy (epsilon 0) actions over the available ones: the fleet-policy step of ``act``.
 
@@ -191,13 +188,13 @@ class FleetController:
             observations: rows ``(n, obs_dim)`` or an env observation dict.
             state: the previous step's state, None at an episode's start.
             guided: add ``G`` to the Q-values.
-            parked: the parked AGVs' flat cells, see :meth:`scores`.
+            env_state: the env's global state, see :meth:`scores`.
 
         Returns:
             ``(actions int64 (n,), scores float64 (n, 5), next_state)``.
         """
         obs = self.observation_rows(observations)
-        scores, available, next_state = self.scores(obs, state, guided, parked)
+        scores, available, next_state = self.scores(obs, state, guided, env_state)
         actions = np.argmax(np.where(available, scores, -np.inf), axis=1).astype(np.int64)
         return actions, scores, next_state
 
@@ -230,7 +227,7 @@ class FleetController:
         return q_values.reshape(m, n, N_ACTIONS).cpu().numpy().astype(np.float64), next_hidden.reshape(m, n, -1)
 
     def scores(
-        self, obs: np.ndarray, state: Optional[FleetState], guided: bool, parked: Optional[np.ndarray] = None
+        self, obs: np.ndarray, state: Optional[FleetState], guided: bool, env_state: Optional[np.ndarray] = None
     ) -> tuple[np.ndarray, np.ndarray, FleetState]:
         """Every AGV's scores, available actions and next recurrent state.
 
@@ -238,15 +235,15 @@ class FleetController:
             obs: float32 ``(n, obs_dim)``; an all-zero row is an AGV that has left the map.
             state: the state of the previous step, None at an episode's start.
             guided: add ``G`` to the Q-values.
-            parked: int ``(p,)`` flat cells of the parked AGVs (e.g. from
-                :func:`~sb3_agv.envs.parked_cells`), which G's distances go around; needed
-                when guided with ``distance_map="parked"``, ignored otherwise.
+            env_state: the env's global state, from which G reads the parked AGVs' cells
+                (:func:`~sb3_agv.envs.parked_cells`) to go around them; needed when guided with
+                ``distance_map="parked"``, unused otherwise.
 
         Returns:
             ``(scores float64 (n, 5), available bool (n, 5), next_state)``.
 
         Raises:
-            ValueError: guided with ``distance_map="parked"`` and ``parked`` None.
+            ValueError: guided with ``distance_map="parked"`` and no ``env_state``.
         """
         if state is None:
             hidden = self.policy.initial_hidden(self.n_agents)
@@ -260,11 +257,7 @@ class FleetController:
         positions, goals = observation_cells(obs, self.grid)
         active = obs.any(axis=1)
         if guided:
-            if self.distance_map == "static":
-                parked = None
-            elif parked is None:
-                raise ValueError("G is measured around parked AGVs (distance_map='parked'), whose cells come from the "
-                                 "env's global state: act through act(observations, env_state=env.state())")
+            parked = None if self.distance_map == "static" else parked_cells(env_state, self.grid, self.n_agents)
             distances = self.oracle.action_distances(positions[active], goals[active], parked=parked)
             scores[active] += guidance(distances, self.eta)
         available = np.ones_like(scores, dtype=bool)
