@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import describe_machine
 from rich.console import Console
 from rich.table import Table
 
@@ -133,6 +134,7 @@ def main() -> None:
                         help="a Python interpreter with pogema 1.4 installed, to measure it side by side")
     args = parser.parse_args()
     console = Console(width=160)
+    console.print(describe_machine())
 
     table = Table(title="Env speed, uniformly random actions (1 process)")
     for column in ("map", "AGVs", "env-steps/s (dict)", "AGV-steps/s (dict)", "env-steps/s (array)", "AGV-steps/s (array)"):

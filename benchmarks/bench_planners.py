@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from machine import describe_machine
 from rich.console import Console
 from rich.table import Table
 
@@ -77,7 +78,9 @@ def main() -> None:
     for n_agents in [] if args.skip_warehouse else WAREHOUSE_AGENTS:
         grid, task = load_movingai(WAREHOUSE, n_agents)
         add("LaCAM", WAREHOUSE, n_agents, run(LaCAM(time_limit=args.time_limit), grid, task.starts, task.goals))
-    Console().print(table)
+    console = Console()
+    console.print(describe_machine())
+    console.print(table)
 
 
 if __name__ == "__main__":

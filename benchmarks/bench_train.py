@@ -29,6 +29,7 @@ import argparse
 import time
 
 import torch
+from machine import describe_machine
 from rich.console import Console
 from rich.table import Table
 
@@ -143,6 +144,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     retained = False if args.release_memory else retain_freed_memory()
     console = Console(width=220)  # the table is wide; do not let a narrow or piped terminal truncate it
+    console.print(describe_machine())
     table = Table(title=f"A*-QMIX training, process CPU time ({torch.get_num_threads()} torch thread(s), "
                         f"n_envs={args.n_envs}, {args.device}, freed memory kept: {retained})")
     columns = ("layout", "AGVs", "episodes", "env steps", "CPU s", f"{PAPER_RUN}-ep. projection s", "paper s",
