@@ -93,6 +93,28 @@ def test_evaluate_on_the_parked_distance_map(capsys):
     assert "only on_target='stay' has" in capsys.readouterr().out
 
 
+def test_evaluate_reweighs_the_guidance_of_a_guided_model(tmp_path, capsys):
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    from sb3_agv import QMIX, make_env
+
+    # An untrained guided network fails simple; with G weighted 1000 times it drives like the control.
+    QMIX("QMixPolicy", make_env("simple", on_target="stay"), guided_exploration=True, seed=0).save(tmp_path / "guided")
+    argv = ["evaluate", str(tmp_path / "guided.zip"), "--layout", "simple", "--on-target", "stay"]
+    lengths = []
+    for extra in ([], ["--eta", "1000"]):
+        assert main([*argv, *extra]) == 0
+        lengths.append(next(line for line in capsys.readouterr().out.splitlines() if "Path length" in line))
+    assert "N/A" in lengths[0] and "22.0" in lengths[1]
+    assert main([*argv, "--eta", "-1"]) == 2
+    assert "--eta must be a finite number >= 0" in capsys.readouterr().out
+    QMIX("QMixPolicy", make_env("simple"), guided_exploration=False, seed=0).save(tmp_path / "plain")
+    assert main(["evaluate", str(tmp_path / "plain.zip"), "--layout", "simple", "--eta", "3"]) == 2
+    assert "plain.zip is not guided" in capsys.readouterr().out
+    assert main(["evaluate", "astar-greedy", "--layout", "simple", "--eta", "3"]) == 2
+    assert "astar-greedy has none" in capsys.readouterr().out
+
+
 def test_evaluate_names_what_a_learned_method_needs(capsys):
     assert main(["evaluate", "astar-qmix", "--layout", "simple"]) == 2
     assert "is a learned method: give the .zip file" in capsys.readouterr().out

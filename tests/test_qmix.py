@@ -301,6 +301,17 @@ def test_guidance_uses_the_obstacle_aware_distance():
     assert env.oracle.queries - before == 5  # one vectorised lookup: 5 actions x 1 AGV
 
 
+def test_eta_changed_after_acting_weighs_g_in_the_next_scores():
+    env = room_env()
+    observations, _ = env.reset()
+    rows = as_rows(observations, env)
+    model = tiny_model(env=env, guided_exploration=True, eta=0.0)
+    _, plain, _ = model.act(rows, episode_start=True)
+    model.eta = 10.0  # a test-time choice, after the controller was built
+    _, weighted, _ = model.act(rows, episode_start=True)
+    np.testing.assert_allclose(weighted - plain, guidance(env.action_distances(), eta=10.0), atol=1e-9)
+
+
 def test_epsilon_schedule_follows_table_1():
     schedule = LinearEpsilon()
     assert schedule(0) == 1.0

@@ -6,6 +6,7 @@ Examples::
     sb3-agv solve --layout large --planner lacam --anytime --time-limit 5 --plot routes.png
     sb3-agv evaluate astar_qmix_large.zip --layout large --episodes 5
     sb3-agv evaluate astar-greedy --layout simple --episodes 5 --on-target finish
+    sb3-agv evaluate astar_qmix_congested.zip --layout congested --on-target stay --distance-map parked --eta 10
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
 """
 
@@ -13,7 +14,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
+from typing import Optional
 
 from rich.console import Console
 from rich.markup import escape
@@ -56,6 +59,7 @@ def register(subparsers) -> None:
     evaluate.add_argument("--episodes", type=int, default=1, help="evaluation episodes (default 1)")
     evaluate.add_argument("--seed", type=int, default=0,
                           help="seed of the first episode and of the control's tie-break (default 0)")
+    _add_eta_argument(evaluate)
     evaluate.set_defaults(func=evaluate_command)
 
     lifelong = subparsers.add_parser(
@@ -77,6 +81,7 @@ def register(subparsers) -> None:
     lifelong.add_argument("--seed", type=int, default=0,
                           help="seed of the first episode's task stream and of the methods' tie-breaks (default 0)")
     lifelong.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    _add_eta_argument(lifelong)
     lifelong.set_defaults(func=lifelong_command)
 
 
@@ -93,6 +98,12 @@ def _add_layout_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
                         help="the map the A*-distances are measured on: 'static' (the default, the paper's) or "
                              "'parked' (round the parked AGVs; needs --on-target stay)")
+
+
+def _add_eta_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--eta", type=float, default=None,
+                        help="weight of the A*-distance guidance G in a guided QMIX model's greedy scores Q + eta G "
+                             "(default: the model's own, the eta it trained with)")
 
 
 def _env_from_arguments(args: argparse.Namespace):
@@ -149,7 +160,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     console = Console()
     try:
         env = _env_from_arguments(args)
-        method, name, title = _method_to_evaluate(args.model, env, args.seed)
+        method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
         result = evaluate(method, env, n_episodes=args.episodes, seed=args.seed, name=name)
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -180,7 +191,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
                 if model == LIFELONG_PIBT:
                     method, name = LifelongPIBT(env, seed=args.seed), "PIBT"
                 else:
-                    method, name, _ = _method_to_evaluate(model, env, args.seed)
+                    method, name, _ = _method_to_evaluate(model, env, args.seed, args.eta)
                 results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -192,14 +203,16 @@ def lifelong_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _method_to_evaluate(model: str, env, seed: int):
+def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None):
     """``(method, name in the table, title)`` for ``sb3-agv evaluate MODEL_OR_METHOD``: a
     registered control or planner by name, otherwise a saved model file (a QMIX / VDN model
-    acts through :meth:`~sb3_agv.QMIX.policy_for` on ``env``'s map and fleet).
+    acts through :meth:`~sb3_agv.QMIX.policy_for` on ``env``'s map and fleet; ``eta``, when
+    given, replaces a guided model's weight of G).
 
     Raises:
         ValueError: a learned method's name (it needs its trained model file), a file that is
-            not a fleet model, or a model that cannot drive ``env``'s fleet.
+            not a fleet model, a model that cannot drive ``env``'s fleet, or ``eta`` for anything
+            but a guided QMIX model or a negative or non-finite ``eta``.
     """
     from sb3_agv.evaluation.loading import load_model
 
@@ -207,11 +220,20 @@ def _method_to_evaluate(model: str, env, seed: int):
         from sb3_agv.evaluation.controls import make_control
         from sb3_agv.planners import make_planner
 
+        if eta is not None:
+            raise ValueError(f"--eta weighs a guided QMIX model's guidance; {model} has none")
         method = make_control(model, env, seed=seed) if model in CONTROL_METHODS else make_planner(model)
         return method, METHODS[model].label, model
     if model in LEARNED_METHODS and not Path(model).exists():
         raise ValueError(f"{model} is a learned method: give the .zip file of a trained {get_method(model).label} model")
     loaded = load_model(model)
+    if eta is not None:
+        if not getattr(loaded, "guided_exploration", False):
+            raise ValueError(f"--eta weighs a guided QMIX model's guidance; {Path(model).name} is not guided "
+                             "(it trained without G: QMIX, VDN, A*-Distance Reward only or MAPPO)")
+        if not math.isfinite(eta) or eta < 0:
+            raise ValueError(f"--eta must be a finite number >= 0, got {eta}")
+        loaded.eta = eta
     # QMIX / VDN drive the given env's fleet on its own map (any size without agent ids)
     method = loaded.policy_for(env) if hasattr(loaded, "policy_for") else loaded
     return method, type(loaded).__name__, Path(model).name

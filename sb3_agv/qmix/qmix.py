@@ -234,12 +234,17 @@ class QMIX(FleetOffPolicyAlgorithm):
 
     @property
     def controller(self) -> FleetController:
-        """The fleet controller on the model's map, networks, ``eta`` and move masking."""
+        """The fleet controller on the model's map, networks, ``eta`` and move masking.
+
+        It follows ``eta`` as it is now, so ``model.eta = 10.0`` before ``act`` or ``predict``
+        changes the weight of ``G`` at test time (a choice of the deployment; training used its own).
+        """
         if self._controller is None:
             self._controller = FleetController(
                 self.policy, self.grid, self.agent_names, self.eta, self.mask_invalid_moves, self.device,
                 self.distance_map,
             )
+        self._controller.eta = self.eta
         return self._controller
 
     @property
