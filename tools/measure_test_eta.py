@@ -1,0 +1,112 @@
+"""How much of a guided fleet's success is learned? Its unseen-task test at other weights of G.
+
+A*-QMIX acts on the scores ``Q + eta G`` (``eta = 0.1`` in training, the paper's). This script
+tests a run of a random-task sweep (a guided QMIX run folder with its ``model.zip``) on the
+run's own unseen tasks (the same reset seeds as its ``eval.json``) at several test-time
+``eta``, beside two fleets without learning on the same tasks:
+
+* the no-learning control (A*-greedy with a random tie-break), read from the sweep's
+  ``astar-greedy`` runs of the layout (every seed it has);
+* an untrained network of the same architecture at the largest ``eta``: G with the scores of
+  random weights as tie-break, so what the trained network adds at that ``eta`` is learned.
+
+Each trained ``eta`` is compared task by task with the control's first seed by McNemar's exact
+test (the two-sided binomial test on the tasks that exactly one of the two solves).
+
+    python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
+        [--out FOLDER]
+
+It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
+sweep's folder above ``runs``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+from scipy.stats import binomtest
+
+from sb3_agv import QMIX
+from sb3_agv.evaluation import evaluate
+from sb3_agv.experiments.formatting import TextTable
+from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed
+from sb3_agv.experiments.runs import RunSpec
+from sb3_agv.methods import CONTROL_METHODS
+
+
+def solved(result: dict) -> np.ndarray:
+    """Per task, whether the fleet solved it (bool ``(tasks,)``) from an evaluation dict."""
+    return np.array([episode["success"] for episode in result["episodes"]], dtype=bool)
+
+
+def mcnemar_p(ours: np.ndarray, theirs: np.ndarray) -> float:
+    """Two-sided exact McNemar p-value of two fleets' per-task successes on the same tasks."""
+    only_ours, only_theirs = int((ours & ~theirs).sum()), int((~ours & theirs).sum())
+    if only_ours + only_theirs == 0:
+        return 1.0
+    return float(binomtest(only_ours, only_ours + only_theirs, 0.5).pvalue)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="a guided QMIX run folder of a random-task sweep, with model.zip")
+    parser.add_argument("--etas", type=float, nargs="+", default=[0.1, 1.0, 3.0, 10.0, 100.0])
+    parser.add_argument("--untrained-seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--out", type=Path, default=None, help="default: the folder above the sweep's runs/")
+    args = parser.parse_args()
+    spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
+    if not spec.random_tasks:
+        raise SystemExit(f"{args.run} is not a random-task run: its test is one fixed task")
+    trained = QMIX.load(args.run / "model.zip")
+    if not trained.guided_exploration:
+        raise SystemExit(f"{args.run} is not a guided model: eta weighs nothing")
+    training_eta = trained.eta
+    layout_root = args.run.parent.parent
+    out = args.out or layout_root.parent.parent
+    console = Console()
+
+    def test(model: QMIX, eta: float) -> np.ndarray:
+        model.eta = eta
+        env = evaluation_env(spec)
+        result = evaluate(model.policy_for(env), env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec))
+        return solved(result.to_dict())
+
+    controls = {folder.name: solved(json.loads((folder / "eval.json").read_text()))
+                for folder in sorted((layout_root / CONTROL_METHODS[0]).glob("seed_*"))}
+    if not controls:
+        raise SystemExit(f"no {CONTROL_METHODS[0]} runs beside {args.run} to compare with")
+    reference_name, reference = next(iter(controls.items()))
+    rows = [{"fleet": f"control ({CONTROL_METHODS[0]}, {name})", "eta": None, "solved": int(s.sum()),
+             "tasks": int(s.size), "p_vs_control": None} for name, s in controls.items()]
+    for eta in args.etas:
+        ours = test(trained, eta)
+        rows.append({"fleet": "trained A*-QMIX", "eta": eta, "solved": int(ours.sum()), "tasks": int(ours.size),
+                     "p_vs_control": mcnemar_p(ours, reference)})
+        console.print(f"trained, eta {eta}: {ours.sum()} of {ours.size}")
+    for seed in args.untrained_seeds:
+        env = evaluation_env(spec)
+        untrained = QMIX("QMixPolicy", env, policy_kwargs=trained.policy_kwargs, guided_exploration=True, seed=seed)
+        theirs = test(untrained, max(args.etas))
+        rows.append({"fleet": f"untrained network (seed {seed})", "eta": max(args.etas), "solved": int(theirs.sum()),
+                     "tasks": int(theirs.size), "p_vs_control": mcnemar_p(theirs, reference)})
+        console.print(f"untrained seed {seed}, eta {max(args.etas)}: {theirs.sum()} of {theirs.size}")
+
+    command = f"python tools/measure_test_eta.py {args.run} --etas {' '.join(f'{eta:g}' for eta in args.etas)}"
+    table = TextTable(
+        title=f"{spec.layout}: {spec.eval_episodes} unseen tasks (the run's test), model trained with eta {training_eta:g}",
+        headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)"),
+        rows=tuple((row["fleet"], "-" if row["eta"] is None else f"{row['eta']:g}", f"{row['solved']} of {row['tasks']}",
+                    "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}") for row in rows),
+    )
+    text = f"# Test-time eta: `{args.run}`\n\nMade with: `{command}`\n\n{table.markdown()}"
+    (out / f"test_eta_{spec.layout}.md").write_text(text)
+    (out / f"test_eta_{spec.layout}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
+    console.print(text)
+
+
+if __name__ == "__main__":
+    main()
