@@ -6,7 +6,7 @@ run's own unseen tasks (the same reset seeds as its ``eval.json``) at several te
 ``eta``, beside two fleets without learning on the same tasks:
 
 * the no-learning control (A*-greedy with a random tie-break), read from the sweep's
-  ``astar-greedy`` runs of the layout (every seed it has);
+  ``astar-greedy`` runs of the layout (every seed it has; ``--controls`` names another folder);
 * an untrained network of the same architecture at the largest ``eta``: G with the scores of
   random weights as tie-break, so what the trained network adds at that ``eta`` is learned.
 
@@ -14,7 +14,7 @@ Each trained ``eta`` is compared task by task with the control's first seed by M
 test (the two-sided binomial test on the tasks that exactly one of the two solves).
 
     python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
-        [--out FOLDER]
+        [--controls FOLDER] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
 sweep's folder above ``runs``).
@@ -56,6 +56,8 @@ def main() -> None:
     parser.add_argument("run", type=Path, help="a guided QMIX run folder of a random-task sweep, with model.zip")
     parser.add_argument("--etas", type=float, nargs="+", default=[0.1, 1.0, 3.0, 10.0, 100.0])
     parser.add_argument("--untrained-seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--controls", type=Path, default=None,
+                        help="the folder of the control's seed_* runs on the same tasks (default: the run's sweep's)")
     parser.add_argument("--out", type=Path, default=None, help="default: the folder above the sweep's runs/")
     args = parser.parse_args()
     spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
@@ -76,9 +78,9 @@ def main() -> None:
         return solved(result.to_dict())
 
     controls = {folder.name: solved(json.loads((folder / "eval.json").read_text()))
-                for folder in sorted((layout_root / CONTROL_METHODS[0]).glob("seed_*"))}
+                for folder in sorted((args.controls or layout_root / CONTROL_METHODS[0]).glob("seed_*"))}
     if not controls:
-        raise SystemExit(f"no {CONTROL_METHODS[0]} runs beside {args.run} to compare with")
+        raise SystemExit(f"no {CONTROL_METHODS[0]} runs (seed_* folders) to compare with; give --controls")
     reference_name, reference = next(iter(controls.items()))
     rows = [{"fleet": f"control ({CONTROL_METHODS[0]}, {name})", "eta": None, "solved": int(s.sum()),
              "tasks": int(s.size), "p_vs_control": None} for name, s in controls.items()]
@@ -96,6 +98,7 @@ def main() -> None:
         console.print(f"untrained seed {seed}, eta {max(args.etas)}: {theirs.sum()} of {theirs.size}")
 
     command = f"python tools/measure_test_eta.py {args.run} --etas {' '.join(f'{eta:g}' for eta in args.etas)}"
+    command += f" --controls {args.controls}" if args.controls else ""
     table = TextTable(
         title=f"{spec.layout}: {spec.eval_episodes} unseen tasks (the run's test), model trained with eta {training_eta:g}",
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)"),
