@@ -51,6 +51,13 @@ def mcnemar_p(ours: np.ndarray, theirs: np.ndarray) -> float:
     return float(binomtest(only_ours, only_ours + only_theirs, 0.5).pvalue)
 
 
+def fleet_row(fleet: str, eta, solved_tasks: np.ndarray, reference) -> dict:
+    """One row of the table: a fleet, its test-time eta (None: the control), its per-task
+    successes, and McNemar's p against ``reference`` (None: no test)."""
+    return {"fleet": fleet, "eta": eta, "solved": int(solved_tasks.sum()), "tasks": int(solved_tasks.size),
+            "p_vs_control": None if reference is None else mcnemar_p(solved_tasks, reference)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a guided QMIX run folder of a random-task sweep, with model.zip")
@@ -82,23 +89,19 @@ def main() -> None:
     if not controls:
         raise SystemExit(f"no {CONTROL_METHODS[0]} runs (seed_* folders) to compare with; give --controls")
     reference_name, reference = next(iter(controls.items()))
-    rows = [{"fleet": f"control ({CONTROL_METHODS[0]}, {name})", "eta": None, "solved": int(s.sum()),
-             "tasks": int(s.size), "p_vs_control": None} for name, s in controls.items()]
+    rows = [fleet_row(f"control ({CONTROL_METHODS[0]}, {name})", None, s, None) for name, s in controls.items()]
     for eta in args.etas:
-        ours = test(trained, eta)
-        rows.append({"fleet": "trained A*-QMIX", "eta": eta, "solved": int(ours.sum()), "tasks": int(ours.size),
-                     "p_vs_control": mcnemar_p(ours, reference)})
-        console.print(f"trained, eta {eta}: {ours.sum()} of {ours.size}")
+        rows.append(fleet_row("trained A*-QMIX", eta, test(trained, eta), reference))
+        console.print(f"trained, eta {eta}: {rows[-1]['solved']} of {rows[-1]['tasks']}")
     for seed in args.untrained_seeds:
-        env = evaluation_env(spec)
-        untrained = QMIX("QMixPolicy", env, policy_kwargs=trained.policy_kwargs, guided_exploration=True, seed=seed)
-        theirs = test(untrained, max(args.etas))
-        rows.append({"fleet": f"untrained network (seed {seed})", "eta": max(args.etas), "solved": int(theirs.sum()),
-                     "tasks": int(theirs.size), "p_vs_control": mcnemar_p(theirs, reference)})
-        console.print(f"untrained seed {seed}, eta {max(args.etas)}: {theirs.sum()} of {theirs.size}")
+        untrained = QMIX("QMixPolicy", evaluation_env(spec), policy_kwargs=trained.policy_kwargs,
+                         guided_exploration=True, seed=seed)
+        rows.append(fleet_row(f"untrained network (seed {seed})", max(args.etas), test(untrained, max(args.etas)), reference))
+        console.print(f"untrained seed {seed}, eta {max(args.etas)}: {rows[-1]['solved']} of {rows[-1]['tasks']}")
 
     command = f"python tools/measure_test_eta.py {args.run} --etas {' '.join(f'{eta:g}' for eta in args.etas)}"
     command += f" --controls {args.controls}" if args.controls else ""
+    command += f" --out {args.out}" if args.out else ""
     table = TextTable(
         title=f"{spec.layout}: {spec.eval_episodes} unseen tasks (the run's test), model trained with eta {training_eta:g}",
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)"),
