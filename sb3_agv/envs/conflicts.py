@@ -66,6 +66,18 @@ def fallback_scores(actions: np.ndarray) -> np.ndarray:
     return scores
 
 
+def preference_order(scores: np.ndarray) -> np.ndarray:
+    """Each AGV's actions from best to worst score, int64 ``(n, 5)``; ties go to the lower
+    action index (the order in which :func:`resolve_conflicts` tries them)."""
+    return np.argsort(-np.asarray(scores, dtype=np.float64), axis=1, kind="stable")
+
+
+#: ``FALLBACK_ORDER[a]``: the preference order of :func:`fallback_scores` for intended action
+#: ``a`` (a lookup for the env's hot path, where most AGVs give an action and no scores).
+FALLBACK_ORDER = preference_order(fallback_scores(np.arange(N_ACTIONS)))
+FALLBACK_ORDER.setflags(write=False)
+
+
 def resolve_conflicts(
     move_table: np.ndarray,
     positions: np.ndarray,
@@ -93,48 +105,56 @@ def resolve_conflicts(
     Returns:
         :class:`Resolution` with executed actions, intended actions and event flags.
     """
+    return resolve_in_order(move_table, positions, preference_order(scores), priority, blocked)
+
+
+def resolve_in_order(
+    move_table: np.ndarray,
+    positions: np.ndarray,
+    order: np.ndarray,
+    priority: Optional[Sequence[int]] = None,
+    blocked: Optional[Sequence[int]] = None,
+) -> Resolution:
+    """:func:`resolve_conflicts` given each AGV's actions from best to worst, int ``(n, 5)``
+    (:func:`preference_order` of the scores) instead of the scores; the other arguments and
+    the result are those of :func:`resolve_conflicts`."""
     positions = np.asarray(positions, dtype=np.int64)
     n = positions.size
-    prefs = np.argsort(-np.asarray(scores, dtype=np.float64), axis=1, kind="stable")
+    prefs = np.asarray(order, dtype=np.int64)
     intended = prefs[:, 0].copy()
     options = move_table[positions].tolist()
     pos = positions.tolist()
     prefs_list = prefs.tolist()
-    occupant = {cell: agent for agent, cell in enumerate(pos)}
+    first_choice = [row[0] for row in prefs_list]
+    occupant = dict(zip(pos, range(n)))
     claimed: dict[int, int] = {}
     dest = [-1] * n
     chosen = [STOP] * n
     events = [0] * n
     forced: list[int] = []
-    walls = set() if blocked is None else {int(cell) for cell in np.asarray(blocked, dtype=np.int64).ravel()}
+    walls = set() if blocked is None else set(np.asarray(blocked, dtype=np.int64).ravel().tolist())
 
     for agent in range(n) if priority is None else priority:
-        here = pos[agent]
-        row = options[agent]
-        first = True
+        here, row = pos[agent], options[agent]
+        flag = 0  # what the first (intended) action ran into
         for action in prefs_list[agent]:
             target = row[action]
-            flag = 0
-            if target < 0 or (walls and target in walls):
-                flag = OBSTACLE
+            if target < 0 or target in walls:
+                flag = flag or OBSTACLE
             elif target in claimed:
-                flag = NODE
+                flag = flag or NODE
             else:
                 other = occupant.get(target)
-                if other is not None and other != agent and dest[other] == here:
-                    flag = HEAD_ON
-            if flag:
-                if first:
-                    events[agent] |= flag
-                first = False
-                continue
-            dest[agent], chosen[agent] = target, action
-            claimed[target] = agent
-            break
+                if other is None or other == agent or dest[other] != here:
+                    dest[agent], chosen[agent] = target, action
+                    claimed[target] = agent
+                    break
+                flag = flag or HEAD_ON
         else:
             # Boxed in with its own cell claimed by a mover: it stays, and the mover withdraws.
             dest[agent], chosen[agent] = here, STOP
             forced.append(agent)
+        events[agent] = flag
 
     # Rule 3: withdraw every move into a cell whose occupant stays, cascading backwards.
     while forced:
@@ -142,12 +162,12 @@ def resolve_conflicts(
         mover = claimed.get(pos[stayer])
         if mover is None or mover == stayer:
             continue
-        if chosen[mover] == intended[mover]:
+        if chosen[mover] == first_choice[mover]:
             events[mover] |= OCCUPANCY
         dest[mover], chosen[mover] = pos[mover], STOP
         forced.append(mover)
+    # An AGV that ends up doing what it intended (a stay kept after withdrawals) met no conflict.
+    events = [0 if done == wanted else flag for done, wanted, flag in zip(chosen, first_choice, events)]
     actions = np.array(chosen, dtype=np.int64)
     events = np.array(events, dtype=np.uint8)
-    # An AGV that ends up doing what it intended (a stay kept after withdrawals) met no conflict.
-    events[actions == intended] = 0
     return Resolution(actions, intended, events)

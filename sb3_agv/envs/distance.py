@@ -381,9 +381,8 @@ class DistanceOracle:
         return stack
 
     def _check_reachable(self, values: np.ndarray, positions: np.ndarray, goals: np.ndarray) -> None:
-        bad = np.flatnonzero(values == UNREACHABLE)
-        if bad.size:
-            agent = int(bad[0])
+        if np.count_nonzero(values == UNREACHABLE):
+            agent = int(np.flatnonzero(values == UNREACHABLE)[0])
             raise UnreachableGoalError(
                 f"agent {agent}: goal {self.grid.cell(np.asarray(goals)[agent])} is unreachable "
                 f"from cell {self.grid.cell(positions[agent])}"

@@ -31,7 +31,7 @@ from pettingzoo import ParallelEnv
 
 from sb3_agv.envs.actions import N_ACTIONS, STOP
 from sb3_agv.envs.config import RENDER_MODES, WarehouseConfig
-from sb3_agv.envs.conflicts import fallback_scores, resolve_conflicts
+from sb3_agv.envs.conflicts import FALLBACK_ORDER, preference_order, resolve_in_order
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.errors import TaskError
 from sb3_agv.envs.grid import Cell, GridMap
@@ -136,17 +136,37 @@ class WarehouseEnv(ParallelEnv):
 
         # Static lookups for the hot path.
         h, w = grid.shape
+        n = self._n
         self._scale = cell_scale(grid).astype(np.float32)
         # Fields of view read the map padded by _HALF cells of outside (obstacle), through flat
-        # indices: the window of the AGV at (r, c) is (r * padded_width + c) + _fov_offsets.
-        self._padded_width = w + 2 * _HALF
+        # indices: the window of the AGV on flat cell k is _padded_cell[k] + _fov_offsets.
+        pw = w + 2 * _HALF
         self._obstacle_pad = np.pad(grid.obstacles, _HALF, constant_values=True).astype(np.float32).ravel()
-        fov_rows, fov_cols = np.meshgrid(np.arange(FOV), np.arange(FOV), indexing="ij")
-        self._fov_offsets = (fov_rows * self._padded_width + fov_cols).ravel()
-        self._occupant = np.full((h + 2 * _HALF) * self._padded_width, -1, dtype=np.int64)
-        self._goal_of = np.full_like(self._occupant, -1)
-        self._priority = (np.arange(self._n) / max(self._n - 1, 1)).astype(np.float32)
-        self._agent_ids = np.arange(self._n)
+        rows, cols = np.divmod(np.arange(h * w), w)
+        self._padded_cell = (rows + _HALF) * pw + cols + _HALF
+        fov_rows, fov_cols = np.meshgrid(np.arange(FOV) - _HALF, np.arange(FOV) - _HALF, indexing="ij")
+        self._fov_offsets = (fov_rows * pw + fov_cols).ravel()
+        # Channels 1-4 of AGV i's view of a cell, looked up by who stands on it (rank table)
+        # and whose goal it is (goal table): row (k + 1) * n + i for agent k, row i for nobody.
+        others = np.arange(-1, n)[:, None]
+        me = np.arange(n)[None, :]
+        rank = np.zeros((n + 1, n, N_CHANNELS - 1), dtype=np.float32)
+        rank[..., 1] = (others >= 0) & (others < me)  # higher-priority AGV
+        rank[..., 2] = others > me  # lower-priority AGV
+        goal = np.zeros_like(rank)
+        goal[..., 0] = others == me  # own goal
+        goal[..., 3] = (others >= 0) & (others != me)  # another AGV's goal
+        self._rank_channels, self._goal_channels = rank.reshape(-1, N_CHANNELS - 1), goal.reshape(-1, N_CHANNELS - 1)
+        # Who stands on / aims at each padded cell, as the row offset (k + 1) * n of agent k (0: nobody).
+        self._table_offset = (np.arange(n) + 1) * n
+        self._occupant = np.zeros((h + 2 * _HALF) * pw, dtype=np.int64)
+        self._goal_of = np.zeros_like(self._occupant)
+        # Each cell's scaled (row, col), the tail's first two entries.
+        self._cell_features = np.stack([rows.astype(np.float32) / self._scale[0],
+                                        cols.astype(np.float32) / self._scale[1]], axis=1)
+        self._priority = (np.arange(n) / max(n - 1, 1)).astype(np.float32)
+        self._agent_ids = np.arange(n)
+        self._goal_marks = np.zeros(0, dtype=np.int64)  # the padded cells _goal_of marks
         self.agents: list[str] = []
         self._task: Optional[Scenario] = None
         # lifelong operation draws each new goal from the delivering AGV's connected region
@@ -203,10 +223,15 @@ class WarehouseEnv(ParallelEnv):
         self._reached = self._at_goal.copy()
         self._arrival = np.where(self._at_goal, 0, -1)
         self._deliveries = 0
+        self._walls = self._obstacle_pad
+        self._blocked = None
+        self._park(self._parked)
+        self._task_changed()
+        self._acting_changed()
         if self.on_target == "restart":
             self._check_room_for_new_goals()
             self._assign_new_goals(self._at_goal)  # an AGV that starts on its goal starts its next leg
-        self.agents = [agent for i, agent in enumerate(self.possible_agents) if self._active[i]]
+        self.agents = list(self._acting_names)
         observations = self._observations()
         infos = {agent: {"at_goal": bool(self._at_goal[i])} for i, agent in enumerate(self.possible_agents)}
         return {agent: observations[i] for i, agent in enumerate(self.possible_agents)}, infos
@@ -239,18 +264,15 @@ class WarehouseEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        live = self.agents
-        for agent in actions:
-            if agent not in self.agent_name_mapping:
-                raise ValueError(f"action given for unknown agent {agent!r}")
+        live, live_ids = self.agents, self._acting_rows
+        if actions.keys() != set(live):
+            self._check_action_keys(actions)
+        values = [actions[agent] for agent in live]
+        if not (all(isinstance(value, (int, np.integer)) for value in values)
+                and 0 <= min(values) and max(values) < N_ACTIONS):
+            values = [_check_action(agent, value) for agent, value in zip(live, values)]  # names a bad one
         action_array = np.full(self._n, STOP, dtype=np.int64)
-        for agent in live:
-            if agent not in actions:
-                raise ValueError(f"no action given for live agent {agent!r}")
-            action_array[self.agent_name_mapping[agent]] = _check_action(agent, actions[agent])
-        for agent in actions:
-            if agent not in live:
-                raise ValueError(f"action given for agent {agent!r}, which has already finished")
+        action_array[live_ids] = values
         score_array = None
         if action_scores is not None:
             score_array = np.zeros((self._n, N_ACTIONS))
@@ -259,26 +281,25 @@ class WarehouseEnv(ParallelEnv):
                     raise ValueError(f"action_scores has no entry for live agent {agent!r}")
                 score_array[self.agent_name_mapping[agent]] = action_scores[agent]
         obs, rewards, terminated, truncated, info = self.step_arrays(action_array, score_array)
-        live_ids = [self.agent_name_mapping[a] for a in live]
         done_by_goal = terminated if self.on_target != "nothing" else np.full(self._n, terminated.all())
-        observations = {self.possible_agents[i]: obs[i] for i in live_ids}
-        reward_dict = {self.possible_agents[i]: float(rewards[i]) for i in live_ids}
-        terminations = {self.possible_agents[i]: bool(done_by_goal[i]) for i in live_ids}
-        truncations = {self.possible_agents[i]: bool(truncated) and not bool(done_by_goal[i]) for i in live_ids}
-        infos = {}
-        for i in live_ids:
-            entry = {
-                "action": int(info["actions"][i]),
-                "intended": int(info["intended"][i]),
-                "events": int(info["events"][i]),
-                "intervened": bool(info["intervened"][i]),
-                "at_goal": bool(self._at_goal[i]),
-            }
-            if "delivered" in info:
-                entry["delivered"] = bool(info["delivered"][i])
-            if "success" in info:
-                entry.update({key: info[key] for key in (*SUMMARY_KEYS, *LIFELONG_SUMMARY_KEYS) if key in info})
-            infos[self.possible_agents[i]] = entry
+        done = done_by_goal[live_ids].tolist()
+        observations = dict(zip(live, obs[live_ids]))
+        reward_dict = dict(zip(live, rewards[live_ids].tolist()))
+        terminations = dict(zip(live, done))
+        truncations = dict(zip(live, [not d for d in done])) if truncated else dict.fromkeys(live, False)
+        columns = [info[key][live_ids].tolist() for key in ("actions", "intended", "events", "intervened")]
+        entries = [
+            {"action": action, "intended": intended, "events": events, "intervened": intervened, "at_goal": at_goal}
+            for action, intended, events, intervened, at_goal in zip(*columns, self._at_goal[live_ids].tolist())
+        ]
+        if "delivered" in info:
+            for entry, delivered in zip(entries, info["delivered"][live_ids].tolist()):
+                entry["delivered"] = delivered
+        if "success" in info:
+            summary = {key: info[key] for key in (*SUMMARY_KEYS, *LIFELONG_SUMMARY_KEYS) if key in info}
+            for entry in entries:
+                entry.update(summary)
+        infos = dict(zip(live, entries))
         return observations, reward_dict, terminations, truncations, infos
 
     # -------------------------------------------------------------- array API (hot path)
@@ -303,73 +324,80 @@ class WarehouseEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError("step_arrays() called on a finished episode; call reset() first")
-        actions = np.asarray(actions, dtype=np.int64)
-        if actions.shape != (self._n,) or (actions < 0).any() or (actions >= N_ACTIONS).any():
-            raise ValueError(f"actions must be {self._n} integers in 0..4, got {actions.tolist()}")
-        scores = fallback_scores(actions)
-        if action_scores is not None:
+        n = self._n
+        actions = np.array(actions, dtype=np.int64)  # a copy: it is returned as info["intended"]
+        if actions.shape != (n,) or np.count_nonzero(actions.view(np.uint64) >= N_ACTIONS):  # negatives wrap high
+            raise ValueError(f"actions must be {n} integers in 0..4, got {actions.tolist()}")
+        if action_scores is None:
+            order = FALLBACK_ORDER[actions]
+        else:
             scores = np.array(action_scores, dtype=np.float64)
-            if scores.shape != (self._n, N_ACTIONS) or not np.isfinite(scores).all():
-                raise ValueError(f"action_scores must be a finite ({self._n}, 5) array, got shape {scores.shape}")
+            if scores.shape != (n, N_ACTIONS) or not np.isfinite(scores).all():
+                raise ValueError(f"action_scores must be a finite ({n}, 5) array, got shape {scores.shape}")
             scores[self._agent_ids, actions] = np.inf  # the intended action ranks first
-        active = np.flatnonzero(self._active)
-        blocked = self._pos[self._parked] if self._parked.any() else None
-        resolution = resolve_conflicts(self.grid.move_table, self._pos[active], scores[active], blocked=blocked)
-        executed = np.full(self._n, STOP, dtype=np.int64)
-        executed[active] = resolution.actions
-        intended = actions.copy()
-        events = np.zeros(self._n, dtype=np.uint8)
-        events[active] = resolution.events
-        intervened = np.zeros(self._n, dtype=bool)
-        intervened[active] = resolution.intervened
+            order = preference_order(scores)
+        acting = self._acting_rows
+        resolution = resolve_in_order(self.grid.move_table, self._pos[acting], order[acting], blocked=self._blocked)
+        executed = np.full(n, STOP, dtype=np.int64)  # finished and parked AGVs stay where they are
+        executed[acting] = resolution.actions
+        events = np.zeros(n, dtype=np.uint8)
+        events[acting] = resolution.events
+        intervened = (executed != actions) & self._active
 
+        # move, then measure
         was_at_goal = self._at_goal
-        self._pos = np.where(self._active, self.grid.move_table[self._pos, executed], self._pos)
+        self._pos = self.grid.move_table[self._pos, executed]
         self._t += 1
         new_dist = self._distances(self._pos)
-        self._at_goal = self._pos == self._goal
-        first_arrival = self._at_goal & ~self._reached
-        self._reached |= self._at_goal
-        entered = self._at_goal & ~was_at_goal
-        self._arrival = np.where(entered, self._t, np.where(self._at_goal, self._arrival, -1))
+        self._at_goal = at_goal = self._pos == self._goal
+        first_arrival = at_goal & ~self._reached
+        self._reached |= at_goal
+        self._arrival[at_goal & ~was_at_goal] = self._t
+        self._arrival[~at_goal] = -1
 
+        # rewards (section 3.2)
         rewards = (
             R_COLLISION * intervened
             + R_ARRIVAL * first_arrival
             + R_STEP * ~was_at_goal
             + (self._dist - new_dist)
         ).astype(np.float32)
-        rewards[~self._active] = 0.0
+        if self._acting_ids.size < n:
+            rewards[~self._active] = 0.0
         self._dist = new_dist
 
+        # arrivals: deliver and re-assign, leave the map, or park
         delivered = None
         if self.on_target == "restart":
-            delivered = self._at_goal.copy()
+            delivered = at_goal.copy()
             self._deliveries += int(delivered.sum())
             self._assign_new_goals(delivered)
-            terminated = np.zeros(self._n, dtype=bool)
+            terminated = np.zeros(n, dtype=bool)
             episode_over = False
         elif self.on_target != "nothing":
-            terminated = self._at_goal.copy()
-            if self.on_target == "stay":
-                newly_parked = self._active & self._at_goal
-                self._parked |= newly_parked
-                if self._config.distance_map == "parked" and newly_parked.any():
-                    self._dist = self._distances(self._pos)  # the next step's r4 starts from the new parked set
-            self._active &= ~self._at_goal
-            episode_over = not self._active.any()
+            terminated = at_goal.copy()
+            arrived = self._active & at_goal
+            if np.count_nonzero(arrived):
+                if self.on_target == "stay":
+                    self._parked |= arrived
+                    self._park(arrived)
+                    if self._config.distance_map == "parked":
+                        self._dist = self._distances(self._pos)  # the next step's r4 starts from the new parked set
+                self._active &= ~arrived
+                self._acting_changed()
+            episode_over = self._acting_ids.size == 0
         else:
-            terminated = np.full(self._n, bool(self._at_goal.all()))
+            terminated = np.full(n, bool(at_goal.all()))
             episode_over = bool(terminated[0])
         truncated = self._t >= self.max_steps and not episode_over
-        info: dict[str, Any] = {"actions": executed, "intended": intended, "events": events, "intervened": intervened}
+        info: dict[str, Any] = {"actions": executed, "intended": actions, "events": events, "intervened": intervened}
         if delivered is not None:
             info["delivered"] = delivered
         if episode_over or truncated:
             info.update(self.episode_summary())
             self.agents = []
-        elif self.on_target != "nothing":
-            self.agents = [self.possible_agents[i] for i in np.flatnonzero(self._active)]
+        else:
+            self.agents = list(self._acting_names)
         return self._observations(), rewards, terminated, truncated, info
 
     def episode_summary(self) -> dict[str, Any]:
@@ -522,6 +550,19 @@ class WarehouseEnv(ParallelEnv):
     __str__ = __repr__  # PettingZoo's __str__ would print only the metadata name
 
     # -------------------------------------------------------------------------- internals
+    def _check_action_keys(self, actions: Mapping[str, Any]) -> None:
+        """Name the first agent of ``actions`` that is unknown or finished, or the first live
+        agent it lacks."""
+        for agent in actions:
+            if agent not in self.agent_name_mapping:
+                raise ValueError(f"action given for unknown agent {agent!r}")
+        for agent in self.agents:
+            if agent not in actions:
+                raise ValueError(f"no action given for live agent {agent!r}")
+        for agent in actions:
+            if agent not in self.agents:
+                raise ValueError(f"action given for agent {agent!r}, which has already finished")
+
     def _require_reset(self) -> None:
         if self._task is None:
             raise RuntimeError("the env has no episode yet; call reset() first")
@@ -555,6 +596,39 @@ class WarehouseEnv(ParallelEnv):
         self._reached[arrived] = False
         self._arrival[arrived] = -1
         self._dist = self._distances(self._pos)
+        self._task_changed()
+        self._mark_goals()
+
+    def _task_changed(self) -> None:
+        """Refresh the observation tail's per-leg entries: scaled start and goal, priority."""
+        self._leg_features = np.concatenate(
+            [self._start_cells.astype(np.float32) / self._scale, self._goal_cells.astype(np.float32) / self._scale,
+             self._priority[:, None]], axis=1)
+
+    def _acting_changed(self) -> None:
+        """Refresh what follows from the set of acting AGVs: their indices and names (the
+        next ``env.agents``) and the goals their fields of view show."""
+        self._acting_ids = np.flatnonzero(self._active)
+        # selects the acting AGVs' rows of an (n, ...) array; a view while all act
+        self._acting_rows = slice(None) if self._acting_ids.size == self._n else self._acting_ids
+        self._acting_names = [self.possible_agents[i] for i in self._acting_ids.tolist()]
+        self._mark_goals()
+
+    def _mark_goals(self) -> None:
+        """Mark the acting AGVs' goals in the padded goal table (and unmark the old marks)."""
+        self._goal_of[self._goal_marks] = 0
+        self._goal_marks = self._padded_cell[self._goal[self._acting_ids]]
+        self._goal_of[self._goal_marks] = self._table_offset[self._acting_ids]
+
+    def _park(self, parking: np.ndarray) -> None:
+        """The AGVs in ``parking (n,)`` (already in ``_parked``) become obstacles: for the rule
+        pool (blocked cells) and for the others' fields of view (the obstacle channel)."""
+        if not parking.any():
+            return
+        if self._walls is self._obstacle_pad:
+            self._walls = self._obstacle_pad.copy()
+        self._walls[self._padded_cell[self._pos[parking]]] = 1.0
+        self._blocked = self._pos[self._parked]
 
     def _distances(self, positions: np.ndarray) -> np.ndarray:
         """r4's distance of every AGV from ``positions`` to its goal, on the env's distance map."""
@@ -569,37 +643,23 @@ class WarehouseEnv(ParallelEnv):
 
     def _observations(self) -> np.ndarray:
         """Observations of all AGVs, float32 ``(n, obs_dim)``; zeros for finished or parked AGVs."""
-        n, w, pw = self._n, self.grid.width, self._padded_width
-        rows, cols = np.divmod(self._pos, w)
-        live = np.flatnonzero(self._active)
-        # who stands on / aims at each padded cell (the two tables are emptied again below)
-        occupant, goal_of = self._occupant, self._goal_of
-        here_flat = (rows[live] + _HALF) * pw + cols[live] + _HALF
-        goal_flat = (self._goal_cells[live, 0] + _HALF) * pw + self._goal_cells[live, 1] + _HALF
-        occupant[here_flat] = live
-        goal_of[goal_flat] = live
-        window = (rows * pw + cols)[:, None] + self._fov_offsets  # (n, 25) flat padded cells
-        walls = self._obstacle_pad
-        if self._parked.any():  # parked AGVs ("stay") are seen as obstacles
-            walls = walls.copy()
-            walls[(rows[self._parked] + _HALF) * pw + cols[self._parked] + _HALF] = 1.0
-        occ, gl = occupant[window], goal_of[window]
-        occupant[here_flat] = -1
-        goal_of[goal_flat] = -1
-        ids = self._agent_ids[:, None]
+        n, pos, acting = self._n, self._pos, self._acting_rows
+        window = self._padded_cell[pos][:, None] + self._fov_offsets  # (n, 25) flat padded cells
+        here = self._padded_cell[pos[acting]]
+        self._occupant[here] = self._table_offset[acting]
         obs = np.empty((n, self.obs_dim), dtype=np.float32)
         cells = FOV * FOV
-        for channel, values in enumerate(
-            (walls[window], gl == ids, (occ >= 0) & (occ < ids), occ > ids, (gl >= 0) & (gl != ids))
-        ):
-            obs[:, channel * cells : (channel + 1) * cells] = values
+        fov = obs[:, : N_CHANNELS * cells].reshape(n, N_CHANNELS, cells)  # a view of obs
+        fov[:, 0] = self._walls[window]
+        ids = self._agent_ids[:, None]
+        np.add(self._rank_channels.take(self._occupant[window] + ids, axis=0),
+               self._goal_channels.take(self._goal_of[window] + ids, axis=0), out=fov[:, 1:].transpose(0, 2, 1))
+        self._occupant[here] = 0
         base = N_CHANNELS * cells
-        obs[:, base] = rows.astype(np.float32) / self._scale[0]
-        obs[:, base + 1] = cols.astype(np.float32) / self._scale[1]
-        obs[:, base + 2 : base + 4] = self._start_cells.astype(np.float32) / self._scale
-        obs[:, base + 4 : base + 6] = self._goal_cells.astype(np.float32) / self._scale
-        obs[:, base + 6] = self._priority
-        obs[~self._active] = 0.0
+        obs[:, base : base + 2] = self._cell_features[pos]
+        obs[:, base + 2 :] = self._leg_features
+        if self._acting_ids.size < n:
+            obs[~self._active] = 0.0
         return obs
 
 
