@@ -12,6 +12,7 @@ from sb3_agv.envs import (
     UnreachableGoalError,
     WarehouseConfig,
     WarehouseEnv,
+    fallback_scores,
     live_observations,
     load_layout,
     make_env,
@@ -366,6 +367,34 @@ def test_bad_actions_are_named():
         env.step({"agv_0": 0, "agv_1": 0, "agv_9": 0})
     with pytest.raises(ValueError, match=r"\(2, 5\) array"):
         env.step_arrays(np.array([0, 0]), np.zeros((2, 4)))
+    with pytest.raises(ValueError, match=r"agent 'agv_0': action np.int64\(-1\) is not an integer"):
+        env.step({"agv_0": np.int64(-1), "agv_1": 0})
+    with pytest.raises(ValueError, match=r"actions must be 2 integers in 0..4, got \[-1, 0\]"):
+        env.step_arrays(np.array([-1, 0]))
+    # integral values of other types are the actions they equal
+    _, _, _, _, infos = env.step({"agv_0": np.int64(3), "agv_1": 3.0})
+    assert infos["agv_0"]["intended"] == 3 and infos["agv_1"]["intended"] == 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from(["nothing", "finish", "stay"]))
+def test_plain_actions_resolve_as_their_fallback_scores(seed, on_target):
+    """An action without scores ranks the intended action, stop, then the rest in order: the
+    env's lookup of that order and the rule pool given ``fallback_scores`` move AGVs alike."""
+    rng = np.random.default_rng(seed)
+    plain = make_env("congested", task="random", n_agents=12, on_target=on_target, seed=seed, max_steps=30)
+    scored = make_env("congested", task="random", n_agents=12, on_target=on_target, seed=seed, max_steps=30)
+    plain.reset()
+    scored.reset()
+    while plain.agents:
+        actions = rng.integers(0, 5, 12)
+        a = plain.step_arrays(actions)
+        b = scored.step_arrays(actions, fallback_scores(actions))
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+        for key in ("actions", "events", "intervened"):
+            np.testing.assert_array_equal(a[4][key], b[4][key])
+    assert not scored.agents
 
 
 def test_bad_layout_and_options():
