@@ -268,11 +268,11 @@ class WarehouseEnv(ParallelEnv):
         if actions.keys() != set(live):
             self._check_action_keys(actions)
         values = [actions[agent] for agent in live]
-        if not (all(isinstance(value, (int, np.integer)) for value in values)
-                and 0 <= min(values) and max(values) < N_ACTIONS):
-            values = [_check_action(agent, value) for agent, value in zip(live, values)]  # names a bad one
+        given = np.array(values)
+        if given.dtype.kind not in "iub" or min(values) < 0 or max(values) >= N_ACTIONS:
+            given = [_check_action(agent, value) for agent, value in zip(live, values)]  # names a bad one
         action_array = np.full(self._n, STOP, dtype=np.int64)
-        action_array[live_ids] = values
+        action_array[live_ids] = given
         score_array = None
         if action_scores is not None:
             score_array = np.zeros((self._n, N_ACTIONS))
