@@ -310,6 +310,9 @@ def test_eta_changed_after_acting_weighs_g_in_the_next_scores():
     model.eta = 10.0  # a test-time choice, after the controller was built
     _, weighted, _ = model.act(rows, episode_start=True)
     np.testing.assert_allclose(weighted - plain, guidance(env.action_distances(), eta=10.0), atol=1e-9)
+    model.eta = -1.0  # set directly, not through the constructor: refused where it would act
+    with pytest.raises(ValueError, match=r"eta must be in \[0.0, inf\], got -1.0"):
+        model.act(rows, episode_start=True)
 
 
 def test_epsilon_schedule_follows_table_1():

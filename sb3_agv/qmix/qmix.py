@@ -238,7 +238,11 @@ class QMIX(FleetOffPolicyAlgorithm):
 
         It follows ``eta`` as it is now, so ``model.eta = 10.0`` before ``act`` or ``predict``
         changes the weight of ``G`` at test time (a choice of the deployment; training used its own).
+
+        Raises:
+            ValueError: ``eta`` set to a negative number or NaN since.
         """
+        check_range("eta", self.eta, 0.0, float("inf"))
         if self._controller is None:
             self._controller = FleetController(
                 self.policy, self.grid, self.agent_names, self.eta, self.mask_invalid_moves, self.device,
