@@ -425,9 +425,10 @@ def test_cbs_and_lacam_star_are_optimal_under_stay_against_exhaustive_search():
             assert info.value.reason == "unsolvable"
             unsolvable += 1
             continue
-        # A generous limit: this checks optimality, not speed. One 3-AGV waiting puzzle takes CBS
-        # ~5-20 s under stay (its constraint tree must prove every sum of costs up to 19 infeasible).
-        for planner in (CBS(time_limit=120, on_target="stay"), LaCAM(time_limit=30, anytime=True, on_target="stay")):
+        # This checks optimality, not speed: CBS runs on its node budget alone, not the clock. One
+        # 3-AGV waiting puzzle takes it ~2,500 nodes, 5-20 s, under stay (its constraint tree must
+        # prove every sum of costs up to 19 infeasible), and past 120 s on a loaded machine.
+        for planner in (CBS(time_limit=None, on_target="stay"), LaCAM(time_limit=30, anytime=True, on_target="stay")):
             plan = planner.solve(grid, starts, goals)
             cost = validate_paths(grid, starts, goals, plan, on_target="stay")
             assert cost.sum_of_costs == optimum, (type(planner).__name__, grid.to_ascii(), starts, goals)
