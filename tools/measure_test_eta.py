@@ -13,11 +13,15 @@ run's own unseen tasks (the same reset seeds as its ``eval.json``) at several te
 Each trained ``eta`` is compared task by task with the control's first seed by McNemar's exact
 test (the two-sided binomial test on the tasks that exactly one of the two solves).
 
+``--tasks N`` tests on N unseen tasks instead of the run's own (the same reset seeds, continued:
+the first ones are the run's), for a test with more power; the controls are then run again on
+them, each as its sweep run was (its seed and options, from its ``config.json``).
+
     python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
-        [--controls FOLDER] [--out FOLDER]
+        [--controls FOLDER] [--tasks N] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
-sweep's folder above ``runs``).
+sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*``.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from rich.console import Console
 from scipy.stats import binomtest
 
 from sb3_agv import QMIX
-from sb3_agv.evaluation import evaluate
+from sb3_agv.evaluation import evaluate, make_control
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed
 from sb3_agv.experiments.runs import RunSpec
@@ -62,11 +66,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a guided QMIX run folder of a random-task sweep, with model.zip")
     parser.add_argument("--etas", type=float, nargs="+", default=[0.1, 1.0, 3.0, 10.0, 100.0])
-    parser.add_argument("--untrained-seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--untrained-seeds", type=int, nargs="*", default=[0, 1])
     parser.add_argument("--controls", type=Path, default=None,
                         help="the folder of the control's seed_* runs on the same tasks (default: the run's sweep's)")
+    parser.add_argument("--tasks", type=int, default=None,
+                        help="test on this many unseen tasks (the run's test seeds, continued) and run the controls again")
     parser.add_argument("--out", type=Path, default=None, help="default: the folder above the sweep's runs/")
     args = parser.parse_args()
+    if args.tasks is not None and args.tasks < 1:
+        raise SystemExit(f"--tasks must be at least 1, got {args.tasks}")
     spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
     if not spec.random_tasks:
         raise SystemExit(f"{args.run} is not a random-task run: its test is one fixed task")
@@ -78,39 +86,55 @@ def main() -> None:
     out = args.out or layout_root.parent.parent
     console = Console()
 
-    def test(model: QMIX, eta: float) -> np.ndarray:
+    n_tasks = args.tasks or spec.eval_episodes
+
+    def test(fleet, env) -> np.ndarray:
+        return solved(evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec)).to_dict())
+
+    def test_model(model: QMIX, eta: float) -> np.ndarray:
         model.eta = eta
         env = evaluation_env(spec)
-        result = evaluate(model.policy_for(env), env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec))
-        return solved(result.to_dict())
+        return test(model.policy_for(env), env)
 
-    controls = {folder.name: solved(json.loads((folder / "eval.json").read_text()))
-                for folder in sorted((args.controls or layout_root / CONTROL_METHODS[0]).glob("seed_*"))}
+    def control_solved(folder: Path) -> np.ndarray:
+        if args.tasks is None:  # the run's own test
+            return solved(json.loads((folder / "eval.json").read_text()))
+        control = RunSpec.from_dict(json.loads((folder / "config.json").read_text()))
+        env = evaluation_env(control)
+        return test(make_control(control.method, env, seed=control.seed, **control.hyperparameters), env)
+
+    control_root = args.controls or layout_root / CONTROL_METHODS[0]
+    controls = {folder.name: control_solved(folder) for folder in sorted(control_root.glob("seed_*"))}
     if not controls:
         raise SystemExit(f"no {CONTROL_METHODS[0]} runs (seed_* folders) to compare with; give --controls")
     reference_name, reference = next(iter(controls.items()))
     rows = [fleet_row(f"control ({CONTROL_METHODS[0]}, {name})", None, s, None) for name, s in controls.items()]
     for eta in args.etas:
-        rows.append(fleet_row("trained A*-QMIX", eta, test(trained, eta), reference))
+        rows.append(fleet_row("trained A*-QMIX", eta, test_model(trained, eta), reference))
         console.print(f"trained, eta {eta}: {rows[-1]['solved']} of {rows[-1]['tasks']}")
     for seed in args.untrained_seeds:
         untrained = QMIX("QMixPolicy", evaluation_env(spec), policy_kwargs=trained.policy_kwargs,
                          guided_exploration=True, seed=seed)
-        rows.append(fleet_row(f"untrained network (seed {seed})", max(args.etas), test(untrained, max(args.etas)), reference))
+        rows.append(fleet_row(f"untrained network (seed {seed})", max(args.etas), test_model(untrained, max(args.etas)),
+                              reference))
         console.print(f"untrained seed {seed}, eta {max(args.etas)}: {rows[-1]['solved']} of {rows[-1]['tasks']}")
 
     command = f"python tools/measure_test_eta.py {args.run} --etas {' '.join(f'{eta:g}' for eta in args.etas)}"
+    command += " --untrained-seeds" + "".join(f" {seed}" for seed in args.untrained_seeds)
     command += f" --controls {args.controls}" if args.controls else ""
+    command += f" --tasks {args.tasks}" if args.tasks else ""
     command += f" --out {args.out}" if args.out else ""
     table = TextTable(
-        title=f"{spec.layout}: {spec.eval_episodes} unseen tasks (the run's test), model trained with eta {training_eta:g}",
+        title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds), "
+              f"model trained with eta {training_eta:g}",
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)"),
         rows=tuple((row["fleet"], "-" if row["eta"] is None else f"{row['eta']:g}", f"{row['solved']} of {row['tasks']}",
                     "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}") for row in rows),
     )
     text = f"# Test-time eta: `{args.run}`\n\nMade with: `{command}`\n\n{table.markdown()}"
-    (out / f"test_eta_{spec.layout}.md").write_text(text)
-    (out / f"test_eta_{spec.layout}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
+    stem = f"test_eta_{spec.layout}" + ("" if args.tasks is None else f"_{args.tasks}_tasks")
+    (out / f"{stem}.md").write_text(text)
+    (out / f"{stem}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
     console.print(text)
 
 
