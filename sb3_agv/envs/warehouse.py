@@ -425,11 +425,13 @@ class WarehouseEnv(ParallelEnv):
     # ------------------------------------------------------------------ views of the state
     def state(self) -> np.ndarray:
         """Global state for the mixer, float32 ``(5 n + 1,)``, see the class docstring."""
-        cells = np.stack(np.divmod(self._pos, self.grid.width), axis=1).astype(np.float32) / self._scale
-        goals = self._goal_cells.astype(np.float32) / self._scale
-        return np.concatenate(
-            [cells.ravel(), goals.ravel(), self._at_goal.astype(np.float32), [self._t / self.max_steps]]
-        ).astype(np.float32)
+        n = self._n
+        state = np.empty(self.state_dim, dtype=np.float32)
+        state[: 2 * n] = self._cell_features[self._pos].ravel()
+        state[2 * n : 4 * n] = self._leg_features[:, 2:4].ravel()  # the scaled goals
+        state[4 * n : 5 * n] = self._at_goal
+        state[-1] = self._t / self.max_steps
+        return state
 
     @property
     def task(self) -> Scenario:
