@@ -264,7 +264,7 @@ class WarehouseEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        live, live_ids = self.agents, self._acting_rows
+        live, live_rows = self.agents, self._acting_rows
         if actions.keys() != set(live):
             self._check_action_keys(actions)
         values = [actions[agent] for agent in live]
@@ -272,7 +272,7 @@ class WarehouseEnv(ParallelEnv):
         if given.dtype.kind not in "iub" or min(values) < 0 or max(values) >= N_ACTIONS:
             given = [_check_action(agent, value) for agent, value in zip(live, values)]  # names a bad one
         action_array = np.full(self._n, STOP, dtype=np.int64)
-        action_array[live_ids] = given
+        action_array[live_rows] = given
         score_array = None
         if action_scores is not None:
             score_array = np.zeros((self._n, N_ACTIONS))
@@ -282,18 +282,18 @@ class WarehouseEnv(ParallelEnv):
                 score_array[self.agent_name_mapping[agent]] = action_scores[agent]
         obs, rewards, terminated, truncated, info = self.step_arrays(action_array, score_array)
         done_by_goal = terminated if self.on_target != "nothing" else np.full(self._n, terminated.all())
-        done = done_by_goal[live_ids].tolist()
-        observations = dict(zip(live, obs[live_ids]))
-        reward_dict = dict(zip(live, rewards[live_ids].tolist()))
+        done = done_by_goal[live_rows].tolist()
+        observations = dict(zip(live, obs[live_rows]))
+        reward_dict = dict(zip(live, rewards[live_rows].tolist()))
         terminations = dict(zip(live, done))
         truncations = dict(zip(live, [not d for d in done])) if truncated else dict.fromkeys(live, False)
-        columns = [info[key][live_ids].tolist() for key in ("actions", "intended", "events", "intervened")]
+        columns = [info[key][live_rows].tolist() for key in ("actions", "intended", "events", "intervened")]
         entries = [
             {"action": action, "intended": intended, "events": events, "intervened": intervened, "at_goal": at_goal}
-            for action, intended, events, intervened, at_goal in zip(*columns, self._at_goal[live_ids].tolist())
+            for action, intended, events, intervened, at_goal in zip(*columns, self._at_goal[live_rows].tolist())
         ]
         if "delivered" in info:
-            for entry, delivered in zip(entries, info["delivered"][live_ids].tolist()):
+            for entry, delivered in zip(entries, info["delivered"][live_rows].tolist()):
                 entry["delivered"] = delivered
         if "success" in info:
             summary = {key: info[key] for key in (*SUMMARY_KEYS, *LIFELONG_SUMMARY_KEYS) if key in info}
