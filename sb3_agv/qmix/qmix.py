@@ -240,7 +240,7 @@ class QMIX(FleetOffPolicyAlgorithm):
         changes the weight of ``G`` at test time (a choice of the deployment; training used its own).
 
         Raises:
-            ValueError: ``eta`` set to a negative number or NaN since.
+            ValueError: ``eta`` was set to a negative number or NaN after construction.
         """
         check_range("eta", self.eta, 0.0, float("inf"))
         if self._controller is None:
