@@ -35,9 +35,9 @@ from rich.console import Console
 from scipy.stats import binomtest
 
 from sb3_agv import QMIX
-from sb3_agv.evaluation import evaluate, make_control
+from sb3_agv.evaluation import evaluate
 from sb3_agv.experiments.formatting import TextTable
-from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed
+from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
 from sb3_agv.experiments.runs import RunSpec
 from sb3_agv.methods import CONTROL_METHODS
 
@@ -100,8 +100,7 @@ def main() -> None:
         if args.tasks is None:  # the run's own test
             return solved(json.loads((folder / "eval.json").read_text()))
         control = RunSpec.from_dict(json.loads((folder / "config.json").read_text()))
-        env = evaluation_env(control)
-        return test(make_control(control.method, env, seed=control.seed, **control.hyperparameters), env)
+        return test(run_control(control), evaluation_env(control))
 
     control_root = args.controls or layout_root / CONTROL_METHODS[0]
     controls = {folder.name: control_solved(folder) for folder in sorted(control_root.glob("seed_*"))}

@@ -342,7 +342,8 @@ class WarehouseEnv(ParallelEnv):
         executed[acting] = resolution.actions
         events = np.zeros(n, dtype=np.uint8)
         events[acting] = resolution.events
-        intervened = (executed != actions) & self._active
+        intervened = np.zeros(n, dtype=bool)
+        intervened[acting] = resolution.intervened
 
         # move, then measure
         was_at_goal = self._at_goal

@@ -42,6 +42,15 @@ def evaluation_env(spec: RunSpec) -> WarehouseEnv:
     return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **spec.env_kwargs)
 
 
+def run_control(spec: RunSpec):
+    """The control of a control run (``spec`` of a control method), built as its sweep run
+    builds it: on the run's test env (its map and distance map), its tie-break seeded with the
+    run's seed, with the run's options."""
+    from sb3_agv.evaluation.controls import make_control
+
+    return make_control(spec.method, evaluation_env(spec), seed=spec.seed, **spec.hyperparameters)
+
+
 def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
     """Test ``method`` (the trained model, the run's planner or control) for ``spec.eval_episodes``
     episodes and write ``eval.json`` and ``rollout.json`` (the AGVs' cells in the last test

@@ -18,7 +18,7 @@ from os import PathLike
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
-from sb3_agv.experiments.rollout import evaluate_and_record, evaluation_env
+from sb3_agv.experiments.rollout import evaluate_and_record, run_control
 from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, RunSpec, write_json
 
 
@@ -47,10 +47,7 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
 
         evaluate_and_record(spec, folder, make_planner(spec.method, **spec.hyperparameters))
     elif not spec.is_trained:
-        from sb3_agv.evaluation.controls import make_control
-
-        env = evaluation_env(spec)  # the control follows its map and distance map
-        evaluate_and_record(spec, folder, make_control(spec.method, env, seed=spec.seed, **spec.hyperparameters))
+        evaluate_and_record(spec, folder, run_control(spec))
     else:
         from sb3_agv.experiments.training import train_and_record  # torch: learned runs only
 
