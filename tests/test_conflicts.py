@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 
 from sb3_agv.envs import GridMap, fallback_scores, resolve_conflicts
 from sb3_agv.envs.actions import DOWN, LEFT, RIGHT, STOP, UP
-from sb3_agv.envs.conflicts import HEAD_ON, NODE, OBSTACLE, OCCUPANCY
+from sb3_agv.envs.conflicts import FALLBACK_ORDER, HEAD_ON, NODE, OBSTACLE, OCCUPANCY, resolve_in_order
 
 
 def resolve(grid, cells, scores):
@@ -88,6 +88,7 @@ def test_fallback_scores_order():
     scores = fallback_scores(np.array([RIGHT, STOP]))
     assert np.argsort(-scores[0], kind="stable").tolist() == [RIGHT, STOP, UP, DOWN, LEFT]
     assert np.argsort(-scores[1], kind="stable").tolist() == [STOP, UP, DOWN, LEFT, RIGHT]
+    assert FALLBACK_ORDER[RIGHT] == (RIGHT, STOP, UP, DOWN, LEFT)
 
 
 @st.composite
@@ -162,3 +163,18 @@ def test_no_agv_enters_a_blocked_cell(inputs, seed):
     assert ((result.events != 0) == result.intervened).all()
     if blocked.size == 0:
         np.testing.assert_array_equal(result.actions, resolve_conflicts(grid.move_table, positions, scores).actions)
+
+
+@settings(max_examples=200, deadline=None)
+@given(joint_inputs(), st.integers(0, 2**31 - 1))
+def test_fallback_order_rows_resolve_as_the_fallback_scores(inputs, seed):
+    """The env's hot path hands the rule pool rows of FALLBACK_ORDER (lists, no scores): the
+    same joint move, intentions and events as the scores of fallback_scores."""
+    grid, positions, _ = inputs
+    actions = np.random.default_rng(seed).integers(0, 5, positions.size)
+    blocked = np.setdiff1d(np.flatnonzero(~grid.obstacles.ravel()), positions)[:2]
+    by_scores = resolve_conflicts(grid.move_table, positions, fallback_scores(actions), blocked=blocked)
+    by_rows = resolve_in_order(grid.move_table, positions, [FALLBACK_ORDER[a] for a in actions.tolist()], blocked=blocked)
+    for got, want in zip(by_rows, by_scores):
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)

@@ -59,6 +59,11 @@ def test_components_and_connectivity():
     assert not split.is_connected()
     assert split.components()[0, 0] != split.components()[0, 4]
     assert GridMap.from_ascii(CORRIDOR).is_connected()
+    # random tasks are drawn from the largest component: here the six cells right of the wall
+    lopsided = GridMap.from_ascii(".@...\n.@...")
+    assert lopsided.largest_component().tolist() == [2, 3, 4, 7, 8, 9]
+    assert not lopsided.largest_component().flags.writeable
+    assert GridMap.from_ascii("@@").largest_component().size == 0
 
 
 @pytest.mark.parametrize(

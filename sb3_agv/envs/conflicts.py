@@ -73,9 +73,9 @@ def preference_order(scores: np.ndarray) -> np.ndarray:
 
 
 #: ``FALLBACK_ORDER[a]``: the preference order of :func:`fallback_scores` for intended action
-#: ``a`` (a lookup for the env's hot path, where most AGVs give an action and no scores).
-FALLBACK_ORDER = preference_order(fallback_scores(np.arange(N_ACTIONS)))
-FALLBACK_ORDER.setflags(write=False)
+#: ``a``, a tuple of five action indices (a lookup for the env's hot path, where most AGVs give
+#: an action and no scores; rows of :func:`resolve_in_order`'s ``order``).
+FALLBACK_ORDER = tuple(tuple(row) for row in preference_order(fallback_scores(np.arange(N_ACTIONS))).tolist())
 
 
 def resolve_conflicts(
@@ -115,16 +115,15 @@ def resolve_in_order(
     priority: Optional[Sequence[int]] = None,
     blocked: Optional[Sequence[int]] = None,
 ) -> Resolution:
-    """:func:`resolve_conflicts` given each AGV's actions from best to worst, int ``(n, 5)``
-    (:func:`preference_order` of the scores) instead of the scores; the other arguments and
-    the result are those of :func:`resolve_conflicts`."""
+    """:func:`resolve_conflicts` given each AGV's actions from best to worst instead of the
+    scores: ``order`` is an int array ``(n, 5)`` (:func:`preference_order` of the scores) or
+    ``n`` rows of five ints (e.g. :data:`FALLBACK_ORDER` rows); the other arguments and the
+    result are those of :func:`resolve_conflicts`."""
     positions = np.asarray(positions, dtype=np.int64)
     n = positions.size
-    prefs = np.asarray(order, dtype=np.int64)
-    intended = prefs[:, 0].copy()
     options = move_table[positions].tolist()
     pos = positions.tolist()
-    prefs_list = prefs.tolist()
+    prefs_list = order.tolist() if isinstance(order, np.ndarray) else order
     first_choice = [row[0] for row in prefs_list]
     occupant = dict(zip(pos, range(n)))
     claimed: dict[int, int] = {}
@@ -133,28 +132,31 @@ def resolve_in_order(
     events = [0] * n
     forced: list[int] = []
     walls = set() if blocked is None else set(np.asarray(blocked, dtype=np.int64).ravel().tolist())
+    walls.add(-1)  # the move table's destination of an invalid move
 
     for agent in range(n) if priority is None else priority:
         here, row = pos[agent], options[agent]
         flag = 0  # what the first (intended) action ran into
         for action in prefs_list[agent]:
             target = row[action]
-            if target < 0 or target in walls:
+            if target in walls:
                 flag = flag or OBSTACLE
             elif target in claimed:
                 flag = flag or NODE
             else:
                 other = occupant.get(target)
                 if other is None or other == agent or dest[other] != here:
-                    dest[agent], chosen[agent] = target, action
+                    dest[agent] = target
+                    chosen[agent] = action
                     claimed[target] = agent
                     break
                 flag = flag or HEAD_ON
         else:
             # Boxed in with its own cell claimed by a mover: it stays, and the mover withdraws.
-            dest[agent], chosen[agent] = here, STOP
+            dest[agent] = here
             forced.append(agent)
-        events[agent] = flag
+        if flag:
+            events[agent] = flag
 
     # Rule 3: withdraw every move into a cell whose occupant stays, cascading backwards.
     while forced:
@@ -167,7 +169,8 @@ def resolve_in_order(
         dest[mover], chosen[mover] = pos[mover], STOP
         forced.append(mover)
     # An AGV that ends up doing what it intended (a stay kept after withdrawals) met no conflict.
-    events = [0 if done == wanted else flag for done, wanted, flag in zip(chosen, first_choice, events)]
-    actions = np.array(chosen, dtype=np.int64)
-    events = np.array(events, dtype=np.uint8)
-    return Resolution(actions, intended, events)
+    for agent, flag in enumerate(events):
+        if flag and chosen[agent] == first_choice[agent]:
+            events[agent] = 0
+    return Resolution(np.fromiter(chosen, np.int64, n), np.fromiter(first_choice, np.int64, n),
+                      np.fromiter(events, np.uint8, n))

@@ -374,9 +374,10 @@ class DistanceOracle:
         if stack is None:
             if len(self._stacks) > 256:
                 self._stacks.clear()
-            cells = [self.grid.cell(g) for g in goals.tolist()]
-            self.build_fields(cells)
-            stack = np.stack([self.field(cell) for cell in cells])
+            indices = goals.tolist()
+            if not all(index in self._fields for index in indices):  # fields are keyed by valid goals
+                self.build_fields([self.grid.cell(index) for index in indices])
+            stack = np.stack([self._fields[index] for index in indices])
             self._stacks[key] = stack
         return stack
 

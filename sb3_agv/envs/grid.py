@@ -45,6 +45,7 @@ class GridMap:
         self.height, self.width = self._obstacles.shape
         self.move_table = self._build_move_table()
         self._components: Optional[np.ndarray] = None
+        self._largest_component: Optional[np.ndarray] = None
 
     # ----------------------------------------------------------------------------- loaders
     @classmethod
@@ -179,6 +180,19 @@ class GridMap:
             self._components = self._label_components()
             self._components.setflags(write=False)
         return self._components
+
+    def largest_component(self) -> np.ndarray:
+        """Flat indices of the cells of the largest 4-connected free component, ascending
+        (the first in label order among equally large ones); empty for a map with no free
+        cell. Read-only and computed once per map."""
+        if self._largest_component is None:
+            labels = self.components().ravel()
+            if self.n_free == 0:
+                self._largest_component = np.zeros(0, dtype=np.int64)
+            else:
+                self._largest_component = np.flatnonzero(labels == np.bincount(labels[labels >= 0]).argmax())
+            self._largest_component.setflags(write=False)
+        return self._largest_component
 
     def _label_components(self) -> np.ndarray:
         labels = np.full(self.height * self.width, -1, dtype=np.int64)

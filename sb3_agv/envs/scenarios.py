@@ -156,10 +156,9 @@ def sample_task(
     rng = np.random.default_rng(rng)
     if n_agents < 1:
         raise TaskError(f"n_agents must be at least 1, got {n_agents}")
-    labels = grid.components().ravel()
-    if grid.n_free == 0:
+    region = grid.largest_component()
+    if region.size == 0:
         raise TaskError("the map has no free cell")
-    region = np.flatnonzero(labels == np.bincount(labels[labels >= 0]).argmax())
     if region.size < max(n_agents, 2):
         raise TaskError(f"cannot place {n_agents} agents in the largest free region ({region.size} cells)")
     starts = rng.choice(region, size=n_agents, replace=False)

@@ -146,17 +146,16 @@ class WarehouseEnv(ParallelEnv):
         self._padded_cell = (rows + _HALF) * pw + cols + _HALF
         fov_rows, fov_cols = np.meshgrid(np.arange(FOV) - _HALF, np.arange(FOV) - _HALF, indexing="ij")
         self._fov_offsets = (fov_rows * pw + fov_cols).ravel()
-        # Channels 1-4 of AGV i's view of a cell, looked up by who stands on it (rank table)
-        # and whose goal it is (goal table): row (k + 1) * n + i for agent k, row i for nobody.
+        # Channels 1-4 of AGV i's view of a cell follow from who stands on it (nobody, a higher-
+        # or a lower-priority AGV: code 0, 1, 2) and whose goal it is (nobody, i's own, another
+        # AGV's: code 0, 3, 6); the codes are looked up at row (k + 1) * n + i for agent k, row i
+        # for nobody, and their sum picks the row of _view_channels.
         others = np.arange(-1, n)[:, None]
         me = np.arange(n)[None, :]
-        rank = np.zeros((n + 1, n, N_CHANNELS - 1), dtype=np.float32)
-        rank[..., 1] = (others >= 0) & (others < me)  # higher-priority AGV
-        rank[..., 2] = others > me  # lower-priority AGV
-        goal = np.zeros_like(rank)
-        goal[..., 0] = others == me  # own goal
-        goal[..., 3] = (others >= 0) & (others != me)  # another AGV's goal
-        self._rank_channels, self._goal_channels = rank.reshape(-1, N_CHANNELS - 1), goal.reshape(-1, N_CHANNELS - 1)
+        self._rank_code = (1 * ((others >= 0) & (others < me)) + 2 * (others > me)).ravel()
+        self._goal_code = (3 * (others == me) + 6 * ((others >= 0) & (others != me))).ravel()
+        goal, rank = np.divmod(np.arange(9), 3)  # row = rank code + 3 * goal code
+        self._view_channels = np.stack([goal == 1, rank == 1, rank == 2, goal == 2], axis=1).astype(np.float32)
         # Who stands on / aims at each padded cell, as the row offset (k + 1) * n of agent k (0: nobody).
         self._table_offset = (np.arange(n) + 1) * n
         self._occupant = np.zeros((h + 2 * _HALF) * pw, dtype=np.int64)
@@ -265,22 +264,27 @@ class WarehouseEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         live, live_rows = self.agents, self._acting_rows
-        if actions.keys() != set(live):
+        if actions.keys() != self._acting_set:
             self._check_action_keys(actions)
         values = [actions[agent] for agent in live]
         given = np.array(values)
         if given.dtype.kind not in "iub" or min(values) < 0 or max(values) >= N_ACTIONS:
-            given = [_check_action(agent, value) for agent, value in zip(live, values)]  # names a bad one
-        action_array = np.full(self._n, STOP, dtype=np.int64)
-        action_array[live_rows] = given
-        score_array = None
-        if action_scores is not None:
+            values = [_check_action(agent, value) for agent, value in zip(live, values)]  # names a bad one
+            given = np.array(values)
+        if given.dtype == np.int64 and given.size == self._n:  # every AGV acts
+            action_array = given
+        else:
+            action_array = np.full(self._n, STOP, dtype=np.int64)
+            action_array[live_rows] = given
+        if action_scores is None:
+            obs, rewards, terminated, truncated, info = self._advance(action_array, [FALLBACK_ORDER[a] for a in values])
+        else:
             score_array = np.zeros((self._n, N_ACTIONS))
             for agent in live:
                 if agent not in action_scores:
                     raise ValueError(f"action_scores has no entry for live agent {agent!r}")
                 score_array[self.agent_name_mapping[agent]] = action_scores[agent]
-        obs, rewards, terminated, truncated, info = self.step_arrays(action_array, score_array)
+            obs, rewards, terminated, truncated, info = self.step_arrays(action_array, score_array)
         done_by_goal = terminated if self.on_target != "nothing" else np.full(self._n, terminated.all())
         done = done_by_goal[live_rows].tolist()
         observations = dict(zip(live, obs[live_rows]))
@@ -329,21 +333,30 @@ class WarehouseEnv(ParallelEnv):
         if actions.shape != (n,) or np.count_nonzero(actions.view(np.uint64) >= N_ACTIONS):  # negatives wrap high
             raise ValueError(f"actions must be {n} integers in 0..4, got {actions.tolist()}")
         if action_scores is None:
-            order = FALLBACK_ORDER[actions]
+            order = [FALLBACK_ORDER[a] for a in actions[self._acting_rows].tolist()]
         else:
             scores = np.array(action_scores, dtype=np.float64)
             if scores.shape != (n, N_ACTIONS) or not np.isfinite(scores).all():
                 raise ValueError(f"action_scores must be a finite ({n}, 5) array, got shape {scores.shape}")
             scores[self._agent_ids, actions] = np.inf  # the intended action ranks first
-            order = preference_order(scores)
-        acting = self._acting_rows
-        resolution = resolve_in_order(self.grid.move_table, self._pos[acting], order[acting], blocked=self._blocked)
-        executed = np.full(n, STOP, dtype=np.int64)  # finished and parked AGVs stay where they are
-        executed[acting] = resolution.actions
-        events = np.zeros(n, dtype=np.uint8)
-        events[acting] = resolution.events
-        intervened = np.zeros(n, dtype=bool)
-        intervened[acting] = resolution.intervened
+            order = preference_order(scores[self._acting_rows])
+        return self._advance(actions, order)
+
+    def _advance(self, actions: np.ndarray, order):
+        """:meth:`step_arrays` on checked input: ``actions (n,)`` int64 (returned as
+        ``info["intended"]``, so not to be reused) and the acting AGVs' actions from best to
+        worst, ``order`` (:func:`resolve_in_order`'s)."""
+        n, acting = self._n, self._acting_rows
+        resolution = resolve_in_order(self.grid.move_table, self._pos[acting], order, blocked=self._blocked)
+        if self._acting_ids.size == n:
+            executed, events, intervened = resolution.actions, resolution.events, resolution.intervened
+        else:
+            executed = np.full(n, STOP, dtype=np.int64)  # finished and parked AGVs stay where they are
+            executed[acting] = resolution.actions
+            events = np.zeros(n, dtype=np.uint8)
+            events[acting] = resolution.events
+            intervened = np.zeros(n, dtype=bool)
+            intervened[acting] = resolution.intervened
 
         # move, then measure
         was_at_goal = self._at_goal
@@ -615,6 +628,7 @@ class WarehouseEnv(ParallelEnv):
         # selects the acting AGVs' rows of an (n, ...) array; a view while all act
         self._acting_rows = slice(None) if self._acting_ids.size == self._n else self._acting_ids
         self._acting_names = [self.possible_agents[i] for i in self._acting_ids.tolist()]
+        self._acting_set = frozenset(self._acting_names)
         self._mark_goals()
 
     def _mark_goals(self) -> None:
@@ -655,8 +669,8 @@ class WarehouseEnv(ParallelEnv):
         fov = obs[:, : N_CHANNELS * cells].reshape(n, N_CHANNELS, cells)  # a view of obs
         fov[:, 0] = self._walls[window]
         ids = self._agent_ids[:, None]
-        np.add(self._rank_channels.take(self._occupant[window] + ids, axis=0),
-               self._goal_channels.take(self._goal_of[window] + ids, axis=0), out=fov[:, 1:].transpose(0, 2, 1))
+        code = self._rank_code.take(self._occupant[window] + ids) + self._goal_code.take(self._goal_of[window] + ids)
+        fov[:, 1:].transpose(0, 2, 1)[...] = self._view_channels.take(code, axis=0)
         self._occupant[here] = 0
         base = N_CHANNELS * cells
         obs[:, base : base + 2] = self._cell_features[pos]
