@@ -1,6 +1,7 @@
 """The rule pool: each conflict type resolved, and the safety invariant on random inputs."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -44,6 +45,26 @@ def test_node_conflict_higher_priority_wins():
     result, ends = resolve(grid, [(0, 0), (0, 2)], [prefer(RIGHT), prefer(LEFT, RIGHT, STOP)])
     assert result.actions.tolist() == [RIGHT, STOP]
     assert result.events.tolist() == [0, NODE]
+
+
+def test_a_given_priority_order_decides_who_wins():
+    grid = GridMap.from_ascii("...")
+    positions = np.array([0, 2])
+    scores = np.array([prefer(RIGHT), prefer(LEFT, RIGHT, STOP)])
+    result = resolve_conflicts(grid.move_table, positions, scores, priority=[1, 0])
+    assert result.actions.tolist() == [STOP, LEFT]
+    assert result.events.tolist() == [NODE, 0]
+
+
+@pytest.mark.parametrize(("positions", "priority", "message"), [
+    ([0, 0], None, "two AGVs share a cell"),
+    ([0, 2], [0, 0], "priority must order each of the 2 AGVs once"),
+    ([0, 2], [1], "priority must order each of the 2 AGVs once"),
+])
+def test_bad_joint_inputs_are_named(positions, priority, message):
+    grid = GridMap.from_ascii("...")
+    with pytest.raises(ValueError, match=message):
+        resolve_conflicts(grid.move_table, np.array(positions), fallback_scores(np.array([STOP, STOP])), priority=priority)
 
 
 def test_occupancy_move_into_boxed_in_agent_is_withdrawn():

@@ -96,14 +96,17 @@ def resolve_conflicts(
         positions: distinct flat cell indices of the AGVs, shape ``(n,)``.
         scores: preference scores, shape ``(n, 5)``, higher is better; the intended action
             is each row's argmax.
-        priority: agent indices from highest to lowest priority; default ``0, 1, ..., n-1``
-            (AGV i outranks AGV j when i < j).
+        priority: agent indices from highest to lowest priority, each of ``0..n-1`` once;
+            default ``0, 1, ..., n-1`` (AGV i outranks AGV j when i < j).
         blocked: flat indices of cells no AGV may enter, treated like obstacles (the cells of
             parked AGVs under ``on_target="stay"``, which are not among ``positions``);
             default none.
 
     Returns:
         :class:`Resolution` with executed actions, intended actions and event flags.
+
+    Raises:
+        ValueError: two AGVs on one cell, or a ``priority`` that is not an order of all AGVs.
     """
     return resolve_in_order(move_table, positions, preference_order(scores), priority, blocked)
 
@@ -126,6 +129,12 @@ def resolve_in_order(
     prefs_list = order.tolist() if isinstance(order, np.ndarray) else order
     first_choice = [row[0] for row in prefs_list]
     occupant = dict(zip(pos, range(n)))
+    if len(occupant) < n:
+        raise ValueError(f"two AGVs share a cell: positions {pos}")
+    if priority is not None:
+        priority = [int(agent) for agent in priority]
+        if sorted(priority) != list(range(n)):
+            raise ValueError(f"priority must order each of the {n} AGVs once, got {priority}")
     claimed: dict[int, int] = {}
     dest = [-1] * n
     chosen = [STOP] * n
