@@ -100,7 +100,8 @@ def main() -> None:
         if args.tasks is None:  # the run's own test
             return solved(json.loads((folder / "eval.json").read_text()))
         control = RunSpec.from_dict(json.loads((folder / "config.json").read_text()))
-        return test(run_control(control), evaluation_env(control))
+        env = evaluation_env(control)
+        return test(run_control(control, env), env)
 
     control_root = args.controls or layout_root / CONTROL_METHODS[0]
     controls = {folder.name: control_solved(folder) for folder in sorted(control_root.glob("seed_*"))}

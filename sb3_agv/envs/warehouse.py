@@ -271,7 +271,7 @@ class WarehouseEnv(ParallelEnv):
         if given.dtype.kind not in "iub" or min(values) < 0 or max(values) >= N_ACTIONS:
             values = [_check_action(agent, value) for agent, value in zip(live, values)]  # names a bad one
             given = np.array(values)
-        if given.dtype == np.int64 and given.size == self._n:  # every AGV acts
+        if given.dtype == np.int64 and self._acting_ids.size == self._n:  # every AGV acts
             action_array = given
         else:
             action_array = np.full(self._n, STOP, dtype=np.int64)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.evaluation import evaluate
@@ -42,13 +42,14 @@ def evaluation_env(spec: RunSpec) -> WarehouseEnv:
     return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **spec.env_kwargs)
 
 
-def run_control(spec: RunSpec):
+def run_control(spec: RunSpec, env: Optional[WarehouseEnv] = None):
     """The control of a control run (``spec`` of a control method), built as its sweep run
-    builds it: on the run's test env (its map and distance map), its tie-break seeded with the
-    run's seed, with the run's options."""
+    builds it: on the run's test env (its map and distance map; ``env`` when the caller has
+    built it already, default :func:`evaluation_env` of ``spec``), its tie-break seeded with
+    the run's seed, with the run's options."""
     from sb3_agv.evaluation.controls import make_control
 
-    return make_control(spec.method, evaluation_env(spec), seed=spec.seed, **spec.hyperparameters)
+    return make_control(spec.method, env if env is not None else evaluation_env(spec), seed=spec.seed, **spec.hyperparameters)
 
 
 def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
