@@ -7,6 +7,7 @@ Examples::
     sb3-agv sweep --preset paper --out runs/ --workers 8 --layouts simple complex
     sb3-agv sweep --preset paper --out runs/ --backend ray --ray-address auto
     sb3-agv sweep --preset random-tasks --out runs/ --env distance_map=parked --layouts congested
+    sb3-agv sweep --preset random-tasks --out runs/ --episodes 10000 --layouts large --methods astar-qmix
     sb3-agv report runs/ --out docs/results
 """
 
@@ -48,6 +49,8 @@ def register(subparsers) -> None:
     sweep.add_argument("--env", nargs="+", default=[], metavar="KEY=VALUE",
                        help="env options added to the plan's for every run, e.g. distance_map=parked "
                             "(values are read as JSON where they parse, else as text)")
+    sweep.add_argument("--episodes", type=int, default=None, metavar="N",
+                       help="training episodes per learned run instead of the plan's (planners and the control train none)")
     sweep.add_argument("--dry-run", action="store_true",
                        help="list the runs and their status and estimate the CPU and wall time, run nothing")
     sweep.set_defaults(func=sweep_command)
@@ -73,6 +76,8 @@ def sweep_command(args: argparse.Namespace) -> int:
     console = Console()
     try:
         plan = get_plan(args.plan).with_env_options(_env_options(args.env))
+        if args.episodes is not None:
+            plan = plan.with_episodes(args.episodes)
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
     except (TypeError, ValueError) as exc:  # a bad env option or selection, or complete runs made with other settings
         console.print(f"[red]error:[/red] {escape(str(exc))}")

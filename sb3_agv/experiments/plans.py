@@ -148,6 +148,20 @@ class SweepPlan:
         WarehouseConfig.build(**{key: value for key, value in merged.items() if key != "task"})
         return replace(self, env_kwargs=MappingProxyType(merged))
 
+    def with_episodes(self, episodes: int) -> "SweepPlan":
+        """The plan with ``episodes`` training episodes per learned run instead of its own.
+
+        ``sb3-agv sweep --episodes N`` uses it, e.g. a larger budget for the random-task plan:
+        ``--preset random-tasks --episodes 10000``. The epsilon schedule is per episode, so a
+        larger budget adds episodes at the schedule's floor.
+
+        Raises:
+            ValueError: ``episodes`` below 1.
+        """
+        if int(episodes) < 1:
+            raise ValueError(f"episodes must be >= 1, got {episodes}")
+        return replace(self, episodes=int(episodes))
+
     def runs(
         self,
         layouts: Optional[Sequence[str]] = None,
