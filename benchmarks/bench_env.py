@@ -10,8 +10,10 @@ the oracle's queries/s in both modes on the large layout.
 POGEMA 1.4 pins ``gymnasium==0.28.1`` and ``numpy<=1.26.4``, which this project's environment
 cannot share, so it is measured in its own interpreter: give ``--pogema-python`` a Python that
 has it (``python -m venv pogema-venv && pogema-venv/bin/pip install pogema==1.4.0``). Both
-sides then run in this one benchmark call, one after the other, for the same time, with
-uniformly random actions; the table gives our rates over POGEMA's.
+sides then run in this one benchmark call for the same time with uniformly random actions, in
+``--rounds`` alternating rounds (POGEMA, our dict API, our array API, then again), so that a
+change in the host's load while the benchmark runs hits both sides alike; the table gives the
+median rates and the median and range of the per-round ratios.
 """
 
 from __future__ import annotations
@@ -94,6 +96,30 @@ def time_pogema(python: Path, seconds: float) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def compare_with_pogema(python: Path, env, seconds: float, rounds: int) -> Table:
+    """POGEMA (run by ``python``) against our ``env`` in its configuration: ``rounds`` rounds of
+    POGEMA, our dict API and our array API, ``seconds`` each; medians and per-round ratios."""
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
+    pogema, ours_dict, ours_array, version = [], [], [], None
+    for _ in range(rounds):
+        measured = time_pogema(python, seconds)
+        version = measured["version"]
+        pogema.append(measured["agv_steps"])
+        ours_dict.append(time_env(env, seconds, dict_api=True)[1])
+        ours_array.append(time_env(env, seconds, dict_api=False)[1])
+    pogema = np.array(pogema)
+    table = Table(title=f"16 AGVs, 32x32, 24% obstacles, 5x5 view: ours against POGEMA {version} "
+                        f"({rounds} alternating rounds of {seconds:g} s)")
+    for column in ("env", "AGV-steps/s (median)", "vs POGEMA (median of rounds)", "range over rounds"):
+        table.add_column(column, justify="right")
+    table.add_row(f"POGEMA {version} (its list API)", f"{np.median(pogema):,.0f}", "1.00x", "")
+    for label, rates in (("sb3-agv, PettingZoo dict API", ours_dict), ("sb3-agv, array API", ours_array)):
+        ratios = np.array(rates) / pogema
+        table.add_row(label, f"{np.median(rates):,.0f}", f"{np.median(ratios):.2f}x", f"{ratios.min():.2f}-{ratios.max():.2f}x")
+    return table
+
+
 def time_oracle(layout: str, n_queries: int) -> dict[str, float]:
     """Queries/s of ``distance(cell, goal)`` over random reachable pairs, per mode; the
     field mode's figure includes building every field it needs."""
@@ -132,6 +158,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
     parser.add_argument("--pogema-python", type=Path, default=None,
                         help="a Python interpreter with pogema 1.4 installed, to measure it side by side")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of the POGEMA comparison")
     args = parser.parse_args()
     console = Console(width=160)
     console.print(describe_machine())
@@ -150,15 +177,7 @@ def main() -> None:
         table.add_row(name, str(env.n_agents), *(f"{v:,.0f}" for v in (*dict_rate, *array_rate)))
     console.print(table)
     if args.pogema_python is not None:
-        pogema = time_pogema(args.pogema_python, args.seconds)
-        ours_dict, ours_array = rates["32x32, 24% obstacles (POGEMA's)"]
-        table = Table(title=f"16 AGVs, 32x32, 24% obstacles, 5x5 view: ours against POGEMA {pogema['version']}")
-        for column in ("env", "AGV-steps/s", "vs POGEMA"):
-            table.add_column(column, justify="right")
-        table.add_row(f"POGEMA {pogema['version']} (its list API)", f"{pogema['agv_steps']:,.0f}", "1.00x")
-        table.add_row("sb3-agv, PettingZoo dict API", f"{ours_dict:,.0f}", f"{ours_dict / pogema['agv_steps']:.2f}x")
-        table.add_row("sb3-agv, array API", f"{ours_array:,.0f}", f"{ours_array / pogema['agv_steps']:.2f}x")
-        console.print(table)
+        console.print(compare_with_pogema(args.pogema_python, envs[-1][1], args.seconds, args.rounds))
 
     rates = time_oracle("large", 20000)
     table = Table(title="A*-distance oracle on the large layout")

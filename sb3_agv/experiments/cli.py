@@ -95,6 +95,8 @@ def sweep_command(args: argparse.Namespace) -> int:
         _print_estimate(console, planned, workers)
         return 0
     console.print(f"[bold]plan {plan.name}[/bold]: {plan.description}")
+    if args.episodes is not None:
+        console.print(f"--episodes: {plan.episodes} training episodes per learned run instead of the plan's")
     try:
         result = run_sweep(
             plan,
