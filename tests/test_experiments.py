@@ -549,6 +549,24 @@ def test_sweep_episodes_sets_the_budget_of_learned_runs_only(tmp_path, capsys):
     assert "episodes must be >= 1, got 0" in capsys.readouterr().out
 
 
+def test_sweep_set_overrides_the_settings_of_learned_runs_and_names_a_setting_a_method_lacks(tmp_path, capsys):
+    plan = get_plan("paper").with_hyperparameters({"td_lambda": 0, "eta": 3})
+    runs = {run.method: run.hyperparameters for run in plan.runs(["simple"], seeds=[0])}
+    assert runs["astar-qmix"] == {"learning_rate": 1e-4, "td_lambda": 0, "eta": 3}
+    assert runs["vdn"]["td_lambda"] == 0 and runs["cbs"] == {"time_limit": 60.0} and runs["astar-greedy"] == {}
+    assert get_plan("paper").runs(["simple"], ["astar-qmix"], [0])[0].hyperparameters == {"learning_rate": 1e-4}
+    args = ["sweep", "--preset", "paper", "--out", str(tmp_path), "--dry-run", "--layouts", "simple", "--seeds", "0"]
+    assert cli_main([*args, "--methods", "qmix", "vdn", "cbs", "--set", "td_lambda=0"]) == 0
+    capsys.readouterr()
+    assert cli_main([*args, "--methods", "qmix", "mappo", "--set", "td_lambda=0"]) == 2
+    out = " ".join(capsys.readouterr().out.split())
+    assert "mappo (MAPPO) takes no setting 'td_lambda'" in out and "gae_lambda" in out
+    assert cli_main([*args, "--methods", "qmix", "--set", "td_lambd=0"]) == 2
+    assert "qmix (QMIX) takes no setting 'td_lambd'" in " ".join(capsys.readouterr().out.split())
+    assert cli_main([*args, "--methods", "qmix", "--set", "td_lambda"]) == 2
+    assert "--set takes KEY=VALUE pairs" in capsys.readouterr().out
+
+
 @pytest.mark.slow
 def test_the_whole_smoke_plan_with_the_command_line(tmp_path):
     root = tmp_path / "runs"

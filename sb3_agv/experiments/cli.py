@@ -8,6 +8,7 @@ Examples::
     sb3-agv sweep --preset paper --out runs/ --backend ray --ray-address auto
     sb3-agv sweep --preset random-tasks --out runs/ --env distance_map=parked --layouts congested
     sb3-agv sweep --preset random-tasks --out runs/ --episodes 10000 --layouts large --methods astar-qmix
+    sb3-agv sweep --preset paper --out runs/ --set td_lambda=0 --layouts simple --methods qmix astar-qmix
     sb3-agv report runs/ --out docs/results
 """
 
@@ -49,6 +50,9 @@ def register(subparsers) -> None:
     sweep.add_argument("--env", nargs="+", default=[], metavar="KEY=VALUE",
                        help="env options added to the plan's for every run, e.g. distance_map=parked "
                             "(values are read as JSON where they parse, else as text)")
+    sweep.add_argument("--set", dest="settings", nargs="+", default=[], metavar="KEY=VALUE",
+                       help="settings added to the plan's for every learned run, e.g. td_lambda=0 or eta=3 "
+                            "(values are read as JSON where they parse, else as text)")
     sweep.add_argument("--episodes", type=int, default=None, metavar="N",
                        help="training episodes per learned run instead of the plan's (planners and the control train none)")
     sweep.add_argument("--dry-run", action="store_true",
@@ -75,11 +79,12 @@ def sweep_command(args: argparse.Namespace) -> int:
 
     console = Console()
     try:
-        plan = get_plan(args.plan).with_env_options(_env_options(args.env))
+        plan = get_plan(args.plan).with_env_options(_key_values(args.env, "--env"))
+        plan = plan.with_hyperparameters(_key_values(args.settings, "--set"))
         if args.episodes is not None:
             plan = plan.with_episodes(args.episodes)
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
-    except (TypeError, ValueError) as exc:  # a bad env option or selection, or complete runs made with other settings
+    except (TypeError, ValueError) as exc:  # a bad env option, setting or selection, or complete runs made with other settings
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     workers = available_cores() if args.workers is None else args.workers
@@ -121,9 +126,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
-def _env_options(pairs: list[str]) -> dict:
-    """``--env`` arguments ``KEY=VALUE`` as a dict; a value is JSON where it parses (``100``,
-    ``null``), else the text itself (``parked``).
+def _key_values(pairs: list[str], flag: str) -> dict:
+    """``--env`` or ``--set`` arguments ``KEY=VALUE`` as a dict; a value is JSON where it parses
+    (``100``, ``null``), else the text itself (``parked``).
 
     Raises:
         ValueError: an argument without ``=``.
@@ -132,7 +137,7 @@ def _env_options(pairs: list[str]) -> dict:
     for pair in pairs:
         key, sep, text = pair.partition("=")
         if not sep or not key:
-            raise ValueError(f"--env takes KEY=VALUE pairs, got {pair!r}")
+            raise ValueError(f"{flag} takes KEY=VALUE pairs, got {pair!r}")
         try:
             options[key] = json.loads(text)
         except json.JSONDecodeError:

@@ -24,7 +24,9 @@ options, and what they cost.
 
 A plan's ``env_kwargs`` go to every env of every run of the plan, training and test alike,
 and are recorded in each run's ``config.json`` (``sb3-agv sweep --env KEY=VALUE`` adds to them,
-:meth:`SweepPlan.with_env_options`). Every plan builds on :data:`PAPER_ENV`: AGVs park at
+:meth:`SweepPlan.with_env_options`; ``--set KEY=VALUE`` does the same for the learned runs'
+settings, :meth:`SweepPlan.with_hyperparameters`, and ``--episodes N`` sets their budget,
+:meth:`SweepPlan.with_episodes`). Every plan builds on :data:`PAPER_ENV`: AGVs park at
 their goals (``on_target="stay"``) and an episode lasts at most 100 steps. The paper states
 neither; both are inferred by measurement (docs/paper_fidelity.md): with AGVs that keep acting
 on their goals, or with the env's default limit of three times the longest distance, even a
@@ -40,6 +42,7 @@ from __future__ import annotations
 import heapq
 import os
 from dataclasses import dataclass, field, replace
+from functools import partial
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence
 
@@ -148,6 +151,18 @@ class SweepPlan:
         WarehouseConfig.build(**{key: value for key, value in merged.items() if key != "task"})
         return replace(self, env_kwargs=MappingProxyType(merged))
 
+    def with_hyperparameters(self, overrides: Mapping[str, Any]) -> "SweepPlan":
+        """The plan with ``overrides`` added to (or replacing) the settings of every learned run.
+
+        ``sb3-agv sweep --set KEY=VALUE`` uses it, e.g. the paper's one-step target:
+        ``--preset paper --set td_lambda=0``. Planners and the control keep theirs. Whether a
+        method takes a setting is checked when its runs are planned
+        (:func:`sb3_agv.experiments.training.check_settings`).
+        """
+        if not overrides:
+            return self
+        return replace(self, hyperparameters=partial(_overridden, self.hyperparameters, MappingProxyType(dict(overrides))))
+
     def with_episodes(self, episodes: int) -> "SweepPlan":
         """The plan with ``episodes`` training episodes per learned run instead of its own.
 
@@ -209,6 +224,12 @@ class SweepPlan:
                         )
                     )
         return specs
+
+
+def _overridden(base: Hyperparameters, overrides: Mapping[str, Any], layout: str, method: str) -> dict:
+    """``base``'s settings of a run, with ``overrides`` on top for a learned method."""
+    settings = base(layout, method)
+    return {**settings, **overrides} if get_method(method).learned else settings
 
 
 def run_cpu_seconds(spec: RunSpec) -> float:

@@ -107,11 +107,19 @@ def plan_sweep(
     Raises:
         ValueError: an unknown plan, layout or method; RunConflictError when a complete run
             in ``out`` was made with other settings.
+        TypeError: a learned run with a setting its method does not take (e.g. ``--set``).
     """
     plan = get_plan(plan) if isinstance(plan, str) else plan
     root = Path(out)
+    specs = plan.runs(layouts, methods, seeds)
+    learned = [spec for spec in specs if spec.is_trained]
+    if learned:
+        from sb3_agv.experiments.training import check_settings  # torch: learned runs only
+
+        for spec in learned:
+            check_settings(spec)
     planned = []
-    for spec in plan.runs(layouts, methods, seeds):
+    for spec in specs:
         folder = root / spec.relative_path
         planned.append(PlannedRun(spec, folder, run_status(folder, spec)))
     return planned

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import inspect
 import math
 import time
 from pathlib import Path
@@ -33,7 +34,8 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.experiments.metrics import PROGRESS_COLUMNS
 from sb3_agv.experiments.runs import MODEL_FILE, PROGRESS_FILE, RunSpec
-from sb3_agv.mappo import MAPPO_SETTINGS, fleet_copies
+from sb3_agv.mappo import MAPPO, MAPPO_SETTINGS, fleet_copies
+from sb3_agv.methods import get_method
 from sb3_agv.qmix import QMIX
 
 #: Torch device of a run unless its hyperparameters name one: these small networks train
@@ -184,6 +186,23 @@ def _reset_queries(env: WarehouseEnv) -> int:
     before = probe.oracle.queries
     probe.reset()
     return probe.oracle.queries - before
+
+
+def accepted_settings(method: str) -> frozenset[str]:
+    """The settings a learned method's run takes: its algorithm's constructor arguments
+    (VDN's are QMIX's, whose mixer it replaces by the sum), less the policy and the env."""
+    algorithm = MAPPO if get_method(method).algorithm == "MAPPO" else QMIX
+    return frozenset(inspect.signature(algorithm.__init__).parameters) - {"self", "policy", "env"}
+
+
+def check_settings(spec: RunSpec) -> None:
+    """Raise ``TypeError`` naming each of a learned run's settings that its method does not take."""
+    unknown = sorted(set(spec.hyperparameters) - accepted_settings(spec.method))
+    if unknown:
+        raise TypeError(
+            f"{spec.method} ({spec.method_entry.algorithm}) takes no setting {', '.join(map(repr, unknown))}; "
+            f"it takes: {', '.join(sorted(accepted_settings(spec.method)))}"
+        )
 
 
 def train_and_record(spec: RunSpec, folder: Path):
