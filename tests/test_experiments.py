@@ -563,6 +563,8 @@ def test_sweep_set_overrides_the_settings_of_learned_runs_and_names_a_setting_a_
     assert "mappo (MAPPO) takes no setting 'td_lambda'" in out and "gae_lambda" in out
     assert cli_main([*args, "--methods", "qmix", "--set", "td_lambd=0"]) == 2
     assert "qmix (QMIX) takes no setting 'td_lambd'" in " ".join(capsys.readouterr().out.split())
+    assert cli_main([*args, "--methods", "qmix", "--set", "seed=3"]) == 2  # a run's seed is its own
+    assert "takes no setting 'seed'" in " ".join(capsys.readouterr().out.split())
     assert cli_main([*args, "--methods", "qmix", "--set", "td_lambda"]) == 2
     assert "--set takes KEY=VALUE pairs" in capsys.readouterr().out
 
