@@ -168,16 +168,15 @@ def main() -> None:
         table.add_column(column, justify="right")
     envs = [(name, make_env(name, seed=0)) for name in LAYOUTS]
     envs.append(("random-32-32-10", make_env(movingai_path("random-32-32-10"), task="random", n_agents=16, seed=0)))
-    envs.append(("32x32, 24% obstacles (POGEMA's)", pogema_like_env()))
-    rates = {}
+    pogemas_configuration = pogema_like_env()
+    envs.append(("32x32, 24% obstacles (POGEMA's)", pogemas_configuration))
     for name, env in envs:
         dict_rate = time_env(env, args.seconds, dict_api=True)
         array_rate = time_env(env, args.seconds, dict_api=False)
-        rates[name] = (dict_rate[1], array_rate[1])
         table.add_row(name, str(env.n_agents), *(f"{v:,.0f}" for v in (*dict_rate, *array_rate)))
     console.print(table)
     if args.pogema_python is not None:
-        console.print(compare_with_pogema(args.pogema_python, envs[-1][1], args.seconds, args.rounds))
+        console.print(compare_with_pogema(args.pogema_python, pogemas_configuration, args.seconds, args.rounds))
 
     rates = time_oracle("large", 20000)
     table = Table(title="A*-distance oracle on the large layout")

@@ -198,11 +198,12 @@ def accepted_settings(method: str) -> frozenset[str]:
 
 def check_settings(spec: RunSpec) -> None:
     """Raise ``TypeError`` naming each of a learned run's settings that its method does not take."""
-    unknown = sorted(set(spec.hyperparameters) - accepted_settings(spec.method))
+    accepted = accepted_settings(spec.method)
+    unknown = sorted(set(spec.hyperparameters) - accepted)
     if unknown:
         raise TypeError(
             f"{spec.method} ({spec.method_entry.algorithm}) takes no setting {', '.join(map(repr, unknown))}; "
-            f"it takes: {', '.join(sorted(accepted_settings(spec.method)))}"
+            f"it takes: {', '.join(sorted(accepted))}"
         )
 
 
