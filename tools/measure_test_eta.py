@@ -16,17 +16,23 @@ test (the two-sided binomial test on the tasks that exactly one of the two solve
 ``--tasks N`` tests on N unseen tasks instead of the run's own (the same reset seeds, continued:
 the first ones are the run's), for a test with more power; the controls are then run again on
 them, each as its sweep run was (its seed and options, from its ``config.json``).
+``--distance-map static|parked`` tests every fleet with G (and the control's scores) measured
+on that map instead of the one the run trained with (the env option ``distance_map``): a model
+trained on the static map, guided at test time around the parked AGVs; the controls are then
+run again with it too.
 
     python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
-        [--controls FOLDER] [--tasks N] [--out FOLDER]
+        [--controls FOLDER] [--tasks N] [--distance-map MAP] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
-sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*``.
+sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*``; with
+``--distance-map MAP`` other than the run's, ``..._<MAP>_distances.*``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -35,6 +41,7 @@ from rich.console import Console
 from scipy.stats import binomtest
 
 from sb3_agv import QMIX
+from sb3_agv.envs.config import DISTANCE_MAPS
 from sb3_agv.evaluation import evaluate
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
@@ -71,6 +78,8 @@ def main() -> None:
                         help="the folder of the control's seed_* runs on the same tasks (default: the run's sweep's)")
     parser.add_argument("--tasks", type=int, default=None,
                         help="test on this many unseen tasks (the run's test seeds, continued) and run the controls again")
+    parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
+                        help="measure G on this map at test (default: the run's own); the controls run again with it")
     parser.add_argument("--out", type=Path, default=None, help="default: the folder above the sweep's runs/")
     args = parser.parse_args()
     if args.tasks is not None and args.tasks < 1:
@@ -78,6 +87,16 @@ def main() -> None:
     spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
     if not spec.random_tasks:
         raise SystemExit(f"{args.run} is not a random-task run: its test is one fixed task")
+    trained_map = spec.env_kwargs.get("distance_map", "static")
+    other_map = args.distance_map not in (None, trained_map)
+
+    def tested(run: RunSpec) -> RunSpec:
+        """``run`` with the distance map of the test."""
+        if not other_map:
+            return run
+        return dataclasses.replace(run, env_kwargs={**run.env_kwargs, "distance_map": args.distance_map})
+
+    spec = tested(spec)
     trained = QMIX.load(args.run / "model.zip")
     if not trained.guided_exploration:
         raise SystemExit(f"{args.run} is not a guided model: eta weighs nothing")
@@ -97,9 +116,9 @@ def main() -> None:
         return test(model.policy_for(env), env)
 
     def control_solved(folder: Path) -> np.ndarray:
-        if args.tasks is None:  # the run's own test
+        if args.tasks is None and not other_map:  # the run's own test
             return solved(json.loads((folder / "eval.json").read_text()))
-        control = RunSpec.from_dict(json.loads((folder / "config.json").read_text()))
+        control = tested(RunSpec.from_dict(json.loads((folder / "config.json").read_text())))
         env = evaluation_env(control)
         return test(run_control(control, env), env)
 
@@ -123,16 +142,19 @@ def main() -> None:
     command += " --untrained-seeds" + "".join(f" {seed}" for seed in args.untrained_seeds)
     command += f" --controls {args.controls}" if args.controls else ""
     command += f" --tasks {args.tasks}" if args.tasks else ""
+    command += f" --distance-map {args.distance_map}" if args.distance_map else ""
     command += f" --out {args.out}" if args.out else ""
     table = TextTable(
         title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds), "
-              f"model trained with eta {training_eta:g}",
+              f"model trained with eta {training_eta:g} on {trained_map} distances"
+              + (f", tested on {args.distance_map} distances" if other_map else ""),
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)"),
         rows=tuple((row["fleet"], "-" if row["eta"] is None else f"{row['eta']:g}", f"{row['solved']} of {row['tasks']}",
                     "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}") for row in rows),
     )
     text = f"# Test-time eta: `{args.run}`\n\nMade with: `{command}`\n\n{table.markdown()}"
     stem = f"test_eta_{spec.layout}" + ("" if args.tasks is None else f"_{args.tasks}_tasks")
+    stem += f"_{args.distance_map}_distances" if other_map else ""
     (out / f"{stem}.md").write_text(text)
     (out / f"{stem}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
     console.print(text)
