@@ -720,3 +720,19 @@ def test_random_task_plan_tests_every_method_on_the_same_unseen_tasks(tmp_path, 
     text = (tmp_path / "report" / "unseen_tasks.md").read_text()
     assert "Fleets on tasks they never saw" in text and "| simple | CBS | 5 | 1 | 100.0% | 1.000 | 1.000 | 4 |" in text
     assert "Unseen tasks" in capsys.readouterr().out
+
+
+def test_ratios_to_cbs_count_only_the_tasks_both_solved():
+    from sb3_agv.experiments.unseen import ratios_to_reference
+
+    def episode(success, makespan=None, soc=None):
+        return {"success": success, "makespan": makespan, "sum_of_costs": soc}
+
+    cbs = [episode(True, 10, 40), episode(True, 8, 30), episode(False)]
+    seed_0 = [episode(True, 12, 44), episode(False), episode(True, 9, 50)]  # task 2: CBS failed, so it does not count
+    seed_1 = [episode(True, 10, 40), episode(True, 10, 36), episode(False)]
+    makespan, soc, pairs = ratios_to_reference([seed_0, seed_1], cbs)
+    assert pairs == 3
+    assert makespan == pytest.approx((12 + 10 + 10) / (10 + 10 + 8)) and soc == pytest.approx((44 + 40 + 36) / (40 + 40 + 30))
+    assert ratios_to_reference([[episode(False)] * 3], cbs) == (None, None, 0)
+    assert ratios_to_reference([seed_0], None) == (None, None, 0)

@@ -11,7 +11,9 @@ run's own unseen tasks (the same reset seeds as its ``eval.json``) at several te
   random weights as tie-break, so what the trained network adds at that ``eta`` is learned.
 
 Each trained ``eta`` is compared task by task with the control's first seed by McNemar's exact
-test (the two-sided binomial test on the tasks that exactly one of the two solves).
+test (the two-sided binomial test on the tasks that exactly one of the two solves). On the run's
+own tasks every fleet's sum of costs is also given relative to the sweep's CBS run (on the tasks
+both solved, as in the unseen-task report).
 
 ``--tasks N`` tests on N unseen tasks instead of the run's own (the same reset seeds, continued:
 the first ones are the run's), for a test with more power; the controls are then run again on
@@ -46,12 +48,13 @@ from sb3_agv.evaluation import evaluate
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
 from sb3_agv.experiments.runs import RunSpec
+from sb3_agv.experiments.unseen import REFERENCE, ratios_to_reference
 from sb3_agv.methods import CONTROL_METHODS
 
 
-def solved(result: dict) -> np.ndarray:
-    """Per task, whether the fleet solved it (bool ``(tasks,)``) from an evaluation dict."""
-    return np.array([episode["success"] for episode in result["episodes"]], dtype=bool)
+def solved(episodes: list[dict]) -> np.ndarray:
+    """Per task, whether the fleet solved it (bool ``(tasks,)``), from an evaluation's episodes."""
+    return np.array([episode["success"] for episode in episodes], dtype=bool)
 
 
 def mcnemar_p(ours: np.ndarray, theirs: np.ndarray) -> float:
@@ -62,11 +65,15 @@ def mcnemar_p(ours: np.ndarray, theirs: np.ndarray) -> float:
     return float(binomtest(only_ours, only_ours + only_theirs, 0.5).pvalue)
 
 
-def fleet_row(fleet: str, eta, solved_tasks: np.ndarray, reference) -> dict:
-    """One row of the table: a fleet, its test-time eta (None: the control), its per-task
-    successes, and McNemar's p against ``reference`` (None: no test)."""
+def fleet_row(fleet: str, eta, episodes: list[dict], reference, optimal) -> dict:
+    """One row of the table: a fleet, its test-time eta (None: the control), its test
+    ``episodes``, McNemar's p against the per-task successes ``reference`` (None: no test) and
+    its sum of costs over CBS's ``optimal`` episodes on the same tasks (None: not measured)."""
+    solved_tasks = solved(episodes)
+    soc_ratio = ratios_to_reference([episodes], optimal)[1] if optimal is not None else None
     return {"fleet": fleet, "eta": eta, "solved": int(solved_tasks.sum()), "tasks": int(solved_tasks.size),
-            "p_vs_control": None if reference is None else mcnemar_p(solved_tasks, reference)}
+            "p_vs_control": None if reference is None else mcnemar_p(solved_tasks, reference),
+            "soc_vs_cbs": soc_ratio}
 
 
 def main() -> None:
@@ -107,35 +114,40 @@ def main() -> None:
 
     n_tasks = args.tasks or spec.eval_episodes
 
-    def test(fleet, env) -> np.ndarray:
-        return solved(evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec)).to_dict())
+    def test(fleet, env) -> list[dict]:
+        return evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec)).to_dict()["episodes"]
 
-    def test_model(model: QMIX, eta: float) -> np.ndarray:
+    def test_model(model: QMIX, eta: float) -> list[dict]:
         model.eta = eta
         env = evaluation_env(spec)
         return test(model.policy_for(env), env)
 
-    def control_solved(folder: Path) -> np.ndarray:
+    def control_episodes(folder: Path) -> list[dict]:
         if args.tasks is None and not other_map:  # the run's own test
-            return solved(json.loads((folder / "eval.json").read_text()))
+            return json.loads((folder / "eval.json").read_text())["episodes"]
         control = tested(RunSpec.from_dict(json.loads((folder / "config.json").read_text())))
         env = evaluation_env(control)
         return test(run_control(control, env), env)
 
     control_root = args.controls or layout_root / CONTROL_METHODS[0]
-    controls = {folder.name: control_solved(folder) for folder in sorted(control_root.glob("seed_*"))}
+    controls = {folder.name: control_episodes(folder) for folder in sorted(control_root.glob("seed_*"))}
     if not controls:
         raise SystemExit(f"no {CONTROL_METHODS[0]} runs (seed_* folders) to compare with; give --controls")
+    # every run of the sweep is tested on the same tasks, and CBS's plans do not depend on the
+    # fleets' distance map, so the sweep's CBS run holds the optimum of the run's own tasks
+    cbs_runs = sorted((layout_root / REFERENCE).glob("seed_*/eval.json"))
+    optimal = json.loads(cbs_runs[0].read_text())["episodes"] if args.tasks is None and cbs_runs else None
     reference_name, reference = next(iter(controls.items()))
-    rows = [fleet_row(f"control ({CONTROL_METHODS[0]}, {name})", None, s, None) for name, s in controls.items()]
+    reference = solved(reference)
+    rows = [fleet_row(f"control ({CONTROL_METHODS[0]}, {name})", None, e, None, optimal) for name, e in controls.items()]
     for eta in args.etas:
-        rows.append(fleet_row("trained A*-QMIX", eta, test_model(trained, eta), reference))
+        rows.append(fleet_row("trained A*-QMIX", eta, test_model(trained, eta), reference, optimal))
         console.print(f"trained, eta {eta}: {rows[-1]['solved']} of {rows[-1]['tasks']}")
     for seed in args.untrained_seeds:
         untrained = QMIX("QMixPolicy", evaluation_env(spec), policy_kwargs=trained.policy_kwargs,
                          guided_exploration=True, seed=seed)
         rows.append(fleet_row(f"untrained network (seed {seed})", max(args.etas), test_model(untrained, max(args.etas)),
-                              reference))
+                              reference, optimal))
         console.print(f"untrained seed {seed}, eta {max(args.etas)}: {rows[-1]['solved']} of {rows[-1]['tasks']}")
 
     command = f"python tools/measure_test_eta.py {args.run} --etas {' '.join(f'{eta:g}' for eta in args.etas)}"
@@ -148,9 +160,10 @@ def main() -> None:
         title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds), "
               f"model trained with eta {training_eta:g} on {trained_map} distances"
               + (f", tested on {args.distance_map} distances" if other_map else ""),
-        headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)"),
+        headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)", "SoC / CBS"),
         rows=tuple((row["fleet"], "-" if row["eta"] is None else f"{row['eta']:g}", f"{row['solved']} of {row['tasks']}",
-                    "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}") for row in rows),
+                    "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}",
+                    "-" if row["soc_vs_cbs"] is None else f"{row['soc_vs_cbs']:.3f}") for row in rows),
     )
     text = f"# Test-time eta: `{args.run}`\n\nMade with: `{command}`\n\n{table.markdown()}"
     stem = f"test_eta_{spec.layout}" + ("" if args.tasks is None else f"_{args.tasks}_tasks")

@@ -41,6 +41,36 @@ def is_random_task_sweep(records: Sequence[RunRecord]) -> bool:
     return bool(records) and all(record.spec.random_tasks for record in records)
 
 
+def ratios_to_reference(
+    tests: Sequence[Sequence[dict]], reference: Optional[Sequence[dict]]
+) -> tuple[Optional[float], Optional[float], int]:
+    """Makespan / CBS and SoC / CBS of the module docstring.
+
+    Args:
+        tests: per test (a seed's run), its episodes as in ``eval.json`` (``success``,
+            ``makespan``, ``sum_of_costs``), episode ``k`` on unseen task ``k``.
+        reference: CBS's episodes on the same tasks, or None when there is no CBS run.
+
+    Returns:
+        ``(makespan ratio, SoC ratio, pairs)``: the summed makespans and sums of costs over
+        CBS's on the ``pairs`` tasks that both solved (over all tests); the ratios are None
+        when there are no such tasks.
+    """
+    ours_makespan = ours_soc = cbs_makespan = cbs_soc = 0.0
+    pairs = 0
+    for episodes in tests:
+        for episode, optimal in zip(episodes, reference or ()):
+            if episode["success"] and optimal["success"]:
+                pairs += 1
+                ours_makespan += episode["makespan"]
+                ours_soc += episode["sum_of_costs"]
+                cbs_makespan += optimal["makespan"]
+                cbs_soc += optimal["sum_of_costs"]
+    if not pairs:
+        return None, None, 0
+    return ours_makespan / cbs_makespan, ours_soc / cbs_soc, pairs
+
+
 def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
     """One dict per (layout, method) with the measures of the module docstring.
 
@@ -59,16 +89,8 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
         reference = groups.get((layout, REFERENCE))
         reference_episodes = reference[0].evaluation["episodes"] if reference else None
         success = [float(np.mean([e["success"] for e in run.evaluation["episodes"]])) for run in runs]
-        ours_makespan = ours_soc = cbs_makespan = cbs_soc = 0.0
-        pairs = 0
-        for run in runs:
-            for episode, optimal in zip(run.evaluation["episodes"], reference_episodes or ()):
-                if episode["success"] and optimal["success"]:
-                    pairs += 1
-                    ours_makespan += episode["makespan"]
-                    ours_soc += episode["sum_of_costs"]
-                    cbs_makespan += optimal["makespan"]
-                    cbs_soc += optimal["sum_of_costs"]
+        makespan_ratio, soc_ratio, pairs = ratios_to_reference([run.evaluation["episodes"] for run in runs],
+                                                               reference_episodes)
         steps = sum(e["length"] for run in runs for e in run.evaluation["episodes"])
         seconds = sum(e["wall_time"] for run in runs for e in run.evaluation["episodes"])
         rows.append({
@@ -80,8 +102,8 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
             "tasks": len(runs[0].evaluation["episodes"]),
             "success": float(np.mean(success)),
             "success_std": float(np.std(success, ddof=1)) if len(success) > 1 else None,
-            "makespan_ratio": ours_makespan / cbs_makespan if pairs else None,
-            "soc_ratio": ours_soc / cbs_soc if pairs else None,
+            "makespan_ratio": makespan_ratio,
+            "soc_ratio": soc_ratio,
             "tasks_vs_cbs": pairs,
             "ms_per_step": 1e3 * seconds / max(steps, 1),
         })
@@ -173,6 +195,6 @@ def write_unseen_report(report: UnseenReport, out: Union[str, PathLike, None] = 
 
 
 __all__ = [
-    "REFERENCE", "UnseenReport", "build_unseen_report", "is_random_task_sweep", "unseen_task_rows", "unseen_task_table",
-    "write_unseen_report",
+    "REFERENCE", "UnseenReport", "build_unseen_report", "is_random_task_sweep", "ratios_to_reference", "unseen_task_rows",
+    "unseen_task_table", "write_unseen_report",
 ]
