@@ -3,7 +3,9 @@ called through ``sb3_agv.cli.main``."""
 
 import json
 import zipfile
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sb3_agv.cli import main
@@ -91,6 +93,27 @@ def test_evaluate_on_the_parked_distance_map(capsys):
     assert "N/A" in lengths[0] and "16.0" in lengths[1]
     assert main(["evaluate", "astar-greedy", "--layout", "large", "--distance-map", "parked"]) == 2
     assert "only on_target='stay' has" in capsys.readouterr().out
+
+
+def test_evaluate_on_random_tasks_draws_the_random_task_sweeps_unseen_tasks(capsys):
+    from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+
+    # Episode k's task comes from reset seed --seed + k: from UNSEEN_TASK_SEED they are the sweep's
+    # unseen tasks, which CBS solved there at these makespans and sums of costs.
+    recorded = Path(__file__).parents[1] / "docs/results/random_tasks/runs/simple/cbs/seed_0/eval.json"
+    episodes = json.loads(recorded.read_text())["episodes"][:3]
+    argv = ["evaluate", "cbs", "--layout", "simple", "--task", "random", "--on-target", "stay", "--max-steps", "100",
+            "--episodes", "3", "--seed", str(UNSEEN_TASK_SEED)]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    makespans = [episode["makespan"] for episode in episodes]
+    assert len(set(makespans)) > 1  # three different tasks
+    assert f"{np.mean(makespans):.1f} ± {np.std(makespans):.1f}" in next(line for line in lines if "Path length" in line)
+    assert f"{np.mean([e['sum_of_costs'] for e in episodes]):.1f}" in next(line for line in lines if "SoC" in line)
+    assert main([*argv[:-4], "--max-steps", "0"]) == 2
+    assert "max_steps" in capsys.readouterr().out
+    with pytest.raises(SystemExit):  # a fixed task per episode is all a planner's solve has
+        main(["solve", "--layout", "simple", "--task", "random"])
 
 
 def test_evaluate_reweighs_the_guidance_of_a_guided_model(tmp_path, capsys):

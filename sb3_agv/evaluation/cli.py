@@ -7,6 +7,7 @@ Examples::
     sb3-agv evaluate astar_qmix_large.zip --layout large --episodes 5
     sb3-agv evaluate astar-greedy --layout simple --episodes 5 --on-target finish
     sb3-agv evaluate astar_qmix_congested.zip --layout congested --on-target stay --distance-map parked --eta 10
+    sb3-agv evaluate astar_qmix_random.zip --layout large --task random --on-target stay --max-steps 100 --episodes 100 --seed 1000000
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
 """
 
@@ -55,7 +56,7 @@ def register(subparsers) -> None:
         help="a saved model's .zip file (from model.save), or the name of a method that needs no training: "
         f"the control {', '.join(CONTROL_METHODS)} (seeded with --seed) or a planner ({', '.join(PLANNER_METHODS)})",
     )
-    _add_layout_arguments(evaluate)
+    _add_layout_arguments(evaluate, random_tasks=True)
     evaluate.add_argument("--episodes", type=int, default=1, help="evaluation episodes (default 1)")
     evaluate.add_argument("--seed", type=int, default=0,
                           help="seed of the first episode and of the control's tie-break (default 0)")
@@ -85,14 +86,26 @@ def register(subparsers) -> None:
     lifelong.set_defaults(func=lifelong_command)
 
 
-def _add_layout_arguments(parser: argparse.ArgumentParser) -> None:
+def _add_layout_arguments(parser: argparse.ArgumentParser, random_tasks: bool = False) -> None:
+    """The options that describe the env; ``random_tasks`` adds ``--task random`` and ``--max-steps``
+    (an evaluation over many episodes, where each episode draws its own task)."""
     parser.add_argument("--layout", default="simple",
                         help=f"a paper layout ({', '.join(LAYOUTS)}) or a MovingAI .map file with a .scen beside it "
                              "(default: simple)")
     parser.add_argument("--agents", type=int, default=None, help="use the first N AGVs of the task")
-    parser.add_argument("--task", choices=TASKS, default=None,
-                        help="a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, "
-                             "longer one)")
+    if random_tasks:
+        parser.add_argument("--task", choices=(*TASKS, "random"), default=None,
+                            help="a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, "
+                                 "longer one), or 'random': a new task every episode, drawn from the episode's seed "
+                                 "(--seed S, S + 1, ...; the random-task sweep tests on seeds from 1000000), with as "
+                                 "many AGVs as the layout's task unless --agents says otherwise")
+        parser.add_argument("--max-steps", type=int, default=None,
+                            help="the episode limit in steps (default: three times the task's longest "
+                                 "start-to-goal A*-distance; the random-task sweep uses 100)")
+    else:
+        parser.add_argument("--task", choices=TASKS, default=None,
+                            help="a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, "
+                                 "longer one)")
     parser.add_argument("--on-target", choices=ON_TARGET, default=None,
                         help="what happens to an AGV that arrives (default: the env's default, 'nothing')")
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
@@ -107,10 +120,12 @@ def _add_eta_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def _env_from_arguments(args: argparse.Namespace):
-    """The env that ``--layout``, ``--agents``, ``--task``, ``--on-target`` and ``--distance-map`` describe."""
+    """The env that ``--layout``, ``--agents``, ``--task``, ``--on-target``, ``--distance-map``
+    and (where the command has it) ``--max-steps`` describe."""
     from sb3_agv.envs.warehouse import make_env
 
-    given = (("task", args.task), ("on_target", args.on_target), ("distance_map", args.distance_map))
+    given = (("task", args.task), ("on_target", args.on_target), ("distance_map", args.distance_map),
+             ("max_steps", getattr(args, "max_steps", None)))
     options = {name: value for name, value in given if value is not None}
     return make_env(args.layout, n_agents=args.agents, **options)
 
