@@ -70,7 +70,7 @@ def fleet_row(fleet: str, eta, episodes: list[dict], reference, optimal) -> dict
     ``episodes``, McNemar's p against the per-task successes ``reference`` (None: no test) and
     its sum of costs over CBS's ``optimal`` episodes on the same tasks (None: not measured)."""
     solved_tasks = solved(episodes)
-    soc_ratio = ratios_to_reference([episodes], optimal)[1] if optimal is not None else None
+    soc_ratio = ratios_to_reference([episodes], optimal)[1]
     return {"fleet": fleet, "eta": eta, "solved": int(solved_tasks.sum()), "tasks": int(solved_tasks.size),
             "p_vs_control": None if reference is None else mcnemar_p(solved_tasks, reference),
             "soc_vs_cbs": soc_ratio}

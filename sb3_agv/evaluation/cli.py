@@ -93,19 +93,17 @@ def _add_layout_arguments(parser: argparse.ArgumentParser, random_tasks: bool = 
                         help=f"a paper layout ({', '.join(LAYOUTS)}) or a MovingAI .map file with a .scen beside it "
                              "(default: simple)")
     parser.add_argument("--agents", type=int, default=None, help="use the first N AGVs of the task")
+    tasks, task_help = TASKS, "a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, longer one)"
     if random_tasks:
-        parser.add_argument("--task", choices=(*TASKS, "random"), default=None,
-                            help="a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, "
-                                 "longer one), or 'random': a new task every episode, drawn from the episode's seed "
-                                 "(--seed S, S + 1, ...; the random-task sweep tests on seeds from 1000000), with as "
-                                 "many AGVs as the layout's task unless --agents says otherwise")
+        tasks = (*TASKS, "random")
+        task_help += (", or 'random': a new task every episode, drawn from the episode's seed (--seed S, S + 1, ...; "
+                      "the random-task sweep tests on seeds from 1000000), with as many AGVs as the layout's task "
+                      "unless --agents says otherwise")
+    parser.add_argument("--task", choices=tasks, default=None, help=task_help)
+    if random_tasks:
         parser.add_argument("--max-steps", type=int, default=None,
                             help="the episode limit in steps (default: three times the task's longest "
                                  "start-to-goal A*-distance; the random-task sweep uses 100)")
-    else:
-        parser.add_argument("--task", choices=TASKS, default=None,
-                            help="a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, "
-                                 "longer one)")
     parser.add_argument("--on-target", choices=ON_TARGET, default=None,
                         help="what happens to an AGV that arrives (default: the env's default, 'nothing')")
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
