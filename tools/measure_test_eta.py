@@ -99,9 +99,7 @@ def main() -> None:
 
     def tested(run: RunSpec) -> RunSpec:
         """``run`` with the distance map of the test."""
-        if not other_map:
-            return run
-        return dataclasses.replace(run, env_kwargs={**run.env_kwargs, "distance_map": args.distance_map})
+        return dataclasses.replace(run, env_kwargs={**run.env_kwargs, "distance_map": args.distance_map or trained_map})
 
     spec = tested(spec)
     trained = QMIX.load(args.run / "model.zip")
@@ -137,8 +135,8 @@ def main() -> None:
     # fleets' distance map, so the sweep's CBS run holds the optimum of the run's own tasks
     cbs_runs = sorted((layout_root / REFERENCE).glob("seed_*/eval.json"))
     optimal = json.loads(cbs_runs[0].read_text())["episodes"] if args.tasks is None and cbs_runs else None
-    reference_name, reference = next(iter(controls.items()))
-    reference = solved(reference)
+    reference_name = next(iter(controls))
+    reference = solved(controls[reference_name])
     rows = [fleet_row(f"control ({CONTROL_METHODS[0]}, {name})", None, e, None, optimal) for name, e in controls.items()]
     for eta in args.etas:
         rows.append(fleet_row("trained A*-QMIX", eta, test_model(trained, eta), reference, optimal))
