@@ -156,3 +156,22 @@ def test_solve_picks_the_task_and_the_arrival_semantics(capsys):
         assert f" {cost.makespan} " in row and f" {cost.sum_of_costs} " in row
     assert main(["solve", "--layout", "simple", "--task", "crossed"]) == 0
     assert " 27 " in capsys.readouterr().out
+
+
+def test_evaluate_epsilon_greedily_breaks_some_standoffs(capsys):
+    from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+
+    # On congested's one-cell aisles the greedy control leaves 2 of these 10 unseen tasks in
+    # standoffs; 5% random moves break one of them.
+    argv = ["evaluate", "astar-greedy", "--layout", "congested", "--task", "random", "--on-target", "stay",
+            "--distance-map", "parked", "--max-steps", "100", "--episodes", "10", "--seed", str(UNSEEN_TASK_SEED)]
+    successes = []
+    for extra in ([], ["--epsilon", "0.05"]):
+        assert main([*argv, *extra]) == 0
+        out = capsys.readouterr().out
+        successes.append(next(line for line in out.splitlines() if "Success" in line))
+    assert "80.0%" in successes[0] and "90.0%" in successes[1] and "epsilon 0.05" in out
+    assert main(["evaluate", "astar-greedy", "--epsilon", "1.5"]) == 2
+    assert "epsilon must be in [0, 1]" in capsys.readouterr().out
+    assert main(["evaluate", "cbs", "--layout", "simple", "--epsilon", "0.1"]) == 2
+    assert "a planner's plan is replayed" in capsys.readouterr().out

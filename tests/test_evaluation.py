@@ -9,7 +9,15 @@ from rich.console import Console
 
 from sb3_agv.envs import LAYOUTS, DistanceOracle, GridMap, Scenario, make_env, observation_cells
 from sb3_agv.envs.actions import LEFT, RIGHT, STOP
-from sb3_agv.evaluation import TABLE2_COLUMNS, AStarGreedyPolicy, RandomPolicy, evaluate, make_control, results_table
+from sb3_agv.evaluation import (
+    TABLE2_COLUMNS,
+    AStarGreedyPolicy,
+    EpsilonGreedyFleet,
+    RandomPolicy,
+    evaluate,
+    make_control,
+    results_table,
+)
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, SEEDED_METHODS, get_method
 from sb3_agv.planners import CBS, LaCAM
 from sb3_agv.planners.validation import find_conflicts
@@ -303,3 +311,47 @@ def test_control_solves_complex_with_every_on_target_mode(on_target):
         observations = np.zeros((2, env.obs_dim), dtype=np.float32)
         actions, scores, _ = AStarGreedyPolicy(env).act(observations)
         assert (actions == STOP).all() and (scores == 0).all()
+
+
+# Two AGVs head-on in a one-cell aisle with a niche: greedy, neither ever backs into it.
+AISLE = GridMap.from_ascii("""
+#..##
+.....
+""")
+
+
+def test_epsilon_greedy_fleet_breaks_standoffs_that_hold_the_greedy_fleet():
+    env = make_env(AISLE, task=Scenario(((1, 0), (1, 4)), ((1, 4), (1, 0))), on_target="stay", max_steps=100)
+    greedy = evaluate(AStarGreedyPolicy(env, seed=0), env, n_episodes=10)
+    noisy = evaluate(EpsilonGreedyFleet(AStarGreedyPolicy(env, seed=0), AISLE, 0.2, seed=0), env, n_episodes=10)
+    assert greedy.success_rate == 0.0 and greedy.stuck_rate == 1.0
+    assert noisy.success_rate >= 0.8 and noisy.executed_collisions == 0
+    assert noisy.oracle_queries > 0  # the wrapped control's lookups are counted through the wrapper
+
+
+def test_epsilon_greedy_fleet_moves_at_random_only_onto_free_cells_and_is_seeded():
+    env = make_env("large", task="random", on_target="stay", seed=0)
+    observations, _ = env.reset(seed=4)
+    obs = np.stack([observations[agent] for agent in env.possible_agents])
+    greedy_actions = AStarGreedyPolicy(env, seed=0).act(obs, env.state())[0]
+    positions, _ = observation_cells(obs, env.grid)
+    free = env.grid.move_table[positions] >= 0
+
+    class FixedFleet:  # the same actions at every step
+        def act(self, observations, env_state=None, hidden=None, episode_start=False):
+            return greedy_actions.copy(), None, None
+
+    def draws(epsilon, seed, steps=200):
+        fleet = EpsilonGreedyFleet(FixedFleet(), env.grid, epsilon, seed=seed)
+        return np.stack([fleet.act(obs, env.state())[0] for _ in range(steps)])
+
+    assert (draws(0.0, 1) == greedy_actions).all()
+    random_moves = draws(1.0, 1)
+    assert free[np.arange(env.n_agents), random_moves].all()  # never off the map or into a shelf
+    # every free move of every AGV is drawn, at random (200 draws of at most 5 moves each)
+    assert all(set(random_moves[:, i]) == set(np.flatnonzero(free[i])) for i in range(env.n_agents))
+    assert (draws(1.0, 1) == random_moves).all() and not (draws(1.0, 2) == random_moves).all()
+    share = (draws(0.25, 3) != greedy_actions).mean()
+    assert 0.1 < share < 0.25  # a random move picks the greedy one too, one time in (free moves)
+    with pytest.raises(ValueError, match="epsilon must be in"):
+        EpsilonGreedyFleet(FixedFleet(), env.grid, 1.5)

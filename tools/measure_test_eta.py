@@ -21,14 +21,17 @@ them, each as its sweep run was (its seed and options, from its ``config.json``)
 ``--distance-map static|parked`` tests every fleet with G (and the control's scores) measured
 on that map instead of the one the run trained with (the env option ``distance_map``): a model
 trained on the static map, guided at test time around the parked AGVs; the controls are then
-run again with it too.
+run again with it too. ``--epsilon E`` tests every fleet, the controls included (run again),
+epsilon-greedily: each AGV takes a random available move with probability E per step
+(:class:`~sb3_agv.evaluation.EpsilonGreedyFleet`, seeded 0), instead of the greedy test.
 
     python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
-        [--controls FOLDER] [--tasks N] [--distance-map MAP] [--out FOLDER]
+        [--controls FOLDER] [--tasks N] [--distance-map MAP] [--epsilon E] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
 sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*``; with
-``--distance-map MAP`` other than the run's, ``..._<MAP>_distances.*``.
+``--distance-map MAP`` other than the run's, ``..._<MAP>_distances.*``; with ``--epsilon E``,
+``..._epsilon_<E>.*``.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from scipy.stats import binomtest
 
 from sb3_agv import QMIX
 from sb3_agv.envs.config import DISTANCE_MAPS
-from sb3_agv.evaluation import evaluate
+from sb3_agv.evaluation import EpsilonGreedyFleet, evaluate
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
 from sb3_agv.experiments.runs import RunSpec
@@ -87,10 +90,15 @@ def main() -> None:
                         help="test on this many unseen tasks (the run's test seeds, continued) and run the controls again")
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
                         help="measure G on this map at test (default: the run's own); the controls run again with it")
+    parser.add_argument("--epsilon", type=float, default=0.0,
+                        help="test every fleet epsilon-greedily with this share of random moves (default 0: greedy); "
+                             "the controls run again with it")
     parser.add_argument("--out", type=Path, default=None, help="default: the folder above the sweep's runs/")
     args = parser.parse_args()
     if args.tasks is not None and args.tasks < 1:
         raise SystemExit(f"--tasks must be at least 1, got {args.tasks}")
+    if not 0.0 <= args.epsilon <= 1.0:
+        raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
     spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
     if not spec.random_tasks:
         raise SystemExit(f"{args.run} is not a random-task run: its test is one fixed task")
@@ -113,6 +121,8 @@ def main() -> None:
     n_tasks = args.tasks or spec.eval_episodes
 
     def test(fleet, env) -> list[dict]:
+        if args.epsilon:
+            fleet = EpsilonGreedyFleet(fleet, env.grid, args.epsilon, seed=0)
         return evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec)).to_dict()["episodes"]
 
     def test_model(model: QMIX, eta: float) -> list[dict]:
@@ -121,7 +131,7 @@ def main() -> None:
         return test(model.policy_for(env), env)
 
     def control_episodes(folder: Path) -> list[dict]:
-        if args.tasks is None and not other_map:  # the run's own test
+        if args.tasks is None and not other_map and not args.epsilon:  # the run's own test
             return json.loads((folder / "eval.json").read_text())["episodes"]
         control = tested(RunSpec.from_dict(json.loads((folder / "config.json").read_text())))
         env = evaluation_env(control)
@@ -153,11 +163,13 @@ def main() -> None:
     command += f" --controls {args.controls}" if args.controls else ""
     command += f" --tasks {args.tasks}" if args.tasks else ""
     command += f" --distance-map {args.distance_map}" if args.distance_map else ""
+    command += f" --epsilon {args.epsilon:g}" if args.epsilon else ""
     command += f" --out {args.out}" if args.out else ""
     table = TextTable(
         title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds), "
               f"model trained with eta {training_eta:g} on {trained_map} distances"
-              + (f", tested on {args.distance_map} distances" if other_map else ""),
+              + (f", tested on {args.distance_map} distances" if other_map else "")
+              + (f", epsilon {args.epsilon:g} at test" if args.epsilon else ""),
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)", "SoC / CBS"),
         rows=tuple((row["fleet"], "-" if row["eta"] is None else f"{row['eta']:g}", f"{row['solved']} of {row['tasks']}",
                     "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}",
@@ -166,6 +178,7 @@ def main() -> None:
     text = f"# Test-time eta: `{args.run}`\n\nMade with: `{command}`\n\n{table.markdown()}"
     stem = f"test_eta_{spec.layout}" + ("" if args.tasks is None else f"_{args.tasks}_tasks")
     stem += f"_{args.distance_map}_distances" if other_map else ""
+    stem += f"_epsilon_{args.epsilon:g}" if args.epsilon else ""
     (out / f"{stem}.md").write_text(text)
     (out / f"{stem}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
     console.print(text)

@@ -12,9 +12,12 @@ no-learning control and the planners, every method on the same unseen tasks (res
   learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse.
 
     python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--distance-map static|parked]
-        [--out docs/results/random_tasks]
+        [--worlds double warehouse lifelong] [--eta ETA] [--out docs/results/random_tasks] [--stem transfer]
 
-It writes ``transfer.json`` and ``transfer.md`` to ``--out``.
+``--worlds`` picks the measurements (default all three): ``double``, the training layout with
+twice its AGVs (with CBS, and the sum of costs over CBS's on the tasks both solved);
+``warehouse``, the MovingAI map with 32 and 64 AGVs; ``lifelong``, the lifelong rows. It
+writes ``STEM.json`` and ``STEM.md`` to ``--out``.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from sb3_agv.evaluation import AStarGreedyPolicy, evaluate, load_model
 from sb3_agv.evaluation.lifelong import LIFELONG_COLUMNS, evaluate_lifelong, lifelong_table
 from sb3_agv.experiments.formatting import TextTable, format_percent
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+from sb3_agv.experiments.unseen import ratios_to_reference
 from sb3_agv.planners import CBS, LaCAM, LifelongPIBT
 
 WAREHOUSE = "warehouse-10-20-10-2-1"
@@ -39,13 +43,21 @@ WAREHOUSE = "warehouse-10-20-10-2-1"
 PLANNER_SECONDS = 10.0
 
 
-def one_shot_worlds(layout: str, n_agents: int) -> list[tuple[str, object, int, bool]]:
-    """``(label, map, AGVs, run CBS)`` of the one-shot transfer tests."""
-    return [
-        (layout, layout, 2 * n_agents, True),
-        (WAREHOUSE, movingai_path(WAREHOUSE, "map"), 32, False),
-        (WAREHOUSE, movingai_path(WAREHOUSE, "map"), 64, False),
-    ]
+WORLDS = ("double", "warehouse", "lifelong")
+
+
+def one_shot_worlds(layout: str, n_agents: int, worlds: tuple[str, ...]) -> list[tuple[str, object, int, bool]]:
+    """``(label, map, AGVs, run CBS)`` of the one-shot transfer tests among ``worlds``."""
+    tests = []
+    if "double" in worlds:
+        tests.append((layout, layout, 2 * n_agents, True))
+    if "warehouse" in worlds:
+        tests += [(WAREHOUSE, movingai_path(WAREHOUSE, "map"), fleet, False) for fleet in (32, 64)]
+    return tests
+
+
+def format_ratio(value) -> str:
+    return "-" if value is None else f"{value:.3f}"
 
 
 def main() -> None:
@@ -57,65 +69,86 @@ def main() -> None:
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default="static",
                         help="the one-shot worlds' distance map: 'static' (default) or 'parked' (A*-distances "
                              "round parked AGVs, for the learned fleet's G and the control alike)")
+    parser.add_argument("--worlds", nargs="+", choices=WORLDS, default=list(WORLDS),
+                        help="what to measure (default: all): 'double' (the training layout, twice the AGVs), "
+                             "'warehouse' (the MovingAI map, 32 and 64 AGVs), 'lifelong'")
+    parser.add_argument("--eta", type=float, default=None,
+                        help="weight of G in the model's greedy scores (default: the eta it trained with)")
     parser.add_argument("--out", type=Path, default=Path("docs/results/random_tasks"))
+    parser.add_argument("--stem", default="transfer", help="name of the output files, STEM.json and STEM.md")
     args = parser.parse_args()
     console = Console(width=200)
     model = load_model(args.model)
+    if args.eta is not None:
+        model.eta = args.eta
     trained_on = model.grid
     layout = json.loads((args.model.parent / "config.json").read_text())["layout"]
 
     # one-shot tasks: twice the fleet, another map
     one_shot = []
-    for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents):
+    for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds)):
         env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
                        name=label)
         methods = {"A*-QMIX": model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
                    "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
         if with_cbs:
             methods["CBS"] = CBS(time_limit=PLANNER_SECONDS)
-        for name, method in methods.items():
-            result = evaluate(method, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
+        results = {name: evaluate(method, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
+                   for name, method in methods.items()}
+        cbs_episodes = results["CBS"].to_dict()["episodes"] if with_cbs else None
+        for name, result in results.items():
+            makespan_ratio, soc_ratio, pairs = ratios_to_reference([result.to_dict()["episodes"]], cbs_episodes)
             one_shot.append({"world": label, "n_agents": n_agents, "max_steps": env.max_steps, "method": name,
                              "success": result.success_rate, "arrival": result.arrival_rate,
                              "makespan": result.makespan, "sum_of_costs": result.sum_of_costs,
+                             "makespan_over_cbs": makespan_ratio, "sum_of_costs_over_cbs": soc_ratio,
+                             "pairs_with_cbs": pairs,
                              "seconds_per_task": result.wall_time / args.tasks,
                              "executed_collisions": result.executed_collisions})
             console.print(f"{label}, {n_agents} AGVs, {name}: {result.success_rate:.0%}")
+    eta = model.eta if getattr(model, "guided_exploration", False) else None
     table = TextTable(
-        title=f"One-shot unseen tasks ({args.tasks} per world), A*-QMIX trained on {layout} with {model.n_agents} AGVs",
-        headers=("World", "AGVs", "Method", "Success", "Arrival", "Makespan", "Sum of costs", "s / task"),
+        title=f"One-shot unseen tasks ({args.tasks} per world), A*-QMIX trained on {layout} with {model.n_agents} AGVs"
+              + ("" if eta is None else f", tested at eta {eta:g}"),
+        headers=("World", "AGVs", "Method", "Success", "Arrival", "Makespan", "Sum of costs", "SoC / CBS", "s / task"),
         rows=tuple((r["world"], str(r["n_agents"]), r["method"], format_percent(r["success"]), format_percent(r["arrival"]),
                     "N/A" if r["makespan"] is None else f"{r['makespan']:.1f}",
                     "N/A" if r["sum_of_costs"] is None else f"{r['sum_of_costs']:.1f}",
+                    format_ratio(r["sum_of_costs_over_cbs"]),
                     f"{r['seconds_per_task']:.2f}") for r in one_shot),
-        note="Makespan and sum of costs: mean over each method's own solved tasks.",
+        note="Makespan and sum of costs: mean over each method's own solved tasks; SoC / CBS: summed over the "
+             "tasks that the method and CBS both solved.",
     )
     console.print(table.rich())
 
     # lifelong: the learned fleet, PIBT and the control
     lifelong = []
-    for n_agents in (16, 32, 64):
+    for n_agents in (16, 32, 64) if "lifelong" in args.worlds else ():
         env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
                        max_steps=args.steps, name=WAREHOUSE)
         fleets = {"A*-QMIX": model.policy_for(env), "PIBT": LifelongPIBT(env, seed=0),
                   "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0)}
         lifelong += [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
                      for name, fleet in fleets.items()]
-    console.print(lifelong_table(lifelong))
+    if lifelong:
+        console.print(lifelong_table(lifelong))
 
     args.out.mkdir(parents=True, exist_ok=True)
     record = {"model": str(args.model), "trained_on": {"layout": layout, "n_agents": model.n_agents,
                                                        "shape": list(trained_on.shape)},
-              "distance_map": args.distance_map,
+              "distance_map": args.distance_map, "eta": eta,
               "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong]}
-    (args.out / "transfer.json").write_text(json.dumps(record, indent=2) + "\n")
-    rows = tuple(tuple(r.row()) for r in lifelong)
-    lifelong_md = TextTable(title=f"Lifelong operation, {args.steps} steps x {args.episodes} episodes",
-                            headers=LIFELONG_COLUMNS, rows=rows)
-    (args.out / "transfer.md").write_text(
-        f"# Transfer of `{args.model}`\n\nMade with: `python tools/measure_transfer.py {args.model} --tasks {args.tasks} "
-        f"--steps {args.steps} --episodes {args.episodes} --distance-map {args.distance_map}`\n\n" + table.markdown() + "\n" + lifelong_md.markdown())
-    console.print(f"wrote {args.out / 'transfer.json'} and {args.out / 'transfer.md'}")
+    json_path, md_path = args.out / f"{args.stem}.json", args.out / f"{args.stem}.md"
+    json_path.write_text(json.dumps(record, indent=2) + "\n")
+    sections = [table.markdown()] if one_shot else []
+    if lifelong:
+        sections.append(TextTable(title=f"Lifelong operation, {args.steps} steps x {args.episodes} episodes",
+                                  headers=LIFELONG_COLUMNS, rows=tuple(tuple(r.row()) for r in lifelong)).markdown())
+    command = (f"python tools/measure_transfer.py {args.model} --tasks {args.tasks} --steps {args.steps} "
+               f"--episodes {args.episodes} --distance-map {args.distance_map} --worlds {' '.join(args.worlds)}"
+               + ("" if args.eta is None else f" --eta {args.eta:g}") + f" --out {args.out} --stem {args.stem}")
+    md_path.write_text(f"# Transfer of `{args.model}`\n\nMade with: `{command}`\n\n" + "\n".join(sections))
+    console.print(f"wrote {json_path} and {md_path}")
 
 
 if __name__ == "__main__":

@@ -13,12 +13,14 @@ from sb3_agv.evaluation.harness import (
     results_table,
 )
 from sb3_agv.evaluation.loading import load_model
+from sb3_agv.evaluation.noise import EpsilonGreedyFleet
 
 __all__ = [
     "AStarGreedyPolicy",
     "STUCK_WINDOW",
     "TABLE2_COLUMNS",
     "EpisodeRecord",
+    "EpsilonGreedyFleet",
     "EvaluationResult",
     "FleetEvalCallback",
     "RandomPolicy",

@@ -8,6 +8,7 @@ Examples::
     sb3-agv evaluate astar-greedy --layout simple --episodes 5 --on-target finish
     sb3-agv evaluate astar_qmix_congested.zip --layout congested --on-target stay --distance-map parked --eta 10
     sb3-agv evaluate astar_qmix_random.zip --layout large --task random --on-target stay --max-steps 100 --episodes 100 --seed 1000000
+    sb3-agv evaluate astar_qmix_random.zip --layout congested --task random --on-target stay --distance-map parked --eta 10 --epsilon 0.05
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
 """
 
@@ -61,6 +62,9 @@ def register(subparsers) -> None:
     evaluate.add_argument("--seed", type=int, default=0,
                           help="seed of the first episode and of the control's tie-break (default 0)")
     _add_eta_argument(evaluate)
+    evaluate.add_argument("--epsilon", type=float, default=0.0,
+                          help="a fleet's share of random moves per AGV and step, in [0, 1] (default 0: the greedy "
+                               "test; seeded with --seed); not for planners")
     evaluate.set_defaults(func=evaluate_command)
 
     lifelong = subparsers.add_parser(
@@ -174,6 +178,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
     try:
         env = _env_from_arguments(args)
         method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
+        if args.epsilon:
+            method, title = _epsilon_greedy(method, env, args.epsilon, args.seed), f"{title}, epsilon {args.epsilon:g}"
         result = evaluate(method, env, n_episodes=args.episodes, seed=args.seed, name=name)
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -181,6 +187,20 @@ def evaluate_command(args: argparse.Namespace) -> int:
     console.print(f"[bold]{escape(title)} on {env.name} ({args.episodes} episodes)[/bold]", soft_wrap=True)
     console.print(results_table([result], title="", vertical=True))
     return 0
+
+
+def _epsilon_greedy(method, env, epsilon: float, seed: int):
+    """``method`` acting epsilon-greedily on ``env`` (``sb3-agv evaluate --epsilon``).
+
+    Raises:
+        ValueError: ``method`` is a planner (its plan is replayed, it takes no actions), or
+            ``epsilon`` is outside [0, 1].
+    """
+    from sb3_agv.evaluation.noise import EpsilonGreedyFleet
+
+    if not callable(getattr(method, "act", None)):
+        raise ValueError("--epsilon mixes random moves into a fleet's actions; a planner's plan is replayed as planned")
+    return EpsilonGreedyFleet(method, env.grid, epsilon, seed=seed)
 
 
 #: The name ``sb3-agv lifelong`` gives step-by-step PIBT.
