@@ -1,6 +1,6 @@
 """Training speed of A*-QMIX (the "astar-qmix" preset, Table 1 settings) per paper layout.
 
-Run: ``python benchmarks/bench_train.py [--layouts simple large] [--episodes 2000] [--threads 1] [--bf16-autocast]``.
+Run: ``python benchmarks/bench_train.py [--layouts simple large] [--episodes 2000] [--threads 1]``.
 
 For each layout it trains from scratch for ``--episodes`` episodes (default: the paper's full
 2000-episode run, measured, not extrapolated) and reports, in process CPU seconds (what one
@@ -99,12 +99,12 @@ def matmul_gflops(model: QMIX, rows: int, transitions: int, repeats: int = 5) ->
     return flops * repeats / (time.process_time() - start) / 1e9
 
 
-def bench(layout: str, episodes: int, n_envs: int, device: str, seed: int, bf16_autocast: bool = False) -> dict:
+def bench(layout: str, episodes: int, n_envs: int, device: str, seed: int) -> dict:
     """Train A*-QMIX on ``layout`` for ``episodes`` episodes as the ``paper`` plan does (its
-    world and learning rate; with ``bf16_autocast``, QMIX's bf16 option); CPU times, rates and counts."""
+    world and learning rate); CPU times, rates and counts."""
     model = QMIX.from_preset(
         "astar-qmix", layout, env_kwargs=dict(PAPER_ENV), seed=seed, n_envs=n_envs, device=device,
-        bf16_autocast=bf16_autocast, **paper_hyperparameters(layout, "astar-qmix"),
+        **paper_hyperparameters(layout, "astar-qmix"),
     )
     meter = StepMeter(model)
     start = time.process_time()
@@ -138,8 +138,6 @@ def main() -> None:
     parser.add_argument("--n-envs", type=int, default=1)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--bf16-autocast", action="store_true",
-                        help="train with QMIX(bf16_autocast=True) (the matmul columns stay fp32's)")
     parser.add_argument("--release-memory", action="store_true",
                         help="let glibc return freed memory to the system (default: keep it, see sb3_agv.qmix.memory)")
     args = parser.parse_args()
@@ -148,15 +146,14 @@ def main() -> None:
     console = Console(width=220)  # the table is wide; do not let a narrow or piped terminal truncate it
     console.print(describe_machine())
     table = Table(title=f"A*-QMIX training, process CPU time ({torch.get_num_threads()} torch thread(s), "
-                        f"n_envs={args.n_envs}, {args.device}, freed memory kept: {retained}"
-                        f"{', bf16 autocast' if args.bf16_autocast else ''})")
+                        f"n_envs={args.n_envs}, {args.device}, freed memory kept: {retained})")
     columns = ("layout", "AGVs", "episodes", "env steps", "CPU s", f"{PAPER_RUN}-ep. projection s", "paper s",
                "paper / ours", "s / gradient step", "step GFLOP/s", "matmul GFLOP/s", "matmul floor s", "ms / episode",
                "success (last 100)")
     for column in columns:
         table.add_column(column, justify="right")
     for layout in args.layouts:
-        r = bench(layout, args.episodes, args.n_envs, args.device, args.seed, args.bf16_autocast)
+        r = bench(layout, args.episodes, args.n_envs, args.device, args.seed)
         full = r["cpu"] if r["episodes"] == PAPER_RUN else r["projection"]
         paper = PAPER_SECONDS.get(layout)
         table.add_row(

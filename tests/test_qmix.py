@@ -467,33 +467,6 @@ def test_training_is_deterministic_for_a_seed():
     assert not np.array_equal(starts[0], starts[1])
 
 
-def test_bf16_autocast_trains_the_same_networks_to_bf16_precision_and_is_saved(tmp_path):
-    """bf16 passes leave Q-values fp32 and close to the fp32 ones; the first losses agree to
-    bf16 precision, while the fp32 default is the plain arithmetic (no autocast anywhere)."""
-    from sb3_agv.qmix.learner import packed_q
-
-    def losses(**kwargs):
-        model = tiny_model(learning_starts=4, **kwargs)
-        recorded, train = [], model.train
-
-        def record(gradient_steps, batch_size=64):
-            recorded.extend(train(gradient_steps=gradient_steps, batch_size=batch_size))
-            return recorded[-gradient_steps:]
-
-        model.train = record
-        model.learn(total_episodes=6)
-        return model, np.array(recorded)
-
-    (plain, fp32), (model, bf16) = losses(), losses(bf16_autocast=True)
-    assert len(fp32) == len(bf16) == 3 and not np.array_equal(fp32, bf16)
-    np.testing.assert_allclose(bf16[0], fp32[0], rtol=0.05)  # the same batch, before the paths diverge
-    batch = plain.replay_buffer.sample(4)
-    q32, q16 = packed_q(plain.policy.agent, batch), packed_q(plain.policy.agent, batch, bf16=True)
-    assert q16.dtype == th.float32 and 0 < (q16 - q32).abs().max() < 0.02
-    model.save(tmp_path / "bf16")
-    assert QMIX.load(tmp_path / "bf16").learner.bf16 and not plain.learner.bf16
-
-
 # ------------------------------------------------------------------- the SB3 surface
 def test_save_and_load_give_identical_greedy_actions(tmp_path):
     model = tiny_model()

@@ -62,26 +62,14 @@ def td_lambda_targets(
     return returns
 
 
-def packed_q(agent: AgentNetwork, batch: EpisodeBatch, bf16: bool = False) -> th.Tensor:
-    """``agent``'s Q-values ``(B, T + 1, n, A)`` on a batch's packed steps (zero on padding).
-
-    With ``bf16`` the layers up to the GRU run under ``torch.autocast`` in bfloat16 (products
-    in bf16, accumulated in fp32) and the Q head in fp32, so Q-values keep fp32 resolution.
-    """
-    with th.autocast(batch.packed_observations.device.type, dtype=th.bfloat16, enabled=bf16):
-        hidden = agent.packed_hidden(batch.packed_observations, batch.packed_last_actions, batch.packed_agent_ids,
-                                     batch.batch_sizes)
-    return unpack(agent.q_out(hidden.float()), batch.packed_index, batch.shape)
+def packed_q(agent: AgentNetwork, batch: EpisodeBatch) -> th.Tensor:
+    """``agent``'s Q-values ``(B, T + 1, n, A)`` on a batch's packed steps (zero on padding)."""
+    q = agent.packed(batch.packed_observations, batch.packed_last_actions, batch.packed_agent_ids, batch.batch_sizes)
+    return unpack(q, batch.packed_index, batch.shape)
 
 
 def td_loss(
-    policy: QMixPolicy,
-    batch: EpisodeBatch,
-    target_q: th.Tensor,
-    gamma: float,
-    td_lambda: float,
-    double_q: bool,
-    bf16: bool = False,
+    policy: QMixPolicy, batch: EpisodeBatch, target_q: th.Tensor, gamma: float, td_lambda: float, double_q: bool
 ) -> tuple[th.Tensor, float]:
     """Mean squared TD error of ``Q_tot`` over a batch's real transitions, and their mean ``Q_tot``.
 
@@ -94,14 +82,13 @@ def td_loss(
         gamma: discount factor.
         td_lambda: lambda of the TD(lambda) targets (0: one-step targets).
         double_q: pick next actions with the online network, value them with the target one.
-        bf16: the online agent network's pass in bfloat16, see :func:`packed_q`.
 
     Returns:
         ``(loss, mean Q_tot)``; the loss carries the gradient of the online networks.
     """
     real = batch.mask > 0  # (B, T)
     # Q_tot of the executed actions
-    q_values = packed_q(policy.agent, batch, bf16)  # (B, T+1, n, A)
+    q_values = packed_q(policy.agent, batch)  # (B, T+1, n, A)
     q_total = policy.mixer(chosen_q(q_values[:, :-1], batch.actions)[real], batch.states[:, :-1][real])
     with th.no_grad():
         # next-step agent values, over available actions only
@@ -141,20 +128,17 @@ class TargetQCache:
         """Mark every entry stale (after a hard target update or loading parameters)."""
         self.version += 1
 
-    def __call__(
-        self, agent_target: AgentNetwork, buffer: EpisodeReplayBuffer, batch: EpisodeBatch, bf16: bool = False
-    ) -> th.Tensor:
+    def __call__(self, agent_target: AgentNetwork, buffer: EpisodeReplayBuffer, batch: EpisodeBatch) -> th.Tensor:
         """The target Q-values ``(B, T + 1, n, A)`` of ``batch`` (sampled from ``buffer``), on its device.
 
-        Only the batch's stale episodes go through ``agent_target`` (in bfloat16 with ``bf16``,
-        see :func:`packed_q`).
+        Only the batch's stale episodes go through ``agent_target``.
         """
         self._fit(buffer)
         index = batch.index
         stale = index[(self._versions[index] != self.version) | (self._episode_ids[index] != buffer.episode_ids[index])]
         if stale.size:
             with th.no_grad():
-                fresh = packed_q(agent_target, buffer.batch(stale), bf16)
+                fresh = packed_q(agent_target, buffer.batch(stale))
             self._values[stale, : fresh.shape[1]] = fresh.cpu().numpy()
             self._versions[stale] = self.version
             self._episode_ids[stale] = buffer.episode_ids[stale]
@@ -179,16 +163,14 @@ class QLearner:
 
     Args:
         policy: the networks and their optimizer.
-        bf16: run the agent networks' passes in bfloat16 (see :func:`packed_q`).
 
     Attributes:
         policy: the networks.
-        bf16: as the argument.
         target_q: the :class:`TargetQCache` of the target agent network.
     """
 
-    def __init__(self, policy: QMixPolicy, bf16: bool = False):
-        self.policy, self.bf16 = policy, bool(bf16)
+    def __init__(self, policy: QMixPolicy):
+        self.policy = policy
         self.target_q = TargetQCache()
 
     def train_step(
@@ -207,8 +189,7 @@ class QLearner:
         """
         policy = self.policy
         # TD loss against the cached target values
-        target_q = self.target_q(policy.agent_target, buffer, batch, self.bf16)
-        loss, q_total = td_loss(policy, batch, target_q, gamma, td_lambda, double_q, self.bf16)
+        loss, q_total = td_loss(policy, batch, self.target_q(policy.agent_target, buffer, batch), gamma, td_lambda, double_q)
         # clipped gradient step on the online agent network and mixer
         policy.optimizer.zero_grad()
         loss.backward()

@@ -152,15 +152,9 @@ class AgentNetwork(nn.Module):
         Returns:
             ``(N, A)`` Q-values in the same order.
         """
-        return self.q_out(self.packed_hidden(obs, last_actions, agent_ids, batch_sizes))
-
-    def packed_hidden(
-        self, obs: th.Tensor, last_actions: th.Tensor, agent_ids: th.Tensor, batch_sizes: Sequence[int]
-    ) -> th.Tensor:
-        """The ``(N, H)`` features that :meth:`packed` maps to Q-values (the GRU's outputs), same arguments."""
         x = self._embed(obs, last_actions, agent_ids)
         if not self.use_rnn:
-            return F.relu(self.rnn(x))
+            return self.q_out(F.relu(self.rnn(x)))
         rnn = self.rnn
         hidden = x.new_zeros(int(batch_sizes[0]), self.hidden_dim)
         outputs = []
@@ -169,7 +163,7 @@ class AgentNetwork(nn.Module):
                 x_t, hidden[: x_t.shape[0]], rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0
             )
             outputs.append(hidden)
-        return th.cat(outputs)
+        return self.q_out(th.cat(outputs))
 
     def sequence(self, obs: th.Tensor, last_actions: th.Tensor, lengths: Optional[th.Tensor] = None) -> th.Tensor:
         """Q-values of whole padded episodes from their first step (see :meth:`packed`).

@@ -90,12 +90,6 @@ class QMIX(FleetOffPolicyAlgorithm):
             back below 10% as epsilon approaches its floor (AGVs stop next to their goals),
             while 0.6 converges to 100% and stays there.
         max_grad_norm: gradient-norm clip.
-        bf16_autocast: run the agent networks' passes of each gradient step (online and
-            target, up to the GRU's outputs) under ``torch.autocast`` in bfloat16, the Q head,
-            the mixers and acting in fp32. It changes the arithmetic (bf16 products); it pays
-            only where the device has bf16 products (CPUs with AVX512_BF16 or AMX, recent
-            GPUs): ``python benchmarks/bench_precision.py`` measures it. On a CPU without them
-            bf16 products are about 20x slower than fp32 ones. Default off.
         n_envs: env copies stepped in lockstep with one batched forward pass per step.
         stats_window_size: episodes averaged in ``rollout/ep_rew_mean``, ``ep_len_mean``
             and ``success_rate``.
@@ -144,7 +138,6 @@ class QMIX(FleetOffPolicyAlgorithm):
         double_q: bool = True,
         td_lambda: float = 0.6,
         max_grad_norm: float = 10.0,
-        bf16_autocast: bool = False,
         n_envs: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: Optional[str] = None,
@@ -198,7 +191,6 @@ class QMIX(FleetOffPolicyAlgorithm):
         self.double_q = bool(double_q)
         self.td_lambda = float(td_lambda)
         self.max_grad_norm = float(max_grad_norm)
-        self.bf16_autocast = bool(bf16_autocast)
         self.n_envs = int(n_envs)
         self.oracle_queries = 0
         self._last_target_update = 0
@@ -236,7 +228,7 @@ class QMIX(FleetOffPolicyAlgorithm):
         ).to(self.device)
         # Store the resolved architecture so a saved model rebuilds exactly.
         self.policy_kwargs = {**self.policy_kwargs, **self.policy.net_kwargs}
-        self.learner = QLearner(self.policy, self.bf16_autocast)
+        self.learner = QLearner(self.policy)
         self._controller = None
         self._convert_train_freq()
 
