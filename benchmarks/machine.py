@@ -1,9 +1,11 @@
 """What a benchmark ran on: CPU model, its vector extensions, torch's CPU kernels and the load.
 
 Rates measured on different machines are not comparable: this project's sessions have run on an
-Intel CPU with AVX-512 and AMX and on an AMD EPYC with neither (there every rate, POGEMA's too,
-was about 40% lower, and bf16 matrix products ran 20x slower than fp32 ones). Every benchmark
-prints :func:`describe_machine` above its tables, so that a number always comes with its machine.
+Intel CPU with AVX-512 and AMX, on an AMD EPYC with neither (there every rate, POGEMA's too,
+was about 40% lower, and bf16 matrix products ran 20x slower than fp32 ones) and on an AMD EPYC
+with AVX-512 and ``avx512_bf16`` (bf16 products 2-6x faster than fp32 ones; our env 1.6-1.8x
+faster than on the AVX2 one, POGEMA 1.2x). Every benchmark prints :func:`describe_machine`
+above its tables, so that a number always comes with its machine.
 """
 
 from __future__ import annotations
