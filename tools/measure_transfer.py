@@ -57,6 +57,7 @@ def one_shot_worlds(layout: str, n_agents: int, worlds: tuple[str, ...]) -> list
 
 
 def format_ratio(value) -> str:
+    """A ratio to CBS's for the table, ``-`` where there is none (no CBS run, or no task both solved)."""
     return "-" if value is None else f"{value:.3f}"
 
 
@@ -119,7 +120,8 @@ def main() -> None:
         note="Makespan and sum of costs: mean over each method's own solved tasks; SoC / CBS: summed over the "
              "tasks that the method and CBS both solved.",
     )
-    console.print(table.rich())
+    if one_shot:
+        console.print(table.rich())
 
     # lifelong: the learned fleet, PIBT and the control
     lifelong = []

@@ -67,7 +67,7 @@ class EpsilonGreedyFleet:
         actions, scores, hidden = self.fleet.act(observations, env_state, hidden, episode_start)
         n = len(actions)
         explore = self.rng.random(n) < self.epsilon
-        keys = self.rng.random((n, N_ACTIONS))  # drawn every step, so the stream does not depend on the draws
+        keys = self.rng.random((n, N_ACTIONS))  # drawn at every step, explored or not: one stream position per step
         if explore.any():
             positions, _ = observation_cells(observations, self.grid)
             keys = np.where(available_actions(self.grid.move_table, positions), keys, -1.0)
