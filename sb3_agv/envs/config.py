@@ -24,6 +24,8 @@ RENDER_MODES = ("ansi", "rgb_array")
 ORACLE_MODES = ("field", "astar")
 #: Values of :attr:`WarehouseConfig.distance_map`.
 DISTANCE_MAPS = ("static", "parked")
+#: Values of :attr:`WarehouseConfig.observation`.
+OBSERVATIONS = ("paper", "guided")
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,14 @@ class WarehouseConfig:
     #: (docs/paper_fidelity.md). r4 compares the distances before and after a step under one
     #: parked set (the one before the step), so an AGV parking never costs another AGV reward.
     distance_map: Literal["static", "parked"] = "static"
+    #: What each AGV observes. ``"paper"`` (default): the 5x5 field of view and the scaled
+    #: cells and priority of section 3.1 (length 132). ``"guided"``, beyond the paper: the same
+    #: and then 6 entries of A*-distance (on the :attr:`distance_map`) that do not depend on the
+    #: map's size: for each of the five actions ``(1 + d_t - d_{t+1}(a)) / 2`` (1: the move
+    #: brings the AGV one step closer, 0.5: as far as now, e.g. a move into a shelf, 0: one
+    #: step farther), then ``1 / (1 + d_t)`` (length 138). The network then sees where the
+    #: exact distance leads instead of having to learn it from cell coordinates.
+    observation: Literal["paper", "guided"] = "paper"
     #: A label for the map, shown in ``repr`` and used by the experiment tools;
     #: :func:`~sb3_agv.envs.make_env` sets the layout name or the map file's stem.
     name: str = "custom"
@@ -92,6 +102,7 @@ class WarehouseConfig:
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps}")
         _check_choice("distance_map", self.distance_map, DISTANCE_MAPS)
+        _check_choice("observation", self.observation, OBSERVATIONS)
         if self.distance_map == "parked" and self.on_target != "stay":
             raise ValueError(f"distance_map='parked' measures distances around AGVs parked on their goals, which "
                              f"only on_target='stay' has; got on_target={self.on_target!r}")
@@ -123,5 +134,5 @@ def _check_choice(option: str, value: Any, choices: tuple[str, ...]) -> None:
 
 __all__ = [
     "WarehouseConfig", "OPTION_NAMES", "REWARD_DISTANCES", "ON_TARGET", "ONE_SHOT_ON_TARGET", "RENDER_MODES",
-    "ORACLE_MODES", "DISTANCE_MAPS",
+    "ORACLE_MODES", "DISTANCE_MAPS", "OBSERVATIONS",
 ]

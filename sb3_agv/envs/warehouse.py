@@ -45,6 +45,9 @@ R_STEP = -0.01
 
 FOV = 5  #: side of the square field of view
 N_CHANNELS = 5  #: obstacles, own goal, higher-priority AGVs, lower-priority AGVs, other goals
+#: Entries that ``observation="guided"`` appends: the distance change of each of the five
+#: actions, then the closeness ``1 / (1 + d_t)`` (:attr:`WarehouseConfig.observation`).
+GUIDED_FEATURES = N_ACTIONS + 1
 _HALF = FOV // 2
 #: Keys of :meth:`WarehouseEnv.episode_summary`, added to every info at episode end.
 SUMMARY_KEYS = ("success", "arrivals", "makespan", "sum_of_costs", "length")
@@ -74,7 +77,10 @@ class WarehouseEnv(ParallelEnv):
     centred on it with five channels (obstacles, where outside the map counts as obstacle;
     its own goal; higher-priority AGVs; lower-priority AGVs; other AGVs' goals), then its
     current, start and goal ``(row, col)`` scaled to [0, 1], then its priority ``i / (n - 1)``
-    (0 is the highest). An AGV that has left the map (``on_target="finish"``) or parked on its
+    (0 is the highest). With ``observation="guided"`` six entries follow, from the A*-distance
+    on the env's distance map: ``(1 + d_t - d_{t+1}(a)) / 2`` for each action ``a`` (a move
+    into a shelf or off the map counts as a stop) and ``1 / (1 + d_t)``; length
+    ``5 * 5 * 5 + 7 + 6``. An AGV that has left the map (``on_target="finish"``) or parked on its
     goal (``on_target="stay"``) observes all zeros, which an acting AGV never does (at cell
     ``(0, 0)`` its field of view holds the outside of the map; elsewhere its position is
     non-zero); :func:`live_observations` uses this to drop the entries ``step`` returns for
@@ -127,7 +133,8 @@ class WarehouseEnv(ParallelEnv):
 
         self.possible_agents = agent_names(self._n)
         self.agent_name_mapping = {agent: i for i, agent in enumerate(self.possible_agents)}
-        self.obs_dim = FOV * FOV * N_CHANNELS + 7
+        self._guided = config.observation == "guided"
+        self.obs_dim = FOV * FOV * N_CHANNELS + 7 + (GUIDED_FEATURES if self._guided else 0)
         self.state_dim = 5 * self._n + 1
         box = spaces.Box(0.0, 1.0, shape=(self.obs_dim,), dtype=np.float32)
         self.observation_spaces = {agent: box for agent in self.possible_agents}
@@ -166,6 +173,7 @@ class WarehouseEnv(ParallelEnv):
         self._priority = (np.arange(n) / max(n - 1, 1)).astype(np.float32)
         self._agent_ids = np.arange(n)
         self._goal_marks = np.zeros(0, dtype=np.int64)  # the padded cells _goal_of marks
+        self._action_distances: Optional[np.ndarray] = None  # this step's, once looked up
         self.agents: list[str] = []
         self._task: Optional[Scenario] = None
         # lifelong operation draws each new goal from the delivering AGV's connected region
@@ -496,9 +504,12 @@ class WarehouseEnv(ParallelEnv):
         :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`: int64 ``(n, 5)`` in action order,
         the stop column being the current distance (see
         :meth:`~sb3_agv.envs.DistanceOracle.action_distances`). The guidance G of a guided
-        QMIX is computed from it."""
+        QMIX is computed from it (and with ``observation="guided"`` the observation's last six
+        entries); it is looked up once per step however often it is asked for."""
         self._require_reset()
-        return self.oracle.action_distances(self._pos, self._goal, parked=self._distance_obstacles())
+        if self._action_distances is None:
+            self._action_distances = self.oracle.action_distances(self._pos, self._goal, parked=self._distance_obstacles())
+        return self._action_distances.copy()
 
     @property
     def active_mask(self) -> np.ndarray:
@@ -674,7 +685,13 @@ class WarehouseEnv(ParallelEnv):
         self._occupant[here] = 0
         base = N_CHANNELS * cells
         obs[:, base : base + 2] = self._cell_features[pos]
-        obs[:, base + 2 :] = self._leg_features
+        obs[:, base + 2 : base + 7] = self._leg_features
+        self._action_distances = None  # the cells, goals or parked set have just changed
+        if self._guided:
+            distances = self.action_distances()
+            now = distances[:, STOP : STOP + 1]
+            obs[:, base + 7 : base + 7 + N_ACTIONS] = (1.0 + np.clip(now - distances, -1, 1)) / 2.0
+            obs[:, base + 7 + N_ACTIONS] = 1.0 / (1.0 + now[:, 0])
         if self._acting_ids.size < n:
             obs[~self._active] = 0.0
         return obs
