@@ -17,7 +17,7 @@ from sb3_agv.envs import (
     load_layout,
     make_env,
 )
-from sb3_agv.envs.actions import DOWN, LEFT, RIGHT, STOP, UP
+from sb3_agv.envs.actions import DOWN, LEFT, MOVES, RIGHT, STOP, UP
 from sb3_agv.envs.warehouse import R_ARRIVAL, R_COLLISION, R_STEP
 
 CORRIDOR = GridMap.from_ascii(
@@ -226,6 +226,32 @@ def test_parked_distance_map_steers_round_a_parked_agv_without_charging_its_park
     assert parked.action_distances()[0].tolist() == [10, 10, 9, 10, 10]
     back = [env.step({"agv_0": LEFT})[1]["agv_0"] for env in (static, parked)]
     assert back == [pytest.approx(R_STEP - 1), pytest.approx(R_STEP + 1)]  # turning back is progress round the shelf
+
+
+def test_guided_observation_points_where_the_env_distance_map_leads():
+    # The loop of the test above: once AGV 1 parks on (0, 2), the guided observation of AGV 0
+    # on (0, 1) points right on the static map and back left round the shelf on the parked one.
+    loop = GridMap.from_ascii("......\n.@@@@.\n......")
+    task = [((0, 0), (0, 5)), ((0, 3), (0, 2))]
+    envs = [make_env(loop, task=task, on_target="stay", distance_map=m, observation="guided") for m in ("static", "parked")]
+    paper = make_env(loop, task=task, on_target="stay")
+    paper.reset()
+    paper_observation = paper.step({"agv_0": RIGHT, "agv_1": LEFT})[0]["agv_0"]
+    tails = []
+    for env in envs:
+        first, _ = env.reset()
+        assert env.obs_dim == first["agv_0"].size == 138
+        observations, *_ = env.step({"agv_0": RIGHT, "agv_1": LEFT})
+        tails.append(observations["agv_0"][-6:].tolist())
+        np.testing.assert_array_equal(observations["agv_0"][:132], paper_observation)  # the paper's, then six more
+    #                       up    down  left  right stop  1 / (1 + d)
+    assert tails[0] == pytest.approx([0.5, 0.5, 0.0, 1.0, 0.5, 1 / 5])
+    assert tails[1] == pytest.approx([0.5, 0.5, 1.0, 0.5, 0.5, 1 / 11])
+
+
+def test_unknown_observation_is_refused_by_name():
+    with pytest.raises(ValueError, match="observation must be 'paper' or 'guided', got 'global'"):
+        make_env("simple", observation="global")
 
 
 def test_parallel_api_stay_mode():
@@ -581,18 +607,47 @@ def observation_by_definition(env, agent):
     scale = np.array([grid.height - 1, grid.width - 1], dtype=np.float32)
     tail = [*(np.float32(positions[agent]) / scale), *(np.float32(starts[agent]) / scale),
             *(np.float32(goals[agent]) / scale), agent / (n - 1)]
+    if env.config.observation == "guided":
+        distance = breadth_first_distances(grid, goals[agent])
+        here = distance[row, col]
+        for d_row, d_col in MOVES:
+            cell = (row + d_row, col + d_col)
+            inside = 0 <= cell[0] < grid.height and 0 <= cell[1] < grid.width
+            after = distance[cell] if inside and not grid.obstacles[cell] else here
+            tail.append((1 + here - after) / 2)
+        tail.append(1 / (1 + here))
     return np.concatenate([fov.ravel(), np.array(tail, dtype=np.float32)])
 
 
+def breadth_first_distances(grid, goal):
+    """Steps from every free cell of ``grid`` to ``goal`` (a plain BFS, independent of the oracle)."""
+    distance = np.full(grid.shape, np.iinfo(np.int64).max // 2)
+    distance[goal] = 0
+    frontier = [goal]
+    while frontier:
+        following = []
+        for row, col in frontier:
+            for d_row, d_col in MOVES[:4]:
+                cell = (row + d_row, col + d_col)
+                if (0 <= cell[0] < grid.height and 0 <= cell[1] < grid.width and not grid.obstacles[cell]
+                        and distance[cell] > distance[row, col] + 1):
+                    distance[cell] = distance[row, col] + 1
+                    following.append(cell)
+        frontier = following
+    return distance
+
+
 @settings(max_examples=25, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.integers(2, 8), st.sampled_from(["nothing", "finish", "stay", "restart"]))
-def test_observations_follow_their_definition(seed, n_agents, on_target):
+@given(st.integers(0, 2**31 - 1), st.integers(2, 8), st.sampled_from(["nothing", "finish", "stay", "restart"]),
+       st.sampled_from(["paper", "guided"]))
+def test_observations_follow_their_definition(seed, n_agents, on_target, observation):
     rng = np.random.default_rng(seed)
     height, width = rng.integers(3, 9, size=2)
     grid = GridMap(rng.random((height, width)) < 0.2)
     if grid.n_free == 0 or np.bincount(grid.components()[~grid.obstacles]).max() <= n_agents:
         return
-    env = make_env(grid, task="random", n_agents=n_agents, on_target=on_target, seed=seed, max_steps=12)
+    env = make_env(grid, task="random", n_agents=n_agents, on_target=on_target, seed=seed, max_steps=12,
+                   observation=observation)
     env.reset()
     while env.agents:
         observations, *_ = env.step_arrays(rng.integers(0, 5, n_agents))

@@ -798,3 +798,22 @@ def test_a_model_without_agent_ids_drives_other_maps_and_fleet_sizes():
     with pytest.raises(ValueError, match="trained for 5 AGVs and feeds agent ids.*obs_agent_id"):
         with_ids.policy_for(bigger)
     assert with_ids.policy_for(make_env("complex", **world)).controller.n_agents == 5
+    with pytest.raises(ValueError, match=r"have 138 \(observation='guided'\) entries, the model's 132 \(observation='paper'\)"):
+        model.policy_for(make_env("simple", observation="guided", **world))
+
+
+def test_a_model_on_guided_observations_trains_saves_and_drives_guided_envs_only(tmp_path):
+    from sb3_agv.evaluation import evaluate
+
+    world = dict(task="random", on_target="stay", max_steps=30, observation="guided")
+    model = QMIX.from_preset("astar-qmix", "simple", env_kwargs=world, seed=0, batch_size=2, buffer_size=8,
+                             policy_kwargs={"obs_agent_id": False})
+    assert model.obs_dim == 138 and model.policy.agent.obs_in.in_features == 138
+    model.learn(total_episodes=3)
+    model.save(tmp_path / "guided.zip")
+    loaded = QMIX.load(tmp_path / "guided.zip")
+    bigger = make_env("complex", n_agents=10, seed=1, **world)
+    result = evaluate(loaded.policy_for(bigger), bigger, n_episodes=2, seed=1)
+    assert result.n_agents == 10 and result.executed_collisions == 0
+    with pytest.raises(ValueError, match="build the env with the observation the model trained with"):
+        loaded.policy_for(make_env("simple", task="random", on_target="stay", max_steps=30))

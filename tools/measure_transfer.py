@@ -83,13 +83,15 @@ def main() -> None:
     if args.eta is not None:
         model.eta = args.eta
     trained_on = model.grid
-    layout = json.loads((args.model.parent / "config.json").read_text())["layout"]
+    run_config = json.loads((args.model.parent / "config.json").read_text())
+    layout = run_config["layout"]
+    observation = run_config["env_kwargs"].get("observation", "paper")  # every world shows what the model trained on
 
     # one-shot tasks: twice the fleet, another map
     one_shot = []
     for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds)):
         env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
-                       name=label)
+                       observation=observation, name=label)
         methods = {"A*-QMIX": model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
                    "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
         if with_cbs:
@@ -127,7 +129,7 @@ def main() -> None:
     lifelong = []
     for n_agents in (16, 32, 64) if "lifelong" in args.worlds else ():
         env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
-                       max_steps=args.steps, name=WAREHOUSE)
+                       max_steps=args.steps, observation=observation, name=WAREHOUSE)
         fleets = {"A*-QMIX": model.policy_for(env), "PIBT": LifelongPIBT(env, seed=0),
                   "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0)}
         lifelong += [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
@@ -138,7 +140,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     record = {"model": str(args.model), "trained_on": {"layout": layout, "n_agents": model.n_agents,
                                                        "shape": list(trained_on.shape)},
-              "distance_map": args.distance_map, "eta": eta,
+              "distance_map": args.distance_map, "observation": observation, "eta": eta,
               "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong]}
     json_path, md_path = args.out / f"{args.stem}.json", args.out / f"{args.stem}.md"
     json_path.write_text(json.dumps(record, indent=2) + "\n")

@@ -48,6 +48,8 @@ N_CHANNELS = 5  #: obstacles, own goal, higher-priority AGVs, lower-priority AGV
 #: Entries that ``observation="guided"`` appends: the distance change of each of the five
 #: actions, then the closeness ``1 / (1 + d_t)`` (:attr:`WarehouseConfig.observation`).
 GUIDED_FEATURES = N_ACTIONS + 1
+#: Observation length of each :attr:`WarehouseConfig.observation`.
+OBSERVATION_LENGTHS = {"paper": FOV * FOV * N_CHANNELS + 7, "guided": FOV * FOV * N_CHANNELS + 7 + GUIDED_FEATURES}
 _HALF = FOV // 2
 #: Keys of :meth:`WarehouseEnv.episode_summary`, added to every info at episode end.
 SUMMARY_KEYS = ("success", "arrivals", "makespan", "sum_of_costs", "length")
@@ -134,7 +136,7 @@ class WarehouseEnv(ParallelEnv):
         self.possible_agents = agent_names(self._n)
         self.agent_name_mapping = {agent: i for i, agent in enumerate(self.possible_agents)}
         self._guided = config.observation == "guided"
-        self.obs_dim = FOV * FOV * N_CHANNELS + 7 + (GUIDED_FEATURES if self._guided else 0)
+        self.obs_dim = OBSERVATION_LENGTHS[config.observation]
         self.state_dim = 5 * self._n + 1
         box = spaces.Box(0.0, 1.0, shape=(self.obs_dim,), dtype=np.float32)
         self.observation_spaces = {agent: box for agent in self.possible_agents}
@@ -784,6 +786,18 @@ def parked_cells(state: Optional[np.ndarray], grid: GridMap, n_agents: int) -> n
         raise ValueError(f"a global state of {n_agents} AGVs has shape ({5 * n_agents + 1},), got {state.shape}")
     at_goal = state[4 * n_agents : 5 * n_agents] > 0.5
     return _unscaled_cells(state[: 2 * n_agents].reshape(n_agents, 2), grid)[at_goal]
+
+
+def observation_length_mismatch(env_length: int, model_length: int) -> str:
+    """The error message for a model whose observations have ``model_length`` entries on an env
+    whose have ``env_length``, naming the :attr:`WarehouseConfig.observation` of each length."""
+    names = {length: name for name, length in OBSERVATION_LENGTHS.items()}
+
+    def described(length: int) -> str:
+        return f"{length} (observation={names[length]!r})" if length in names else str(length)
+
+    return (f"the env's observations have {described(env_length)} entries, the model's {described(model_length)}: "
+            "build the env with the observation the model trained with")
 
 
 def observation_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:

@@ -25,7 +25,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.data import MOVINGAI_NAMES
-from sb3_agv.envs.config import DISTANCE_MAPS, ON_TARGET
+from sb3_agv.envs.config import DISTANCE_MAPS, OBSERVATIONS, ON_TARGET
 from sb3_agv.envs.layouts import LAYOUTS, TASKS
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, METHODS, PLANNER_METHODS, get_method
 
@@ -86,6 +86,7 @@ def register(subparsers) -> None:
     lifelong.add_argument("--seed", type=int, default=0,
                           help="seed of the first episode's task stream and of the methods' tie-breaks (default 0)")
     lifelong.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    _add_observation_argument(lifelong)
     _add_eta_argument(lifelong)
     lifelong.set_defaults(func=lifelong_command)
 
@@ -113,6 +114,13 @@ def _add_layout_arguments(parser: argparse.ArgumentParser, random_tasks: bool = 
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
                         help="the map the A*-distances are measured on: 'static' (the default, the paper's) or "
                              "'parked' (round the parked AGVs; needs --on-target stay)")
+    _add_observation_argument(parser)
+
+
+def _add_observation_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--observation", choices=OBSERVATIONS, default=None,
+                        help="what each AGV observes: 'paper' (the default) or 'guided' (and the A*-distance change "
+                             "of each action); a model file needs the observation it trained with")
 
 
 def _add_eta_argument(parser: argparse.ArgumentParser) -> None:
@@ -122,12 +130,12 @@ def _add_eta_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def _env_from_arguments(args: argparse.Namespace):
-    """The env that ``--layout``, ``--agents``, ``--task``, ``--on-target``, ``--distance-map``
-    and (where the command has it) ``--max-steps`` describe."""
+    """The env that ``--layout``, ``--agents``, ``--task``, ``--on-target``, ``--distance-map``,
+    ``--observation`` and (where the command has it) ``--max-steps`` describe."""
     from sb3_agv.envs.warehouse import make_env
 
     given = (("task", args.task), ("on_target", args.on_target), ("distance_map", args.distance_map),
-             ("max_steps", getattr(args, "max_steps", None)))
+             ("observation", args.observation), ("max_steps", getattr(args, "max_steps", None)))
     options = {name: value for name, value in given if value is not None}
     return make_env(args.layout, n_agents=args.agents, **options)
 
@@ -219,7 +227,8 @@ def lifelong_command(args: argparse.Namespace) -> int:
     results = []
     try:
         for n_agents in args.agents or [None]:
-            env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps)
+            env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
+                           observation=args.observation or "paper")
             for model in args.methods:
                 if model == LIFELONG_PIBT:
                     method, name = LifelongPIBT(env, seed=args.seed), "PIBT"

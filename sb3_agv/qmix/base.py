@@ -32,6 +32,7 @@ from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.common.utils import safe_mean
 
+from sb3_agv.envs.warehouse import observation_length_mismatch
 from sb3_agv.qmix.buffers import EpisodeReplayBuffer
 from sb3_agv.qmix.callbacks import EpisodeProgressBar
 from sb3_agv.qmix.runner import EnvLike, FinishedEpisode, FleetEnvs, episode_stats, fleet_copies, log_round
@@ -72,6 +73,8 @@ class FleetOffPolicyAlgorithm(OffPolicyAlgorithm):
         if getattr(self, "n_agents", None) is not None:
             saved = (self.n_agents, self.obs_dim, self.state_dim)
             given = (first.n_agents, first.obs_dim, first.state_dim)
+            if saved[1] != given[1]:
+                raise ValueError(observation_length_mismatch(given[1], saved[1]))
             if saved != given:
                 raise ValueError(f"the env has (n_agents, obs_dim, state_dim) = {given}, the model was built for {saved}")
         self.env = FleetEnvs(copies)

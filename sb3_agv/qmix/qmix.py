@@ -27,7 +27,7 @@ from stable_baselines3.common.type_aliases import RolloutReturn, Schedule
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import Layout
-from sb3_agv.envs.warehouse import WarehouseEnv
+from sb3_agv.envs.warehouse import WarehouseEnv, observation_length_mismatch
 from sb3_agv.qmix.base import FleetOffPolicyAlgorithm, check_range
 from sb3_agv.qmix.buffers import EpisodeReplayBuffer
 from sb3_agv.qmix.controller import FleetController, FleetPolicy, FleetState
@@ -465,7 +465,7 @@ class QMIX(FleetOffPolicyAlgorithm):
                 with an agent network that feeds agent ids.
         """
         if env.obs_dim != self.obs_dim:
-            raise ValueError(f"the env's observations have {env.obs_dim} entries, the model's {self.obs_dim}")
+            raise ValueError(observation_length_mismatch(env.obs_dim, self.obs_dim))
         controller = FleetController(self.policy, env.grid, env.possible_agents, self.eta, self.mask_invalid_moves,
                                      self.device, env.config.distance_map)
         return FleetPolicy(controller, self._guided_at_eval)
