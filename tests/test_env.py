@@ -254,8 +254,9 @@ def test_unknown_observation_is_refused_by_name():
         make_env("simple", observation="global")
 
 
-def test_parallel_api_stay_mode():
-    parallel_api_test(make_env("simple", task="random", on_target="stay", seed=2), num_cycles=200)
+@pytest.mark.parametrize("observation", ["paper", "guided"])
+def test_parallel_api_stay_mode(observation):
+    parallel_api_test(make_env("simple", task="random", on_target="stay", seed=2, observation=observation), num_cycles=200)
 
 
 def test_restart_mode_gives_a_new_goal_at_every_arrival():
