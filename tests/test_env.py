@@ -6,6 +6,7 @@ from pettingzoo.test import parallel_api_test
 
 from sb3_agv.envs import (
     LAYOUTS,
+    DistanceOracle,
     GridMap,
     Scenario,
     TaskError,
@@ -609,33 +610,20 @@ def observation_by_definition(env, agent):
     tail = [*(np.float32(positions[agent]) / scale), *(np.float32(starts[agent]) / scale),
             *(np.float32(goals[agent]) / scale), agent / (n - 1)]
     if env.config.observation == "guided":
-        distance = breadth_first_distances(grid, goals[agent])
-        here = distance[row, col]
+        # per-query A*, not the cached fields the env reads by default
+        astar = DistanceOracle(grid, mode="astar")
+
+        def distance(cell):
+            return int(astar.distances(np.array([grid.index(cell)]), np.array([grid.index(goals[agent])]))[0])
+
+        here = distance((row, col))
         for d_row, d_col in MOVES:
             cell = (row + d_row, col + d_col)
             inside = 0 <= cell[0] < grid.height and 0 <= cell[1] < grid.width
-            after = distance[cell] if inside and not grid.obstacles[cell] else here
+            after = distance(cell) if inside and not grid.obstacles[cell] else here
             tail.append((1 + here - after) / 2)
         tail.append(1 / (1 + here))
     return np.concatenate([fov.ravel(), np.array(tail, dtype=np.float32)])
-
-
-def breadth_first_distances(grid, goal):
-    """Steps from every free cell of ``grid`` to ``goal`` (a plain BFS, independent of the oracle)."""
-    distance = np.full(grid.shape, np.iinfo(np.int64).max // 2)
-    distance[goal] = 0
-    frontier = [goal]
-    while frontier:
-        following = []
-        for row, col in frontier:
-            for d_row, d_col in MOVES[:4]:
-                cell = (row + d_row, col + d_col)
-                if (0 <= cell[0] < grid.height and 0 <= cell[1] < grid.width and not grid.obstacles[cell]
-                        and distance[cell] > distance[row, col] + 1):
-                    distance[cell] = distance[row, col] + 1
-                    following.append(cell)
-        frontier = following
-    return distance
 
 
 @settings(max_examples=25, deadline=None)

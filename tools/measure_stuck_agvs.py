@@ -39,21 +39,23 @@ from sb3_agv.methods import CONTROL_METHODS
 CLASSES = ("blocked", "sealed", "open")
 
 
-def classify_driving_agvs(grid: GridMap, final_cells: np.ndarray, goals: np.ndarray) -> dict[str, int]:
+def classify_driving_agvs(oracle: DistanceOracle, final_cells: np.ndarray, goals: np.ndarray) -> dict[str, int]:
     """How many of the AGVs not on their goal at the end are blocked, sealed or open (see above).
 
     Args:
-        grid: the map.
+        oracle: the env's distance oracle (shelves-only distances on its map).
         final_cells: int ``(n,)`` flat cells of every AGV at the episode's end.
         goals: int ``(n,)`` flat goal cells.
     """
-    parked = final_cells == goals
+    grid, parked = oracle.grid, final_cells == goals
     walls = grid.obstacles.ravel().copy()
     walls[final_cells[parked]] = True
-    static, walled = DistanceOracle(grid), DistanceOracle(GridMap(walls.reshape(grid.shape)))
+    # a sealed goal raises on the walled map, so each AGV is measured there on its own
+    walled = DistanceOracle(GridMap(walls.reshape(grid.shape)))
     counts = dict.fromkeys(CLASSES, 0)
-    for cell, goal in zip(final_cells[~parked].tolist(), goals[~parked].tolist()):
-        shortest = int(static.distances(np.array([cell]), np.array([goal]))[0])
+    driving_cells, driving_goals = final_cells[~parked], goals[~parked]
+    for cell, goal, shortest in zip(driving_cells.tolist(), driving_goals.tolist(),
+                                    oracle.distances(driving_cells, driving_goals).tolist()):
         try:
             around = int(walled.distances(np.array([cell]), np.array([goal]))[0])
         except UnreachableGoalError:
@@ -69,11 +71,8 @@ def measure(run: Path) -> dict:
     if not spec.random_tasks or spec.env_kwargs.get("on_target") != "stay":
         raise SystemExit(f"{run} is not a random-task run with AGVs parking at their goals")
     env = evaluation_env(spec)
-    if spec.method in CONTROL_METHODS:
-        fleet = run_control(spec, env)
-    else:
-        model = load_model(run / "model.zip")
-        fleet = model.policy_for(env) if hasattr(model, "policy_for") else model
+    # the fleet as the sweep tested it: the control as its run built it, or the model itself
+    fleet = run_control(spec, env) if spec.method in CONTROL_METHODS else load_model(run / "model.zip")
     seed = evaluation_seed(spec)
     episodes = evaluate(fleet, env, n_episodes=spec.eval_episodes, seed=seed, record_paths=True).episodes
     counts = dict.fromkeys(CLASSES, 0)
@@ -82,7 +81,7 @@ def measure(run: Path) -> dict:
             continue
         env.reset(seed=seed + k)  # the episode's task again, for its goals
         final_cells = np.array([env.grid.index(tuple(path[-1])) for path in episode.paths])
-        for name, count in classify_driving_agvs(env.grid, final_cells, env.goal_indices).items():
+        for name, count in classify_driving_agvs(env.oracle, final_cells, env.goal_indices).items():
             counts[name] += count
     recorded = json.loads((run / "eval.json").read_text())["success_rate"]
     solved = sum(episode.success for episode in episodes)

@@ -48,8 +48,9 @@ N_CHANNELS = 5  #: obstacles, own goal, higher-priority AGVs, lower-priority AGV
 #: Entries that ``observation="guided"`` appends: the distance change of each of the five
 #: actions, then the closeness ``1 / (1 + d_t)`` (:attr:`WarehouseConfig.observation`).
 GUIDED_FEATURES = N_ACTIONS + 1
+_PAPER_LENGTH = FOV * FOV * N_CHANNELS + 7  # the field of view, the scaled cells and the priority
 #: Observation length of each :attr:`WarehouseConfig.observation`.
-OBSERVATION_LENGTHS = {"paper": FOV * FOV * N_CHANNELS + 7, "guided": FOV * FOV * N_CHANNELS + 7 + GUIDED_FEATURES}
+OBSERVATION_LENGTHS = {"paper": _PAPER_LENGTH, "guided": _PAPER_LENGTH + GUIDED_FEATURES}
 _HALF = FOV // 2
 #: Keys of :meth:`WarehouseEnv.episode_summary`, added to every info at episode end.
 SUMMARY_KEYS = ("success", "arrivals", "makespan", "sum_of_costs", "length")
