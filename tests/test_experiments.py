@@ -27,6 +27,7 @@ from sb3_agv.experiments import (
     final_reward,
     get_plan,
     global_average_reward,
+    mcnemar_p_value,
     mean_std,
     plan_sweep,
     read_progress,
@@ -144,6 +145,17 @@ def test_statistics_mean_std_and_welch():
     assert welch_p_value([1.0], [2.0, 3.0]) is None
     assert welch_p_value([2.0, 2.0], [2.0, 2.0]) == 1.0
     assert welch_p_value([1.0, 1.0], [2.0, 2.0]) == 0.0
+
+
+def test_mcnemar_counts_only_the_tasks_one_fleet_alone_solves():
+    # 10 tasks both solve, 8 only ours, 1 only theirs, 1 neither: the binomial test of 8 of 9
+    ours = [True] * 10 + [True] * 8 + [False] + [False]
+    theirs = [True] * 10 + [False] * 8 + [True] + [False]
+    assert mcnemar_p_value(ours, theirs) == pytest.approx(2 * 10 / 2**9)  # (1 + 9) / 2**9, both tails
+    assert mcnemar_p_value(theirs, ours) == mcnemar_p_value(ours, theirs)
+    assert mcnemar_p_value([True, False], [True, False]) == 1.0  # no discordant task
+    with pytest.raises(ValueError, match="same tasks: 2 results against 3"):
+        mcnemar_p_value([True, False], [True, False, True])
 
 
 def test_read_progress_names_bad_files(tmp_path):

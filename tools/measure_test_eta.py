@@ -43,12 +43,12 @@ from pathlib import Path
 
 import numpy as np
 from rich.console import Console
-from scipy.stats import binomtest
 
 from sb3_agv import QMIX
 from sb3_agv.envs.config import DISTANCE_MAPS
 from sb3_agv.evaluation import EpsilonGreedyFleet, evaluate
 from sb3_agv.experiments.formatting import TextTable
+from sb3_agv.experiments.metrics import mcnemar_p_value
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
 from sb3_agv.experiments.runs import RunSpec
 from sb3_agv.experiments.unseen import REFERENCE, ratios_to_reference
@@ -60,14 +60,6 @@ def solved(episodes: list[dict]) -> np.ndarray:
     return np.array([episode["success"] for episode in episodes], dtype=bool)
 
 
-def mcnemar_p(ours: np.ndarray, theirs: np.ndarray) -> float:
-    """Two-sided exact McNemar p-value of two fleets' per-task successes on the same tasks."""
-    only_ours, only_theirs = int((ours & ~theirs).sum()), int((~ours & theirs).sum())
-    if only_ours + only_theirs == 0:
-        return 1.0
-    return float(binomtest(only_ours, only_ours + only_theirs, 0.5).pvalue)
-
-
 def fleet_row(fleet: str, eta, episodes: list[dict], reference, optimal) -> dict:
     """One row of the table: a fleet, its test-time eta (None: the control), its test
     ``episodes``, McNemar's p against the per-task successes ``reference`` (None: no test) and
@@ -75,7 +67,7 @@ def fleet_row(fleet: str, eta, episodes: list[dict], reference, optimal) -> dict
     solved_tasks = solved(episodes)
     soc_ratio = ratios_to_reference([episodes], optimal)[1]
     return {"fleet": fleet, "eta": eta, "solved": int(solved_tasks.sum()), "tasks": int(solved_tasks.size),
-            "p_vs_control": None if reference is None else mcnemar_p(solved_tasks, reference),
+            "p_vs_control": None if reference is None else mcnemar_p_value(solved_tasks, reference),
             "soc_vs_cbs": soc_ratio}
 
 

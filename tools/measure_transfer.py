@@ -7,7 +7,9 @@ no-learning control and the planners, every method on the same unseen tasks (res
 
 * one-shot tasks (AGVs park at their goals): the training layout with twice its AGVs, and the
   MovingAI warehouse-10-20-10-2-1 map with 32 and 64 AGVs, beside LaCAM (and CBS where it
-  finishes), success rate and seconds per task;
+  finishes), success rate and seconds per task, and each other method's McNemar p-value against
+  the learned fleet (the exact test on the tasks that exactly one of the two solves; the record
+  keeps every method's per-task successes);
 * lifelong operation (``on_target="restart"``): throughput (goals per 100 steps) of the
   learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse.
 
@@ -33,7 +35,8 @@ from sb3_agv.envs import make_env
 from sb3_agv.envs.config import DISTANCE_MAPS
 from sb3_agv.evaluation import AStarGreedyPolicy, evaluate, load_model
 from sb3_agv.evaluation.lifelong import LIFELONG_COLUMNS, evaluate_lifelong, lifelong_table
-from sb3_agv.experiments.formatting import TextTable, format_percent
+from sb3_agv.experiments.formatting import TextTable, format_p, format_percent
+from sb3_agv.experiments.metrics import mcnemar_p_value
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
 from sb3_agv.experiments.unseen import ratios_to_reference
 from sb3_agv.planners import CBS, LaCAM, LifelongPIBT
@@ -44,6 +47,8 @@ PLANNER_SECONDS = 10.0
 
 
 WORLDS = ("double", "warehouse", "lifelong")
+#: The learned fleet's name in the tables; every other method is compared with it.
+LEARNED = "A*-QMIX"
 
 
 def one_shot_worlds(layout: str, n_agents: int, worlds: tuple[str, ...]) -> list[tuple[str, object, int, bool]]:
@@ -92,20 +97,23 @@ def main() -> None:
     for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds)):
         env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
                        observation=observation, name=label)
-        methods = {"A*-QMIX": model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
+        methods = {LEARNED: model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
                    "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
         if with_cbs:
             methods["CBS"] = CBS(time_limit=PLANNER_SECONDS)
         results = {name: evaluate(method, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
                    for name, method in methods.items()}
         cbs_episodes = results["CBS"].to_dict()["episodes"] if with_cbs else None
+        solved = {name: [episode["success"] for episode in result.to_dict()["episodes"]]
+                  for name, result in results.items()}
         for name, result in results.items():
             makespan_ratio, soc_ratio, pairs = ratios_to_reference([result.to_dict()["episodes"]], cbs_episodes)
             one_shot.append({"world": label, "n_agents": n_agents, "max_steps": env.max_steps, "method": name,
                              "success": result.success_rate, "arrival": result.arrival_rate,
                              "makespan": result.makespan, "sum_of_costs": result.sum_of_costs,
                              "makespan_over_cbs": makespan_ratio, "sum_of_costs_over_cbs": soc_ratio,
-                             "pairs_with_cbs": pairs,
+                             "pairs_with_cbs": pairs, "solved_tasks": solved[name],
+                             "p_vs_learned": None if name == LEARNED else mcnemar_p_value(solved[LEARNED], solved[name]),
                              "seconds_per_task": result.wall_time / args.tasks,
                              "executed_collisions": result.executed_collisions})
             console.print(f"{label}, {n_agents} AGVs, {name}: {result.success_rate:.0%}")
@@ -113,14 +121,16 @@ def main() -> None:
     table = TextTable(
         title=f"One-shot unseen tasks ({args.tasks} per world), A*-QMIX trained on {layout} with {model.n_agents} AGVs"
               + ("" if eta is None else f", tested at eta {eta:g}"),
-        headers=("World", "AGVs", "Method", "Success", "Arrival", "Makespan", "Sum of costs", "SoC / CBS", "s / task"),
-        rows=tuple((r["world"], str(r["n_agents"]), r["method"], format_percent(r["success"]), format_percent(r["arrival"]),
+        headers=("World", "AGVs", "Method", "Success", "p vs A*-QMIX", "Arrival", "Makespan", "Sum of costs",
+                 "SoC / CBS", "s / task"),
+        rows=tuple((r["world"], str(r["n_agents"]), r["method"], format_percent(r["success"]),
+                    "-" if r["p_vs_learned"] is None else format_p(r["p_vs_learned"]), format_percent(r["arrival"]),
                     "N/A" if r["makespan"] is None else f"{r['makespan']:.1f}",
                     "N/A" if r["sum_of_costs"] is None else f"{r['sum_of_costs']:.1f}",
                     format_ratio(r["sum_of_costs_over_cbs"]),
                     f"{r['seconds_per_task']:.2f}") for r in one_shot),
-        note="Makespan and sum of costs: mean over each method's own solved tasks; SoC / CBS: summed over the "
-             "tasks that the method and CBS both solved.",
+        note="p vs A*-QMIX: McNemar's exact test on the same tasks (two-sided). Makespan and sum of costs: mean "
+             "over each method's own solved tasks; SoC / CBS: summed over the tasks that the method and CBS both solved.",
     )
     if one_shot:
         console.print(table.rich())
@@ -130,7 +140,7 @@ def main() -> None:
     for n_agents in (16, 32, 64) if "lifelong" in args.worlds else ():
         env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
                        max_steps=args.steps, observation=observation, name=WAREHOUSE)
-        fleets = {"A*-QMIX": model.policy_for(env), "PIBT": LifelongPIBT(env, seed=0),
+        fleets = {LEARNED: model.policy_for(env), "PIBT": LifelongPIBT(env, seed=0),
                   "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0)}
         lifelong += [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
                      for name, fleet in fleets.items()]

@@ -11,7 +11,8 @@ A progress file has one row per training episode with the columns of
   earliest possible answer is episode 100; ``None`` means "not reached".
 
 Across seeds a metric is summarised as mean and sample standard deviation (``ddof=1``; 0 for
-a single seed), and two methods are compared with Welch's t-test (unequal variances).
+a single seed), and two methods are compared with Welch's t-test (unequal variances). Two
+fleets tested on the same tasks are compared task by task with McNemar's exact test.
 """
 
 from __future__ import annotations
@@ -200,6 +201,31 @@ def welch_p_value(a: Sequence[float], b: Sequence[float]) -> Optional[float]:
         warnings.simplefilter("ignore", RuntimeWarning)  # scipy's precision note on near-constant samples
         p_value = float(ttest_ind(a, b, equal_var=False).pvalue)
     return None if math.isnan(p_value) else p_value
+
+
+def mcnemar_p_value(ours: Sequence[bool], theirs: Sequence[bool]) -> float:
+    """Two-sided exact McNemar p-value of two fleets' per-task successes on the same tasks.
+
+    Args:
+        ours, theirs: per task, whether each fleet solved it (bool ``(tasks,)``, the same tasks
+            in the same order).
+
+    Only the tasks that exactly one of the two solves count: under the null hypothesis each is
+    equally likely to be either's, so the p-value is the two-sided binomial test of their split
+    (1.0 when there is none).
+
+    Raises:
+        ValueError: when the two have different numbers of tasks.
+    """
+    from scipy.stats import binomtest
+
+    ours, theirs = np.asarray(ours, dtype=bool), np.asarray(theirs, dtype=bool)
+    if ours.shape != theirs.shape:
+        raise ValueError(f"McNemar's test needs the same tasks: {ours.size} results against {theirs.size}")
+    only_ours, only_theirs = int((ours & ~theirs).sum()), int((~ours & theirs).sum())
+    if only_ours + only_theirs == 0:
+        return 1.0
+    return float(binomtest(only_ours, only_ours + only_theirs, 0.5).pvalue)
 
 
 def _nonempty(values: Sequence[float], what: str) -> np.ndarray:
