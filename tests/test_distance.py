@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_agv.envs import DistanceOracle, GridMap, TaskError, UnreachableGoalError, manhattan, read_scen
+from sb3_agv.envs import DistanceOracle, GridMap, TaskError, UnreachableGoalError, distance, manhattan, read_scen
 from sb3_agv.envs.actions import STOP
 from sb3_agv.envs.distance import UNREACHABLE, ParkingTrap, manhattan_lure, parking_traps
 
@@ -229,6 +229,24 @@ def test_distances_stay_static_for_a_sealed_goal_and_for_the_parked_agvs_themsel
     assert oracle.distances(positions, goals, parked=np.array([2])).tolist() == [4, 0]
     assert oracle.around([2]) is oracle.around(np.array([2, 2]))  # cached per cell set
     assert oracle.around([2]).grid.obstacles.tolist() == [[False, False, True, False, False]]
+
+
+def test_oracles_round_parked_agvs_are_bounded_by_bytes_the_oldest_evicted_first(monkeypatch):
+    grid = GridMap.from_ascii("\n".join(["." * 12] * 12))  # 144 cells: a field is 1,152 bytes
+    oracle = DistanceOracle(grid)
+    field_bytes = oracle.field((0, 0)).nbytes
+    assert oracle.nbytes == field_bytes  # the oracle counts what it caches
+    monkeypatch.setattr(distance, "AROUND_CACHE_BYTES", 10 * 2 * field_bytes)
+    positions, goals = np.array([0, 1]), np.array([143, 142])
+    expected = {}
+    for cell in range(20, 60):  # 40 parked sets, 2 fields and their stack each
+        expected[cell] = oracle.distances(positions, goals, parked=np.array([cell]))
+    cached = list(oracle._around.values())
+    assert sum(o.nbytes for o in cached) <= distance.AROUND_CACHE_BYTES + cached[-1].nbytes
+    assert len(cached) < 40 and oracle.around([59]) is cached[-1]  # the newest stays
+    assert cached[0].grid.obstacles.ravel()[59 - len(cached) + 1]  # the oldest went first
+    for cell, distances in expected.items():  # an evicted set is measured again, the same
+        np.testing.assert_array_equal(oracle.distances(positions, goals, parked=np.array([cell])), distances)
 
 
 @settings(max_examples=60, deadline=None)

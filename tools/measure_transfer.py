@@ -14,11 +14,11 @@ no-learning control and the planners, every method on the same unseen tasks (res
   learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse.
 
     python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--distance-map static|parked]
-        [--worlds double warehouse lifelong] [--eta ETA] [--out docs/results/random_tasks] [--stem transfer]
+        [--worlds double warehouse lifelong] [--fleets 32 64] [--eta ETA] [--out docs/results/random_tasks] [--stem transfer]
 
 ``--worlds`` picks the measurements (default all three): ``double``, the training layout with
 twice its AGVs (with CBS, and the sum of costs over CBS's on the tasks both solved);
-``warehouse``, the MovingAI map with 32 and 64 AGVs; ``lifelong``, the lifelong rows. It
+``warehouse``, the MovingAI map with 32 and 64 AGVs (``--fleets``); ``lifelong``, the lifelong rows. It
 writes ``STEM.json`` and ``STEM.md`` to ``--out``.
 """
 
@@ -42,6 +42,8 @@ from sb3_agv.experiments.unseen import ratios_to_reference
 from sb3_agv.planners import CBS, LaCAM, LifelongPIBT
 
 WAREHOUSE = "warehouse-10-20-10-2-1"
+#: AGVs of the one-shot warehouse tests (default).
+WAREHOUSE_FLEETS = (32, 64)
 #: Seconds per task of the planners.
 PLANNER_SECONDS = 10.0
 
@@ -51,13 +53,15 @@ WORLDS = ("double", "warehouse", "lifelong")
 LEARNED = "A*-QMIX"
 
 
-def one_shot_worlds(layout: str, n_agents: int, worlds: tuple[str, ...]) -> list[tuple[str, object, int, bool]]:
-    """``(label, map, AGVs, run CBS)`` of the one-shot transfer tests among ``worlds``."""
+def one_shot_worlds(layout: str, n_agents: int, worlds: tuple[str, ...],
+                    fleets: tuple[int, ...] = WAREHOUSE_FLEETS) -> list[tuple[str, object, int, bool]]:
+    """``(label, map, AGVs, run CBS)`` of the one-shot transfer tests among ``worlds``, the
+    warehouse's with each of ``fleets`` AGVs."""
     tests = []
     if "double" in worlds:
         tests.append((layout, layout, 2 * n_agents, True))
     if "warehouse" in worlds:
-        tests += [(WAREHOUSE, movingai_path(WAREHOUSE, "map"), fleet, False) for fleet in (32, 64)]
+        tests += [(WAREHOUSE, movingai_path(WAREHOUSE, "map"), fleet, False) for fleet in fleets]
     return tests
 
 
@@ -78,6 +82,8 @@ def main() -> None:
     parser.add_argument("--worlds", nargs="+", choices=WORLDS, default=list(WORLDS),
                         help="what to measure (default: all): 'double' (the training layout, twice the AGVs), "
                              "'warehouse' (the MovingAI map, 32 and 64 AGVs), 'lifelong'")
+    parser.add_argument("--fleets", type=int, nargs="+", default=list(WAREHOUSE_FLEETS),
+                        help="AGVs of the one-shot warehouse tests (default: 32 64)")
     parser.add_argument("--eta", type=float, default=None,
                         help="weight of G in the model's greedy scores (default: the eta it trained with)")
     parser.add_argument("--out", type=Path, default=Path("docs/results/random_tasks"))
@@ -94,7 +100,7 @@ def main() -> None:
 
     # one-shot tasks: twice the fleet, another map
     one_shot = []
-    for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds)):
+    for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds), tuple(args.fleets)):
         env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
                        observation=observation, name=label)
         methods = {LEARNED: model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
@@ -160,6 +166,7 @@ def main() -> None:
                                   headers=LIFELONG_COLUMNS, rows=tuple(tuple(r.row()) for r in lifelong)).markdown())
     command = (f"python tools/measure_transfer.py {args.model} --tasks {args.tasks} --steps {args.steps} "
                f"--episodes {args.episodes} --distance-map {args.distance_map} --worlds {' '.join(args.worlds)}"
+               + ("" if tuple(args.fleets) == WAREHOUSE_FLEETS else f" --fleets {' '.join(map(str, args.fleets))}")
                + ("" if args.eta is None else f" --eta {args.eta:g}") + f" --out {args.out} --stem {args.stem}")
     md_path.write_text(f"# Transfer of `{args.model}`\n\nMade with: `{command}`\n\n" + "\n".join(sections))
     console.print(f"wrote {json_path} and {md_path}")

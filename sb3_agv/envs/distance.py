@@ -21,6 +21,12 @@ from sb3_agv.envs.grid import Cell, GridMap
 
 #: Distance-field value of a cell from which the goal cannot be reached.
 UNREACHABLE = -1
+#: Most bytes of distance fields that an oracle keeps in its oracles round parked AGVs (one per
+#: parked set met; the oldest go first). On a 10,000-cell map each holds about 10 MB with 64
+#: AGVs, so a bound by count alone let 100 tasks fill 21 GB.
+AROUND_CACHE_BYTES = 1 << 30
+#: Most oracles round parked AGVs kept, whatever their size.
+AROUND_CACHE_ORACLES = 4096
 
 
 def manhattan(cell: Cell, goal: Cell) -> int:
@@ -185,6 +191,8 @@ class DistanceOracle:
         queries: distances answered so far, in either mode; this is the number of A* calls
             the paper's implementation would have made for the same work.
         astar_calls: A* searches actually run (astar mode).
+        nbytes: bytes of the distance fields and stacks this oracle caches (its oracles round
+            parked AGVs not included; :meth:`around` bounds theirs by :data:`AROUND_CACHE_BYTES`).
     """
 
     def __init__(self, grid: GridMap, mode: Literal["field", "astar"] = "field"):
@@ -195,6 +203,7 @@ class DistanceOracle:
         self.fields_built = 0
         self.queries = 0
         self.astar_calls = 0
+        self.nbytes = 0
         self._fields: dict[int, np.ndarray] = {}
         self._stacks: dict[bytes, np.ndarray] = {}
         self._around: dict[bytes, DistanceOracle] = {}
@@ -231,6 +240,7 @@ class DistanceOracle:
         for goal, field in zip(missing, distance_fields(self.grid, missing, self._graph)):
             field.setflags(write=False)
             self._fields[self.grid.index(goal)] = field
+            self.nbytes += field.nbytes
         self.fields_built += len(missing)
 
     def distance(self, cell: Cell, goal: Cell) -> int:
@@ -357,8 +367,10 @@ class DistanceOracle:
         key = cells.tobytes()
         oracle = self._around.get(key)
         if oracle is None:
-            if len(self._around) > 4096:  # parked sets of past episodes
-                self._around.clear()
+            # parked sets of past steps and episodes, the oldest first
+            while self._around and (len(self._around) >= AROUND_CACHE_ORACLES
+                                    or sum(o.nbytes for o in self._around.values()) > AROUND_CACHE_BYTES):
+                del self._around[next(iter(self._around))]
             obstacles = self.grid.obstacles.copy()
             obstacles.ravel()[cells] = True
             oracle = self._around[key] = DistanceOracle(GridMap(obstacles), mode=self.mode)
@@ -373,12 +385,14 @@ class DistanceOracle:
         stack = self._stacks.get(key)
         if stack is None:
             if len(self._stacks) > 256:
+                self.nbytes -= sum(cached.nbytes for cached in self._stacks.values())
                 self._stacks.clear()
             indices = goals.tolist()
             if not all(index in self._fields for index in indices):  # fields are keyed by valid goals
                 self.build_fields([self.grid.cell(index) for index in indices])
             stack = np.stack([self._fields[index] for index in indices])
             self._stacks[key] = stack
+            self.nbytes += stack.nbytes
         return stack
 
     def _check_reachable(self, values: np.ndarray, positions: np.ndarray, goals: np.ndarray) -> None:
