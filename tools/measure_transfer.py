@@ -81,7 +81,7 @@ def main() -> None:
                              "round parked AGVs, for the learned fleet's G and the control alike)")
     parser.add_argument("--worlds", nargs="+", choices=WORLDS, default=list(WORLDS),
                         help="what to measure (default: all): 'double' (the training layout, twice the AGVs), "
-                             "'warehouse' (the MovingAI map, 32 and 64 AGVs), 'lifelong'")
+                             "'warehouse' (the MovingAI map with --fleets AGVs), 'lifelong'")
     parser.add_argument("--fleets", type=int, nargs="+", default=list(WAREHOUSE_FLEETS),
                         help="AGVs of the one-shot warehouse tests (default: 32 64)")
     parser.add_argument("--eta", type=float, default=None,
