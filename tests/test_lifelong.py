@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sb3_agv import QMIX
 from sb3_agv.cli import main
 from sb3_agv.envs import GridMap, make_env
 from sb3_agv.evaluation import AStarGreedyPolicy, evaluate
@@ -94,4 +95,15 @@ def test_lifelong_command_prints_and_writes_throughput(tmp_path, capsys):
         ("PIBT", 4), ("A*-greedy (no learning)", 4), ("PIBT", 8), ("A*-greedy (no learning)", 8)]
     assert all(r["steps"] == 50 and r["executed_collisions"] == 0 and sum(r["deliveries"]) > 0 for r in results)
     assert main(["lifelong", "pibt", "--layout", "nowhere"]) == 2
+    assert main(["lifelong", "pibt", "--layout", "simple", "--steps", "0"]) == 2
+
+
+def test_lifelong_command_names_each_of_several_models_by_its_file(tmp_path):
+    first, second, out = tmp_path / "first.zip", tmp_path / "second.zip", tmp_path / "lifelong.json"
+    for path, seed in ((first, 0), (second, 1)):
+        QMIX("QMixPolicy", make_env("simple"), seed=seed).save(path)
+    argv = ["lifelong", str(first), str(second), "astar-greedy", "--layout", "simple", "--steps", "20", "--json", str(out)]
+    assert main(argv) == 0
+    assert [r["method"] for r in json.loads(out.read_text())] == [
+        f"QMIX ({first})", f"QMIX ({second})", "A*-greedy (no learning)"]
     assert main(["lifelong", "pibt", "--layout", "simple", "--steps", "0"]) == 2

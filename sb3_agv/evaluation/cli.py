@@ -225,6 +225,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
     layout = movingai_path(args.layout, "map") if args.layout in MOVINGAI_NAMES else args.layout
     results = []
+    model_files = [model for model in args.methods if model != LIFELONG_PIBT and model not in METHODS]
     try:
         for n_agents in args.agents or [None]:
             env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
@@ -234,6 +235,8 @@ def lifelong_command(args: argparse.Namespace) -> int:
                     method, name = LifelongPIBT(env, seed=args.seed), "PIBT"
                 else:
                     method, name, _ = _method_to_evaluate(model, env, args.seed, args.eta)
+                    if model in model_files and len(model_files) > 1:  # two QMIX rows: say which file is which
+                        name = f"{name} ({model})"
                 results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
