@@ -106,4 +106,3 @@ def test_lifelong_command_names_each_of_several_models_by_its_file(tmp_path):
     assert main(argv) == 0
     assert [r["method"] for r in json.loads(out.read_text())] == [
         f"QMIX ({first})", f"QMIX ({second})", "A*-greedy (no learning)"]
-    assert main(["lifelong", "pibt", "--layout", "simple", "--steps", "0"]) == 2

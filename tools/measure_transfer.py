@@ -109,11 +109,10 @@ def main() -> None:
             methods["CBS"] = CBS(time_limit=PLANNER_SECONDS)
         results = {name: evaluate(method, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
                    for name, method in methods.items()}
-        cbs_episodes = results["CBS"].to_dict()["episodes"] if with_cbs else None
-        solved = {name: [episode["success"] for episode in result.to_dict()["episodes"]]
-                  for name, result in results.items()}
+        episodes = {name: result.to_dict()["episodes"] for name, result in results.items()}
+        solved = {name: [episode["success"] for episode in records] for name, records in episodes.items()}
         for name, result in results.items():
-            makespan_ratio, soc_ratio, pairs = ratios_to_reference([result.to_dict()["episodes"]], cbs_episodes)
+            makespan_ratio, soc_ratio, pairs = ratios_to_reference([episodes[name]], episodes.get("CBS"))
             one_shot.append({"world": label, "n_agents": n_agents, "max_steps": env.max_steps, "method": name,
                              "success": result.success_rate, "arrival": result.arrival_rate,
                              "makespan": result.makespan, "sum_of_costs": result.sum_of_costs,

@@ -368,9 +368,9 @@ class DistanceOracle:
         oracle = self._around.get(key)
         if oracle is None:
             # parked sets of past steps and episodes, the oldest first
-            while self._around and (len(self._around) >= AROUND_CACHE_ORACLES
-                                    or sum(o.nbytes for o in self._around.values()) > AROUND_CACHE_BYTES):
-                del self._around[next(iter(self._around))]
+            cached_bytes = sum(cached.nbytes for cached in self._around.values())
+            while self._around and (len(self._around) >= AROUND_CACHE_ORACLES or cached_bytes > AROUND_CACHE_BYTES):
+                cached_bytes -= self._around.pop(next(iter(self._around))).nbytes
             obstacles = self.grid.obstacles.copy()
             obstacles.ravel()[cells] = True
             oracle = self._around[key] = DistanceOracle(GridMap(obstacles), mode=self.mode)
