@@ -225,7 +225,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
     layout = movingai_path(args.layout, "map") if args.layout in MOVINGAI_NAMES else args.layout
     results = []
-    model_files = [model for model in args.methods if model != LIFELONG_PIBT and model not in METHODS]
+    model_files = [model for model in args.methods if model != LIFELONG_PIBT and not _names_a_built_in(model)]
     try:
         for n_agents in args.agents or [None]:
             env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
@@ -248,6 +248,12 @@ def lifelong_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _names_a_built_in(model: str) -> bool:
+    """Whether ``sb3-agv evaluate MODEL_OR_METHOD`` reads ``model`` as a registered control or
+    planner; anything else is read as a saved model file."""
+    return model in CONTROL_METHODS or model in PLANNER_METHODS
+
+
 def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None):
     """``(method, name in the table, title)`` for ``sb3-agv evaluate MODEL_OR_METHOD``: a
     registered control or planner by name, otherwise a saved model file (a QMIX / VDN model
@@ -261,7 +267,7 @@ def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None)
     """
     from sb3_agv.evaluation.loading import load_model
 
-    if model in CONTROL_METHODS or model in PLANNER_METHODS:
+    if _names_a_built_in(model):
         from sb3_agv.evaluation.controls import make_control
         from sb3_agv.planners import make_planner
 
