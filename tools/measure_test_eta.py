@@ -18,6 +18,9 @@ both solved, as in the unseen-task report).
 ``--tasks N`` tests on N unseen tasks instead of the run's own (the same reset seeds, continued:
 the first ones are the run's), for a test with more power; the controls are then run again on
 them, each as its sweep run was (its seed and options, from its ``config.json``).
+``--first-task K`` (with ``--tasks N``) skips the first K of those tasks: ``--first-task 100
+--tasks 200`` gives 200 validation tasks disjoint from the run's own 100, on which to choose a
+test-time eta without looking at the tasks it is then reported on.
 ``--distance-map static|parked`` tests every fleet with G (and the control's scores) measured
 on that map instead of the one the run trained with (the env option ``distance_map``): a model
 trained on the static map, guided at test time around the parked AGVs; the controls are then
@@ -26,10 +29,11 @@ epsilon-greedily: each AGV takes a random available move with probability E per 
 (:class:`~sb3_agv.evaluation.EpsilonGreedyFleet`, seeded 0), instead of the greedy test.
 
     python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
-        [--controls FOLDER] [--tasks N] [--distance-map MAP] [--epsilon E] [--out FOLDER]
+        [--controls FOLDER] [--tasks N [--first-task K]] [--distance-map MAP] [--epsilon E] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
-sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*``; with
+sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*`` (with ``--first-task K``,
+``..._<N>_tasks_from_<K>.*``); with
 ``--distance-map MAP`` other than the run's, ``..._<MAP>_distances.*``; with ``--epsilon E``,
 ``..._epsilon_<E>.*``.
 """
@@ -80,6 +84,8 @@ def main() -> None:
                         help="the folder of the control's seed_* runs on the same tasks (default: the run's sweep's)")
     parser.add_argument("--tasks", type=int, default=None,
                         help="test on this many unseen tasks (the run's test seeds, continued) and run the controls again")
+    parser.add_argument("--first-task", type=int, default=0,
+                        help="with --tasks: skip this many of the test seeds' tasks (default 0: start at the run's own)")
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
                         help="measure G on this map at test (default: the run's own); the controls run again with it")
     parser.add_argument("--epsilon", type=float, default=0.0,
@@ -89,6 +95,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.tasks is not None and args.tasks < 1:
         raise SystemExit(f"--tasks must be at least 1, got {args.tasks}")
+    if args.first_task and args.tasks is None:
+        raise SystemExit("--first-task needs --tasks: how many tasks to test from it")
+    if args.first_task < 0:
+        raise SystemExit(f"--first-task must be at least 0, got {args.first_task}")
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
     spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
@@ -115,7 +125,7 @@ def main() -> None:
     def test(fleet, env) -> list[dict]:
         if args.epsilon:
             fleet = EpsilonGreedyFleet(fleet, env.grid, args.epsilon, seed=0)
-        return evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec)).to_dict()["episodes"]
+        return evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec) + args.first_task).to_dict()["episodes"]
 
     def test_model(model: QMIX, eta: float) -> list[dict]:
         model.eta = eta
@@ -154,12 +164,14 @@ def main() -> None:
     command += " --untrained-seeds" + "".join(f" {seed}" for seed in args.untrained_seeds)
     command += f" --controls {args.controls}" if args.controls else ""
     command += f" --tasks {args.tasks}" if args.tasks else ""
+    command += f" --first-task {args.first_task}" if args.first_task else ""
     command += f" --distance-map {args.distance_map}" if args.distance_map else ""
     command += f" --epsilon {args.epsilon:g}" if args.epsilon else ""
     command += f" --out {args.out}" if args.out else ""
     table = TextTable(
-        title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds), "
-              f"model trained with eta {training_eta:g} on {trained_map} distances"
+        title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds"
+              + (f", after the first {args.first_task}" if args.first_task else "") + "), "
+              + f"model trained with eta {training_eta:g} on {trained_map} distances"
               + (f", tested on {args.distance_map} distances" if other_map else "")
               + (f", epsilon {args.epsilon:g} at test" if args.epsilon else ""),
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)", "SoC / CBS"),
@@ -169,6 +181,7 @@ def main() -> None:
     )
     text = f"# Test-time eta: `{args.run}`\n\nMade with: `{command}`\n\n{table.markdown()}"
     stem = f"test_eta_{spec.layout}" + ("" if args.tasks is None else f"_{args.tasks}_tasks")
+    stem += f"_from_{args.first_task}" if args.first_task else ""
     stem += f"_{args.distance_map}_distances" if other_map else ""
     stem += f"_epsilon_{args.epsilon:g}" if args.epsilon else ""
     (out / f"{stem}.md").write_text(text)
