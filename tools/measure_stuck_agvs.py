@@ -14,8 +14,9 @@ three classes, from the cells of the AGVs parked by then:
   wandered).
 
 Each such AGV is also counted by how it spent the episode's last :data:`MOTION_WINDOW` steps
-(``stopped``: on one cell; ``shuttling``: back and forth between two cells; else moving) and
-whether it was ``alone``: every other AGV parked by the end, so no driving AGV held it up.
+(``stopped``: on one cell, the evaluation's ``stuck`` with that window; ``shuttling``: back and
+forth between two cells; else moving) and whether it was ``alone``: every other AGV parked by the
+end, so no driving AGV held it up.
 
     python tools/measure_stuck_agvs.py RUN_FOLDER [RUN_FOLDER ...] [--out FOLDER] [--stem NAME]
 
@@ -43,7 +44,8 @@ from sb3_agv.methods import CONTROL_METHODS
 CLASSES = ("blocked", "sealed", "open")
 #: Steps at the end of a failed episode over which a driving AGV's motion is classed.
 MOTION_WINDOW = 20
-MOTIONS = ("stopped", "shuttling")
+#: The columns of the table, in order: what stood in the way, then alone, stopped and shuttling.
+COLUMNS = CLASSES + ("alone", "stopped", "shuttling")
 
 
 def classify_driving_agvs(oracle: DistanceOracle, final_cells: np.ndarray, goals: np.ndarray) -> dict[str, int]:
@@ -72,21 +74,16 @@ def classify_driving_agvs(oracle: DistanceOracle, final_cells: np.ndarray, goals
     return counts
 
 
-def classify_motion(paths: list[np.ndarray], final_cells: np.ndarray, goals: np.ndarray) -> dict[str, int]:
-    """How many of the AGVs not on their goal at the end were alone, stopped or shuttling (see above).
+def classify_motion(paths: list[np.ndarray], goals: np.ndarray) -> dict[str, int]:
+    """Whether the one AGV not on its goal at the end was alone, and how many of them shuttled (see above).
 
     Args:
         paths: each AGV's flat cells over the episode, int ``(steps + 1,)`` arrays.
-        final_cells: int ``(n,)`` flat cells of every AGV at the episode's end.
         goals: int ``(n,)`` flat goal cells.
     """
-    driving = np.flatnonzero(final_cells != goals)
-    counts = {"alone": int(driving.size == 1), **dict.fromkeys(MOTIONS, 0)}
-    for agv in driving.tolist():
-        visited = np.unique(paths[agv][-(MOTION_WINDOW + 1):]).size
-        if visited <= len(MOTIONS):
-            counts[MOTIONS[visited - 1]] += 1
-    return counts
+    driving = [path for path, goal in zip(paths, goals.tolist()) if path[-1] != goal]
+    shuttling = sum(np.unique(path[-(MOTION_WINDOW + 1):]).size == 2 for path in driving)
+    return {"alone": int(len(driving) == 1), "shuttling": int(shuttling)}
 
 
 def measure(run: Path) -> dict:
@@ -98,8 +95,9 @@ def measure(run: Path) -> dict:
     # the fleet as the sweep tested it: the control as its run built it, or the model itself
     fleet = run_control(spec, env) if spec.method in CONTROL_METHODS else load_model(run / "model.zip")
     seed = evaluation_seed(spec)
-    episodes = evaluate(fleet, env, n_episodes=spec.eval_episodes, seed=seed, record_paths=True).episodes
-    counts = dict.fromkeys(CLASSES + ("alone",) + MOTIONS, 0)
+    episodes = evaluate(fleet, env, n_episodes=spec.eval_episodes, seed=seed, record_paths=True,
+                        stuck_window=MOTION_WINDOW).episodes
+    counts = dict.fromkeys(COLUMNS, 0)
     for k, episode in enumerate(episodes):
         if episode.success:
             continue
@@ -107,8 +105,9 @@ def measure(run: Path) -> dict:
         paths = [np.array([env.grid.index(tuple(cell)) for cell in path]) for path in episode.paths]
         final_cells = np.array([path[-1] for path in paths])
         for name, count in (classify_driving_agvs(env.oracle, final_cells, env.goal_indices)
-                            | classify_motion(paths, final_cells, env.goal_indices)).items():
+                            | classify_motion(paths, env.goal_indices)).items():
             counts[name] += count
+        counts["stopped"] += episode.stuck
     recorded = json.loads((run / "eval.json").read_text())["success_rate"]
     solved = sum(episode.success for episode in episodes)
     if solved != round(recorded * len(episodes)):
@@ -128,10 +127,10 @@ def main() -> None:
     stem = args.stem or f"stuck_agvs_{rows[0]['layout']}"
     table = TextTable(
         title="AGVs that never arrived in the failed unseen tasks, by what stood between them and their goal",
-        headers=("Run", "Solved", "Not arrived", *(name.capitalize() for name in CLASSES + ("alone",) + MOTIONS)),
+        headers=("Run", "Solved", "Not arrived", *(name.capitalize() for name in COLUMNS)),
         rows=tuple((row["run"], f"{row['solved']} of {row['tasks']}",
                     str(sum(row["not_arrived"][name] for name in CLASSES)),
-                    *(str(row["not_arrived"][name]) for name in CLASSES + ("alone",) + MOTIONS)) for row in rows),
+                    *(str(row["not_arrived"][name]) for name in COLUMNS)) for row in rows),
         note="Blocked: parked AGVs stand on every shortest way over the shelves-only map, a longer way round them "
              "is left. Sealed: no way is left. Open: a shortest way is free of parked AGVs. Alone: every other AGV "
              f"had parked. Stopped, shuttling: on one cell, or between two cells, over the last {MOTION_WINDOW} steps.",

@@ -32,10 +32,9 @@ epsilon-greedily: each AGV takes a random available move with probability E per 
         [--controls FOLDER] [--tasks N [--first-task K]] [--distance-map MAP] [--epsilon E] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
-sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*`` (with ``--first-task K``,
-``..._<N>_tasks_from_<K>.*``); with
-``--distance-map MAP`` other than the run's, ``..._<MAP>_distances.*``; with ``--epsilon E``,
-``..._epsilon_<E>.*``.
+sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*`` (with
+``--first-task K``, ``..._<N>_tasks_from_<K>.*``); with ``--distance-map MAP`` other than the
+run's, ``..._<MAP>_distances.*``; with ``--epsilon E``, ``..._epsilon_<E>.*``.
 """
 
 from __future__ import annotations
