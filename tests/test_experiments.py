@@ -748,3 +748,66 @@ def test_ratios_to_cbs_count_only_the_tasks_both_solved():
     assert makespan == pytest.approx((12 + 10 + 10) / (10 + 10 + 8)) and soc == pytest.approx((44 + 40 + 36) / (40 + 40 + 30))
     assert ratios_to_reference([[episode(False)] * 3], cbs) == (None, None, 0)
     assert ratios_to_reference([seed_0], None) == (None, None, 0)
+
+
+@pytest.fixture(scope="module")
+def guided_random_task_sweep(tmp_path_factory):
+    """A*-QMIX and QMIX trained 4 episodes on random tasks of simple, tested on 3 unseen tasks, with CBS."""
+    from sb3_agv.experiments.plans import RANDOM_TASK_ENV, smoke_hyperparameters
+
+    plan = SweepPlan(name="guided", description="", layouts=("simple",), methods=("astar-qmix", "qmix", "cbs"),
+                     seeds=(0,), episodes=4, eval_episodes=3, hyperparameters=smoke_hyperparameters,
+                     env_kwargs=RANDOM_TASK_ENV)
+    root = tmp_path_factory.mktemp("guided") / "runs"
+    assert not run_sweep(plan, root, workers=1, console=_quiet_console()).failed
+    return root
+
+
+def test_eta_is_chosen_on_validation_tasks_after_the_test_and_the_run_is_tested_at_it(guided_random_task_sweep):
+    from sb3_agv.experiments.eta_selection import select_eta, select_eta_below
+    from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+
+    root = guided_random_task_sweep
+    run = root / "simple" / "astar-qmix" / "seed_0"
+    without_wall_time = [{k: v for k, v in e.items() if k != "wall_time"} for e in load_run(run).evaluation["episodes"]]
+    # at the trained eta alone the selection's test is the sweep's own test, task by task
+    selection = select_eta(run, [0.1], validation_tasks=2)
+    assert selection["eta"] == selection["training_eta"] == 0.1 and selection["first_validation_seed"] == UNSEEN_TASK_SEED + 3
+    assert [{k: v for k, v in e.items() if k != "wall_time"} for e in selection["evaluation"]["episodes"]] == without_wall_time
+    # G at eta 100 drives a barely trained network to the goals; without G it wanders
+    [(folder, selection, made)] = select_eta_below(root, [100, 0], validation_tasks=4)
+    assert folder == run and made and selection["etas"] == [0.0, 100.0]
+    assert selection["validation_solved"][1] > selection["validation_solved"][0] and selection["eta"] == 100.0
+    assert load_run(run).eta_selection == json.loads(json.dumps(selection))
+    # the same settings keep the file; a tie goes to the smallest eta
+    assert select_eta_below(root, [0, 100], validation_tasks=4)[0][2] is False
+    tie = select_eta(run, [200, 100, 100.0], validation_tasks=4)
+    assert tie["etas"] == [100.0, 200.0]  # the candidates, once each, in order
+    assert tie["validation_solved"][0] < max(tie["validation_solved"]) or tie["eta"] == 100.0
+    with pytest.raises(ValueError, match="qmix/seed_0 is not a complete random-task run of a guided method"):
+        select_eta(root / "simple" / "qmix" / "seed_0", [0.1])
+    with pytest.raises(ValueError, match="each >= 0"):
+        select_eta(run, [-1.0])
+
+
+def test_the_report_shows_the_test_at_the_validated_eta_as_a_second_row(guided_random_task_sweep, tmp_path, capsys):
+    from sb3_agv.experiments.unseen import build_unseen_report
+
+    root = tmp_path / "runs"
+    shutil.copytree(guided_random_task_sweep, root)
+    assert cli_main(["select-eta", str(root), "--etas", "0", "100", "--validation-tasks", "4"]) == 0
+    assert "tasks solved: validation (4 per run)" in capsys.readouterr().out
+    rows = build_unseen_report(root).rows
+    [validated] = [row for row in rows if row["validated_eta"]]
+    selection = load_run(root / "simple" / "astar-qmix" / "seed_0").eta_selection
+    assert validated["method"] == "astar-qmix" and validated["label"] == f"A*-QMIX (Full), eta {selection['eta']:g} (validated)"
+    assert validated["success"] == np.mean([e["success"] for e in selection["evaluation"]["episodes"]])
+    assert [row["label"] for row in rows].count("QMIX") == 1  # an unguided method has no second row
+    assert cli_main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
+    assert "(validated) | 5 | 1 |" in (tmp_path / "report" / "unseen_tasks.md").read_text()
+    # a broken selection file is named, never read as no selection
+    (root / "simple" / "astar-qmix" / "seed_0" / "eta_selection.json").write_text("{")
+    with pytest.raises(ValueError, match="eta_selection.json is not readable JSON"):
+        load_run(root / "simple" / "astar-qmix" / "seed_0")
+    assert cli_main(["select-eta", str(root / "simple" / "cbs"), "--etas", "1"]) == 2
+    assert "no complete random-task run of a guided method" in capsys.readouterr().out

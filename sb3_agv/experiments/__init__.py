@@ -1,5 +1,6 @@
 """Experiments: runs, resumable sweeps (local processes or Ray), the paper's training metrics,
-Tables 2 and 3, figures and the claims check (``sb3-agv sweep`` / ``sb3-agv report``).
+Tables 2 and 3, figures and the claims check (``sb3-agv sweep`` / ``sb3-agv select-eta`` /
+``sb3-agv report``).
 
 The modules form layers; each imports only from the layers before it:
 
@@ -10,7 +11,8 @@ The modules form layers; each imports only from the layers before it:
 3. doing runs: :mod:`~sb3_agv.experiments.training` (torch) and
    :mod:`~sb3_agv.experiments.rollout` (the test through :mod:`sb3_agv.evaluation`), called by
    :mod:`~sb3_agv.experiments.worker` (one run), called by :mod:`~sb3_agv.experiments.sweep`
-   (many, on local processes or Ray);
+   (many, on local processes or Ray); :mod:`~sb3_agv.experiments.eta_selection` tests guided
+   runs again, at a test-time eta chosen on validation tasks;
 4. reading runs: :mod:`~sb3_agv.experiments.figures` (plots of run records) and
    :mod:`~sb3_agv.experiments.report` (tables, claims, and the files with the figures);
    :mod:`~sb3_agv.experiments.formatting` shows numbers for both the report and the sweep;

@@ -1,4 +1,4 @@
-"""``sb3-agv sweep`` and ``sb3-agv report``.
+"""``sb3-agv sweep``, ``sb3-agv select-eta`` and ``sb3-agv report``.
 
 Examples::
 
@@ -9,6 +9,7 @@ Examples::
     sb3-agv sweep --preset random-tasks --out runs/ --env distance_map=parked --layouts congested
     sb3-agv sweep --preset random-tasks --out runs/ --episodes 10000 --layouts large --methods astar-qmix
     sb3-agv sweep --preset paper --out runs/ --set td_lambda=0 --layouts simple --methods qmix astar-qmix
+    sb3-agv select-eta runs/ --etas 0.1 1 10 --validation-tasks 200
     sb3-agv report runs/ --out docs/results
 """
 
@@ -23,13 +24,14 @@ from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.envs.layouts import LAYOUTS
+from sb3_agv.experiments.eta_selection import VALIDATION_TASKS
 from sb3_agv.experiments.formatting import format_duration
 from sb3_agv.experiments.plans import SWEEP_PLANS, available_cores, estimate_sweep, get_plan
 from sb3_agv.methods import METHOD_NAMES
 
 
 def register(subparsers) -> None:
-    """Add the ``sweep`` and ``report`` subcommands to ``sb3-agv``."""
+    """Add the ``sweep``, ``select-eta`` and ``report`` subcommands to ``sb3-agv``."""
     sweep = subparsers.add_parser(
         "sweep",
         help="run every missing run of a sweep plan (resumable)",
@@ -58,6 +60,22 @@ def register(subparsers) -> None:
     sweep.add_argument("--dry-run", action="store_true",
                        help="list the runs and their status and estimate the CPU and wall time, run nothing")
     sweep.set_defaults(func=sweep_command)
+
+    select = subparsers.add_parser(
+        "select-eta",
+        help="choose each guided random-task run's test-time eta on validation tasks, and test it there",
+        description="For every complete random-task run of a guided method (astar-qmix, astar-selection) below "
+        "RUNS: test the model at each candidate eta on validation tasks disjoint from its test tasks, choose the "
+        "eta that solves the most (a tie: the smallest), test the run at it on its own test tasks and write "
+        "eta_selection.json to the run folder; sb3-agv report then shows these tests as a second row.",
+    )
+    select.add_argument("runs", type=Path, help="the sweep root (the --out of sb3-agv sweep --preset random-tasks)")
+    select.add_argument("--etas", type=float, nargs="+", required=True, metavar="ETA", help="the candidate etas (>= 0)")
+    select.add_argument("--validation-tasks", type=int, default=VALIDATION_TASKS, metavar="N",
+                        help=f"validation tasks per run, after the test tasks' seeds (default {VALIDATION_TASKS})")
+    select.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT", help="only the runs on these layouts")
+    select.add_argument("--redo", action="store_true", help="choose again where a selection with these settings exists")
+    select.set_defaults(func=select_eta_command)
 
     report = subparsers.add_parser(
         "report",
@@ -124,6 +142,35 @@ def sweep_command(args: argparse.Namespace) -> int:
     for folder, error in result.failed:
         console.print(f"[red]failed[/red] {folder}: {escape(error)}")
     return 1 if result.failed else 0
+
+
+def select_eta_command(args: argparse.Namespace) -> int:
+    """Run ``sb3-agv select-eta``; exit status 2 when ``runs`` holds no guided random-task run,
+    a bad run file or a bad argument."""
+    from sb3_agv.experiments.eta_selection import select_eta_below
+    from sb3_agv.experiments.runs import load_run
+
+    console = Console()
+    try:
+        results = select_eta_below(args.runs, args.etas, args.validation_tasks, args.layouts, args.redo)
+    except ValueError as exc:
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
+        return 2
+    etas = results[0][1]["etas"]
+    table = Table(title=f"tasks solved: validation ({args.validation_tasks} per run) at each eta, then the run's "
+                        "test at the trained and at the chosen eta")
+    for column in ("run", "trained eta", *(f"validation, eta {eta:g}" for eta in etas), "chosen eta",
+                   "test, trained eta", "test, chosen eta", "made"):
+        table.add_column(column, overflow="fold")
+    for folder, selection, made in results:
+        test = load_run(folder).evaluation["episodes"]
+        table.add_row(escape(str(folder.relative_to(args.runs))), f"{selection['training_eta']:g}",
+                      *(str(n) for n in selection["validation_solved"]), f"{selection['eta']:g}",
+                      f"{sum(e['success'] for e in test)} of {len(test)}",
+                      f"{sum(e['success'] for e in selection['evaluation']['episodes'])} of {len(test)}",
+                      "now" if made else "kept")
+    console.print(table)
+    return 0
 
 
 def _key_values(pairs: list[str], flag: str) -> dict:

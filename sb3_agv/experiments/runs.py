@@ -13,7 +13,10 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
   control or of the planner's plan, see :func:`sb3_agv.evaluation.evaluate`;
 * ``rollout.json``: the cells every AGV visits in one greedy episode (for the route figures);
 * ``complete.json``: the completion marker, written last. A folder without it is an
-  interrupted run and is redone from scratch by the next sweep.
+  interrupted run and is redone from scratch by the next sweep;
+* ``eta_selection.json``: a guided random-task run's test-time eta chosen on validation tasks
+  and its test at that eta, written after the run by ``sb3-agv select-eta``
+  (:mod:`~sb3_agv.experiments.eta_selection`); most runs have none.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ MODEL_FILE = "model.zip"
 EVAL_FILE = "eval.json"
 ROLLOUT_FILE = "rollout.json"
 COMPLETE_FILE = "complete.json"
+ETA_SELECTION_FILE = "eta_selection.json"
 
 RunStatus = Literal["complete", "interrupted", "missing"]
 #: Env options a plan may set for all its runs: ``make_env``'s ``task`` and the
@@ -267,6 +271,9 @@ class RunRecord:
             of ``[row, col]`` per AGV), or None when the rollout is missing.
         seconds: wall time of the whole run (training, saving, testing), from ``complete.json``;
             None when the marker does not say.
+        eta_selection: the ``eta_selection.json`` content (the test-time eta chosen on
+            validation tasks and the test at it, see
+            :func:`sb3_agv.experiments.eta_selection.select_eta`), or None when there is none.
     """
 
     folder: Path
@@ -275,6 +282,7 @@ class RunRecord:
     evaluation: dict
     rollout: Optional[dict]
     seconds: Optional[float] = None
+    eta_selection: Optional[dict] = None
 
 
 def load_run(folder: Union[str, PathLike]) -> RunRecord:
@@ -296,7 +304,18 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         evaluation=upgrade_evaluation(_read_json(folder / EVAL_FILE)),
         rollout=_read_json(rollout_path) if rollout_path.exists() else None,
         seconds=_read_json(folder / COMPLETE_FILE).get("seconds"),
+        eta_selection=read_eta_selection(folder),
     )
+
+
+def read_eta_selection(folder: Union[str, PathLike]) -> Optional[dict]:
+    """The ``eta_selection.json`` of the run in ``folder``, or None when it has none.
+
+    Raises:
+        ValueError: the file is there but unreadable (named).
+    """
+    path = Path(folder) / ETA_SELECTION_FILE
+    return _read_json(path) if path.exists() else None
 
 
 def upgrade_evaluation(values: Mapping[str, Any]) -> dict:

@@ -15,6 +15,10 @@ its seeds (each seed's test counts once):
 * **ms / step**: wall-clock milliseconds per fleet step of the test, the method's decisions or
   planning included (a planner's search is spread over the steps of its plan);
 * **beats control**: a learned method's mean success above the control's.
+
+A guided method whose runs all have a test-time eta chosen on validation tasks
+(:mod:`~sb3_agv.experiments.eta_selection`) gets a second row, the same measures of its tests
+at that eta.
 """
 
 from __future__ import annotations
@@ -72,7 +76,10 @@ def ratios_to_reference(
 
 
 def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
-    """One dict per (layout, method) with the measures of the module docstring.
+    """One dict per (layout, method) with the measures of the module docstring, and a second
+    one (``validated_eta`` True, the chosen etas in its ``label``) for a guided method whose
+    runs all have a test-time eta chosen on validation tasks (``sb3-agv select-eta``): their
+    tests at that eta, on the same unseen tasks.
 
     Raises:
         ValueError: the runs of one layout were tested on different numbers of tasks (they
@@ -88,30 +95,43 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
     for (layout, method), runs in groups.items():
         reference = groups.get((layout, REFERENCE))
         reference_episodes = reference[0].evaluation["episodes"] if reference else None
-        success = [float(np.mean([e["success"] for e in run.evaluation["episodes"]])) for run in runs]
-        makespan_ratio, soc_ratio, pairs = ratios_to_reference([run.evaluation["episodes"] for run in runs],
-                                                               reference_episodes)
-        steps = sum(e["length"] for run in runs for e in run.evaluation["episodes"])
-        seconds = sum(e["wall_time"] for run in runs for e in run.evaluation["episodes"])
-        rows.append({
-            "layout": layout,
-            "method": method,
-            "label": get_method(method).label,
-            "n_agents": runs[0].evaluation["n_agents"],
-            "seeds": len(runs),
-            "tasks": len(runs[0].evaluation["episodes"]),
-            "success": float(np.mean(success)),
-            "success_std": float(np.std(success, ddof=1)) if len(success) > 1 else None,
-            "makespan_ratio": makespan_ratio,
-            "soc_ratio": soc_ratio,
-            "tasks_vs_cbs": pairs,
-            "ms_per_step": 1e3 * seconds / max(steps, 1),
-        })
+        label = get_method(method).label
+        rows.append(_row(layout, method, label, [run.evaluation for run in runs], reference_episodes, False))
+        if all(run.eta_selection is not None for run in runs):
+            chosen = ", ".join(f"{run.eta_selection['eta']:g}" for run in runs)
+            rows.append(_row(layout, method, f"{label}, eta {chosen} (validated)",
+                             [run.eta_selection["evaluation"] for run in runs], reference_episodes, True))
     control = {row["layout"]: row["success"] for row in rows if row["method"] == CONTROL}
     for row in rows:
         row["beats_control"] = (row["success"] > control[row["layout"]]
                                 if row["method"] in LEARNED_METHODS and row["layout"] in control else None)
     return rows
+
+
+def _row(layout: str, method: str, label: str, tests: Sequence[dict], reference: Optional[Sequence[dict]],
+         validated_eta: bool) -> dict:
+    """One row of :func:`unseen_task_rows`: the measures over ``tests`` (per seed, the harness's
+    metrics of its test, as in ``eval.json``), against CBS's episodes ``reference``;
+    ``validated_eta`` says whether the tests are at the validated test-time eta."""
+    success = [float(np.mean([e["success"] for e in test["episodes"]])) for test in tests]
+    makespan_ratio, soc_ratio, pairs = ratios_to_reference([test["episodes"] for test in tests], reference)
+    steps = sum(e["length"] for test in tests for e in test["episodes"])
+    seconds = sum(e["wall_time"] for test in tests for e in test["episodes"])
+    return {
+        "layout": layout,
+        "method": method,
+        "label": label,
+        "validated_eta": validated_eta,
+        "n_agents": tests[0]["n_agents"],
+        "seeds": len(tests),
+        "tasks": len(tests[0]["episodes"]),
+        "success": float(np.mean(success)),
+        "success_std": float(np.std(success, ddof=1)) if len(success) > 1 else None,
+        "makespan_ratio": makespan_ratio,
+        "soc_ratio": soc_ratio,
+        "tasks_vs_cbs": pairs,
+        "ms_per_step": 1e3 * seconds / max(steps, 1),
+    }
 
 
 def unseen_task_table(rows: Sequence[dict]) -> TextTable:
