@@ -790,7 +790,9 @@ def test_eta_is_chosen_on_validation_tasks_after_the_test_and_the_run_is_tested_
         select_eta(run, [-1.0])
 
 
-def test_the_report_shows_the_test_at_the_validated_eta_as_a_second_row(guided_random_task_sweep, tmp_path, capsys):
+def test_the_report_shows_the_test_at_the_validated_eta_as_a_second_row(guided_random_task_sweep, tmp_path, capsys,
+                                                                         monkeypatch):
+    from sb3_agv.experiments.eta_selection import select_eta, select_eta_below
     from sb3_agv.experiments.unseen import build_unseen_report
 
     root = tmp_path / "runs"
@@ -805,6 +807,17 @@ def test_the_report_shows_the_test_at_the_validated_eta_as_a_second_row(guided_r
     assert [row["label"] for row in rows].count("QMIX") == 1  # an unguided method has no second row
     assert cli_main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
     assert "(validated) | 5 | 1 |" in (tmp_path / "report" / "unseen_tasks.md").read_text()
+    # a run whose model was not kept keeps its selection, and is listed without one for new settings
+    run = root / "simple" / "astar-qmix" / "seed_0"
+    (run / "model.zip").unlink()
+    with pytest.raises(ValueError, match="seed_0 has no model.zip"):
+        select_eta(run, [1])
+    assert select_eta_below(root, [0, 100], validation_tasks=4)[0][1] == selection
+    assert select_eta_below(root, [1], validation_tasks=4) == [(run, None, False)]
+    capsys.readouterr()
+    monkeypatch.setenv("COLUMNS", "200")  # a table row on one line
+    assert cli_main(["select-eta", str(root), "--etas", "1", "--validation-tasks", "4"]) == 0
+    assert "simple/astar-qmix/seed_0" in capsys.readouterr().out.split("no model.zip")[0].splitlines()[-1]
     # a broken selection file is named, never read as no selection
     (root / "simple" / "astar-qmix" / "seed_0" / "eta_selection.json").write_text("{")
     with pytest.raises(ValueError, match="eta_selection.json is not readable JSON"):

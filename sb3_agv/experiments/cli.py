@@ -67,7 +67,8 @@ def register(subparsers) -> None:
         description="For every complete random-task run of a guided method (astar-qmix, astar-selection) below "
         "RUNS: test the model at each candidate eta on validation tasks disjoint from its test tasks, choose the "
         "eta that solves the most (a tie: the smallest), test the run at it on its own test tasks and write "
-        "eta_selection.json to the run folder; sb3-agv report then shows these tests as a second row.",
+        "eta_selection.json to the run folder (a run whose model.zip was not kept is listed and left); "
+        "sb3-agv report then shows these tests as a second row.",
     )
     select.add_argument("runs", type=Path, help="the sweep root (the --out of sb3-agv sweep --preset random-tasks)")
     select.add_argument("--etas", type=float, nargs="+", required=True, metavar="ETA", help="the candidate etas (>= 0)")
@@ -156,15 +157,19 @@ def select_eta_command(args: argparse.Namespace) -> int:
     except ValueError as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
-    etas = results[0][1]["etas"]
+    etas = sorted({float(eta) for eta in args.etas})  # as select_eta_below checked and sorted them
     table = Table(title=f"tasks solved: validation ({args.validation_tasks} per run) at each eta, then the run's "
                         "test at the trained and at the chosen eta")
     for column in ("run", "trained eta", *(f"validation, eta {eta:g}" for eta in etas), "chosen eta",
                    "test, trained eta", "test, chosen eta", "made"):
         table.add_column(column, overflow="fold")
     for folder, selection, made in results:
+        name = escape(str(folder.relative_to(args.runs)))
+        if selection is None:
+            table.add_row(name, *["-"] * (len(etas) + 4), "no model.zip")
+            continue
         test = load_run(folder).evaluation["episodes"]
-        table.add_row(escape(str(folder.relative_to(args.runs))), f"{selection['training_eta']:g}",
+        table.add_row(name, f"{selection['training_eta']:g}",
                       *(str(n) for n in selection["validation_solved"]), f"{selection['eta']:g}",
                       f"{sum(e['success'] for e in test)} of {len(test)}",
                       f"{sum(e['success'] for e in selection['evaluation']['episodes'])} of {len(test)}",

@@ -27,6 +27,7 @@ from sb3_agv.evaluation import evaluate
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed
 from sb3_agv.experiments.runs import (
     ETA_SELECTION_FILE,
+    MODEL_FILE,
     find_runs,
     read_eta_selection,
     read_spec,
@@ -44,6 +45,20 @@ def is_selectable(folder: Union[str, PathLike]) -> bool:
     run of a guided method (:attr:`~sb3_agv.methods.Method.guided_exploration`)."""
     spec = read_spec(folder)
     return spec.random_tasks and spec.method_entry.guided_exploration and run_status(folder) == "complete"
+
+
+def _candidates(etas: Sequence[float], validation_tasks: int) -> list[float]:
+    """The candidate etas sorted, each once.
+
+    Raises:
+        ValueError: no candidate, a negative one, or fewer than one validation task.
+    """
+    candidates = sorted({float(eta) for eta in etas})
+    if not candidates or candidates[0] < 0:
+        raise ValueError(f"the candidate etas must be at least one value, each >= 0, got {list(etas)}")
+    if validation_tasks < 1:
+        raise ValueError(f"validation_tasks must be >= 1, got {validation_tasks}")
+    return candidates
 
 
 def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_tasks: int = VALIDATION_TASKS) -> dict:
@@ -64,21 +79,20 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
 
     Raises:
         ValueError: the run is not complete, not a random-task run or not of a guided method
-            (named), no candidate, a negative candidate or fewer than one validation task.
+            (named), has no ``model.zip`` (not every sweep keeps its models), no candidate, a
+            negative candidate or fewer than one validation task.
     """
     from sb3_agv.qmix import QMIX  # torch: only here, not for the report
 
     folder = Path(folder)
-    etas = sorted({float(eta) for eta in etas})
-    if not etas or etas[0] < 0:
-        raise ValueError(f"the candidate etas must be at least one value, each >= 0, got {etas}")
-    if validation_tasks < 1:
-        raise ValueError(f"validation_tasks must be >= 1, got {validation_tasks}")
+    etas = _candidates(etas, validation_tasks)
     if not is_selectable(folder):
         raise ValueError(f"{folder} is not a complete random-task run of a guided method (astar-qmix, "
                          "astar-selection): it has no test-time eta to choose")
+    if not (folder / MODEL_FILE).is_file():
+        raise ValueError(f"{folder} has no {MODEL_FILE} (the model was not kept): there is nothing to test")
     spec = read_spec(folder)
-    model = QMIX.load(folder / "model.zip")
+    model = QMIX.load(folder / MODEL_FILE)
     training_eta = model.eta
     first_validation_seed = evaluation_seed(spec) + spec.eval_episodes
 
@@ -109,12 +123,13 @@ def select_eta_below(
     validation_tasks: int = VALIDATION_TASKS,
     layouts: Optional[Sequence[str]] = None,
     redo: bool = False,
-) -> list[tuple[Path, dict, bool]]:
+) -> list[tuple[Path, Optional[dict], bool]]:
     """:func:`select_eta` for every selectable run below the sweep root ``root``.
 
     A run whose ``eta_selection.json`` was made with the same candidates and number of
     validation tasks is kept (the test is deterministic), unless ``redo``; one made with
-    other settings is made again.
+    other settings is made again. A run without its ``model.zip`` (a sweep root may keep only
+    some models) is listed with no selection.
 
     Args:
         root: the sweep root.
@@ -123,12 +138,13 @@ def select_eta_below(
         redo: make every selection again.
 
     Returns:
-        Per run, in folder order: ``(folder, selection, made)``, ``made`` False for a kept one.
+        Per run, in folder order: ``(folder, selection, made)``, ``made`` False for a kept one;
+        ``selection`` is None for a run without its model.
 
     Raises:
         ValueError: ``root`` holds no selectable run (of those layouts), or a bad argument.
     """
-    wanted = sorted({float(eta) for eta in etas})
+    wanted = _candidates(etas, validation_tasks)
     folders = [folder for folder in find_runs(root)[0] if is_selectable(folder)
                and (layouts is None or read_spec(folder).layout in layouts)]
     if not folders:
@@ -139,6 +155,8 @@ def select_eta_below(
         kept = None if redo else read_eta_selection(folder)
         if kept is not None and kept.get("etas") == wanted and kept.get("validation_tasks") == validation_tasks:
             results.append((folder, kept, False))
+        elif not (folder / MODEL_FILE).is_file():
+            results.append((folder, None, False))
         else:
             results.append((folder, select_eta(folder, wanted, validation_tasks), True))
     return results
