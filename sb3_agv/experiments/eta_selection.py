@@ -1,9 +1,9 @@
 """A guided fleet's test-time eta, chosen on validation tasks and never on its test.
 
 A guided QMIX (A*-QMIX, A*-Guided Selection only) acts on the scores ``Q + eta G``. Which eta
-is best at test depends on the layout and the model, and not always on the one it trained
-with: docs/results measured models that solve 70 unseen tasks of 100 at eta 0.1 and 98 at
-eta 1 on one layout, and others that lose 5 tasks from 0.1 to 1 on another. Choosing eta on the
+is best at test depends on the layout and the model, and is not always the one it trained
+with: docs/results measured a large model that solves 70 unseen tasks of 100 at eta 0.1 and 98
+at eta 1, and complex models that lose 5-7 tasks from 0.1 to 1. Choosing eta on the
 test tasks would flatter the test, so :func:`select_eta` chooses it on **validation tasks**:
 random tasks whose reset seeds follow the run's test tasks' (``UNSEEN_TASK_SEED +
 eval_episodes + k`` for ``k < validation_tasks``), so they are disjoint from the test (and, as
