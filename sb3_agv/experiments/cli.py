@@ -148,7 +148,7 @@ def sweep_command(args: argparse.Namespace) -> int:
 def select_eta_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv select-eta``; exit status 2 when ``runs`` holds no guided random-task run,
     a bad run file or a bad argument."""
-    from sb3_agv.experiments.eta_selection import select_eta_below
+    from sb3_agv.experiments.eta_selection import candidate_etas, select_eta_below
     from sb3_agv.experiments.runs import load_run
 
     console = Console()
@@ -157,7 +157,7 @@ def select_eta_command(args: argparse.Namespace) -> int:
     except ValueError as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
-    etas = sorted({float(eta) for eta in args.etas})  # as select_eta_below checked and sorted them
+    etas = candidate_etas(args.etas, args.validation_tasks)  # the columns, in the order of validation_solved
     table = Table(title=f"tasks solved: validation ({args.validation_tasks} per run) at each eta, then the run's "
                         "test at the trained and at the chosen eta")
     for column in ("run", "trained eta", *(f"validation, eta {eta:g}" for eta in etas), "chosen eta",

@@ -47,8 +47,8 @@ def is_selectable(folder: Union[str, PathLike]) -> bool:
     return spec.random_tasks and spec.method_entry.guided_exploration and run_status(folder) == "complete"
 
 
-def _candidates(etas: Sequence[float], validation_tasks: int) -> list[float]:
-    """The candidate etas sorted, each once.
+def candidate_etas(etas: Sequence[float], validation_tasks: int) -> list[float]:
+    """The candidate etas sorted, each once (as :func:`select_eta` tries them and records them).
 
     Raises:
         ValueError: no candidate, a negative one, or fewer than one validation task.
@@ -85,7 +85,7 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
     from sb3_agv.qmix import QMIX  # torch: only here, not for the report
 
     folder = Path(folder)
-    etas = _candidates(etas, validation_tasks)
+    etas = candidate_etas(etas, validation_tasks)
     if not is_selectable(folder):
         raise ValueError(f"{folder} is not a complete random-task run of a guided method (astar-qmix, "
                          "astar-selection): it has no test-time eta to choose")
@@ -144,7 +144,7 @@ def select_eta_below(
     Raises:
         ValueError: ``root`` holds no selectable run (of those layouts), or a bad argument.
     """
-    wanted = _candidates(etas, validation_tasks)
+    wanted = candidate_etas(etas, validation_tasks)
     folders = [folder for folder in find_runs(root)[0] if is_selectable(folder)
                and (layouts is None or read_spec(folder).layout in layouts)]
     if not folders:
@@ -162,4 +162,4 @@ def select_eta_below(
     return results
 
 
-__all__ = ["VALIDATION_TASKS", "is_selectable", "select_eta", "select_eta_below"]
+__all__ = ["VALIDATION_TASKS", "candidate_etas", "is_selectable", "select_eta", "select_eta_below"]
