@@ -750,16 +750,20 @@ def test_ratios_to_cbs_count_only_the_tasks_both_solved():
     assert ratios_to_reference([seed_0], None) == (None, None, 0)
 
 
-@pytest.fixture(scope="module")
-def guided_random_task_sweep(tmp_path_factory):
+def _guided_random_task_plan() -> SweepPlan:
     """A*-QMIX and QMIX trained 4 episodes on random tasks of simple, tested on 3 unseen tasks, with CBS."""
     from sb3_agv.experiments.plans import RANDOM_TASK_ENV, smoke_hyperparameters
 
-    plan = SweepPlan(name="guided", description="", layouts=("simple",), methods=("astar-qmix", "qmix", "cbs"),
+    return SweepPlan(name="guided", description="", layouts=("simple",), methods=("astar-qmix", "qmix", "cbs"),
                      seeds=(0,), episodes=4, eval_episodes=3, hyperparameters=smoke_hyperparameters,
                      env_kwargs=RANDOM_TASK_ENV)
+
+
+@pytest.fixture(scope="module")
+def guided_random_task_sweep(tmp_path_factory):
+    """The runs of :func:`_guided_random_task_plan`."""
     root = tmp_path_factory.mktemp("guided") / "runs"
-    assert not run_sweep(plan, root, workers=1, console=_quiet_console()).failed
+    assert not run_sweep(_guided_random_task_plan(), root, workers=1, console=_quiet_console()).failed
     return root
 
 
@@ -824,3 +828,27 @@ def test_the_report_shows_the_test_at_the_validated_eta_as_a_second_row(guided_r
         load_run(root / "simple" / "astar-qmix" / "seed_0")
     assert cli_main(["select-eta", str(root / "simple" / "cbs"), "--etas", "1"]) == 2
     assert "no complete random-task run of a guided method" in capsys.readouterr().out
+
+
+def test_a_sweep_with_select_eta_chooses_the_eta_of_its_guided_runs(tmp_path, capsys, monkeypatch):
+    from sb3_agv.experiments import cli as experiments_cli
+
+    monkeypatch.setattr(experiments_cli, "get_plan", lambda name: _guided_random_task_plan())
+    root = tmp_path / "runs"
+    # refused before any run: a selection without a guided run, a bad candidate
+    assert cli_main(["sweep", "--out", str(root), "--methods", "qmix", "cbs", "--select-eta", "1"]) == 2
+    assert "this selection has none" in capsys.readouterr().out and not root.exists()
+    assert cli_main(["sweep", "--out", str(root), "--select-eta", "-1"]) == 2
+    assert "each >= 0" in capsys.readouterr().out and not root.exists()
+    assert cli_main(["sweep", "--out", str(root), "--methods", "astar-qmix", "cbs", "--workers", "1",
+                     "--select-eta", "100", "0", "--validation-tasks", "4"]) == 0
+    assert "tasks solved: validation (4 per run)" in capsys.readouterr().out
+    selection = load_run(root / "simple" / "astar-qmix" / "seed_0").eta_selection
+    assert selection["etas"] == [0.0, 100.0] and selection["validation_tasks"] == 4
+    assert selection["eta"] == [0.0, 100.0][selection["validation_solved"].index(max(selection["validation_solved"]))]
+    assert load_run(root / "simple" / "cbs" / "seed_0").eta_selection is None
+    # a second sweep skips the complete runs and keeps the selection made with the same settings
+    monkeypatch.setenv("COLUMNS", "200")
+    assert cli_main(["sweep", "--out", str(root), "--methods", "astar-qmix", "cbs", "--workers", "1",
+                     "--select-eta", "0", "100", "--validation-tasks", "4"]) == 0
+    assert "kept" in capsys.readouterr().out

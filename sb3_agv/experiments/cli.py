@@ -9,6 +9,7 @@ Examples::
     sb3-agv sweep --preset random-tasks --out runs/ --env distance_map=parked --layouts congested
     sb3-agv sweep --preset random-tasks --out runs/ --episodes 10000 --layouts large --methods astar-qmix
     sb3-agv sweep --preset paper --out runs/ --set td_lambda=0 --layouts simple --methods qmix astar-qmix
+    sb3-agv sweep --preset random-tasks --out runs/ --env observation=guided --layouts simple --select-eta 0.1 1 10
     sb3-agv select-eta runs/ --etas 0.1 1 10 --validation-tasks 200
     sb3-agv report runs/ --out docs/results
 """
@@ -57,6 +58,11 @@ def register(subparsers) -> None:
                             "(values are read as JSON where they parse, else as text)")
     sweep.add_argument("--episodes", type=int, default=None, metavar="N",
                        help="training episodes per learned run instead of the plan's (planners and the control train none)")
+    sweep.add_argument("--select-eta", dest="select_etas", type=float, nargs="+", default=None, metavar="ETA",
+                       help="after the runs, choose each guided random-task run's test-time eta among these on "
+                            "validation tasks and test it there, as sb3-agv select-eta does (random-task plans only)")
+    sweep.add_argument("--validation-tasks", type=int, default=VALIDATION_TASKS, metavar="N",
+                       help=f"validation tasks per run of --select-eta (default {VALIDATION_TASKS})")
     sweep.add_argument("--dry-run", action="store_true",
                        help="list the runs and their status and estimate the CPU and wall time, run nothing")
     sweep.set_defaults(func=sweep_command)
@@ -93,7 +99,8 @@ def register(subparsers) -> None:
 
 def sweep_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv sweep``; exit status 1 when a run failed, 2 for a bad selection, runs in
-    ``--out`` made with other settings, or an unavailable backend."""
+    ``--out`` made with other settings, ``--select-eta`` on a selection without a guided
+    random-task run, or an unavailable backend."""
     from sb3_agv.experiments.sweep import BackendUnavailable, plan_sweep, run_sweep
 
     console = Console()
@@ -103,6 +110,8 @@ def sweep_command(args: argparse.Namespace) -> int:
         if args.episodes is not None:
             plan = plan.with_episodes(args.episodes)
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
+        if args.select_etas is not None:
+            _check_eta_selection(planned, args.select_etas, args.validation_tasks)
     except (TypeError, ValueError) as exc:  # a bad env option, setting or selection, or complete runs made with other settings
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
@@ -142,14 +151,39 @@ def sweep_command(args: argparse.Namespace) -> int:
     )
     for folder, error in result.failed:
         console.print(f"[red]failed[/red] {folder}: {escape(error)}")
+    if args.select_etas is not None:
+        from sb3_agv.experiments.eta_selection import select_eta_below
+
+        # every complete guided run of the selection's layouts below --out, those of earlier sweeps too
+        # (a kept selection with the same settings is not made again)
+        try:
+            results = select_eta_below(args.out, args.select_etas, args.validation_tasks, args.layouts)
+        except ValueError as exc:  # every guided run of the selection failed
+            console.print(f"[red]no eta selection:[/red] {escape(str(exc))}")
+            return 1
+        _print_eta_selections(console, args.out, results, args.select_etas, args.validation_tasks)
     return 1 if result.failed else 0
+
+
+def _check_eta_selection(planned, etas: list[float], validation_tasks: int) -> None:
+    """Refuse ``--select-eta`` before any run when its settings are bad or the selection has no
+    guided random-task run (there would be no eta to choose).
+
+    Raises:
+        ValueError: naming the problem.
+    """
+    from sb3_agv.experiments.eta_selection import candidate_etas
+
+    candidate_etas(etas, validation_tasks)
+    if not any(run.spec.random_tasks and run.spec.method_entry.guided_exploration for run in planned):
+        raise ValueError("--select-eta chooses the test-time eta of guided random-task runs (astar-qmix, "
+                         "astar-selection on a random-task plan), and this selection has none")
 
 
 def select_eta_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv select-eta``; exit status 2 when ``runs`` holds no guided random-task run,
     a bad run file or a bad argument."""
-    from sb3_agv.experiments.eta_selection import candidate_etas, select_eta_below
-    from sb3_agv.experiments.runs import load_run
+    from sb3_agv.experiments.eta_selection import select_eta_below
 
     console = Console()
     try:
@@ -157,14 +191,24 @@ def select_eta_command(args: argparse.Namespace) -> int:
     except ValueError as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
-    etas = candidate_etas(args.etas, args.validation_tasks)  # the columns, in the order of validation_solved
-    table = Table(title=f"tasks solved: validation ({args.validation_tasks} per run) at each eta, then the run's "
+    _print_eta_selections(console, args.runs, results, args.etas, args.validation_tasks)
+    return 0
+
+
+def _print_eta_selections(console: Console, root: Path, results, etas: list[float], validation_tasks: int) -> None:
+    """The table of :func:`~sb3_agv.experiments.eta_selection.select_eta_below`'s ``results``
+    for the runs below ``root``."""
+    from sb3_agv.experiments.eta_selection import candidate_etas
+    from sb3_agv.experiments.runs import load_run
+
+    etas = candidate_etas(etas, validation_tasks)  # the columns, in the order of validation_solved
+    table = Table(title=f"tasks solved: validation ({validation_tasks} per run) at each eta, then the run's "
                         "test at the trained and at the chosen eta")
     for column in ("run", "trained eta", *(f"validation, eta {eta:g}" for eta in etas), "chosen eta",
                    "test, trained eta", "test, chosen eta", "made"):
         table.add_column(column, overflow="fold")
     for folder, selection, made in results:
-        name = escape(str(folder.relative_to(args.runs)))
+        name = escape(str(folder.relative_to(root)))
         if selection is None:
             table.add_row(name, *["-"] * (len(etas) + 4), "no model.zip")
             continue
@@ -175,7 +219,6 @@ def select_eta_command(args: argparse.Namespace) -> int:
                       f"{sum(e['success'] for e in selection['evaluation']['episodes'])} of {len(test)}",
                       "now" if made else "kept")
     console.print(table)
-    return 0
 
 
 def _key_values(pairs: list[str], flag: str) -> dict:
