@@ -175,3 +175,23 @@ def test_evaluate_epsilon_greedily_breaks_some_standoffs(capsys):
     assert "epsilon must be in [0, 1]" in capsys.readouterr().out
     assert main(["evaluate", "cbs", "--layout", "simple", "--epsilon", "0.1"]) == 2
     assert "a planner's plan is replayed" in capsys.readouterr().out
+
+
+def test_evaluate_with_a_standoff_breaker(capsys):
+    from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+
+    # unseen tasks 7-11 (the control's tie-break seeded with --seed): the greedy control leaves
+    # AGVs stuck in three of them; moving every AGV that stood still for 6 steps off its goal
+    # frees two
+    argv = ["evaluate", "astar-greedy", "--layout", "congested", "--task", "random", "--on-target", "stay",
+            "--distance-map", "parked", "--max-steps", "100", "--episodes", "5", "--seed", str(UNSEEN_TASK_SEED + 7)]
+    successes = []
+    for extra in ([], ["--standoff-patience", "6"]):
+        assert main([*argv, *extra]) == 0
+        out = capsys.readouterr().out
+        successes.append(next(line for line in out.splitlines() if "Success" in line))
+    assert "40.0%" in successes[0] and "80.0%" in successes[1] and "standoff patience 6" in out
+    assert main([*argv, "--standoff-patience", "0"]) == 2
+    assert "patience must be an integer >= 1" in capsys.readouterr().out
+    assert main(["evaluate", "cbs", "--layout", "simple", "--standoff-patience", "3"]) == 2
+    assert "a planner's plan is replayed" in capsys.readouterr().out

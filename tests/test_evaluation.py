@@ -8,12 +8,13 @@ import pytest
 from rich.console import Console
 
 from sb3_agv.envs import LAYOUTS, DistanceOracle, GridMap, Scenario, make_env, observation_cells
-from sb3_agv.envs.actions import LEFT, RIGHT, STOP
+from sb3_agv.envs.actions import LEFT, RIGHT, STOP, UP
 from sb3_agv.evaluation import (
     TABLE2_COLUMNS,
     AStarGreedyPolicy,
     EpsilonGreedyFleet,
     RandomPolicy,
+    StandoffBreaker,
     evaluate,
     make_control,
     results_table,
@@ -355,3 +356,50 @@ def test_epsilon_greedy_fleet_moves_at_random_only_onto_free_cells_and_is_seeded
     assert 0.1 < share < 0.25  # a random move picks the greedy one too, one time in (free moves)
     with pytest.raises(ValueError, match="epsilon must be in"):
         EpsilonGreedyFleet(FixedFleet(), env.grid, 1.5)
+
+
+def test_standoff_breaker_moves_an_agv_that_stood_still_for_patience_steps():
+    env = make_env(OPEN, task=Scenario(((1, 2), (0, 0)), ((1, 4), (0, 0))), on_target="nothing", max_steps=10)
+    observations, _ = env.reset()
+    obs = np.stack([observations[agent] for agent in env.possible_agents])
+    preference = np.array([[0.1, 0.3, 0.5, 0.2, 1.0], [0.0, 0.0, 0.0, 0.0, 1.0]])  # both rank stop first
+
+    class WaitingFleet:  # waits for ever; AGV 1 stands on its goal
+        def act(self, observations, env_state=None, hidden=None, episode_start=False):
+            return np.full(2, STOP), preference.copy(), "state"
+
+    breaker = StandoffBreaker(WaitingFleet(), env.grid, patience=2)
+    steps = [breaker.act(obs, env.state(), None, episode_start=(k == 0)) for k in range(4)]
+    assert [int(actions[0]) for actions, _, _ in steps] == [STOP, STOP, LEFT, LEFT]  # still 0, 1, then 2 and 3 steps
+    actions, scores, hidden = steps[2]
+    assert scores[0, STOP] < scores[0, :STOP].min() and (scores[0, :STOP] == preference[0, :STOP]).all()
+    assert actions[1] == STOP and (scores[1] == preference[1]).all()  # on its goal: left to wait
+    assert hidden == "state"
+    # a new episode counts again; a fleet without scores is ranked by its actions (stop next)
+    assert breaker.act(obs, env.state(), None, episode_start=True)[0][0] == STOP
+
+    class ActionFleet:
+        def act(self, observations, env_state=None, hidden=None, episode_start=False):
+            return np.full(2, STOP), None, None
+
+    breaker = StandoffBreaker(ActionFleet(), env.grid, patience=1)
+    breaker.act(obs, env.state(), None, episode_start=True)
+    actions, scores, _ = breaker.act(obs, env.state())
+    assert actions[0] == UP and scores[0, STOP] < scores[0, :STOP].min()  # the first move in action order
+    for patience in (0, 1.5, True):
+        with pytest.raises(ValueError, match="patience must be an integer >= 1"):
+            StandoffBreaker(ActionFleet(), env.grid, patience=patience)
+
+
+def test_standoff_breaker_frees_the_control_from_standoffs_on_congested():
+    from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+
+    # unseen tasks 7-11 of the experiments: the greedy control leaves AGVs stuck in two of them
+    env = make_env("congested", task="random", on_target="stay", max_steps=100, distance_map="parked", seed=0)
+    plain = evaluate(AStarGreedyPolicy(env, seed=0), env, n_episodes=5, seed=UNSEEN_TASK_SEED + 7)
+    freed = evaluate(StandoffBreaker(AStarGreedyPolicy(env, seed=0), env.grid, patience=6), env, n_episodes=5,
+                     seed=UNSEEN_TASK_SEED + 7)
+    assert [e.success for e in plain.episodes] == [True, False, True, True, False]
+    assert [e.stuck for e in plain.episodes][1] > 0 and [e.stuck for e in plain.episodes][4] > 0
+    assert freed.success_rate == 1.0 and freed.executed_collisions == 0
+    assert freed.oracle_queries > 0  # the wrapped control's lookups are counted through the wrapper

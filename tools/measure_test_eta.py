@@ -27,14 +27,19 @@ trained on the static map, guided at test time around the parked AGVs; the contr
 run again with it too. ``--epsilon E`` tests every fleet, the controls included (run again),
 epsilon-greedily: each AGV takes a random available move with probability E per step
 (:class:`~sb3_agv.evaluation.EpsilonGreedyFleet`, seeded 0), instead of the greedy test.
+``--standoff-patience K`` tests every fleet, the controls included (run again), with the
+standoff breaker: an AGV that has stood still off its goal for K steps ranks stop last
+(:class:`~sb3_agv.evaluation.StandoffBreaker`).
 
     python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
-        [--controls FOLDER] [--tasks N [--first-task K]] [--distance-map MAP] [--epsilon E] [--out FOLDER]
+        [--controls FOLDER] [--tasks N [--first-task K]] [--distance-map MAP] [--epsilon E]
+        [--standoff-patience K] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
 sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*`` (with
 ``--first-task K``, ``..._<N>_tasks_from_<K>.*``); with ``--distance-map MAP`` other than the
-run's, ``..._<MAP>_distances.*``; with ``--epsilon E``, ``..._epsilon_<E>.*``.
+run's, ``..._<MAP>_distances.*``; with ``--epsilon E``, ``..._epsilon_<E>.*``; with
+``--standoff-patience K``, ``..._patience_<K>.*``.
 """
 
 from __future__ import annotations
@@ -49,7 +54,7 @@ from rich.console import Console
 
 from sb3_agv import QMIX
 from sb3_agv.envs.config import DISTANCE_MAPS
-from sb3_agv.evaluation import EpsilonGreedyFleet, evaluate
+from sb3_agv.evaluation import EpsilonGreedyFleet, StandoffBreaker, evaluate
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.metrics import mcnemar_p_value
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
@@ -90,6 +95,9 @@ def main() -> None:
     parser.add_argument("--epsilon", type=float, default=0.0,
                         help="test every fleet epsilon-greedily with this share of random moves (default 0: greedy); "
                              "the controls run again with it")
+    parser.add_argument("--standoff-patience", type=int, default=None, metavar="K",
+                        help="test every fleet with the standoff breaker: an AGV still off its goal for K steps ranks "
+                             "stop last (default: none); the controls run again with it")
     parser.add_argument("--out", type=Path, default=None, help="default: the folder above the sweep's runs/")
     args = parser.parse_args()
     if args.tasks is not None and args.tasks < 1:
@@ -100,6 +108,8 @@ def main() -> None:
         raise SystemExit(f"--first-task must be at least 0, got {args.first_task}")
     if not 0.0 <= args.epsilon <= 1.0:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if args.standoff_patience is not None and args.standoff_patience < 1:
+        raise SystemExit(f"--standoff-patience must be at least 1 (steps), got {args.standoff_patience}")
     spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
     if not spec.random_tasks:
         raise SystemExit(f"{args.run} is not a random-task run: its test is one fixed task")
@@ -122,6 +132,8 @@ def main() -> None:
     n_tasks = args.tasks or spec.eval_episodes
 
     def test(fleet, env) -> list[dict]:
+        if args.standoff_patience:
+            fleet = StandoffBreaker(fleet, env.grid, args.standoff_patience)
         if args.epsilon:
             fleet = EpsilonGreedyFleet(fleet, env.grid, args.epsilon, seed=0)
         return evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec) + args.first_task).to_dict()["episodes"]
@@ -132,7 +144,7 @@ def main() -> None:
         return test(model.policy_for(env), env)
 
     def control_episodes(folder: Path) -> list[dict]:
-        if args.tasks is None and not other_map and not args.epsilon:  # the run's own test
+        if args.tasks is None and not other_map and not args.epsilon and not args.standoff_patience:  # the run's own test
             return json.loads((folder / "eval.json").read_text())["episodes"]
         control = tested(RunSpec.from_dict(json.loads((folder / "config.json").read_text())))
         env = evaluation_env(control)
@@ -166,13 +178,15 @@ def main() -> None:
     command += f" --first-task {args.first_task}" if args.first_task else ""
     command += f" --distance-map {args.distance_map}" if args.distance_map else ""
     command += f" --epsilon {args.epsilon:g}" if args.epsilon else ""
+    command += f" --standoff-patience {args.standoff_patience}" if args.standoff_patience else ""
     command += f" --out {args.out}" if args.out else ""
     table = TextTable(
         title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds"
               + (f", after the first {args.first_task}" if args.first_task else "") + "), "
               + f"model trained with eta {training_eta:g} on {trained_map} distances"
               + (f", tested on {args.distance_map} distances" if other_map else "")
-              + (f", epsilon {args.epsilon:g} at test" if args.epsilon else ""),
+              + (f", epsilon {args.epsilon:g} at test" if args.epsilon else "")
+              + (f", standoff patience {args.standoff_patience} at test" if args.standoff_patience else ""),
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)", "SoC / CBS"),
         rows=tuple((row["fleet"], "-" if row["eta"] is None else f"{row['eta']:g}", f"{row['solved']} of {row['tasks']}",
                     "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}",
@@ -183,6 +197,7 @@ def main() -> None:
     stem += f"_from_{args.first_task}" if args.first_task else ""
     stem += f"_{args.distance_map}_distances" if other_map else ""
     stem += f"_epsilon_{args.epsilon:g}" if args.epsilon else ""
+    stem += f"_patience_{args.standoff_patience}" if args.standoff_patience else ""
     (out / f"{stem}.md").write_text(text)
     (out / f"{stem}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
     console.print(text)

@@ -14,6 +14,7 @@ from sb3_agv.evaluation.harness import (
 )
 from sb3_agv.evaluation.loading import load_model
 from sb3_agv.evaluation.noise import EpsilonGreedyFleet
+from sb3_agv.evaluation.standoffs import StandoffBreaker
 
 __all__ = [
     "AStarGreedyPolicy",
@@ -24,6 +25,7 @@ __all__ = [
     "EvaluationResult",
     "FleetEvalCallback",
     "RandomPolicy",
+    "StandoffBreaker",
     "evaluate",
     "load_model",
     "make_control",

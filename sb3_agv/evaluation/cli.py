@@ -9,6 +9,7 @@ Examples::
     sb3-agv evaluate astar_qmix_congested.zip --layout congested --on-target stay --distance-map parked --eta 10
     sb3-agv evaluate astar_qmix_random.zip --layout large --task random --on-target stay --max-steps 100 --episodes 100 --seed 1000000
     sb3-agv evaluate astar_qmix_random.zip --layout congested --task random --on-target stay --distance-map parked --eta 10 --epsilon 0.05
+    sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --standoff-patience 6
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
 """
 
@@ -65,6 +66,9 @@ def register(subparsers) -> None:
     evaluate.add_argument("--epsilon", type=float, default=0.0,
                           help="a fleet's share of random moves per AGV and step, in [0, 1] (default 0: the greedy "
                                "test; seeded with --seed); not for planners")
+    evaluate.add_argument("--standoff-patience", type=int, default=None, metavar="K",
+                          help="move every AGV that has stood still off its goal for K steps: it ranks stop last "
+                               "(sb3_agv.evaluation.StandoffBreaker); not for planners")
     evaluate.set_defaults(func=evaluate_command)
 
     lifelong = subparsers.add_parser(
@@ -181,13 +185,20 @@ def solve_command(args: argparse.Namespace) -> int:
 def evaluate_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv evaluate``; exit status 2 on bad input (file, method, layout, agent count)."""
     from sb3_agv.evaluation.harness import evaluate, results_table
+    from sb3_agv.evaluation.noise import EpsilonGreedyFleet
+    from sb3_agv.evaluation.standoffs import StandoffBreaker
 
     console = Console()
     try:
         env = _env_from_arguments(args)
         method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
+        if args.standoff_patience is not None:
+            method = _acting_fleet(method, "--standoff-patience moves stuck AGVs")
+            method = StandoffBreaker(method, env.grid, args.standoff_patience)
+            title = f"{title}, standoff patience {args.standoff_patience}"
         if args.epsilon:
-            method, title = _epsilon_greedy(method, env, args.epsilon, args.seed), f"{title}, epsilon {args.epsilon:g}"
+            method = _acting_fleet(method, "--epsilon mixes random moves into a fleet's actions")
+            method, title = EpsilonGreedyFleet(method, env.grid, args.epsilon, seed=args.seed), f"{title}, epsilon {args.epsilon:g}"
         result = evaluate(method, env, n_episodes=args.episodes, seed=args.seed, name=name)
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -197,18 +208,16 @@ def evaluate_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _epsilon_greedy(method, env, epsilon: float, seed: int):
-    """``method`` acting epsilon-greedily on ``env`` (``sb3-agv evaluate --epsilon``).
+def _acting_fleet(method, what: str):
+    """``method``, checked to be a fleet policy that a test-time wrapper can act through.
 
     Raises:
-        ValueError: ``method`` is a planner (its plan is replayed, it takes no actions), or
-            ``epsilon`` is outside [0, 1].
+        ValueError: ``method`` is a planner (its plan is replayed, it takes no actions); the
+            message starts with ``what`` the wrapper does.
     """
-    from sb3_agv.evaluation.noise import EpsilonGreedyFleet
-
     if not callable(getattr(method, "act", None)):
-        raise ValueError("--epsilon mixes random moves into a fleet's actions; a planner's plan is replayed as planned")
-    return EpsilonGreedyFleet(method, env.grid, epsilon, seed=seed)
+        raise ValueError(f"{what}; a planner's plan is replayed as planned")
+    return method
 
 
 #: The name ``sb3-agv lifelong`` gives step-by-step PIBT.
