@@ -14,12 +14,15 @@ no-learning control and the planners, every method on the same unseen tasks (res
   learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse.
 
     python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--distance-map static|parked]
-        [--worlds double warehouse lifelong] [--fleets 32 64] [--eta ETA] [--out docs/results/random_tasks] [--stem transfer]
+        [--worlds double warehouse lifelong] [--fleets 32 64] [--eta ETA] [--standoff-patience K]
+        [--out docs/results/random_tasks] [--stem transfer]
 
 ``--worlds`` picks the measurements (default all three): ``double``, the training layout with
 twice its AGVs (with CBS, and the sum of costs over CBS's on the tasks both solved);
 ``warehouse``, the MovingAI map with 32 and 64 AGVs (``--fleets``); ``lifelong``, the lifelong rows. It
-writes ``STEM.json`` and ``STEM.md`` to ``--out``.
+writes ``STEM.json`` and ``STEM.md`` to ``--out``. ``--standoff-patience K`` tests the learned fleet
+and the control of the one-shot worlds with :class:`~sb3_agv.evaluation.StandoffBreaker` (an AGV
+that has stood still off its goal for K steps ranks stop last); the planners are unchanged.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from rich.console import Console
 from sb3_agv.data import movingai_path
 from sb3_agv.envs import make_env
 from sb3_agv.envs.config import DISTANCE_MAPS
-from sb3_agv.evaluation import AStarGreedyPolicy, evaluate, load_model
+from sb3_agv.evaluation import AStarGreedyPolicy, StandoffBreaker, evaluate, load_model
 from sb3_agv.evaluation.lifelong import LIFELONG_COLUMNS, evaluate_lifelong, lifelong_table
 from sb3_agv.experiments.formatting import TextTable, format_p, format_percent
 from sb3_agv.experiments.metrics import mcnemar_p_value
@@ -88,7 +91,12 @@ def main() -> None:
                         help="weight of G in the model's greedy scores (default: the eta it trained with)")
     parser.add_argument("--out", type=Path, default=Path("docs/results/random_tasks"))
     parser.add_argument("--stem", default="transfer", help="name of the output files, STEM.json and STEM.md")
+    parser.add_argument("--standoff-patience", type=int, default=None, metavar="K",
+                        help="one-shot worlds: move the learned fleet's and the control's AGVs that stood still off "
+                             "their goals for K steps (default: none)")
     args = parser.parse_args()
+    if args.standoff_patience is not None and args.standoff_patience < 1:
+        raise SystemExit(f"--standoff-patience must be at least 1 (steps), got {args.standoff_patience}")
     console = Console(width=200)
     model = load_model(args.model)
     if args.eta is not None:
@@ -103,8 +111,10 @@ def main() -> None:
     for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds), tuple(args.fleets)):
         env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
                        observation=observation, name=label)
-        methods = {LEARNED: model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0),
-                   "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
+        fleets = {LEARNED: model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0)}
+        if args.standoff_patience:
+            fleets = {name: StandoffBreaker(fleet, env.grid, args.standoff_patience) for name, fleet in fleets.items()}
+        methods = {**fleets, "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
         if with_cbs:
             methods["CBS"] = CBS(time_limit=PLANNER_SECONDS)
         results = {name: evaluate(method, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
@@ -125,7 +135,8 @@ def main() -> None:
     eta = model.eta if getattr(model, "guided_exploration", False) else None
     table = TextTable(
         title=f"One-shot unseen tasks ({args.tasks} per world), A*-QMIX trained on {layout} with {model.n_agents} AGVs"
-              + ("" if eta is None else f", tested at eta {eta:g}"),
+              + ("" if eta is None else f", tested at eta {eta:g}")
+              + ("" if args.standoff_patience is None else f", standoff patience {args.standoff_patience} (fleets)"),
         headers=("World", "AGVs", "Method", "Success", "p vs A*-QMIX", "Arrival", "Makespan", "Sum of costs",
                  "SoC / CBS", "s / task"),
         rows=tuple((r["world"], str(r["n_agents"]), r["method"], format_percent(r["success"]),
@@ -156,6 +167,7 @@ def main() -> None:
     record = {"model": str(args.model), "trained_on": {"layout": layout, "n_agents": model.n_agents,
                                                        "shape": list(trained_on.shape)},
               "distance_map": args.distance_map, "observation": observation, "eta": eta,
+              "standoff_patience": args.standoff_patience,
               "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong]}
     json_path, md_path = args.out / f"{args.stem}.json", args.out / f"{args.stem}.md"
     json_path.write_text(json.dumps(record, indent=2) + "\n")
@@ -166,7 +178,9 @@ def main() -> None:
     command = (f"python tools/measure_transfer.py {args.model} --tasks {args.tasks} --steps {args.steps} "
                f"--episodes {args.episodes} --distance-map {args.distance_map} --worlds {' '.join(args.worlds)}"
                + ("" if tuple(args.fleets) == WAREHOUSE_FLEETS else f" --fleets {' '.join(map(str, args.fleets))}")
-               + ("" if args.eta is None else f" --eta {args.eta:g}") + f" --out {args.out} --stem {args.stem}")
+               + ("" if args.eta is None else f" --eta {args.eta:g}")
+               + ("" if args.standoff_patience is None else f" --standoff-patience {args.standoff_patience}")
+               + f" --out {args.out} --stem {args.stem}")
     md_path.write_text(f"# Transfer of `{args.model}`\n\nMade with: `{command}`\n\n" + "\n".join(sections))
     console.print(f"wrote {json_path} and {md_path}")
 
