@@ -840,6 +840,8 @@ def test_a_sweep_with_select_eta_chooses_the_eta_of_its_guided_runs(tmp_path, ca
     assert "this selection has none" in capsys.readouterr().out and not root.exists()
     assert cli_main(["sweep", "--out", str(root), "--select-eta", "-1"]) == 2
     assert "each >= 0" in capsys.readouterr().out and not root.exists()
+    assert cli_main(["sweep", "--out", str(root), "--validation-tasks", "4"]) == 2
+    assert "--validation-tasks sets the validation of --select-eta" in capsys.readouterr().out and not root.exists()
     assert cli_main(["sweep", "--out", str(root), "--methods", "astar-qmix", "cbs", "--workers", "1",
                      "--select-eta", "100", "0", "--validation-tasks", "4"]) == 0
     assert "tasks solved: validation (4 per run)" in capsys.readouterr().out

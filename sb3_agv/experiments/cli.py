@@ -61,7 +61,7 @@ def register(subparsers) -> None:
     sweep.add_argument("--select-eta", dest="select_etas", type=float, nargs="+", default=None, metavar="ETA",
                        help="after the runs, choose each guided random-task run's test-time eta among these on "
                             "validation tasks and test it there, as sb3-agv select-eta does (random-task plans only)")
-    sweep.add_argument("--validation-tasks", type=int, default=VALIDATION_TASKS, metavar="N",
+    sweep.add_argument("--validation-tasks", type=int, default=None, metavar="N",
                        help=f"validation tasks per run of --select-eta (default {VALIDATION_TASKS})")
     sweep.add_argument("--dry-run", action="store_true",
                        help="list the runs and their status and estimate the CPU and wall time, run nothing")
@@ -110,6 +110,10 @@ def sweep_command(args: argparse.Namespace) -> int:
         if args.episodes is not None:
             plan = plan.with_episodes(args.episodes)
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
+        if args.select_etas is None and args.validation_tasks is not None:
+            raise ValueError("--validation-tasks sets the validation of --select-eta, which is not given")
+        if args.validation_tasks is None:
+            args.validation_tasks = VALIDATION_TASKS
         if args.select_etas is not None:
             _check_eta_selection(planned, args.select_etas, args.validation_tasks)
     except (TypeError, ValueError) as exc:  # a bad env option, setting or selection, or complete runs made with other settings
