@@ -158,19 +158,27 @@ def test_solve_picks_the_task_and_the_arrival_semantics(capsys):
     assert " 27 " in capsys.readouterr().out
 
 
-def test_evaluate_epsilon_greedily_breaks_some_standoffs(capsys):
+def _congested_control_success(capsys, episodes: int, first_task: int, extras: list[list[str]]) -> list[str]:
+    """The Success line of ``sb3-agv evaluate astar-greedy`` on congested's unseen tasks from
+    ``first_task`` (around parked AGVs), once per list of extra arguments, and the last output."""
     from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
 
-    # On congested's one-cell aisles the greedy control leaves 2 of these 10 unseen tasks in
-    # standoffs; 5% random moves break one of them.
     argv = ["evaluate", "astar-greedy", "--layout", "congested", "--task", "random", "--on-target", "stay",
-            "--distance-map", "parked", "--max-steps", "100", "--episodes", "10", "--seed", str(UNSEEN_TASK_SEED)]
-    successes = []
-    for extra in ([], ["--epsilon", "0.05"]):
+            "--distance-map", "parked", "--max-steps", "100", "--episodes", str(episodes),
+            "--seed", str(UNSEEN_TASK_SEED + first_task)]
+    lines = []
+    for extra in extras:
         assert main([*argv, *extra]) == 0
         out = capsys.readouterr().out
-        successes.append(next(line for line in out.splitlines() if "Success" in line))
-    assert "80.0%" in successes[0] and "90.0%" in successes[1] and "epsilon 0.05" in out
+        lines.append(next(line for line in out.splitlines() if "Success" in line))
+    return [*lines, out]
+
+
+def test_evaluate_epsilon_greedily_breaks_some_standoffs(capsys):
+    # On congested's one-cell aisles the greedy control leaves 2 of these 10 unseen tasks in
+    # standoffs; 5% random moves break one of them.
+    greedy, noisy, out = _congested_control_success(capsys, 10, 0, [[], ["--epsilon", "0.05"]])
+    assert "80.0%" in greedy and "90.0%" in noisy and "epsilon 0.05" in out
     assert main(["evaluate", "astar-greedy", "--epsilon", "1.5"]) == 2
     assert "epsilon must be in [0, 1]" in capsys.readouterr().out
     assert main(["evaluate", "cbs", "--layout", "simple", "--epsilon", "0.1"]) == 2
@@ -178,20 +186,12 @@ def test_evaluate_epsilon_greedily_breaks_some_standoffs(capsys):
 
 
 def test_evaluate_with_a_standoff_breaker(capsys):
-    from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
-
     # unseen tasks 7-11 (the control's tie-break seeded with --seed): the greedy control leaves
     # AGVs stuck in three of them; moving every AGV that stood still for 6 steps off its goal
     # frees two
-    argv = ["evaluate", "astar-greedy", "--layout", "congested", "--task", "random", "--on-target", "stay",
-            "--distance-map", "parked", "--max-steps", "100", "--episodes", "5", "--seed", str(UNSEEN_TASK_SEED + 7)]
-    successes = []
-    for extra in ([], ["--standoff-patience", "6"]):
-        assert main([*argv, *extra]) == 0
-        out = capsys.readouterr().out
-        successes.append(next(line for line in out.splitlines() if "Success" in line))
-    assert "40.0%" in successes[0] and "80.0%" in successes[1] and "standoff patience 6" in out
-    assert main([*argv, "--standoff-patience", "0"]) == 2
+    greedy, freed, out = _congested_control_success(capsys, 5, 7, [[], ["--standoff-patience", "6"]])
+    assert "40.0%" in greedy and "80.0%" in freed and "standoff patience 6" in out
+    assert main(["evaluate", "astar-greedy", "--standoff-patience", "0"]) == 2
     assert "patience must be an integer >= 1" in capsys.readouterr().out
     assert main(["evaluate", "cbs", "--layout", "simple", "--standoff-patience", "3"]) == 2
     assert "a planner's plan is replayed" in capsys.readouterr().out

@@ -17,10 +17,11 @@ import numpy as np
 from sb3_agv.envs.actions import N_ACTIONS
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.warehouse import observation_cells
+from sb3_agv.evaluation.fleet_wrapper import FleetWrapper
 from sb3_agv.qmix.exploration import available_actions
 
 
-class EpsilonGreedyFleet:
+class EpsilonGreedyFleet(FleetWrapper):
     """A fleet policy that replaces each AGV's action, with probability ``epsilon``, by a
     uniformly random one among the moves that stay on the map and off obstacles (stop included).
 
@@ -43,13 +44,9 @@ class EpsilonGreedyFleet:
     def __init__(self, fleet: Any, grid: GridMap, epsilon: float, seed: Optional[int] = 0):
         if not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
-        self.fleet, self.grid, self.epsilon = fleet, grid, float(epsilon)
+        super().__init__(fleet, grid)
+        self.epsilon = float(epsilon)
         self.rng = np.random.default_rng(seed)
-
-    @property
-    def oracle(self):
-        """The wrapped fleet's distance oracle, if it has one (the harness counts its queries)."""
-        return getattr(self.fleet, "oracle", None)
 
     def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: Any = None,
             episode_start: bool = False):

@@ -26,10 +26,11 @@ from sb3_agv.envs.actions import STOP
 from sb3_agv.envs.conflicts import fallback_scores
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.warehouse import observation_cells
+from sb3_agv.evaluation.fleet_wrapper import FleetWrapper
 from sb3_agv.qmix.exploration import available_actions
 
 
-class StandoffBreaker:
+class StandoffBreaker(FleetWrapper):
     """A fleet policy whose AGVs, once stuck off their goals for ``patience`` steps, move.
 
     Each step the wrapped fleet acts; every AGV on the map that is off its goal and has stood
@@ -54,14 +55,10 @@ class StandoffBreaker:
     def __init__(self, fleet: Any, grid: GridMap, patience: int):
         if isinstance(patience, bool) or int(patience) != patience or patience < 1:
             raise ValueError(f"patience must be an integer >= 1 (steps), got {patience!r}")
-        self.fleet, self.grid, self.patience = fleet, grid, int(patience)
+        super().__init__(fleet, grid)
+        self.patience = int(patience)
         self._cells: Optional[np.ndarray] = None
         self._still: Optional[np.ndarray] = None
-
-    @property
-    def oracle(self):
-        """The wrapped fleet's distance oracle, if it has one (the harness counts its queries)."""
-        return getattr(self.fleet, "oracle", None)
 
     def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: Any = None,
             episode_start: bool = False):
