@@ -21,8 +21,8 @@ no-learning control and the planners, every method on the same unseen tasks (res
 twice its AGVs (with CBS, and the sum of costs over CBS's on the tasks both solved);
 ``warehouse``, the MovingAI map with 32 and 64 AGVs (``--fleets``); ``lifelong``, the lifelong rows. It
 writes ``STEM.json`` and ``STEM.md`` to ``--out``. ``--standoff-patience K`` tests the learned fleet
-and the control of the one-shot worlds with :class:`~sb3_agv.evaluation.StandoffBreaker` (an AGV
-that has stood still off its goal for K steps ranks stop last); the planners are unchanged.
+and the control with :class:`~sb3_agv.evaluation.StandoffBreaker` (an AGV that has stood still off
+its goal for K steps ranks stop last), in every world; the planners and PIBT are unchanged.
 """
 
 from __future__ import annotations
@@ -54,6 +54,8 @@ PLANNER_SECONDS = 10.0
 WORLDS = ("double", "warehouse", "lifelong")
 #: The learned fleet's name in the tables; every other method is compared with it.
 LEARNED = "A*-QMIX"
+#: The no-learning control's name in the tables.
+CONTROL = "A*-greedy (no learning)"
 
 
 def one_shot_worlds(layout: str, n_agents: int, worlds: tuple[str, ...],
@@ -92,11 +94,19 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/results/random_tasks"))
     parser.add_argument("--stem", default="transfer", help="name of the output files, STEM.json and STEM.md")
     parser.add_argument("--standoff-patience", type=int, default=None, metavar="K",
-                        help="one-shot worlds: move the learned fleet's and the control's AGVs that stood still off "
-                             "their goals for K steps (default: none)")
+                        help="move the learned fleet's and the control's AGVs that stood still off their goals for "
+                             "K steps (default: none)")
     args = parser.parse_args()
     if args.standoff_patience is not None and args.standoff_patience < 1:
         raise SystemExit(f"--standoff-patience must be at least 1 (steps), got {args.standoff_patience}")
+
+    def with_breaker(learned, control, env) -> dict:
+        """The learned fleet and the control by name, with the standoff breaker when asked for."""
+        fleets = {LEARNED: learned, CONTROL: control}
+        if args.standoff_patience:
+            fleets = {name: StandoffBreaker(fleet, env.grid, args.standoff_patience) for name, fleet in fleets.items()}
+        return fleets
+
     console = Console(width=200)
     model = load_model(args.model)
     if args.eta is not None:
@@ -111,10 +121,8 @@ def main() -> None:
     for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds), tuple(args.fleets)):
         env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
                        observation=observation, name=label)
-        fleets = {LEARNED: model.policy_for(env), "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0)}
-        if args.standoff_patience:
-            fleets = {name: StandoffBreaker(fleet, env.grid, args.standoff_patience) for name, fleet in fleets.items()}
-        methods = {**fleets, "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
+        methods = {**with_breaker(model.policy_for(env), AStarGreedyPolicy(env, seed=0), env),
+                   "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
         if with_cbs:
             methods["CBS"] = CBS(time_limit=PLANNER_SECONDS)
         results = {name: evaluate(method, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
@@ -156,8 +164,8 @@ def main() -> None:
     for n_agents in (16, 32, 64) if "lifelong" in args.worlds else ():
         env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
                        max_steps=args.steps, observation=observation, name=WAREHOUSE)
-        fleets = {LEARNED: model.policy_for(env), "PIBT": LifelongPIBT(env, seed=0),
-                  "A*-greedy (no learning)": AStarGreedyPolicy(env, seed=0)}
+        learned, control = with_breaker(model.policy_for(env), AStarGreedyPolicy(env, seed=0), env).values()
+        fleets = {LEARNED: learned, "PIBT": LifelongPIBT(env, seed=0), CONTROL: control}
         lifelong += [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
                      for name, fleet in fleets.items()]
     if lifelong:
@@ -173,7 +181,9 @@ def main() -> None:
     json_path.write_text(json.dumps(record, indent=2) + "\n")
     sections = [table.markdown()] if one_shot else []
     if lifelong:
-        sections.append(TextTable(title=f"Lifelong operation, {args.steps} steps x {args.episodes} episodes",
+        sections.append(TextTable(title=f"Lifelong operation, {args.steps} steps x {args.episodes} episodes"
+                                        + ("" if args.standoff_patience is None
+                                           else f", standoff patience {args.standoff_patience} (A*-QMIX, A*-greedy)"),
                                   headers=LIFELONG_COLUMNS, rows=tuple(tuple(r.row()) for r in lifelong)).markdown())
     command = (f"python tools/measure_transfer.py {args.model} --tasks {args.tasks} --steps {args.steps} "
                f"--episodes {args.episodes} --distance-map {args.distance_map} --worlds {' '.join(args.worlds)}"
