@@ -37,8 +37,9 @@ class StandoffBreaker(FleetWrapper):
     on one cell for the last ``patience`` steps (or more) then gets its stop score set below its
     lowest score and intends its best-scored available move instead (the wrapped fleet's choice
     for every other AGV is unchanged). The changed scores go to the env's rule pool, which
-    re-selects a blocked AGV's action by them: a stuck AGV falls back to its next-best move, and
-    to stop only when no move is safe.
+    re-selects a blocked AGV's action by them: a stuck AGV falls back to its next-best move; it
+    stops when no move is safe, or when the pool withdraws its move because the cell's occupant
+    cannot leave (rule 3 of :mod:`sb3_agv.envs.conflicts`).
 
     Args:
         fleet: a fleet policy (``act(observations, env_state, hidden, episode_start) ->
