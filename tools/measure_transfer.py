@@ -100,12 +100,9 @@ def main() -> None:
     if args.standoff_patience is not None and args.standoff_patience < 1:
         raise SystemExit(f"--standoff-patience must be at least 1 (steps), got {args.standoff_patience}")
 
-    def with_breaker(learned, control, env) -> dict:
-        """The learned fleet and the control by name, with the standoff breaker when asked for."""
-        fleets = {LEARNED: learned, CONTROL: control}
-        if args.standoff_patience:
-            fleets = {name: StandoffBreaker(fleet, env.grid, args.standoff_patience) for name, fleet in fleets.items()}
-        return fleets
+    def acting(fleet, env):
+        """The learned fleet or the control as tested: with the standoff breaker when asked for."""
+        return StandoffBreaker(fleet, env.grid, args.standoff_patience) if args.standoff_patience else fleet
 
     console = Console(width=200)
     model = load_model(args.model)
@@ -121,7 +118,7 @@ def main() -> None:
     for label, world, n_agents, with_cbs in one_shot_worlds(layout, model.n_agents, tuple(args.worlds), tuple(args.fleets)):
         env = make_env(world, task="random", n_agents=n_agents, on_target="stay", distance_map=args.distance_map,
                        observation=observation, name=label)
-        methods = {**with_breaker(model.policy_for(env), AStarGreedyPolicy(env, seed=0), env),
+        methods = {LEARNED: acting(model.policy_for(env), env), CONTROL: acting(AStarGreedyPolicy(env, seed=0), env),
                    "LaCAM": LaCAM(time_limit=PLANNER_SECONDS)}
         if with_cbs:
             methods["CBS"] = CBS(time_limit=PLANNER_SECONDS)
@@ -164,8 +161,8 @@ def main() -> None:
     for n_agents in (16, 32, 64) if "lifelong" in args.worlds else ():
         env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
                        max_steps=args.steps, observation=observation, name=WAREHOUSE)
-        learned, control = with_breaker(model.policy_for(env), AStarGreedyPolicy(env, seed=0), env).values()
-        fleets = {LEARNED: learned, "PIBT": LifelongPIBT(env, seed=0), CONTROL: control}
+        fleets = {LEARNED: acting(model.policy_for(env), env), "PIBT": LifelongPIBT(env, seed=0),
+                  CONTROL: acting(AStarGreedyPolicy(env, seed=0), env)}
         lifelong += [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
                      for name, fleet in fleets.items()]
     if lifelong:

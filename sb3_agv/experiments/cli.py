@@ -112,10 +112,9 @@ def sweep_command(args: argparse.Namespace) -> int:
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
         if args.select_etas is None and args.validation_tasks is not None:
             raise ValueError("--validation-tasks sets the validation of --select-eta, which is not given")
-        if args.validation_tasks is None:
-            args.validation_tasks = VALIDATION_TASKS
+        validation_tasks = VALIDATION_TASKS if args.validation_tasks is None else args.validation_tasks
         if args.select_etas is not None:
-            _check_eta_selection(planned, args.select_etas, args.validation_tasks)
+            _check_eta_selection(planned, args.select_etas, validation_tasks)
     except (TypeError, ValueError) as exc:  # a bad env option, setting or selection, or complete runs made with other settings
         console.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
@@ -161,11 +160,11 @@ def sweep_command(args: argparse.Namespace) -> int:
         # every complete guided run of the selection's layouts below --out, those of earlier sweeps too
         # (a kept selection with the same settings is not made again)
         try:
-            results = select_eta_below(args.out, args.select_etas, args.validation_tasks, args.layouts)
+            results = select_eta_below(args.out, args.select_etas, validation_tasks, args.layouts)
         except ValueError as exc:  # every guided run of the selection failed
             console.print(f"[red]no eta selection:[/red] {escape(str(exc))}")
             return 1
-        _print_eta_selections(console, args.out, results, args.select_etas, args.validation_tasks)
+        _print_eta_selections(console, args.out, results, args.select_etas, validation_tasks)
     return 1 if result.failed else 0
 
 
@@ -176,10 +175,10 @@ def _check_eta_selection(planned, etas: list[float], validation_tasks: int) -> N
     Raises:
         ValueError: naming the problem.
     """
-    from sb3_agv.experiments.eta_selection import candidate_etas
+    from sb3_agv.experiments.eta_selection import candidate_etas, has_test_time_eta
 
     candidate_etas(etas, validation_tasks)
-    if not any(run.spec.random_tasks and run.spec.method_entry.guided_exploration for run in planned):
+    if not any(has_test_time_eta(run.spec) for run in planned):
         raise ValueError("--select-eta chooses the test-time eta of guided random-task runs (astar-qmix, "
                          "astar-selection on a random-task plan), and this selection has none")
 

@@ -28,6 +28,7 @@ from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed
 from sb3_agv.experiments.runs import (
     ETA_SELECTION_FILE,
     MODEL_FILE,
+    RunSpec,
     find_runs,
     read_eta_selection,
     read_spec,
@@ -40,11 +41,16 @@ from sb3_agv.experiments.runs import (
 VALIDATION_TASKS = 200
 
 
+def has_test_time_eta(spec: RunSpec) -> bool:
+    """Whether a run of ``spec`` has a test-time eta to choose: a random-task run of a guided
+    method (:attr:`~sb3_agv.methods.Method.guided_exploration`)."""
+    return spec.random_tasks and spec.method_entry.guided_exploration
+
+
 def is_selectable(folder: Union[str, PathLike]) -> bool:
-    """Whether the run in ``folder`` can have its test-time eta chosen: a complete random-task
-    run of a guided method (:attr:`~sb3_agv.methods.Method.guided_exploration`)."""
-    spec = read_spec(folder)
-    return spec.random_tasks and spec.method_entry.guided_exploration and run_status(folder) == "complete"
+    """Whether the run in ``folder`` can have its test-time eta chosen: a complete run that
+    :func:`has_test_time_eta`."""
+    return has_test_time_eta(read_spec(folder)) and run_status(folder) == "complete"
 
 
 def candidate_etas(etas: Sequence[float], validation_tasks: int) -> list[float]:
@@ -162,4 +168,4 @@ def select_eta_below(
     return results
 
 
-__all__ = ["VALIDATION_TASKS", "candidate_etas", "is_selectable", "select_eta", "select_eta_below"]
+__all__ = ["VALIDATION_TASKS", "candidate_etas", "has_test_time_eta", "is_selectable", "select_eta", "select_eta_below"]
