@@ -112,7 +112,7 @@ def classify_motion(paths: list[np.ndarray], goals: np.ndarray) -> dict[str, int
     return {"alone": int(len(driving) == 1), "shuttling": int(shuttling)}
 
 
-def tested_eta(run: Path, spec: RunSpec, test: "TestOptions") -> Optional[float]:
+def tested_eta(run: Path, spec: RunSpec, test: TestOptions) -> Optional[float]:
     """The test-time eta of a learned run under ``test`` (None: the model's own, or a control)."""
     if test.eta is None or spec.method in CONTROL_METHODS:
         return None
@@ -134,7 +134,7 @@ def measure(run: Path, test: TestOptions) -> dict:
         spec = dataclasses.replace(spec, env_kwargs={**spec.env_kwargs, "n_agents": test.agvs})
     env = evaluation_env(spec)
     eta = tested_eta(run, spec, test)
-    # the fleet as the sweep tested it: the control as its run built it, or the model itself
+    # the fleet as the sweep tested it: the control as its run built it, or the model on the test env
     if spec.method in CONTROL_METHODS:
         fleet = run_control(spec, env)
     else:

@@ -11,7 +11,9 @@ no-learning control and the planners, every method on the same unseen tasks (res
   the learned fleet (the exact test on the tasks that exactly one of the two solves; the record
   keeps every method's per-task successes);
 * lifelong operation (``on_target="restart"``): throughput (goals per 100 steps) of the
-  learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse.
+  learned fleet, PIBT and the control with 16, 32 and 64 AGVs on the MovingAI warehouse, and
+  the Welch p-value of PIBT's and the control's deliveries per episode against the learned
+  fleet's (``--episodes`` each, on the same seeded task streams).
 
     python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--distance-map static|parked]
         [--worlds double warehouse lifelong] [--fleets 32 64] [--eta ETA] [--standoff-patience K]
@@ -39,7 +41,7 @@ from sb3_agv.envs.config import DISTANCE_MAPS
 from sb3_agv.evaluation import AStarGreedyPolicy, StandoffBreaker, evaluate, load_model
 from sb3_agv.evaluation.lifelong import LIFELONG_COLUMNS, evaluate_lifelong, lifelong_table
 from sb3_agv.experiments.formatting import TextTable, format_p, format_percent
-from sb3_agv.experiments.metrics import mcnemar_p_value
+from sb3_agv.experiments.metrics import mcnemar_p_value, welch_p_value
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
 from sb3_agv.experiments.unseen import ratios_to_reference
 from sb3_agv.planners import CBS, LaCAM, LifelongPIBT
@@ -157,23 +159,38 @@ def main() -> None:
         console.print(table.rich())
 
     # lifelong: the learned fleet, PIBT and the control
-    lifelong = []
+    lifelong, lifelong_tests = [], []
     for n_agents in (16, 32, 64) if "lifelong" in args.worlds else ():
         env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
                        max_steps=args.steps, observation=observation, name=WAREHOUSE)
         fleets = {LEARNED: acting(model.policy_for(env), env), "PIBT": LifelongPIBT(env, seed=0),
                   CONTROL: acting(AStarGreedyPolicy(env, seed=0), env)}
-        lifelong += [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
-                     for name, fleet in fleets.items()]
+        results = [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)
+                   for name, fleet in fleets.items()]
+        lifelong += results
+        # the other fleets' deliveries per episode against the learned fleet's, on the same task streams
+        lifelong_tests += [{"n_agents": n_agents, "method": result.method, "throughput": result.throughput,
+                            "p_vs_learned": welch_p_value(results[0].deliveries, result.deliveries)}
+                           for result in results[1:]]
     if lifelong:
         console.print(lifelong_table(lifelong))
+    lifelong_test_table = TextTable(
+        title=f"Lifelong throughput against {LEARNED}'s ({args.episodes} episodes each)",
+        headers=("AGVs", "Method", "Throughput /100 steps", "p vs A*-QMIX"),
+        rows=tuple((str(r["n_agents"]), r["method"], f"{r['throughput']:.1f}",
+                    "-" if r["p_vs_learned"] is None else format_p(r["p_vs_learned"])) for r in lifelong_tests),
+        note="p vs A*-QMIX: Welch's t-test (two-sided) on the deliveries per episode, each fleet on the same "
+             "seeded task streams.",
+    )
+    if lifelong_tests:
+        console.print(lifelong_test_table.rich())
 
     args.out.mkdir(parents=True, exist_ok=True)
     record = {"model": str(args.model), "trained_on": {"layout": layout, "n_agents": model.n_agents,
                                                        "shape": list(trained_on.shape)},
               "distance_map": args.distance_map, "observation": observation, "eta": eta,
               "standoff_patience": args.standoff_patience,
-              "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong]}
+              "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong], "lifelong_tests": lifelong_tests}
     json_path, md_path = args.out / f"{args.stem}.json", args.out / f"{args.stem}.md"
     json_path.write_text(json.dumps(record, indent=2) + "\n")
     sections = [table.markdown()] if one_shot else []
@@ -182,6 +199,7 @@ def main() -> None:
                                         + ("" if args.standoff_patience is None
                                            else f", standoff patience {args.standoff_patience} (A*-QMIX, A*-greedy)"),
                                   headers=LIFELONG_COLUMNS, rows=tuple(tuple(r.row()) for r in lifelong)).markdown())
+        sections.append(lifelong_test_table.markdown())
     command = (f"python tools/measure_transfer.py {args.model} --tasks {args.tasks} --steps {args.steps} "
                f"--episodes {args.episodes} --distance-map {args.distance_map} --worlds {' '.join(args.worlds)}"
                + ("" if tuple(args.fleets) == WAREHOUSE_FLEETS else f" --fleets {' '.join(map(str, args.fleets))}")
