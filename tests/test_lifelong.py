@@ -106,3 +106,24 @@ def test_lifelong_command_names_each_of_several_models_by_its_file(tmp_path):
     assert main(argv) == 0
     assert [r["method"] for r in json.loads(out.read_text())] == [
         f"QMIX ({first})", f"QMIX ({second})", "A*-greedy (no learning)"]
+
+
+def test_lifelong_command_with_a_standoff_breaker(tmp_path, capsys):
+    # 32 AGVs on large for 300 steps: the greedy control's AGVs hold each other up in the aisles
+    # (317 deliveries); moving those that stood still for 6 steps lifts it (356); PIBT's rows are
+    # PIBT's either way
+    runs = {}
+    for name, extra in (("greedy", []), ("breaker", ["--standoff-patience", "6"])):
+        out = tmp_path / f"{name}.json"
+        argv = ["lifelong", "pibt", "astar-greedy", "--layout", "large", "--agents", "32", "--steps", "300",
+                "--json", str(out), *extra]
+        assert main(argv) == 0
+        runs[name] = json.loads(out.read_text())
+    (pibt, greedy), (pibt_again, freed) = runs["greedy"], runs["breaker"]
+    assert pibt == {**pibt_again, "wall_time": pibt["wall_time"], "decision_ms": pibt["decision_ms"]}
+    assert freed["method"] == "A*-greedy (no learning), standoff patience 6"
+    assert sum(freed["deliveries"]) > sum(greedy["deliveries"]) + 20
+    assert freed["executed_collisions"] == 0
+    capsys.readouterr()
+    assert main(["lifelong", "astar-greedy", "--layout", "simple", "--steps", "20", "--standoff-patience", "0"]) == 2
+    assert "patience must be an integer >= 1" in capsys.readouterr().out

@@ -11,6 +11,7 @@ Examples::
     sb3-agv evaluate astar_qmix_random.zip --layout congested --task random --on-target stay --distance-map parked --eta 10 --epsilon 0.05
     sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --standoff-patience 6
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
+    sb3-agv lifelong pibt astar-greedy --layout large --agents 32 --steps 100 --standoff-patience 6
 """
 
 from __future__ import annotations
@@ -92,6 +93,9 @@ def register(subparsers) -> None:
     lifelong.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
     _add_observation_argument(lifelong)
     _add_eta_argument(lifelong)
+    lifelong.add_argument("--standoff-patience", type=int, default=None, metavar="K",
+                          help="move every AGV of the control and the models that has stood still off its goal for K "
+                               "steps (sb3_agv.evaluation.StandoffBreaker); PIBT's steps are unchanged")
     lifelong.set_defaults(func=lifelong_command)
 
 
@@ -229,6 +233,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
     from sb3_agv.data import movingai_path
     from sb3_agv.envs.warehouse import make_env
     from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
+    from sb3_agv.evaluation.standoffs import StandoffBreaker
     from sb3_agv.planners import LifelongPIBT
 
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
@@ -246,6 +251,10 @@ def lifelong_command(args: argparse.Namespace) -> int:
                     method, name, _ = _method_to_evaluate(model, env, args.seed, args.eta)
                     if model in model_files and len(model_files) > 1:  # two QMIX rows: say which file is which
                         name = f"{name} ({model})"
+                    if args.standoff_patience is not None:
+                        method = _acting_fleet(method, "--standoff-patience moves stuck AGVs")
+                        method = StandoffBreaker(method, env.grid, args.standoff_patience)
+                        name = f"{name}, standoff patience {args.standoff_patience}"
                 results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
