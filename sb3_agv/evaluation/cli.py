@@ -11,7 +11,7 @@ Examples::
     sb3-agv evaluate astar_qmix_random.zip --layout congested --task random --on-target stay --distance-map parked --eta 10 --epsilon 0.05
     sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --standoff-patience 6
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
-    sb3-agv lifelong pibt astar-greedy --layout large --agents 32 --steps 100 --standoff-patience 6
+    sb3-agv lifelong pibt astar-greedy --layout large --agents 32 --steps 300 --standoff-patience 6
 """
 
 from __future__ import annotations
