@@ -17,6 +17,7 @@ from sb3_agv.envs import (
     live_observations,
     load_layout,
     make_env,
+    sealed_agvs,
 )
 from sb3_agv.envs.actions import DOWN, LEFT, MOVES, RIGHT, STOP, UP
 from sb3_agv.envs.warehouse import R_ARRIVAL, R_COLLISION, R_STEP
@@ -642,3 +643,45 @@ def test_observations_follow_their_definition(seed, n_agents, on_target, observa
         observations, *_ = env.step_arrays(rng.integers(0, 5, n_agents))
         for agent in range(n_agents):
             np.testing.assert_allclose(observations[agent], observation_by_definition(env, agent), atol=1e-6)
+
+
+def test_an_agv_parked_in_a_one_cell_aisle_seals_the_goals_behind_it():
+    aisle = GridMap.from_ascii("....")
+    # agv 0 parked on (0, 2): agv 1 on (0, 0) cannot reach (0, 3) any more, agv 2 on (0, 1) still reaches (0, 0)
+    cells, goals = np.array([2, 0, 1]), np.array([2, 3, 0])
+    parked = np.array([True, False, False])
+    assert sealed_agvs(aisle, cells, goals, parked).tolist() == [False, True, False]
+    # nothing parked: nothing sealed (driving AGVs are not walls)
+    assert not sealed_agvs(aisle, cells, goals, np.zeros(3, dtype=bool)).any()
+    # round the shelves of CORRIDOR one parked AGV closes one way of two
+    cells, goals = np.array([CORRIDOR.index((0, 2)), CORRIDOR.index((0, 0))]), np.array([CORRIDOR.index((0, 2)),
+                                                                                        CORRIDOR.index((0, 4))])
+    assert not sealed_agvs(CORRIDOR, cells, goals, np.array([True, False])).any()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(4, 24))
+def test_sealed_agvs_are_those_no_search_round_the_parked_agvs_reaches(seed, n_parked):
+    """sealed_agvs (component labels) agrees with an A*-distance search on the map whose parked
+    AGVs' cells are walls: on congested, 8 driving AGVs of a random task among ``n_parked``
+    parked ones on random other cells."""
+    env = make_env("congested", task="random", n_agents=8, seed=seed)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    taken = np.concatenate([env.position_indices, env.goal_indices])
+    spare = np.setdiff1d(env.grid.largest_component(), taken)
+    parked_at = rng.choice(spare, n_parked, replace=False)
+    cells = np.concatenate([env.position_indices, parked_at])
+    goals = np.concatenate([env.goal_indices, parked_at])
+    parked = np.arange(8 + n_parked) >= 8
+    walls = env.grid.obstacles.copy()
+    walls.ravel()[parked_at] = True
+    walled = DistanceOracle(GridMap(walls))
+    expected = []
+    for cell, goal in zip(env.position_indices.tolist(), env.goal_indices.tolist()):
+        try:
+            walled.distances(np.array([cell]), np.array([goal]))
+            expected.append(False)
+        except UnreachableGoalError:
+            expected.append(True)
+    assert sealed_agvs(env.grid, cells, goals, parked).tolist() == expected + [False] * n_parked

@@ -326,8 +326,23 @@ def test_epsilon_greedy_fleet_breaks_standoffs_that_hold_the_greedy_fleet():
     greedy = evaluate(AStarGreedyPolicy(env, seed=0), env, n_episodes=10)
     noisy = evaluate(EpsilonGreedyFleet(AStarGreedyPolicy(env, seed=0), AISLE, 0.2, seed=0), env, n_episodes=10)
     assert greedy.success_rate == 0.0 and greedy.stuck_rate == 1.0
+    assert greedy.sealed_rate == 0.0  # held up by each other, not by parked AGVs
     assert noisy.success_rate >= 0.8 and noisy.executed_collisions == 0
     assert noisy.oracle_queries > 0  # the wrapped control's lookups are counted through the wrapper
+
+
+def test_an_agv_that_parks_in_front_of_another_seals_its_goal():
+    # agv 0 drives to (0, 2) and parks there at once; agv 1, from (0, 0), can then never reach (0, 3)
+    env = make_env(GridMap.from_ascii("...."), task=Scenario(((0, 1), (0, 0)), ((0, 2), (0, 3))), on_target="stay",
+                   max_steps=10)
+    result = evaluate(AStarGreedyPolicy(env, seed=0), env, n_episodes=1)
+    assert result.success_rate == 0.0 and result.arrival_rate == 0.5
+    assert result.sealed_rate == result.deadlock_rate == 0.5 and result.episodes[0].sealed == 1
+    assert "Sealed" in TABLE2_COLUMNS and result.row()[TABLE2_COLUMNS.index("Sealed")] == "50.0%"
+    # the same task with AGVs that leave the map at their goals: nothing parks, nothing is sealed
+    leaving = make_env(GridMap.from_ascii("...."), task=Scenario(((0, 1), (0, 0)), ((0, 2), (0, 3))),
+                       on_target="finish", max_steps=10)
+    assert evaluate(AStarGreedyPolicy(leaving, seed=0), leaving).sealed_rate == 0.0
 
 
 def test_epsilon_greedy_fleet_moves_at_random_only_onto_free_cells_and_is_seeded():

@@ -13,8 +13,9 @@ three classes, from the cells of the AGVs parked by then:
 * ``open``: a shortest way is free of parked AGVs (the AGV was held up by driving AGVs, or
   wandered).
 
-A task counts as ``sealed`` when at least one of its AGVs is: the order in which the fleet
-parked made it unsolvable, which no step of a fleet that parks where it arrives can undo.
+A task counts as ``sealed`` when at least one of its AGVs is (the evaluation's ``sealed``,
+:func:`~sb3_agv.envs.sealed_agvs`): the order in which the fleet parked made it unsolvable,
+which no step of a fleet that parks where it arrives can undo.
 
 Each such AGV is also counted by how it spent the episode's last :data:`MOTION_WINDOW` steps
 (``stopped``: on one cell, the evaluation's ``stuck`` with that window; ``shuttling``: back and
@@ -46,8 +47,7 @@ from typing import NamedTuple, Optional, Union
 import numpy as np
 from rich.console import Console
 
-from sb3_agv.envs import DistanceOracle, GridMap
-from sb3_agv.envs.errors import UnreachableGoalError
+from sb3_agv.envs import DistanceOracle, GridMap, sealed_agvs
 from sb3_agv.evaluation import StandoffBreaker, evaluate, load_model
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
@@ -83,20 +83,16 @@ def classify_driving_agvs(oracle: DistanceOracle, final_cells: np.ndarray, goals
         goals: int ``(n,)`` flat goal cells.
     """
     grid, parked = oracle.grid, final_cells == goals
-    walls = grid.obstacles.ravel().copy()
-    walls[final_cells[parked]] = True
-    # a sealed goal raises on the walled map, so each AGV is measured there on its own
-    walled = DistanceOracle(GridMap(walls.reshape(grid.shape)))
+    sealed = sealed_agvs(grid, final_cells, goals, parked)
     counts = dict.fromkeys(CLASSES, 0)
-    driving_cells, driving_goals = final_cells[~parked], goals[~parked]
-    for cell, goal, shortest in zip(driving_cells.tolist(), driving_goals.tolist(),
-                                    oracle.distances(driving_cells, driving_goals).tolist()):
-        try:
-            around = int(walled.distances(np.array([cell]), np.array([goal]))[0])
-        except UnreachableGoalError:
-            counts["sealed"] += 1
-            continue
-        counts["open" if around == shortest else "blocked"] += 1
+    counts["sealed"] = int(sealed.sum())
+    reachable = ~parked & ~sealed
+    if reachable.any():
+        walls = grid.obstacles.copy()
+        walls.ravel()[final_cells[parked]] = True
+        around = DistanceOracle(GridMap(walls)).distances(final_cells[reachable], goals[reachable])
+        shortest = oracle.distances(final_cells[reachable], goals[reachable])
+        counts["open"], counts["blocked"] = int((around == shortest).sum()), int((around != shortest).sum())
     return counts
 
 
@@ -157,9 +153,9 @@ def measure(run: Path, test: TestOptions) -> dict:
         env.reset(seed=seed + k)  # the episode's task again, for its goals
         paths = [np.array([env.grid.index(tuple(cell)) for cell in path]) for path in episode.paths]
         final_cells = np.array([path[-1] for path in paths])
-        classes = classify_driving_agvs(env.oracle, final_cells, env.goal_indices)
-        sealed_tasks += classes["sealed"] > 0
-        for name, count in (classes | classify_motion(paths, env.goal_indices)).items():
+        sealed_tasks += episode.sealed > 0
+        for name, count in (classify_driving_agvs(env.oracle, final_cells, env.goal_indices)
+                            | classify_motion(paths, env.goal_indices)).items():
             counts[name] += count
         counts["stopped"] += episode.stuck
     solved = sum(episode.success for episode in episodes)

@@ -18,6 +18,7 @@ from sb3_agv.envs.warehouse import (
     observation_cells,
     observation_rows,
     parked_cells,
+    sealed_agvs,
 )
 
 __all__ = [
@@ -50,5 +51,6 @@ __all__ = [
     "read_scen",
     "resolve_conflicts",
     "sample_task",
+    "sealed_agvs",
     "write_scen",
 ]

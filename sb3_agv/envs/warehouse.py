@@ -789,6 +789,30 @@ def parked_cells(state: Optional[np.ndarray], grid: GridMap, n_agents: int) -> n
     return _unscaled_cells(state[: 2 * n_agents].reshape(n_agents, 2), grid)[at_goal]
 
 
+def sealed_agvs(grid: GridMap, cells: np.ndarray, goals: np.ndarray, parked: np.ndarray) -> np.ndarray:
+    """Which AGVs the parked ones have sealed off from their goals.
+
+    With ``on_target="stay"`` an AGV parks for good on the cell where it arrives, so the order
+    in which a fleet parks can close every way to a goal that an AGV still driving has not
+    reached: the task has become unsolvable, whatever the fleet does next. Here the parked AGVs'
+    cells are walls and the driving ones are not (they can move out of the way).
+
+    Args:
+        grid: the map.
+        cells: int ``(n,)`` flat cell of every AGV.
+        goals: int ``(n,)`` flat goal cell of every AGV.
+        parked: bool ``(n,)``, the AGVs parked on their goals.
+
+    Returns:
+        bool ``(n,)``: True for each AGV not parked with no way left from its cell to its goal.
+    """
+    cells, goals, parked = np.asarray(cells), np.asarray(goals), np.asarray(parked, dtype=bool)
+    walls = grid.obstacles.copy()
+    walls.ravel()[cells[parked]] = True
+    labels = GridMap(walls).components().ravel()
+    return ~parked & (labels[cells] != labels[goals])
+
+
 def observation_length_mismatch(env_length: int, model_length: int) -> str:
     """The error message for a model whose observations have ``model_length`` entries on an env
     whose have ``env_length``, naming the :attr:`WarehouseConfig.observation` of each length."""

@@ -25,6 +25,10 @@ Two finer measures of our own, under their own names (not the paper's columns):
   (a livelock) is not stuck, so stuck rate <= deadlock rate. (Before the paper's definition
   was adopted, ``eval.json`` files stored this number as ``deadlock_rate``; see
   :func:`sb3_agv.experiments.runs.upgrade_evaluation`, which reads old files.)
+* **sealed** (``sealed_rate``): the fraction of AGVs that did not arrive because AGVs parked
+  on their goals (``on_target="stay"``) closed every way to theirs by the episode's end
+  (:func:`~sb3_agv.envs.sealed_agvs`): the order of parking made the task unsolvable. Always 0
+  for the other ``on_target`` modes, where nothing parks; sealed rate <= deadlock rate.
 
 And:
 
@@ -55,7 +59,7 @@ from rich.table import Table
 from sb3_agv.envs.actions import N_ACTIONS, STOP, action_between
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import Cell
-from sb3_agv.envs.warehouse import WarehouseEnv
+from sb3_agv.envs.warehouse import WarehouseEnv, sealed_agvs
 from sb3_agv.planners.base import PlanningFailed
 from sb3_agv.planners.validation import find_conflicts, validate_paths
 
@@ -64,10 +68,11 @@ STUCK_WINDOW = 5
 
 #: Column headers of :meth:`EvaluationResult.row`, in order: the paper's Table 2 columns
 #: (Collision: AGVs with a blocked action; Deadlock: AGVs that did not arrive), then ours
-#: (Stuck: AGVs off goal that stopped moving; Interv./step: rule-pool interventions per AGV-step).
+#: (Stuck: AGVs off goal that stopped moving; Sealed: AGVs that parked AGVs cut off from their goals;
+#: Interv./step: rule-pool interventions per AGV-step).
 TABLE2_COLUMNS = (
-    "Method", "Layout", "Success", "Arrival", "Collision", "Deadlock", "Stuck", "Interv./step", "Path length", "SoC",
-    "Time (s)", "A* calls", "Exec. coll.",
+    "Method", "Layout", "Success", "Arrival", "Collision", "Deadlock", "Stuck", "Sealed", "Interv./step", "Path length",
+    "SoC", "Time (s)", "A* calls", "Exec. coll.",
 )
 
 
@@ -81,6 +86,7 @@ class EpisodeRecord:
         collided: AGVs whose intended action the rule pool had to replace at least once.
         deadlocked: AGVs that did not arrive (the paper's deadlock).
         stuck: AGVs off their goal that did not move in the last ``stuck_window`` steps.
+        sealed: AGVs off their goal with every way to it closed by parked AGVs at the end.
         interventions: rule-pool interventions, summed over AGVs and steps.
         agent_steps: steps taken by AGVs on the map, summed over AGVs.
         executed_collisions: node or swap conflicts actually executed (must be 0).
@@ -99,6 +105,7 @@ class EpisodeRecord:
     collided: int
     deadlocked: int
     stuck: int
+    sealed: int
     interventions: int
     agent_steps: int
     executed_collisions: int
@@ -128,6 +135,7 @@ class EvaluationResult:
     collision_rate: float
     deadlock_rate: float
     stuck_rate: float
+    sealed_rate: float
     intervention_rate: float
     makespan: Optional[float]
     makespan_std: Optional[float]
@@ -164,6 +172,7 @@ class EvaluationResult:
             _percent(self.collision_rate),
             _percent(self.deadlock_rate),
             _percent(self.stuck_rate),
+            _percent(self.sealed_rate),
             f"{self.intervention_rate:.3f}",
             path_length,
             soc,
@@ -411,6 +420,9 @@ class _Tracker:
             arrived = on_goal | ~env.active_mask
             still = env.time - self.last_move >= min(self.stuck_window, env.time)
             stuck = int((~arrived & still).sum())
+        sealed = 0
+        if env.config.on_target == "stay" and not on_goal.all():
+            sealed = int(sealed_agvs(env.grid, env.position_indices, env.goal_indices, env.parked_mask).sum())
         active = np.stack(self.active, axis=1) if self.active else np.ones((env.n_agents, 0), dtype=bool)
         return EpisodeRecord(
             success=bool(summary["success"]),
@@ -418,6 +430,7 @@ class _Tracker:
             collided=int(self.collided.sum()),
             deadlocked=env.n_agents - int(summary["arrivals"]),
             stuck=stuck,
+            sealed=sealed,
             interventions=self.interventions,
             agent_steps=int(active.sum()),
             # Checked from the executed cells alone, not from the env's own bookkeeping.
@@ -447,6 +460,7 @@ def _summarise(name: str, env: WarehouseEnv, episodes: list[EpisodeRecord], wall
         collision_rate=sum(e.collided for e in episodes) / agent_episodes,
         deadlock_rate=sum(e.deadlocked for e in episodes) / agent_episodes,
         stuck_rate=sum(e.stuck for e in episodes) / agent_episodes,
+        sealed_rate=sum(e.sealed for e in episodes) / agent_episodes,
         intervention_rate=sum(e.interventions for e in episodes) / max(1, sum(e.agent_steps for e in episodes)),
         makespan=float(makespans.mean()) if solved else None,
         makespan_std=float(makespans.std()) if solved else None,
