@@ -16,7 +16,7 @@ multiples of one AGV in 80):
   rule pool intercepts every such action, none of them is executed.
 * **deadlock** (``deadlock_rate``): the fraction of AGVs that did not arrive, 1 - arrival.
 
-Two finer measures of our own, under their own names (not the paper's columns):
+Three finer measures of our own, under their own names (not the paper's columns):
 
 * **interventions per step** (``intervention_rate``): rule-pool interventions per AGV-step on
   the map, so an AGV blocked for ten steps counts ten times, not once.
