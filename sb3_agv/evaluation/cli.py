@@ -190,15 +190,13 @@ def evaluate_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv evaluate``; exit status 2 on bad input (file, method, layout, agent count)."""
     from sb3_agv.evaluation.harness import evaluate, results_table
     from sb3_agv.evaluation.noise import EpsilonGreedyFleet
-    from sb3_agv.evaluation.standoffs import StandoffBreaker
 
     console = Console()
     try:
         env = _env_from_arguments(args)
         method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
         if args.standoff_patience is not None:
-            method = _acting_fleet(method, "--standoff-patience moves stuck AGVs")
-            method = StandoffBreaker(method, env.grid, args.standoff_patience)
+            method = _with_standoff_breaker(method, env, args.standoff_patience)
             title = f"{title}, standoff patience {args.standoff_patience}"
         if args.epsilon:
             method = _acting_fleet(method, "--epsilon mixes random moves into a fleet's actions")
@@ -224,6 +222,17 @@ def _acting_fleet(method, what: str):
     return method
 
 
+def _with_standoff_breaker(method, env, patience: int):
+    """``method`` with the standoff breaker of ``--standoff-patience`` on ``env``'s map.
+
+    Raises:
+        ValueError: ``method`` is a planner, or ``patience`` is not an integer >= 1.
+    """
+    from sb3_agv.evaluation.standoffs import StandoffBreaker
+
+    return StandoffBreaker(_acting_fleet(method, "--standoff-patience moves stuck AGVs"), env.grid, patience)
+
+
 #: The name ``sb3-agv lifelong`` gives step-by-step PIBT.
 LIFELONG_PIBT = "pibt"
 
@@ -233,7 +242,6 @@ def lifelong_command(args: argparse.Namespace) -> int:
     from sb3_agv.data import movingai_path
     from sb3_agv.envs.warehouse import make_env
     from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
-    from sb3_agv.evaluation.standoffs import StandoffBreaker
     from sb3_agv.planners import LifelongPIBT
 
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
@@ -252,8 +260,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
                     if model in model_files and len(model_files) > 1:  # two QMIX rows: say which file is which
                         name = f"{name} ({model})"
                     if args.standoff_patience is not None:
-                        method = _acting_fleet(method, "--standoff-patience moves stuck AGVs")
-                        method = StandoffBreaker(method, env.grid, args.standoff_patience)
+                        method = _with_standoff_breaker(method, env, args.standoff_patience)
                         name = f"{name}, standoff patience {args.standoff_patience}"
                 results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))
     except ValueError as error:
