@@ -673,6 +673,35 @@ def test_logger_writes_one_csv_row_per_episode(tmp_path):
     assert int(rows[-1]["time/total_timesteps"]) == sum(lengths) == model.num_timesteps
 
 
+class EpisodeEndInfos(BaseCallback):
+    """Keeps the env info of every episode end the runner hands to the callbacks."""
+
+    def __init__(self):
+        super().__init__()
+        self.ends = []
+
+    def _on_step(self) -> bool:
+        self.ends += [info for info, done in zip(self.locals["infos"], self.locals["dones"]) if done]
+        return True
+
+
+def test_a_lifelong_run_logs_each_episodes_deliveries(tmp_path):
+    env = make_env(ROOM, task="random", n_agents=3, on_target="restart", max_steps=30, seed=0)
+    model = tiny_model(env=env)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    ends = EpisodeEndInfos()
+    model.learn(total_episodes=4, log_interval=1, callback=ends)
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    logged = [float(row["rollout/deliveries"]) for row in rows]
+    assert logged == [float(info["deliveries"]) for info in ends.ends]
+    assert sum(logged) > 0  # random walks on a 6 x 5 room reach goals within 30 steps
+    # one-shot episodes have no deliveries to log
+    one_shot = tiny_model()
+    one_shot.set_logger(configure(str(tmp_path / "one_shot"), ["csv"]))
+    one_shot.learn(total_episodes=2, log_interval=1)
+    assert "rollout/deliveries" not in next(csv.DictReader(open(tmp_path / "one_shot" / "progress.csv")))
+
+
 def test_log_interval_averages_over_the_episodes(tmp_path):
     model = tiny_model()
     model.set_logger(configure(str(tmp_path), ["csv"]))

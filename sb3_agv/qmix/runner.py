@@ -217,7 +217,8 @@ def acting_available(env: WarehouseEnv, mask_invalid_moves: bool) -> np.ndarray:
 
 
 def episode_stats(done: FinishedEpisode, epsilon: float, episode: int, timesteps: int) -> dict[str, Any]:
-    """The logged statistics of a finished episode (:data:`EPISODE_KEYS`, ``makespan``) and its counters."""
+    """The logged statistics of a finished episode (:data:`EPISODE_KEYS`, ``makespan``, and for a
+    lifelong episode, ``on_target="restart"``, its ``deliveries``; else None) and its counters."""
     info = done.info
     return {
         "team_reward": float(done.team_return),
@@ -227,6 +228,7 @@ def episode_stats(done: FinishedEpisode, epsilon: float, episode: int, timesteps
         "epsilon": float(epsilon),
         "oracle_queries": float(done.oracle_queries),
         "makespan": info["makespan"],
+        "deliveries": info.get("deliveries"),
         "episode": episode,
         "timesteps": timesteps,
     }
@@ -248,6 +250,8 @@ def log_round(logger, episodes: list, losses: list, log_interval: Optional[int],
             logger.record_mean(f"rollout/{key}", stats[key])
         if stats["makespan"] is not None:
             logger.record_mean("rollout/makespan", float(stats["makespan"]))
+        if stats["deliveries"] is not None:
+            logger.record_mean("rollout/deliveries", float(stats["deliveries"]))
         if j < len(losses):
             logger.record_mean("train/loss", losses[j])
         if log_interval is not None and stats["episode"] % log_interval == 0:
