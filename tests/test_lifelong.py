@@ -1,7 +1,11 @@
 """Lifelong operation (``on_target="restart"``): step-by-step PIBT, the lifelong evaluation and
 ``sb3-agv lifelong``."""
 
+import csv
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -127,3 +131,25 @@ def test_lifelong_command_with_a_standoff_breaker(tmp_path, capsys):
     capsys.readouterr()
     assert main(["lifelong", "astar-greedy", "--layout", "simple", "--steps", "20", "--standoff-patience", "0"]) == 2
     assert "patience must be an integer >= 1" in capsys.readouterr().out
+
+
+def test_the_lifelong_training_example_trains_saves_and_compares(tmp_path):
+    """examples/train_lifelong.py end to end on the simple layout: a model trained lifelong,
+    its training deliveries logged, and a table of the model, the control and PIBT on unseen
+    task streams with the standoff breaker."""
+    example = Path(__file__).parents[1] / "examples" / "train_lifelong.py"
+    completed = subprocess.run(
+        [sys.executable, str(example), "--layout", "simple", "--episodes", "12", "--test-episodes", "2",
+         "--test-steps", "40", "--standoff-patience", "2", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert completed.returncode == 0, completed.stderr
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    assert [int(row["time/episodes"]) for row in rows] == [10]
+    assert float(rows[0]["rollout/deliveries"]) >= 0
+    results = json.loads((tmp_path / "lifelong.json").read_text())
+    assert [result["method"] for result in results] == [
+        "A*-QMIX, lifelong, standoff patience 2", "A*-greedy (no learning), standoff patience 2", "PIBT"]
+    assert all(result["n_episodes"] == 2 and result["steps"] == 40 for result in results)
+    assert all(result["executed_collisions"] == 0 for result in results)
+    assert QMIX.load(tmp_path / "model.zip").n_agents == 5

@@ -1,0 +1,90 @@
+"""Train A*-QMIX for lifelong operation, save it, and compare its throughput with PIBT and the control.
+
+Run: ``python examples/train_lifelong.py [--layout congested] [--agents 16] [--episodes 3000]
+[--seed 0] [--standoff-patience 2] [--out lifelong_congested]``.
+
+Lifelong (``on_target="restart"``): every AGV that reaches its goal gets a new one from the
+env's seeded task stream, and earns the arrival reward again; a training episode runs
+``--train-steps`` steps from new random starts. The AGVs see the guided observation (the
+A*-distance change of each action) with static A*-distances; the settings are the
+``random-tasks`` sweep plan's (learning rate 1e-4, no agent-id input, Table 1 otherwise, so
+epsilon reaches its floor 0.05 at episode 1900). SB3's logger writes ``OUT/progress.csv``
+(``rollout/deliveries``: goals reached per training episode, means over 10 episodes) and the
+model is saved as ``OUT/model.zip``. Then the model, step-by-step PIBT and the A*-greedy
+control run ``--test-episodes`` unseen task streams (reset seeds from 1,000,000; a training env
+draws from the one stream of its seed) of ``--test-steps`` steps; with ``--standoff-patience K``
+the model and the control move an AGV that has stood still off its goal for K steps
+(:class:`sb3_agv.evaluation.StandoffBreaker`). The table is printed and written to
+``OUT/lifelong.json``; ``sb3-agv lifelong OUT/model.zip ...`` tests the model again, on any
+map and fleet size.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+from rich.console import Console
+from stable_baselines3.common.logger import configure
+
+from sb3_agv import QMIX
+from sb3_agv.envs import LAYOUTS, make_env
+from sb3_agv.evaluation import StandoffBreaker, make_control
+from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
+from sb3_agv.experiments.plans import random_task_hyperparameters
+from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+from sb3_agv.planners import LifelongPIBT
+
+
+def lifelong_env(layout: str, n_agents, steps: int, seed=None):
+    """The lifelong world this example trains and tests in: random starts, a new goal at every arrival."""
+    return make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=steps,
+                    observation="guided", reward_distance="astar", seed=seed)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--layout", default="congested", choices=LAYOUTS)
+    parser.add_argument("--agents", type=int, default=None, help="fleet size (default: the layout's task size)")
+    parser.add_argument("--episodes", type=int, default=3000, help="training episodes (default 3000)")
+    parser.add_argument("--train-steps", type=int, default=100, help="steps per training episode (default 100)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--test-episodes", type=int, default=30, help="unseen task streams to test on (default 30)")
+    parser.add_argument("--test-steps", type=int, default=500, help="steps per test episode (default 500)")
+    parser.add_argument("--standoff-patience", type=int, default=None, metavar="K",
+                        help="test the model and the control with the standoff breaker (default: without)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default lifelong_<layout>)")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    console = Console(width=160)
+    out = args.out or Path(f"lifelong_{args.layout}")
+    out.mkdir(parents=True, exist_ok=True)
+
+    env = lifelong_env(args.layout, args.agents, args.train_steps, seed=args.seed)
+    model = QMIX.from_preset("astar-qmix", env, seed=args.seed, device=args.device,
+                             **random_task_hyperparameters(args.layout, "astar-qmix"))
+    model.set_logger(configure(str(out), ["csv"]))
+    console.print(f"Training A*-QMIX lifelong on {args.layout} ({model.n_agents} AGVs) for {args.episodes} episodes")
+    start = time.process_time()
+    model.learn(total_episodes=args.episodes, log_interval=10, progress_bar=True)
+    console.print(f"{time.process_time() - start:.0f} s of CPU; saved {out / 'model.zip'}")
+    model.save(out / "model.zip")
+
+    test_env = lifelong_env(args.layout, model.n_agents, args.test_steps)
+    fleets = {"A*-QMIX, lifelong": QMIX.load(out / "model.zip").policy_for(test_env),
+              "A*-greedy (no learning)": make_control("astar-greedy", test_env, seed=args.seed)}
+    if args.standoff_patience is not None:
+        fleets = {f"{name}, standoff patience {args.standoff_patience}":
+                  StandoffBreaker(fleet, test_env.grid, args.standoff_patience) for name, fleet in fleets.items()}
+    fleets["PIBT"] = LifelongPIBT(test_env, seed=args.seed)
+    results = [evaluate_lifelong(fleet, test_env, n_episodes=args.test_episodes, seed=UNSEEN_TASK_SEED, name=name)
+               for name, fleet in fleets.items()]
+    console.print(lifelong_table(results))
+    (out / "lifelong.json").write_text(json.dumps([result.to_dict() for result in results], indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
