@@ -143,11 +143,17 @@ class SweepPlan:
 
         Raises:
             TypeError: an option that is not an env option (they are listed).
-            ValueError: a bad value (see :class:`sb3_agv.envs.WarehouseConfig`).
+            ValueError: a bad value (see :class:`sb3_agv.envs.WarehouseConfig`), or
+                ``on_target="restart"``: a run's test is one-shot tasks, which a lifelong world
+                has none of (train lifelong with ``examples/train_lifelong.py``, measure with
+                ``sb3-agv lifelong``).
         """
         from sb3_agv.envs.config import WarehouseConfig
 
         merged = {**self.env_kwargs, **options}
+        if merged.get("on_target") == "restart":
+            raise ValueError("a sweep tests its runs on one-shot tasks, and on_target='restart' (lifelong) has none: "
+                             "train lifelong with examples/train_lifelong.py and measure with sb3-agv lifelong")
         WarehouseConfig.build(**{key: value for key, value in merged.items() if key != "task"})
         return replace(self, env_kwargs=MappingProxyType(merged))
 
