@@ -70,8 +70,9 @@ def main() -> None:
     console.print(f"Training A*-QMIX lifelong on {args.layout} ({model.n_agents} AGVs) for {args.episodes} episodes")
     start = time.process_time()
     model.learn(total_episodes=args.episodes, log_interval=10, progress_bar=True)
-    console.print(f"{time.process_time() - start:.0f} s of CPU; saved {out / 'model.zip'}")
+    seconds = time.process_time() - start
     model.save(out / "model.zip")
+    console.print(f"{seconds:.0f} s of CPU; saved {out / 'model.zip'}")
 
     test_env = lifelong_env(args.layout, model.n_agents, args.test_steps)
     fleets = {"A*-QMIX, lifelong": QMIX.load(out / "model.zip").policy_for(test_env),
