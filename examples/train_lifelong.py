@@ -1,7 +1,7 @@
 """Train A*-QMIX for lifelong operation, save it, and compare its throughput with PIBT and the control.
 
 Run: ``python examples/train_lifelong.py [--layout congested] [--agents 16] [--episodes 3000]
-[--seed 0] [--standoff-patience 2] [--out lifelong_congested]``.
+[--seed 0] [--standoff-patience 1] [--out lifelong_congested]``.
 
 Lifelong (``on_target="restart"``): every AGV that reaches its goal gets a new one from the
 env's seeded task stream, and earns the arrival reward again; a training episode runs
