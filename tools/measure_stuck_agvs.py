@@ -47,11 +47,11 @@ from typing import NamedTuple, Optional, Union
 import numpy as np
 from rich.console import Console
 
-from sb3_agv.envs import DistanceOracle, GridMap, sealed_agvs
+from sb3_agv.envs import DistanceOracle, sealed_agvs
 from sb3_agv.evaluation import StandoffBreaker, evaluate, load_model
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
-from sb3_agv.experiments.runs import ETA_SELECTION_FILE, RunSpec
+from sb3_agv.experiments.runs import ETA_SELECTION_FILE, RunSpec, read_eta_selection
 from sb3_agv.methods import CONTROL_METHODS
 
 CLASSES = ("blocked", "sealed", "open")
@@ -88,9 +88,7 @@ def classify_driving_agvs(oracle: DistanceOracle, final_cells: np.ndarray, goals
     counts["sealed"] = int(sealed.sum())
     reachable = ~parked & ~sealed
     if reachable.any():
-        walls = grid.obstacles.copy()
-        walls.ravel()[final_cells[parked]] = True
-        around = DistanceOracle(GridMap(walls)).distances(final_cells[reachable], goals[reachable])
+        around = oracle.around(final_cells[parked]).distances(final_cells[reachable], goals[reachable])
         shortest = oracle.distances(final_cells[reachable], goals[reachable])
         counts["open"], counts["blocked"] = int((around == shortest).sum()), int((around != shortest).sum())
     return counts
@@ -114,10 +112,10 @@ def tested_eta(run: Path, spec: RunSpec, test: TestOptions) -> Optional[float]:
         return None
     if test.eta != "selected":
         return float(test.eta)
-    selection = run / ETA_SELECTION_FILE
-    if not selection.is_file():
+    selection = read_eta_selection(run)
+    if selection is None:
         raise SystemExit(f"{run} has no {ETA_SELECTION_FILE}: run `sb3-agv select-eta` on its sweep first")
-    return float(json.loads(selection.read_text())["eta"])
+    return float(selection["eta"])
 
 
 def measure(run: Path, test: TestOptions) -> dict:
