@@ -1,7 +1,7 @@
 """Train A*-QMIX for lifelong operation, save it, and compare its throughput with PIBT and the control.
 
 Run: ``python examples/train_lifelong.py [--layout congested] [--agents 16] [--episodes 3000]
-[--seed 0] [--standoff-patience 1] [--pibt-shield] [--out lifelong_congested]``.
+[--seed 0] [--standoff-patience 1] [--pibt-shield] [--train-through-shield] [--out lifelong_congested]``.
 
 Lifelong (``on_target="restart"``): every AGV that reaches its goal gets a new one from the
 env's seeded task stream, and earns the arrival reward again; a training episode runs
@@ -17,7 +17,9 @@ the model and the control move an AGV that has stood still off its goal for K st
 (:class:`sb3_agv.evaluation.StandoffBreaker`); with ``--pibt-shield`` PIBT makes their steps
 conflict-free instead of the rule pool, each AGV trying its fleet's move first unless it has
 stood still off its goal for K steps (default 1; :class:`sb3_agv.evaluation.PIBTShield`), as
-``sb3-agv lifelong --pibt-shield`` does. The table is printed and written to
+``sb3-agv lifelong --pibt-shield`` does. With ``--train-through-shield`` the model also trains
+through the shield (``QMIX(..., pibt_shield=True)``: every collected step is made
+conflict-free by PIBT, the fleet's chosen moves first), and is tested with it. The table is printed and written to
 ``OUT/lifelong.json``; ``sb3-agv lifelong OUT/model.zip ...`` tests the model again, on any
 map and fleet size.
 """
@@ -35,7 +37,7 @@ from sb3_agv import QMIX
 from sb3_agv.envs import LAYOUTS, make_env
 from sb3_agv.evaluation import make_control
 from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
-from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
+from sb3_agv.evaluation.pibt_shield import DEFAULT_SHIELD_PATIENCE, with_stuck_agv_help
 from sb3_agv.experiments.plans import random_task_hyperparameters
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
 from sb3_agv.planners import LifelongPIBT
@@ -61,20 +63,28 @@ def main() -> None:
                              "--pibt-shield, the shield's patience (default 1)")
     parser.add_argument("--pibt-shield", action="store_true",
                         help="test the model and the control with PIBT as their collision shield")
+    parser.add_argument("--train-through-shield", action="store_true",
+                        help="train through the PIBT shield too (its patience: --standoff-patience, default 1); "
+                             "implies --pibt-shield")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default lifelong_<layout>)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    args.pibt_shield = args.pibt_shield or args.train_through_shield
+    shield = {}
+    if args.train_through_shield:
+        shield = {"pibt_shield": True, "shield_patience": args.standoff_patience or DEFAULT_SHIELD_PATIENCE}
     console = Console(width=160)
     out = args.out or Path(f"lifelong_{args.layout}")
     out.mkdir(parents=True, exist_ok=True)
 
     env = lifelong_env(args.layout, args.agents, args.train_steps, seed=args.seed)
     model = QMIX.from_preset("astar-qmix", env, seed=args.seed, device=args.device,
-                             **random_task_hyperparameters(args.layout, "astar-qmix"))
+                             **random_task_hyperparameters(args.layout, "astar-qmix"), **shield)
     model.set_logger(configure(str(out), ["csv"]))
-    console.print(f"Training A*-QMIX lifelong on {args.layout} ({model.n_agents} AGVs) for {args.episodes} episodes")
+    through = " through the PIBT shield" if args.train_through_shield else ""
+    console.print(f"Training A*-QMIX lifelong{through} on {args.layout} ({model.n_agents} AGVs) for {args.episodes} episodes")
     start = time.process_time()
     model.learn(total_episodes=args.episodes, log_interval=10, progress_bar=True)
     seconds = time.process_time() - start

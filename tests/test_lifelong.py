@@ -200,11 +200,13 @@ def test_lifelong_command_with_a_standoff_breaker(tmp_path, capsys):
 @pytest.mark.parametrize("helper, named", [
     (["--standoff-patience", "2"], "standoff patience 2"),
     (["--pibt-shield"], "PIBT shield, patience 1"),
+    (["--train-through-shield", "--standoff-patience", "2"], "PIBT shield, patience 2"),
 ])
 def test_the_lifelong_training_example_trains_saves_and_compares(tmp_path, helper, named):
     """examples/train_lifelong.py end to end on the simple layout: a model trained lifelong,
     its training deliveries logged, and a table of the model, the control and PIBT on unseen
-    task streams with the standoff breaker or the PIBT shield."""
+    task streams with the standoff breaker or the PIBT shield (the model trained through it
+    with ``--train-through-shield``)."""
     example = Path(__file__).parents[1] / "examples" / "train_lifelong.py"
     completed = subprocess.run(
         [sys.executable, str(example), "--layout", "simple", "--episodes", "12", "--test-episodes", "2",
@@ -222,7 +224,10 @@ def test_the_lifelong_training_example_trains_saves_and_compares(tmp_path, helpe
     assert all(result["executed_collisions"] == 0 for result in results)
     if "shield" in named:  # PIBT's steps, shielded or not, never need the rule pool
         assert all(result["intervention_rate"] == 0.0 for result in results)
-    assert QMIX.load(tmp_path / "model.zip").n_agents == 5
+    model = QMIX.load(tmp_path / "model.zip")
+    assert model.n_agents == 5
+    trained_through = "--train-through-shield" in helper
+    assert (model.pibt_shield, model.shield_patience) == (trained_through, 2 if trained_through else 1)
 
 
 def test_lifelong_command_with_the_pibt_shield(tmp_path, capsys):

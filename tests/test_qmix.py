@@ -702,6 +702,43 @@ def test_a_lifelong_run_logs_each_episodes_deliveries(tmp_path):
     assert "rollout/deliveries" not in next(csv.DictReader(open(tmp_path / "one_shot" / "progress.csv")))
 
 
+class Interventions(BaseCallback):
+    """Counts the collected steps and those where the env's rule pool re-selected an action."""
+
+    def __init__(self):
+        super().__init__()
+        self.steps = self.intervened = 0
+
+    def _on_step(self) -> bool:
+        for info in filter(None, self.locals["infos"]):
+            self.steps += 1
+            self.intervened += int(np.any(info["intervened"]))
+        return True
+
+
+def test_training_through_the_pibt_shield_never_needs_the_rule_pool(tmp_path):
+    # 8 AGVs exploring at random in the 6 x 5 room meet all the time; the shield makes every
+    # collected step conflict-free before the env sees it
+    counts = {}
+    for shield in (False, True):
+        env = make_env(ROOM, task="random", n_agents=8, on_target="restart", max_steps=30, seed=0)
+        model = tiny_model(env=env, n_envs=2, pibt_shield=shield, shield_patience=2)
+        counts[shield] = Interventions()
+        model.learn(total_episodes=6, callback=counts[shield])
+    assert counts[False].intervened > 0
+    assert counts[True].steps == 6 * 30 and counts[True].intervened == 0
+    model.save(tmp_path / "shielded.zip")
+    loaded = QMIX.load(tmp_path / "shielded.zip", env=env)
+    assert (loaded.pibt_shield, loaded.shield_patience) == (True, 2)
+
+
+def test_the_pibt_shield_needs_agvs_that_stay_on_the_map():
+    with pytest.raises(ValueError, match="pibt_shield drives fleets that stay on the map.*on_target='stay'"):
+        tiny_model(env=room_env(on_target="stay"), pibt_shield=True)
+    with pytest.raises(ValueError, match="patience must be an integer >= 1"):
+        tiny_model(pibt_shield=True, shield_patience=0)
+
+
 def test_log_interval_averages_over_the_episodes(tmp_path):
     model = tiny_model()
     model.set_logger(configure(str(tmp_path), ["csv"]))

@@ -1,23 +1,6 @@
-"""PIBT as a collision shield for any fleet policy, in the spirit of CS-PIBT (Veerapaneni et al.,
-"Improving Learnt Local MAPF Policies with Heuristic Search", ICAPS 2024).
-
-A learned fleet moves well where it sees crowding coming, but its one-step choices can still
-meet head-on in an aisle, and the env's rule pool only stops the losers. PIBT resolves a whole
-step at once, with priority inheritance: an AGV whose cell another wants is asked to move on
-first, and priorities that grow while an AGV is away from its goal let each AGV in turn take
-the lead. :class:`PIBTShield` lets each AGV try the move its fleet chose first, and only where
-that move cannot be made does PIBT's own order (closer to the goal first) take over. The steps
-are conflict-free by construction, so the rule pool never intervenes.
-
-Two choices differ from CS-PIBT, both measured on congested (``docs/results/README.md``):
-
-* Only the first choice comes from the fleet. Ordering every candidate cell by the learned
-  scores (as CS-PIBT orders by action probabilities) delivered less than PIBT alone in a trial.
-* A fleet that keeps choosing to wait would hold its AGV, and everyone queued behind it, for
-  ever: PIBT's progress guarantee rests on the AGV with the highest priority moving towards
-  its goal. So an AGV that has stood still off its goal for ``patience`` steps follows PIBT's
-  order until it moves (with no patience, one of the one-shot congested models delivered 41%
-  less than PIBT with 16 AGVs).
+"""PIBT as a collision shield for any fleet policy at test time: the fleet acts, and
+:class:`~sb3_agv.planners.shield.CollisionShield` (after CS-PIBT; the rule and why it is built
+so are in that module) makes its moves one conflict-free step of the fleet.
 """
 
 from __future__ import annotations
@@ -28,22 +11,16 @@ import numpy as np
 
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.evaluation.fleet_wrapper import FleetWrapper
-from sb3_agv.evaluation.standoffs import StandoffBreaker, StillSteps, check_patience
-from sb3_agv.planners.pibt import LifelongPIBT
-
-#: The shield's patience when none is given (steps).
-DEFAULT_SHIELD_PATIENCE = 1
+from sb3_agv.evaluation.standoffs import StandoffBreaker
+from sb3_agv.planners.shield import DEFAULT_SHIELD_PATIENCE, CollisionShield
 
 
 class PIBTShield(FleetWrapper):
     """A fleet policy whose chosen moves PIBT turns into one conflict-free step of the fleet.
 
-    Each step the wrapped fleet acts; then :meth:`~sb3_agv.planners.LifelongPIBT.plan` assigns
-    every AGV a next cell in priority order, trying the wrapped fleet's move first
-    (:attr:`~sb3_agv.planners.PIBT.first_choices`), except for AGVs that have stood still off
-    their goals for ``patience`` steps, which follow PIBT's own order. The scores the fleet gives
-    are not used.
-
+    Each step the wrapped fleet acts; then its :class:`~sb3_agv.planners.shield.CollisionShield`
+    assigns every AGV a next cell by PIBT, trying the fleet's move first unless the AGV has
+    stood still off its goal for ``patience`` steps. The scores the fleet gives are not used.
     Like :class:`~sb3_agv.planners.LifelongPIBT`, it drives fleets that all stay on the map
     (``on_target="restart"`` or ``"nothing"``).
 
@@ -57,16 +34,17 @@ class PIBTShield(FleetWrapper):
             order moves it (an integer >= 1; default :data:`DEFAULT_SHIELD_PATIENCE`); None: the
             fleet's move always comes first.
 
+    Attributes:
+        shield: the :class:`~sb3_agv.planners.shield.CollisionShield` that makes the steps.
+
     Raises:
         ValueError: ``patience`` is neither None nor an integer >= 1.
     """
 
     def __init__(self, fleet: Any, grid: GridMap, seed: Optional[int] = 0,
                  patience: Optional[int] = DEFAULT_SHIELD_PATIENCE):
-        self.patience = None if patience is None else check_patience(patience)
+        self.shield = CollisionShield(grid, seed, patience)
         super().__init__(fleet, grid)
-        self.pibt = LifelongPIBT(grid, seed=seed)
-        self._still = StillSteps(grid)
 
     def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: Any = None,
             episode_start: bool = False):
@@ -90,9 +68,7 @@ class PIBTShield(FleetWrapper):
         observations = np.asarray(observations)
         fleet_hidden, priorities = (None, None) if hidden is None or episode_start else hidden
         actions, _, fleet_hidden = self.fleet.act(observations, env_state, fleet_hidden, episode_start)
-        if self.patience is not None:
-            actions = np.where(self._still.stuck(observations, self.patience, episode_start), -1, actions)
-        actions, priorities = self.pibt.plan(observations, priorities, first_actions=actions)
+        actions, priorities = self.shield.resolve(observations, actions, priorities, episode_start)
         return actions, None, (fleet_hidden, priorities)
 
 

@@ -25,44 +25,9 @@ import numpy as np
 from sb3_agv.envs.actions import STOP
 from sb3_agv.envs.conflicts import fallback_scores
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.warehouse import observation_cells
 from sb3_agv.evaluation.fleet_wrapper import FleetWrapper
+from sb3_agv.planners.shield import StillSteps, check_patience
 from sb3_agv.qmix.exploration import available_actions
-
-
-def check_patience(patience: int) -> int:
-    """``patience`` as an int, checked to be an integer >= 1 (steps).
-
-    Raises:
-        ValueError: ``patience`` is not an integer >= 1.
-    """
-    if isinstance(patience, bool) or int(patience) != patience or patience < 1:
-        raise ValueError(f"patience must be an integer >= 1 (steps), got {patience!r}")
-    return int(patience)
-
-
-class StillSteps:
-    """How many steps in a row each AGV has stood on its cell, from one observation to the next.
-
-    Attributes:
-        cells: int64 ``(n,)``, every AGV's flat cell at the last :meth:`stuck` call.
-    """
-
-    def __init__(self, grid: GridMap):
-        self.grid = grid
-        self.cells: Optional[np.ndarray] = None
-        self._still: Optional[np.ndarray] = None
-
-    def stuck(self, observations: np.ndarray, patience: int, episode_start: bool) -> np.ndarray:
-        """bool ``(n,)``: the AGVs on the map, off their goals, that have stood on their cell for
-        the last ``patience`` steps or more (counting restarts at ``episode_start``)."""
-        cells, goals = observation_cells(observations, self.grid)
-        if episode_start or self.cells is None or self.cells.shape != cells.shape:
-            self._still = np.zeros(len(cells), dtype=np.int64)
-        else:
-            self._still = np.where(cells == self.cells, self._still + 1, 0)
-        self.cells = cells
-        return (self._still >= patience) & observations.any(axis=1) & (cells != goals)
 
 
 class StandoffBreaker(FleetWrapper):

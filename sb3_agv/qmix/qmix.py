@@ -24,10 +24,12 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import RolloutReturn, Schedule
 
+from sb3_agv.envs.config import ON_MAP_ON_TARGET
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import Layout
 from sb3_agv.envs.warehouse import WarehouseEnv, observation_length_mismatch
+from sb3_agv.planners.shield import DEFAULT_SHIELD_PATIENCE, CollisionShield, check_patience
 from sb3_agv.qmix.base import FleetOffPolicyAlgorithm, check_range
 from sb3_agv.qmix.buffers import EpisodeReplayBuffer
 from sb3_agv.qmix.controller import FleetController, FleetPolicy, FleetState
@@ -90,6 +92,16 @@ class QMIX(FleetOffPolicyAlgorithm):
             back below 10% as epsilon approaches its floor (AGVs stop next to their goals),
             while 0.6 converges to 100% and stays there.
         max_grad_norm: gradient-norm clip.
+        pibt_shield: train through PIBT as a collision shield (beyond the paper): each collected
+            step, the epsilon-greedy moves go through a
+            :class:`~sb3_agv.planners.shield.CollisionShield` (one per env copy), which makes
+            them one conflict-free step of the fleet, each AGV's chosen move first; the buffer
+            holds the executed moves. Only for fleets that stay on the map (``on_target``
+            ``"restart"`` or ``"nothing"``). Test such a model through the same shield
+            (:class:`~sb3_agv.evaluation.PIBTShield`, ``sb3-agv lifelong --pibt-shield``):
+            ``policy_for`` and ``predict`` act without it.
+        shield_patience: with ``pibt_shield``, steps an AGV off its goal may stand still on
+            its chosen move before PIBT's order moves it (an integer >= 1).
         n_envs: env copies stepped in lockstep with one batched forward pass per step.
         stats_window_size: episodes averaged in ``rollout/ep_rew_mean``, ``ep_len_mean``
             and ``success_rate``.
@@ -138,6 +150,8 @@ class QMIX(FleetOffPolicyAlgorithm):
         double_q: bool = True,
         td_lambda: float = 0.6,
         max_grad_norm: float = 10.0,
+        pibt_shield: bool = False,
+        shield_patience: int = DEFAULT_SHIELD_PATIENCE,
         n_envs: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: Optional[str] = None,
@@ -191,6 +205,8 @@ class QMIX(FleetOffPolicyAlgorithm):
         self.double_q = bool(double_q)
         self.td_lambda = float(td_lambda)
         self.max_grad_norm = float(max_grad_norm)
+        self.pibt_shield = bool(pibt_shield)
+        self.shield_patience = check_patience(shield_patience)
         self.n_envs = int(n_envs)
         self.oracle_queries = 0
         self._last_target_update = 0
@@ -208,8 +224,16 @@ class QMIX(FleetOffPolicyAlgorithm):
 
     # ------------------------------------------------------------------------------ setup
     def _attach(self, env: EnvLike) -> None:
-        """Attach the fleet (see the base class) and drop the controller and runner of the old one."""
+        """Attach the fleet (see the base class) and drop the controller and runner of the old one.
+
+        Raises:
+            ValueError: ``pibt_shield`` with an env whose AGVs leave the map or park.
+        """
         super()._attach(env)
+        on_target = self.env.envs[0].on_target
+        if getattr(self, "pibt_shield", False) and on_target not in ON_MAP_ON_TARGET:
+            raise ValueError(f"pibt_shield drives fleets that stay on the map (on_target in {ON_MAP_ON_TARGET}); "
+                             f"the env has on_target={on_target!r}")
         self._controller, self._runner = None, None
 
     def _setup_model(self) -> None:
@@ -323,7 +347,11 @@ class QMIX(FleetOffPolicyAlgorithm):
         replay_buffer = self.replay_buffer if replay_buffer is None else replay_buffer
         n_copies = env.num_envs if n_episodes is None else int(n_episodes)
         if self._runner is None or self._runner.envs is not env:
-            self._runner = EpisodeRunner(env)
+            shields = None
+            if self.pibt_shield:
+                shields = [CollisionShield(env_k.grid, seed=None if self.seed is None else self.seed + k,
+                                           patience=self.shield_patience) for k, env_k in enumerate(env.envs)]
+            self._runner = EpisodeRunner(env, shields)
         self.policy.set_training_mode(False)
         callback.on_rollout_start()
         epsilon = self.exploration_schedule(self._episode_num + np.arange(n_copies))

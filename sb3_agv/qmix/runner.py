@@ -16,6 +16,7 @@ import numpy as np
 
 from sb3_agv.envs.actions import N_ACTIONS, STOP
 from sb3_agv.envs.warehouse import WarehouseEnv
+from sb3_agv.planners.shield import CollisionShield
 from sb3_agv.qmix.buffers import Episode, EpisodeRecorder
 from sb3_agv.qmix.controller import FleetController
 from sb3_agv.qmix.exploration import available_actions, epsilon_greedy, guidance
@@ -111,7 +112,7 @@ class LockstepStep(NamedTuple):
     """What one lockstep step of the running copies produced (SB3's callback locals among it)."""
 
     n_steps: int  #: env steps taken (one per running copy)
-    actions: np.ndarray  #: int64 ``(running copies, n)``, the chosen (intended) actions
+    actions: np.ndarray  #: int64 ``(running copies, n)``, the chosen (intended) actions, after any shield
     dones: np.ndarray  #: bool ``(copies,)``, True where an episode ended at this step
     infos: list  #: the copies' ``step_arrays`` infos (``{}`` for copies no longer running)
     finished: list  #: the :class:`FinishedEpisode` of this step, in copy order
@@ -122,11 +123,18 @@ class EpisodeRunner:
 
     Args:
         envs: the env copies; the runner keeps one :class:`EpisodeRecorder` per copy.
+        shields: None, or one :class:`~sb3_agv.planners.shield.CollisionShield` per copy, which
+            turns the chosen actions into a conflict-free step before the env executes them.
+
+    Raises:
+        ValueError: not one shield per copy.
     """
 
-    def __init__(self, envs: FleetEnvs):
+    def __init__(self, envs: FleetEnvs, shields: Optional[list[CollisionShield]] = None):
         first = envs.envs[0]
-        self.envs = envs
+        if shields is not None and len(shields) != envs.num_envs:
+            raise ValueError(f"one collision shield per env copy: {len(shields)} for {envs.num_envs} copies")
+        self.envs, self.shields = envs, shields
         self.recorders = [
             EpisodeRecorder(first.n_agents, first.obs_dim, first.state_dim, N_ACTIONS) for _ in range(envs.num_envs)
         ]
@@ -138,8 +146,9 @@ class EpisodeRunner:
 
         Every step makes one batched forward pass over all running copies and agents, one
         ``action_distances`` lookup per copy for G, picks epsilon-greedy actions over Q (+ G),
-        and hands those scores to ``step_arrays`` so the rule pool re-selects an infeasible
-        action by them. The executed actions (``info["actions"]``) are recorded.
+        passes them through the copy's collision shield when the runner has shields, and
+        hands the scores to ``step_arrays`` so the rule pool re-selects an infeasible action by
+        them. The executed actions (``info["actions"]``) are recorded.
 
         Args:
             controller: the fleet controller (agent network, ``eta``, move masking).
@@ -162,6 +171,8 @@ class EpisodeRunner:
         last_actions = np.full((n_copies, n), NO_ACTION, dtype=np.int64)
         hidden = controller.initial_hidden(n_copies)
         running = np.ones(n_copies, dtype=bool)
+        shield_priorities: list[Optional[list]] = [None] * n_copies
+        episode_start = True
 
         while running.any():
             live = np.flatnonzero(running)
@@ -180,6 +191,12 @@ class EpisodeRunner:
                 for j, k in enumerate(live):
                     scores[j] += guidance(envs[k].action_distances(), controller.eta)
             actions = epsilon_greedy(scores, epsilon[live, None], rng, available if every else available[live])
+            # the collision shield makes each copy's step conflict-free, chosen moves first
+            if self.shields is not None:
+                for j, k in enumerate(live):
+                    actions[j], shield_priorities[k] = self.shields[k].resolve(
+                        obs[k], actions[j], shield_priorities[k], episode_start)
+            episode_start = False
             # env steps (the rule pool re-selects blocked moves by the scores) and recording
             dones = np.zeros(n_copies, dtype=bool)
             infos: list[dict[str, Any]] = [{} for _ in range(n_copies)]

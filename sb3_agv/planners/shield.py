@@ -1,0 +1,126 @@
+"""PIBT as a collision shield: the moves a fleet intends, made into one conflict-free step, in
+the spirit of CS-PIBT (Veerapaneni et al., "Improving Learnt Local MAPF Policies with Heuristic
+Search", ICAPS 2024).
+
+A learned fleet moves well where it sees crowding coming, but its one-step choices can still
+meet head-on in an aisle, and the env's rule pool only stops the losers. PIBT resolves a whole
+step at once, with priority inheritance: an AGV whose cell another wants is asked to move on
+first, and priorities that grow while an AGV is away from its goal let each AGV in turn take
+the lead. :class:`CollisionShield` lets each AGV try the move it intends first, and only where
+that move cannot be made does PIBT's own order (closer to the goal first) take over. The steps
+are conflict-free by construction, so the rule pool never intervenes. It serves both the
+test-time wrapper :class:`~sb3_agv.evaluation.PIBTShield` and training through the shield
+(``QMIX(..., pibt_shield=True)``).
+
+Two choices differ from CS-PIBT, both measured on congested (``docs/results/README.md``):
+
+* Only the first choice comes from the fleet. Ordering every candidate cell by the learned
+  scores (as CS-PIBT orders by action probabilities) delivered less than PIBT alone in a trial.
+* A fleet that keeps choosing to wait would hold its AGV, and everyone queued behind it, for
+  ever: PIBT's progress guarantee rests on the AGV with the highest priority moving towards
+  its goal. So an AGV that has stood still off its goal for ``patience`` steps follows PIBT's
+  order until it moves (with no patience, one of the one-shot congested models delivered 41%
+  less than PIBT with 16 AGVs).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from sb3_agv.envs.grid import GridMap
+from sb3_agv.envs.warehouse import observation_cells
+from sb3_agv.planners.pibt import LifelongPIBT
+
+#: The shield's patience when none is given (steps).
+DEFAULT_SHIELD_PATIENCE = 1
+
+
+def check_patience(patience: int) -> int:
+    """``patience`` as an int, checked to be an integer >= 1 (steps).
+
+    Raises:
+        ValueError: ``patience`` is not an integer >= 1.
+    """
+    if isinstance(patience, bool) or int(patience) != patience or patience < 1:
+        raise ValueError(f"patience must be an integer >= 1 (steps), got {patience!r}")
+    return int(patience)
+
+
+class StillSteps:
+    """How many steps in a row each AGV has stood on its cell, from one observation to the next.
+
+    Attributes:
+        cells: int64 ``(n,)``, every AGV's flat cell at the last :meth:`stuck` call.
+    """
+
+    def __init__(self, grid: GridMap):
+        self.grid = grid
+        self.cells: Optional[np.ndarray] = None
+        self._still: Optional[np.ndarray] = None
+
+    def stuck(self, observations: np.ndarray, patience: int, episode_start: bool) -> np.ndarray:
+        """bool ``(n,)``: the AGVs on the map, off their goals, that have stood on their cell for
+        the last ``patience`` steps or more (counting restarts at ``episode_start``)."""
+        cells, goals = observation_cells(observations, self.grid)
+        if episode_start or self.cells is None or self.cells.shape != cells.shape:
+            self._still = np.zeros(len(cells), dtype=np.int64)
+        else:
+            self._still = np.where(cells == self.cells, self._still + 1, 0)
+        self.cells = cells
+        return (self._still >= patience) & observations.any(axis=1) & (cells != goals)
+
+
+class CollisionShield:
+    """Turns the moves a fleet intends into one conflict-free step of the fleet, by PIBT.
+
+    Each call, :meth:`~sb3_agv.planners.LifelongPIBT.plan` assigns every AGV a next cell in
+    priority order, trying its intended move first
+    (:attr:`~sb3_agv.planners.PIBT.first_choices`), except for AGVs that have stood still off
+    their goals for ``patience`` steps, which follow PIBT's own order. Like
+    :class:`~sb3_agv.planners.LifelongPIBT` it drives fleets that all stay on the map
+    (``on_target="restart"`` or ``"nothing"``). One shield serves one env at a time: it counts
+    each AGV's still steps from call to call.
+
+    Args:
+        grid: the map the fleet drives (each AGV's cell and goal are read from its observation).
+        seed: seed of PIBT's random tie-breaking.
+        patience: steps an AGV off its goal may stand still on its intended move before PIBT's
+            order moves it (an integer >= 1; default :data:`DEFAULT_SHIELD_PATIENCE`); None: the
+            intended move always comes first.
+
+    Raises:
+        ValueError: ``patience`` is neither None nor an integer >= 1.
+    """
+
+    def __init__(self, grid: GridMap, seed: Optional[int] = 0, patience: Optional[int] = DEFAULT_SHIELD_PATIENCE):
+        self.patience = None if patience is None else check_patience(patience)
+        self.pibt = LifelongPIBT(grid, seed=seed)
+        self._still = StillSteps(grid)
+
+    def resolve(self, observations: np.ndarray, intended: np.ndarray, priorities: Optional[list] = None,
+                episode_start: bool = False) -> tuple[np.ndarray, list]:
+        """The conflict-free step closest to the intended moves, and PIBT's priorities after it.
+
+        Args:
+            observations: float ``(n, obs_dim)``, one row per AGV, every AGV on the map.
+            intended: int ``(n,)``, the move each AGV intends (0..4).
+            priorities: the priorities the previous call returned; None starts from fresh ones.
+            episode_start: also restarts the count of still steps.
+
+        Returns:
+            ``(actions int64 (n,), priorities)``.
+
+        Raises:
+            ValueError: an all-zero observation row (an AGV that left the map or parked), or
+                ``intended`` not ``n`` actions below 5.
+        """
+        observations = np.asarray(observations)
+        intended = np.asarray(intended, dtype=np.int64)
+        if self.patience is not None:
+            intended = np.where(self._still.stuck(observations, self.patience, episode_start), -1, intended)
+        return self.pibt.plan(observations, None if episode_start else priorities, first_actions=intended)
+
+
+__all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "StillSteps", "check_patience"]
