@@ -6,7 +6,9 @@ goal cells or on a reset ``WarehouseEnv``, and return one ``(row, col)`` path pe
 to the makespan; ``validate_paths`` checks any plan against the env's conflict model.
 ``make_planner`` builds a planner by its name in the method registry (``sb3_agv.methods``).
 ``LifelongPIBT`` plans one step at a time, as a fleet policy, for lifelong operation
-(``on_target="restart"``), where goals change as AGVs reach them.
+(``on_target="restart"``), where goals change as AGVs reach them; ``CollisionShield`` makes any
+fleet's intended moves one conflict-free step by PIBT (at test time through
+``sb3_agv.evaluation.PIBTShield``, in training through ``QMIX(..., pibt_shield=True)``).
 """
 
 from sb3_agv.methods import PLANNER_METHODS, get_method
@@ -14,6 +16,7 @@ from sb3_agv.planners.base import Planner, PlanningFailed
 from sb3_agv.planners.cbs import CBS
 from sb3_agv.planners.lacam import LaCAM
 from sb3_agv.planners.pibt import PIBT, LifelongPIBT
+from sb3_agv.planners.shield import CollisionShield
 from sb3_agv.planners.validation import (
     EarlyArrivalError,
     EndpointError,
@@ -47,6 +50,7 @@ def make_planner(name: str, **kwargs) -> Planner:
 
 __all__ = [
     "CBS",
+    "CollisionShield",
     "EarlyArrivalError",
     "EndpointError",
     "IllegalMoveError",
