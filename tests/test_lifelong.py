@@ -253,3 +253,14 @@ def test_lifelong_command_with_the_pibt_shield(tmp_path, capsys):
     assert "patience must be an integer >= 1" in capsys.readouterr().out
     assert main(["lifelong", "lacam", "--layout", "simple", "--steps", "20", "--pibt-shield"]) == 2
     assert "--pibt-shield makes a fleet's steps conflict-free; a planner's plan" in capsys.readouterr().out
+
+
+def test_lifelong_command_notes_a_model_trained_through_the_shield_tested_without_it(tmp_path, capsys):
+    env = make_env("simple", task="random", on_target="restart", max_steps=20)
+    model = tmp_path / "shielded.zip"
+    QMIX("QMixPolicy", env, seed=0, pibt_shield=True).save(model)
+    argv = ["lifelong", str(model), "--layout", "simple", "--steps", "10"]
+    assert main(argv) == 0
+    assert "trained through the PIBT shield; it is tested without it here (add --pibt-shield)" in capsys.readouterr().out
+    assert main([*argv, "--pibt-shield"]) == 0
+    assert "trained through the PIBT shield" not in capsys.readouterr().out

@@ -248,6 +248,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
     from sb3_agv.data import movingai_path
     from sb3_agv.envs.warehouse import make_env
     from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
+    from sb3_agv.evaluation.loading import load_model
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
     from sb3_agv.planners import LifelongPIBT
 
@@ -256,6 +257,11 @@ def lifelong_command(args: argparse.Namespace) -> int:
     results = []
     model_files = [model for model in args.methods if model != LIFELONG_PIBT and not _names_a_built_in(model)]
     try:
+        if not args.pibt_shield:
+            for model in model_files:
+                if getattr(load_model(model), "pibt_shield", False):
+                    console.print(f"[yellow]note:[/yellow] {escape(model)} trained through the PIBT shield; it is "
+                                  "tested without it here (add --pibt-shield)", soft_wrap=True)
         for n_agents in args.agents or [None]:
             env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
                            observation=args.observation or "paper")
