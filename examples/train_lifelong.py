@@ -74,7 +74,8 @@ def main() -> None:
     args.pibt_shield = args.pibt_shield or args.train_through_shield
     shield = {}
     if args.train_through_shield:
-        shield = {"pibt_shield": True, "shield_patience": args.standoff_patience or DEFAULT_SHIELD_PATIENCE}
+        patience = DEFAULT_SHIELD_PATIENCE if args.standoff_patience is None else args.standoff_patience
+        shield = {"pibt_shield": True, "shield_patience": patience}
     console = Console(width=160)
     out = args.out or Path(f"lifelong_{args.layout}")
     out.mkdir(parents=True, exist_ok=True)
