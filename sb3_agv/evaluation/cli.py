@@ -201,9 +201,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
     try:
         env = _env_from_arguments(args)
         method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
-        if args.standoff_patience is not None:
-            method = _with_standoff_breaker(method, env, args.standoff_patience)
-            title = f"{title}, standoff patience {args.standoff_patience}"
+        method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience)
+        title += suffix
         if args.epsilon:
             method = _acting_fleet(method, "--epsilon mixes random moves into a fleet's actions")
             method, title = EpsilonGreedyFleet(method, env.grid, args.epsilon, seed=args.seed), f"{title}, epsilon {args.epsilon:g}"
@@ -228,15 +227,20 @@ def _acting_fleet(method, what: str):
     return method
 
 
-def _with_standoff_breaker(method, env, patience: int):
-    """``method`` with the standoff breaker of ``--standoff-patience`` on ``env``'s map.
+def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int], pibt_shield: bool = False):
+    """``(method, name suffix)`` with the help of ``--standoff-patience`` / ``--pibt-shield`` on
+    ``env``'s map (:func:`~sb3_agv.evaluation.pibt_shield.with_stuck_agv_help`); ``method``
+    itself and ``""`` when neither is asked for.
 
     Raises:
-        ValueError: ``method`` is a planner, or ``patience`` is not an integer >= 1.
+        ValueError: ``method`` is a planner, or a patience that is not an integer >= 1.
     """
-    from sb3_agv.evaluation.standoffs import StandoffBreaker
+    from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
-    return StandoffBreaker(_acting_fleet(method, "--standoff-patience moves stuck AGVs"), env.grid, patience)
+    if not pibt_shield and standoff_patience is None:
+        return method, ""
+    what = "--pibt-shield makes a fleet's steps conflict-free" if pibt_shield else "--standoff-patience moves stuck AGVs"
+    return with_stuck_agv_help(_acting_fleet(method, what), env.grid, seed, standoff_patience, pibt_shield)
 
 
 #: The name ``sb3-agv lifelong`` gives step-by-step PIBT.
@@ -248,8 +252,6 @@ def lifelong_command(args: argparse.Namespace) -> int:
     from sb3_agv.data import movingai_path
     from sb3_agv.envs.warehouse import make_env
     from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
-    from sb3_agv.evaluation.loading import load_model
-    from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
     from sb3_agv.planners import LifelongPIBT
 
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
@@ -257,11 +259,11 @@ def lifelong_command(args: argparse.Namespace) -> int:
     results = []
     model_files = [model for model in args.methods if model != LIFELONG_PIBT and not _names_a_built_in(model)]
     try:
-        if not args.pibt_shield:
-            for model in model_files:
-                if getattr(load_model(model), "pibt_shield", False):
-                    console.print(f"[yellow]note:[/yellow] {escape(model)} trained through the PIBT shield; it is "
-                                  "tested without it here (add --pibt-shield)", soft_wrap=True)
+        loaded = {model: _load_model_file(model) for model in model_files}  # once, for every fleet size
+        for model, saved in loaded.items():
+            if getattr(saved, "pibt_shield", False) and not args.pibt_shield:
+                console.print(f"[yellow]note:[/yellow] {escape(model)} trained through the PIBT shield; it is "
+                              "tested without it here (add --pibt-shield)", soft_wrap=True)
         for n_agents in args.agents or [None]:
             env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
                            observation=args.observation or "paper")
@@ -269,15 +271,12 @@ def lifelong_command(args: argparse.Namespace) -> int:
                 if model == LIFELONG_PIBT:
                     method, name = LifelongPIBT(env, seed=args.seed), "PIBT"
                 else:
-                    method, name, _ = _method_to_evaluate(model, env, args.seed, args.eta)
+                    method, name, _ = _method_to_evaluate(model, env, args.seed, args.eta, loaded.get(model))
                     if model in model_files and len(model_files) > 1:  # two QMIX rows: say which file is which
                         name = f"{name} ({model})"
-                    if args.pibt_shield or args.standoff_patience is not None:
-                        what = ("--pibt-shield makes a fleet's steps conflict-free" if args.pibt_shield
-                                else "--standoff-patience moves stuck AGVs")
-                        method, suffix = with_stuck_agv_help(_acting_fleet(method, what), env.grid, args.seed,
-                                                             args.standoff_patience, args.pibt_shield)
-                        name += suffix
+                    method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience,
+                                                          args.pibt_shield)
+                    name += suffix
                 results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -295,19 +294,32 @@ def _names_a_built_in(model: str) -> bool:
     return model in CONTROL_METHODS or model in PLANNER_METHODS
 
 
-def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None):
+def _load_model_file(model: str):
+    """The fleet model saved in the file ``model``.
+
+    Raises:
+        ValueError: a learned method's name (it needs its trained model file), or a file that is
+            not a fleet model.
+    """
+    from sb3_agv.evaluation.loading import load_model
+
+    if model in LEARNED_METHODS and not Path(model).exists():
+        raise ValueError(f"{model} is a learned method: give the .zip file of a trained {get_method(model).label} model")
+    return load_model(model)
+
+
+def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None, loaded=None):
     """``(method, name in the table, title)`` for ``sb3-agv evaluate MODEL_OR_METHOD``: a
     registered control or planner by name, otherwise a saved model file (a QMIX / VDN model
     acts through :meth:`~sb3_agv.QMIX.policy_for` on ``env``'s map and fleet; ``eta``, when
-    given, replaces a guided model's weight of G).
+    given, replaces a guided model's weight of G). ``loaded``: the file's model, when the caller
+    has loaded it already (:func:`_load_model_file`).
 
     Raises:
         ValueError: a learned method's name (it needs its trained model file), a file that is
             not a fleet model, a model that cannot drive ``env``'s fleet, or ``eta`` for anything
             but a guided QMIX model or a negative or non-finite ``eta``.
     """
-    from sb3_agv.evaluation.loading import load_model
-
     if _names_a_built_in(model):
         from sb3_agv.evaluation.controls import make_control
         from sb3_agv.planners import make_planner
@@ -316,9 +328,7 @@ def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None)
             raise ValueError(f"--eta weighs a guided QMIX model's guidance; {model} has none")
         method = make_control(model, env, seed=seed) if model in CONTROL_METHODS else make_planner(model)
         return method, METHODS[model].label, model
-    if model in LEARNED_METHODS and not Path(model).exists():
-        raise ValueError(f"{model} is a learned method: give the .zip file of a trained {get_method(model).label} model")
-    loaded = load_model(model)
+    loaded = _load_model_file(model) if loaded is None else loaded
     if eta is not None:
         if not getattr(loaded, "guided_exploration", False):
             raise ValueError(f"--eta weighs a guided QMIX model's guidance; {Path(model).name} is not guided "

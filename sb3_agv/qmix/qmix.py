@@ -231,7 +231,7 @@ class QMIX(FleetOffPolicyAlgorithm):
         """
         super()._attach(env)
         on_target = self.env.envs[0].on_target
-        if getattr(self, "pibt_shield", False) and on_target not in ON_MAP_ON_TARGET:
+        if self.pibt_shield and on_target not in ON_MAP_ON_TARGET:
             raise ValueError(f"pibt_shield drives fleets that stay on the map (on_target in {ON_MAP_ON_TARGET}); "
                              f"the env has on_target={on_target!r}")
         self._controller, self._runner = None, None
