@@ -264,3 +264,6 @@ def test_lifelong_command_notes_a_model_trained_through_the_shield_tested_withou
     assert "trained through the PIBT shield; it is tested without it here (add --pibt-shield)" in capsys.readouterr().out
     assert main([*argv, "--pibt-shield"]) == 0
     assert "trained through the PIBT shield" not in capsys.readouterr().out
+    # a learned method's name is no file to load: the command says what to give instead
+    assert main(["lifelong", "astar-qmix", "--layout", "simple", "--steps", "10"]) == 2
+    assert "astar-qmix is a learned method: give the .zip file" in capsys.readouterr().out
