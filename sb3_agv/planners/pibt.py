@@ -3,10 +3,10 @@ generator inside LaCAM and, step by step, a lifelong planner of its own.
 
 AGVs pick their next cell in priority order, preferring cells closer to their goal (exact
 distance fields; random tie-breaking), or first a cell chosen for them (as
-:class:`~sb3_agv.evaluation.PIBTShield` gives each AGV its fleet's move); an AGV whose
-preferred cell is occupied asks the occupant to move first (priority inheritance) and
-backtracks to its next choice when the occupant cannot. Priorities grow each step an AGV is away from its goal, which is what lets
-every AGV eventually arrive. The steps it produces never put two AGVs in one cell and never
+:class:`~sb3_agv.planners.shield.CollisionShield` gives each AGV its fleet's move); an AGV
+whose preferred cell is occupied asks the occupant to move first (priority inheritance) and
+backtracks to its next choice when the occupant cannot. Priorities grow each step an AGV is
+away from its goal, which is what lets every AGV eventually arrive. The steps it produces never put two AGVs in one cell and never
 swap two AGVs, the env's conflict model, so the rule pool never has to intervene.
 
 :class:`LifelongPIBT` runs it as a fleet policy (the ``act`` protocol of
@@ -44,7 +44,7 @@ class PIBT:
 
     Attributes:
         first_choices: None, or per AGV a flat cell it tries before the others (``FREE``: none),
-            e.g. the move a learned fleet chose (:class:`~sb3_agv.evaluation.PIBTShield`); its
+            e.g. the move a learned fleet chose (:class:`~sb3_agv.planners.shield.CollisionShield`); its
             other cells keep their order by distance.
 
     ``config_from`` / ``config_to`` below are per-AGV flat cells (``FREE`` for "not assigned
