@@ -19,8 +19,8 @@ conflict-free instead of the rule pool, each AGV trying its fleet's move first u
 stood still off its goal for K steps (default 1; :class:`sb3_agv.evaluation.PIBTShield`), as
 ``sb3-agv lifelong --pibt-shield`` does. With ``--train-through-shield`` the model also trains
 through the shield (``QMIX(..., pibt_shield=True)``: every collected step is made
-conflict-free by PIBT, the fleet's chosen moves first), and is tested with it. The table is printed and written to
-``OUT/lifelong.json``; ``sb3-agv lifelong OUT/model.zip ...`` tests the model again, on any
+conflict-free by PIBT, the fleet's chosen moves first), and is tested with it. The table is
+printed and written to ``OUT/lifelong.json``; ``sb3-agv lifelong OUT/model.zip ...`` tests the model again, on any
 map and fleet size.
 """
 
