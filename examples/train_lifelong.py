@@ -21,7 +21,8 @@ stood still off its goal for K steps (default 1; :class:`sb3_agv.evaluation.PIBT
 through the shield (``QMIX(..., pibt_shield=True)``: every collected step is made
 conflict-free by PIBT, the fleet's chosen moves first), and is tested with it. The table is
 printed and written to ``OUT/lifelong.json``; ``sb3-agv lifelong OUT/model.zip ...`` tests the model again, on any
-map and fleet size.
+map and fleet size. ``sb3-agv sweep --preset lifelong`` trains and tests the same way over several
+seeds and reports throughput against PIBT (``sb3-agv report``).
 """
 
 import argparse
@@ -38,26 +39,29 @@ from sb3_agv.envs import LAYOUTS, make_env
 from sb3_agv.evaluation import make_control
 from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
 from sb3_agv.evaluation.pibt_shield import DEFAULT_SHIELD_PATIENCE, with_stuck_agv_help
-from sb3_agv.experiments.plans import random_task_hyperparameters
+from sb3_agv.experiments.plans import LIFELONG_ENV, LIFELONG_EPISODES, LIFELONG_TEST_STEPS, random_task_hyperparameters
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
 from sb3_agv.planners import LifelongPIBT
 
 
 def lifelong_env(layout: str, n_agents, steps: int, seed=None):
-    """The lifelong world this example trains and tests in: random starts, a new goal at every arrival."""
-    return make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=steps,
-                    observation="guided", reward_distance="astar", seed=seed)
+    """The lifelong world this example trains and tests in (the lifelong sweep plan's): random
+    starts, a new goal at every arrival, the guided observation."""
+    return make_env(layout, **{**LIFELONG_ENV, "max_steps": steps}, n_agents=n_agents, reward_distance="astar", seed=seed)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--layout", default="congested", choices=LAYOUTS)
     parser.add_argument("--agents", type=int, default=None, help="fleet size (default: the layout's task size)")
-    parser.add_argument("--episodes", type=int, default=3000, help="training episodes (default 3000)")
-    parser.add_argument("--train-steps", type=int, default=100, help="steps per training episode (default 100)")
+    parser.add_argument("--episodes", type=int, default=LIFELONG_EPISODES,
+                        help=f"training episodes (default {LIFELONG_EPISODES})")
+    parser.add_argument("--train-steps", type=int, default=LIFELONG_ENV["max_steps"],
+                        help=f"steps per training episode (default {LIFELONG_ENV['max_steps']})")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--test-episodes", type=int, default=30, help="unseen task streams to test on (default 30)")
-    parser.add_argument("--test-steps", type=int, default=500, help="steps per test episode (default 500)")
+    parser.add_argument("--test-steps", type=int, default=LIFELONG_TEST_STEPS,
+                        help=f"steps per test episode (default {LIFELONG_TEST_STEPS})")
     parser.add_argument("--standoff-patience", type=int, default=None, metavar="K",
                         help="test the model and the control with the standoff breaker (default: without); with "
                              "--pibt-shield, the shield's patience (default 1)")

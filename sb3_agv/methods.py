@@ -12,7 +12,10 @@ Kinds:
 * ``"learned"``: trained, one run per seed (the paper's MARL methods);
 * ``"planner"``: search, deterministic on a fixed task, one run per layout;
 * ``"control"``: neither trained nor searching (the A*-greedy fleet the paper lacks, which
-  shows what the A*-distances alone achieve); it breaks ties at random, so it runs per seed.
+  shows what the A*-distances alone achieve); it breaks ties at random, so it runs per seed;
+* ``"step planner"``: searches one fleet step at a time as a fleet policy (lifelong PIBT, the
+  yardstick of lifelong operation), for fleets that all stay on the map (``on_target``
+  ``"nothing"`` or ``"restart"``); it breaks ties at random, so it runs per seed.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Literal, Mapping, Optional
 
-MethodKind = Literal["learned", "planner", "control"]
+MethodKind = Literal["learned", "planner", "control", "step planner"]
 
 
 @dataclass(frozen=True)
@@ -31,10 +34,11 @@ class Method:
     Attributes:
         name: the registry key, used on the command line and in run folders.
         label: the name the paper's tables use.
-        kind: ``"learned"`` (trained per seed), ``"planner"`` (search, run once per task) or
-            ``"control"`` (not trained, run per seed for its random tie-break).
+        kind: ``"learned"`` (trained per seed), ``"planner"`` (search, run once per task),
+            ``"control"`` (not trained, run per seed for its random tie-break) or ``"step
+            planner"`` (one-step search as a fleet policy, run per seed for its tie-break).
         algorithm: the class that runs it: ``"QMIX"``, ``"VDN"``, ``"MAPPO"``, ``"CBS"``,
-            ``"LaCAM"`` or ``"AStarGreedy"``.
+            ``"LaCAM"``, ``"AStarGreedy"`` or ``"LifelongPIBT"``.
         reward_distance: the env's distance reward term r4 a learned method trains with
             (``"astar"`` or ``"manhattan"``); None for planners and controls.
         guided_exploration: whether action selection adds the A*-distance guidance G
@@ -77,6 +81,8 @@ METHODS: Mapping[str, Method] = MappingProxyType(
             Method("lacam", "LaCAM", "planner", "LaCAM"),
             # The no-learning control: greedy on exact A*-distances, rule pool re-selection.
             Method("astar-greedy", "A*-greedy (no learning)", "control", "AStarGreedy"),
+            # Lifelong operation's yardstick (not in the paper): PIBT, one fleet step at a time.
+            Method("pibt", "PIBT", "step planner", "LifelongPIBT"),
         )
     }
 )
@@ -88,6 +94,11 @@ LEARNED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items(
 PLANNER_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "planner")
 #: Controls: untrained fleets every learned method must beat (not in the paper).
 CONTROL_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "control")
+#: Step planners: one-step search as a fleet policy, for fleets that stay on the map.
+STEP_PLANNER_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "step planner")
+#: Methods that run where AGVs park at their goals (``on_target="stay"``, the paper plan's
+#: world): every method but the step planners.
+PARKING_METHODS: tuple[str, ...] = tuple(name for name in METHOD_NAMES if name not in STEP_PLANNER_METHODS)
 #: Methods run once per seed (learned methods and controls).
 SEEDED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.seeded)
 #: The QMIX family: what ``QMIX.from_preset`` builds.

@@ -541,8 +541,7 @@ def test_sweep_env_options_reach_every_run_and_bad_ones_are_named(tmp_path, caps
     assert all(run.env_kwargs["distance_map"] == "parked" and run.env_kwargs["max_steps"] == 60 for run in plan.runs())
     for bad, message in (("distance_map=parkd", "distance_map must be 'static' or 'parked'"),
                          ("distance_mapp=parked", "unknown env option"), ("parked", "KEY=VALUE"),
-                         ("on_target=finish", "only on_target='stay' has"),
-                         ("on_target=restart", "on_target='restart' (lifelong) has none")):
+                         ("on_target=finish", "only on_target='stay' has")):
         extra = ["distance_map=parked"] if bad.startswith("on_target") else []
         assert cli_main([*args, "--env", bad, *extra]) == 2
         assert message in " ".join(capsys.readouterr().out.split())

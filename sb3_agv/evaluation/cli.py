@@ -30,7 +30,7 @@ from rich.table import Table
 from sb3_agv.data import MOVINGAI_NAMES
 from sb3_agv.envs.config import DISTANCE_MAPS, OBSERVATIONS, ON_TARGET
 from sb3_agv.envs.layouts import LAYOUTS, TASKS
-from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, METHODS, PLANNER_METHODS, get_method
+from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, METHODS, PLANNER_METHODS, STEP_PLANNER_METHODS, get_method
 
 
 def register(subparsers) -> None:
@@ -58,7 +58,8 @@ def register(subparsers) -> None:
         "model",
         metavar="MODEL_OR_METHOD",
         help="a saved model's .zip file (from model.save), or the name of a method that needs no training: "
-        f"the control {', '.join(CONTROL_METHODS)} (seeded with --seed) or a planner ({', '.join(PLANNER_METHODS)})",
+        f"the control {', '.join(CONTROL_METHODS)} (seeded with --seed), a planner ({', '.join(PLANNER_METHODS)}) or, "
+        f"with --on-target nothing, the step planner {', '.join(STEP_PLANNER_METHODS)}",
     )
     _add_layout_arguments(evaluate, random_tasks=True)
     evaluate.add_argument("--episodes", type=int, default=1, help="evaluation episodes (default 1)")
@@ -80,7 +81,7 @@ def register(subparsers) -> None:
         "a seeded task stream) on random starts and print goals reached per 100 steps.",
     )
     lifelong.add_argument("methods", nargs="+", metavar="MODEL_OR_METHOD",
-                          help=f"{LIFELONG_PIBT} (step-by-step PIBT), the control {', '.join(CONTROL_METHODS)}, "
+                          help=f"{', '.join(STEP_PLANNER_METHODS)} (step-by-step PIBT), the control {', '.join(CONTROL_METHODS)}, "
                                "or a saved model's .zip file")
     lifelong.add_argument("--layout", default="large",
                           help=f"a paper layout ({', '.join(LAYOUTS)}), a bundled MovingAI map "
@@ -243,21 +244,17 @@ def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int
     return with_stuck_agv_help(_acting_fleet(method, what), env.grid, seed, standoff_patience, pibt_shield)
 
 
-#: The name ``sb3-agv lifelong`` gives step-by-step PIBT.
-LIFELONG_PIBT = "pibt"
-
-
 def lifelong_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv lifelong``; exit status 2 on bad input (map, method, fleet size, step count)."""
     from sb3_agv.data import movingai_path
     from sb3_agv.envs.warehouse import make_env
     from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
-    from sb3_agv.planners import LifelongPIBT
+    from sb3_agv.planners import make_step_planner
 
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
     layout = movingai_path(args.layout, "map") if args.layout in MOVINGAI_NAMES else args.layout
     results = []
-    model_files = [model for model in args.methods if model != LIFELONG_PIBT and not _names_a_built_in(model)]
+    model_files = [model for model in args.methods if model not in STEP_PLANNER_METHODS and not _names_a_built_in(model)]
     try:
         loaded = {model: _load_model_file(model) for model in model_files}  # once, for every fleet size
         for model, saved in loaded.items():
@@ -268,8 +265,8 @@ def lifelong_command(args: argparse.Namespace) -> int:
             env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
                            observation=args.observation or "paper")
             for model in args.methods:
-                if model == LIFELONG_PIBT:
-                    method, name = LifelongPIBT(env, seed=args.seed), "PIBT"
+                if model in STEP_PLANNER_METHODS:
+                    method, name = make_step_planner(model, env, seed=args.seed), METHODS[model].label
                 else:
                     method, name, _ = _method_to_evaluate(model, env, args.seed, args.eta, loaded.get(model))
                     if model in model_files and len(model_files) > 1:  # two QMIX rows: say which file is which
@@ -289,9 +286,9 @@ def lifelong_command(args: argparse.Namespace) -> int:
 
 
 def _names_a_built_in(model: str) -> bool:
-    """Whether ``sb3-agv evaluate MODEL_OR_METHOD`` reads ``model`` as a registered control or
-    planner; anything else is read as a saved model file."""
-    return model in CONTROL_METHODS or model in PLANNER_METHODS
+    """Whether ``sb3-agv evaluate MODEL_OR_METHOD`` reads ``model`` as a registered control,
+    planner or step planner; anything else is read as a saved model file."""
+    return model in CONTROL_METHODS or model in PLANNER_METHODS or model in STEP_PLANNER_METHODS
 
 
 def _load_model_file(model: str):
@@ -322,11 +319,16 @@ def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None,
     """
     if _names_a_built_in(model):
         from sb3_agv.evaluation.controls import make_control
-        from sb3_agv.planners import make_planner
+        from sb3_agv.planners import make_planner, make_step_planner
 
         if eta is not None:
             raise ValueError(f"--eta weighs a guided QMIX model's guidance; {model} has none")
-        method = make_control(model, env, seed=seed) if model in CONTROL_METHODS else make_planner(model)
+        if model in CONTROL_METHODS:
+            method = make_control(model, env, seed=seed)
+        elif model in STEP_PLANNER_METHODS:
+            method = make_step_planner(model, env, seed=seed)
+        else:
+            method = make_planner(model)
         return method, METHODS[model].label, model
     loaded = _load_model_file(model) if loaded is None else loaded
     if eta is not None:

@@ -14,7 +14,9 @@ The modules form layers; each imports only from the layers before it:
    (many, on local processes or Ray); :mod:`~sb3_agv.experiments.eta_selection` tests guided
    runs again, at a test-time eta chosen on validation tasks;
 4. reading runs: :mod:`~sb3_agv.experiments.figures` (plots of run records) and
-   :mod:`~sb3_agv.experiments.report` (tables, claims, and the files with the figures);
+   :mod:`~sb3_agv.experiments.report` (tables, claims, and the files with the figures), for
+   random-task sweeps :mod:`~sb3_agv.experiments.unseen` and for lifelong ones
+   :mod:`~sb3_agv.experiments.throughput`;
    :mod:`~sb3_agv.experiments.formatting` shows numbers for both the report and the sweep;
 5. :mod:`~sb3_agv.experiments.cli`, the commands.
 

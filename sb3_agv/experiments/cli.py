@@ -10,6 +10,7 @@ Examples::
     sb3-agv sweep --preset random-tasks --out runs/ --episodes 10000 --layouts large --methods astar-qmix
     sb3-agv sweep --preset paper --out runs/ --set td_lambda=0 --layouts simple --methods qmix astar-qmix
     sb3-agv sweep --preset random-tasks --out runs/ --env observation=guided --layouts simple --select-eta 0.1 1 10
+    sb3-agv sweep --preset lifelong --out runs/ --layouts congested --seeds 0 1 2
     sb3-agv select-eta runs/ --etas 0.1 1 10 --validation-tasks 200
     sb3-agv report runs/ --out docs/results
 """
@@ -88,7 +89,8 @@ def register(subparsers) -> None:
         "report",
         help="tables, figures and the paper-claims check of a sweep",
         description="Training metrics with Welch p-values against QMIX, Tables 2 and 3 (Markdown, CSV, "
-        "printed), figures (PNG) and which of the paper's claims the runs support.",
+        "printed), figures (PNG) and which of the paper's claims the runs support; for a random-task sweep the "
+        "unseen-task table, for a lifelong sweep the throughput table against PIBT.",
     )
     report.add_argument("runs", type=Path, help="the sweep root (the --out of sb3-agv sweep)")
     report.add_argument("--out", type=Path, default=None, help="output folder (default: RUNS/report)")
@@ -250,17 +252,27 @@ def _print_estimate(console: Console, planned, workers: int) -> None:
         cpu, wall = estimate_sweep(specs, workers)
         console.print(f"estimate, {what} ({len(specs)}): {format_duration(cpu)} CPU time, "
                       f"{format_duration(wall)} wall time with {workers} workers on {available_cores()} cores")
-    console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS, measured)")
+    console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS, and for lifelong "
+                  "runs LIFELONG_RUN_CPU_SECONDS and LIFELONG_TEST_SECONDS_PER_AGV_STEP, measured)")
 
 
 def report_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv report``; exit status 2 when ``runs`` holds no complete run or a bad file."""
     from sb3_agv.experiments.report import build_report, print_report, write_report
+    from sb3_agv.experiments.throughput import build_throughput_report, throughput_table, write_throughput_report
     from sb3_agv.experiments.unseen import build_unseen_report, unseen_task_table, write_unseen_report
 
     console = Console()
     try:
-        if _random_task_sweep(args.runs):
+        if _sweep_of(args.runs, "lifelong"):
+            lifelong = build_throughput_report(args.runs)
+            written = write_throughput_report(lifelong, args.out, command=args.command, figures=not args.no_figures)
+            console.print(throughput_table(lifelong.rows).rich())
+            console.print(f"wrote {len(written)} files to {written[0].parent}")
+            return 0
+        if _sweep_of(args.runs, "lifelong", any_run=True):
+            raise ValueError(f"{args.runs} mixes lifelong runs with one-shot ones: report each kind from its own root")
+        if _sweep_of(args.runs, "random_tasks"):
             unseen = build_unseen_report(args.runs)
             written = write_unseen_report(unseen, args.out, command=args.command, figures=not args.no_figures)
             console.print(unseen_task_table(unseen.rows).rich())
@@ -278,10 +290,12 @@ def report_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _random_task_sweep(root: Path) -> bool:
-    """Whether the complete runs below ``root`` are a random-task sweep (``--preset random-tasks``),
-    whose report is the unseen-task table instead of the paper's."""
+def _sweep_of(root: Path, kind: str, any_run: bool = False) -> bool:
+    """Whether the complete runs below ``root`` all (``any_run``: any of them) have the
+    :class:`~sb3_agv.experiments.runs.RunSpec` property ``kind``: ``"lifelong"`` (``--preset
+    lifelong``), whose report is the throughput table, or ``"random_tasks"`` (``--preset
+    random-tasks``), whose report is the unseen-task table, instead of the paper's."""
     from sb3_agv.experiments.runs import find_runs, read_spec
 
     complete, _ = find_runs(root)
-    return bool(complete) and all(read_spec(folder).random_tasks for folder in complete)
+    return bool(complete) and (any if any_run else all)(getattr(read_spec(folder), kind) for folder in complete)

@@ -42,9 +42,10 @@ VALIDATION_TASKS = 200
 
 
 def has_test_time_eta(spec: RunSpec) -> bool:
-    """Whether a run of ``spec`` has a test-time eta to choose: a random-task run of a guided
-    method (:attr:`~sb3_agv.methods.Method.guided_exploration`)."""
-    return spec.random_tasks and spec.method_entry.guided_exploration
+    """Whether a run of ``spec`` has a test-time eta to choose: a one-shot random-task run of a
+    guided method (:attr:`~sb3_agv.methods.Method.guided_exploration`); a lifelong run has no
+    tasks to solve to choose it on."""
+    return spec.random_tasks and not spec.lifelong and spec.method_entry.guided_exploration
 
 
 def is_selectable(folder: Union[str, PathLike]) -> bool:

@@ -10,6 +10,8 @@
 * ``layouts.png``: the four layouts with their default tasks.
 * ``unseen_tasks.png`` (random-task sweeps, :mod:`sb3_agv.experiments.unseen`): the share of
   unseen tasks each method solves, per layout, with the spread over seeds.
+* ``lifelong_throughput.png`` (lifelong sweeps, :mod:`sb3_agv.experiments.throughput`): goals
+  reached per 100 steps against the fleet size, per layout, with the spread over seeds.
 
 Curves: the reward and loss panels show a trailing mean over :data:`SMOOTHING` episodes, the
 success panel the window-100 success rate used by "episodes to 90%".
@@ -220,6 +222,33 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
     ax.set_ylim(0, 105)
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title("Trained on random tasks, tested on tasks never seen")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:
+    """One panel per layout of :func:`sb3_agv.experiments.throughput.throughput_rows`: each
+    method's throughput against the fleet size (error bars: standard deviation over seeds), a
+    fleet through the PIBT shield dashed in its method's colour."""
+    layouts = list(dict.fromkeys(row["layout"] for row in rows))
+    fig, axes = plt.subplots(1, len(layouts), figsize=(4.2 * len(layouts), 3.6), squeeze=False)
+    for ax, layout in zip(axes[0], layouts):
+        mine = [row for row in rows if row["layout"] == layout]
+        for method, shield in dict.fromkeys((row["method"], row["pibt_shield"]) for row in mine):
+            series = sorted((row for row in mine if (row["method"], row["pibt_shield"]) == (method, shield)),
+                            key=lambda row: row["n_agents"])
+            ax.errorbar([row["n_agents"] for row in series], [row["throughput"] for row in series],
+                        yerr=[row["throughput_std"] or 0.0 for row in series], capsize=2, marker="o", markersize=3,
+                        color=METHOD_COLORS[method], linestyle="--" if shield else "-",
+                        label=get_method(method).label + (", PIBT shield" if shield else ""))
+        ax.set_xticks(sorted({row["n_agents"] for row in mine}))
+        ax.set_xlabel("AGVs")
+        ax.set_ylabel("goals reached per 100 steps")
+        ax.set_title(layout)
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle("Lifelong operation: a new goal at every arrival")
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)

@@ -19,6 +19,14 @@ options, and what they cost.
   which the control follows too): on congested the static distance of the paper rates an
   aisle that a parked AGV has closed as good as an open one, and every QMIX arm of the paper
   plan fails there on that (docs/paper_fidelity.md).
+* ``"lifelong"``: beyond the paper, lifelong operation (``on_target="restart"``: an AGV that
+  reaches its goal gets a new one). A*-QMIX trains on the guided observation for
+  :data:`LIFELONG_EPISODES` 100-step episodes from random starts (:data:`LIFELONG_ENV`, the
+  random-task plan's settings); then A*-QMIX, the control and step-by-step PIBT run the same
+  100 unseen task streams of :data:`LIFELONG_TEST_STEPS` steps with 1, 2 and 4 times the
+  training fleet (:data:`LIFELONG_FLEET_FACTORS`), the fleets without and with the PIBT
+  shield; ``sb3-agv report`` gives throughput against PIBT
+  (:mod:`sb3_agv.experiments.throughput`).
 * ``"smoke"``: the same pipeline on the simple layout with budgets of a few episodes, so a
   whole sweep and report take about a minute. The tests and the tutorial use it.
 
@@ -34,7 +42,9 @@ perfect epsilon-greedy fleet cannot reach the 90% training success the paper rep
 epsilon 0.57.
 
 :data:`RUN_CPU_SECONDS` holds the measured cost of a run, from which ``sb3-agv sweep
---dry-run`` estimates a plan's CPU time and wall time (:func:`estimate_sweep`).
+--dry-run`` estimates a plan's CPU time and wall time (:func:`estimate_sweep`), and
+:data:`LIFELONG_RUN_CPU_SECONDS` and :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP` that of a
+lifelong run.
 """
 
 from __future__ import annotations
@@ -46,9 +56,9 @@ from functools import partial
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-from sb3_agv.envs.layouts import LAYOUTS
+from sb3_agv.envs.layouts import LAYOUTS, load_layout
 from sb3_agv.experiments.runs import RunSpec
-from sb3_agv.methods import METHOD_NAMES, PLANNER_METHODS, QMIX_FAMILY, get_method
+from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
 #: core, the paper plan's settings (PAPER_ENV: AGVs park, 100-step episodes). Measured on the
@@ -102,6 +112,32 @@ RANDOM_TASK_EPISODES = 4000
 #: Time limit (seconds) of CBS and LaCAM per unseen task in the random-task plan.
 RANDOM_TASK_PLANNER_SECONDS = 10.0
 
+#: Env options of the lifelong plan: the random-task plan's world (100-step training episodes),
+#: but every AGV that reaches its goal gets a new one, and the AGVs see the guided observation
+#: (static A*-distances; with the paper's observation a lifelong fleet would have to learn every
+#: cell pair's distance).
+LIFELONG_ENV: Mapping[str, Any] = MappingProxyType(
+    {"task": "random", "on_target": "restart", "max_steps": 100, "observation": "guided"}
+)
+#: Training episodes of the lifelong plan (as ``examples/train_lifelong.py``'s runs).
+LIFELONG_EPISODES = 3000
+#: Steps of each unseen task stream of a lifelong test.
+LIFELONG_TEST_STEPS = 500
+#: A lifelong test's fleet sizes, as multiples of the training fleet (16, 32 and 64 AGVs on
+#: large and congested): the observation is local, so one network drives any fleet size.
+LIFELONG_FLEET_FACTORS = (1, 2, 4)
+#: CPU seconds of training a lifelong QMIX run per :data:`MEASURED_EPISODES` episodes, per
+#: layout (every episode runs its 100 steps), measured with ``examples/train_lifelong.py``
+#: beside one other run: congested 2,242 s and large 1,935 s for 3,000 episodes with 16 AGVs
+#: (docs/results/lifelong_training). A layout missing here counts as the dearest.
+LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1495.0, "large": 1290.0})
+#: CPU seconds per AGV-step of a lifelong test, per method kind, both shield settings of a
+#: fleet included: the lifelong plan's test on congested (3 streams of 500 steps with 16, 32 and
+#: 64 AGVs; A*-QMIX the seed-0 model of docs/results/lifelong_training) beside two trainings.
+LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
+    {"learned": 107e-6, "control": 60e-6, "step planner": 40e-6}
+)
+
 #: ``f(layout, method) -> dict`` of a run's keyword overrides.
 Hyperparameters = Callable[[str, str], dict]
 
@@ -123,6 +159,10 @@ class SweepPlan:
             method's settings (learned methods) or the planner's or control's constructor.
         env_kwargs: env options of every run (see :data:`sb3_agv.experiments.runs.ENV_OPTIONS`),
             for training and test alike; empty (default): the env's defaults.
+        test_steps: steps per test stream of the plan's lifelong runs (``on_target="restart"``);
+            None (default): the training episodes' ``max_steps``.
+        fleet_factors: fleet sizes of the lifelong runs' tests, as multiples of the training
+            fleet; empty (default): the training fleet alone.
     """
 
     name: str
@@ -134,6 +174,8 @@ class SweepPlan:
     eval_episodes: int
     hyperparameters: Hyperparameters = field(repr=False, compare=False)
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    test_steps: Optional[int] = None
+    fleet_factors: tuple[int, ...] = ()
 
     def with_env_options(self, options: Mapping[str, Any]) -> "SweepPlan":
         """The plan with ``options`` added to (or replacing) its env options, for every run.
@@ -141,19 +183,16 @@ class SweepPlan:
         ``sb3-agv sweep --env KEY=VALUE`` uses it, e.g. the paper plan with A*-distances around
         parked AGVs: ``--preset paper --env distance_map=parked``.
 
+        With ``on_target="restart"`` the runs are lifelong: they are tested for throughput
+        (the ``"lifelong"`` plan is such a plan).
+
         Raises:
             TypeError: an option that is not an env option (they are listed).
-            ValueError: a bad value (see :class:`sb3_agv.envs.WarehouseConfig`), or
-                ``on_target="restart"``: a run's test is one-shot tasks, which a lifelong world
-                has none of (train lifelong with ``examples/train_lifelong.py``, measure with
-                ``sb3-agv lifelong``).
+            ValueError: a bad value (see :class:`sb3_agv.envs.WarehouseConfig`).
         """
         from sb3_agv.envs.config import WarehouseConfig
 
         merged = {**self.env_kwargs, **options}
-        if merged.get("on_target") == "restart":
-            raise ValueError("a sweep tests its runs on one-shot tasks, and on_target='restart' (lifelong) has none: "
-                             "train lifelong with examples/train_lifelong.py and measure with sb3-agv lifelong")
         WarehouseConfig.build(**{key: value for key, value in merged.items() if key != "task"})
         return replace(self, env_kwargs=MappingProxyType(merged))
 
@@ -191,9 +230,10 @@ class SweepPlan:
     ) -> list[RunSpec]:
         """The run specifications of the plan, optionally restricted.
 
-        Learned methods and controls get one run per seed (controls with no training
-        episodes); a planner gets one run per layout (seed :data:`PLANNER_SEED`), since the
-        task is fixed and the planners deterministic. Every run gets the plan's ``env_kwargs``.
+        Learned methods, controls and step planners get one run per seed (the latter two with
+        no training episodes); a planner gets one run per layout (seed :data:`PLANNER_SEED`),
+        since the task is fixed and the planners deterministic. Every run gets the plan's
+        ``env_kwargs``, and a lifelong run the plan's test steps and fleet sizes.
 
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).
@@ -201,7 +241,8 @@ class SweepPlan:
             seeds: seeds for the learned methods and controls instead of the plan's.
 
         Raises:
-            ValueError: an unknown layout or method, or an empty selection.
+            ValueError: an unknown layout or method, an empty selection, or a method that cannot
+                run in the plan's world (see :class:`~sb3_agv.experiments.runs.RunSpec`).
         """
         layouts = tuple(self.layouts if layouts is None else layouts)
         methods = tuple(self.methods if methods is None else methods)
@@ -213,8 +254,13 @@ class SweepPlan:
             get_method(method)  # raises ValueError for an unknown name
         if not (layouts and methods and seeds):
             raise ValueError("the selection is empty: give at least one layout, method and seed")
+        lifelong = self.env_kwargs.get("on_target") == "restart"
         specs = []
         for layout in layouts:
+            tests = {}
+            if lifelong:
+                fleet = int(self.env_kwargs.get("n_agents") or load_layout(layout).n_agents)
+                tests = {"test_steps": self.test_steps, "test_fleets": tuple(f * fleet for f in self.fleet_factors)}
             for method in methods:
                 entry = get_method(method)
                 for seed in seeds if entry.seeded else (PLANNER_SEED,):
@@ -227,6 +273,7 @@ class SweepPlan:
                             eval_episodes=self.eval_episodes,
                             hyperparameters=self.hyperparameters(layout, method),
                             env_kwargs=self.env_kwargs,
+                            **tests,
                         )
                     )
         return specs
@@ -243,12 +290,27 @@ def run_cpu_seconds(spec: RunSpec) -> float:
     (at least :data:`UNTRAINED_RUN_SECONDS`), or :data:`UNTRAINED_RUN_SECONDS` for planners
     and controls. A layout or family missing from the table counts as the dearest known run
     of its family (a pessimistic guess)."""
+    if spec.lifelong:
+        return lifelong_run_cpu_seconds(spec)
     if not spec.is_trained:
         return UNTRAINED_RUN_SECONDS
     family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
     known = [seconds for (_, name), seconds in RUN_CPU_SECONDS.items() if name == family]
     full = RUN_CPU_SECONDS.get((spec.layout, family), max(known))
     return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES)
+
+
+def lifelong_run_cpu_seconds(spec: RunSpec) -> float:
+    """Estimated CPU seconds of a lifelong run: training at :data:`LIFELONG_RUN_CPU_SECONDS`
+    (scaled to its budget) for a learned run, plus its test's AGV-steps at
+    :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`."""
+    training = 0.0
+    if spec.is_trained:
+        full = LIFELONG_RUN_CPU_SECONDS.get(spec.layout, max(LIFELONG_RUN_CPU_SECONDS.values()))
+        training = full * spec.episodes / MEASURED_EPISODES
+    steps = spec.test_steps or int(spec.env_kwargs["max_steps"])
+    agent_steps = spec.eval_episodes * steps * sum(spec.lifelong_fleets)
+    return max(UNTRAINED_RUN_SECONDS, training + agent_steps * LIFELONG_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind])
 
 
 def available_cores() -> int:
@@ -328,7 +390,7 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             description="section 4 of the paper: 4 layouts x 6 learned methods x 5 seeds x 2000 episodes, CBS, LaCAM, "
             "and the A*-greedy control x 5 seeds",
             layouts=LAYOUTS,
-            methods=METHOD_NAMES,
+            methods=PARKING_METHODS,
             seeds=(0, 1, 2, 3, 4),
             episodes=2000,
             eval_episodes=1,
@@ -359,11 +421,26 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             hyperparameters=paper_hyperparameters,
             env_kwargs=PARKED_DISTANCE_ENV,
         ),
+        "lifelong": SweepPlan(
+            name="lifelong",
+            description=f"lifelong operation: A*-QMIX trained {LIFELONG_EPISODES} episodes with a new goal at every "
+            f"arrival, then A*-QMIX, the A*-greedy control and PIBT on 100 unseen {LIFELONG_TEST_STEPS}-step task "
+            "streams with 1, 2 and 4 times the fleet, with and without the PIBT shield",
+            layouts=("congested", "large"),
+            methods=("astar-qmix", "astar-greedy", "pibt"),
+            seeds=(0, 1, 2),
+            episodes=LIFELONG_EPISODES,
+            eval_episodes=100,
+            hyperparameters=random_task_hyperparameters,
+            env_kwargs=LIFELONG_ENV,
+            test_steps=LIFELONG_TEST_STEPS,
+            fleet_factors=LIFELONG_FLEET_FACTORS,
+        ),
         "smoke": SweepPlan(
             name="smoke",
             description="the whole pipeline in about a minute: simple layout, 2 seeds, 4 episodes per run",
             layouts=("simple",),
-            methods=METHOD_NAMES,
+            methods=PARKING_METHODS,
             seeds=(0, 1),
             episodes=4,
             eval_episodes=1,

@@ -2,7 +2,9 @@
 :func:`sb3_agv.evaluation.evaluate` on the layout's default task (or, for a run that trains on
 random tasks, on unseen ones: :data:`UNSEEN_TASK_SEED`), greedy, and write what it
 measured (``eval.json``) and the cells every AGV visited (``rollout.json``), both recorded by
-the harness. Importing it does not import torch, so planner runs start fast.
+the harness. A lifelong run (``on_target="restart"``) is tested for throughput instead
+(:func:`evaluate_lifelong_and_record`). Importing it does not import torch, so planner runs
+start fast.
 """
 
 from __future__ import annotations
@@ -42,14 +44,19 @@ def evaluation_env(spec: RunSpec) -> WarehouseEnv:
     return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **spec.env_kwargs)
 
 
-def run_control(spec: RunSpec, env: Optional[WarehouseEnv] = None):
-    """The control of a control run (``spec`` of a control method), built as its sweep run
-    builds it: on the run's test env (its map and distance map; ``env`` when the caller has
-    built it already, default :func:`evaluation_env` of ``spec``), its tie-break seeded with
-    the run's seed, with the run's options."""
+def untrained_fleet(spec: RunSpec, env: Optional[WarehouseEnv] = None):
+    """The fleet policy of a control or step-planner run, built as its sweep run builds it: on
+    the run's test env (its map and distance map; ``env`` when the caller has built it already,
+    default :func:`evaluation_env` of ``spec``), its tie-break seeded with the run's seed, a
+    control with the run's options."""
+    env = env if env is not None else evaluation_env(spec)
+    if spec.method_entry.kind == "step planner":
+        from sb3_agv.planners import make_step_planner
+
+        return make_step_planner(spec.method, env, seed=spec.seed)
     from sb3_agv.evaluation.controls import make_control
 
-    return make_control(spec.method, env if env is not None else evaluation_env(spec), seed=spec.seed, **spec.hyperparameters)
+    return make_control(spec.method, env, seed=spec.seed, **spec.hyperparameters)
 
 
 def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
@@ -73,4 +80,51 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
         "paths": [[list(cell) for cell in path] for path in result.episodes[-1].paths],
     }
     (folder / ROLLOUT_FILE).write_text(json.dumps(rollout) + "\n")
+    return values
+
+
+def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
+    """Test a lifelong run (:attr:`~sb3_agv.experiments.runs.RunSpec.lifelong`) and write ``eval.json``.
+
+    For each fleet size of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_fleets`, the run's fleet (``model`` driving
+    that fleet through ``policy_for`` where it has one, or the run's control or step planner,
+    :func:`untrained_fleet`) runs ``spec.eval_episodes`` unseen task streams of
+    ``spec.test_steps`` steps (reset seeds from :data:`UNSEEN_TASK_SEED`, the same streams for
+    every method) with :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`; a fleet that is
+    not a step planner runs them a second time through the PIBT shield
+    (:class:`sb3_agv.evaluation.PIBTShield`, seeded with the run's seed, default patience),
+    which made the learned fleets' best lifelong steps (docs/results/README.md).
+
+    Args:
+        spec: the run.
+        folder: the run folder.
+        model: the trained model of a learned run; None for a control or step planner.
+
+    Returns:
+        the content of ``eval.json``: ``{"lifelong": [test, ...]}``, one
+        :meth:`~sb3_agv.evaluation.lifelong.LifelongResult.to_dict` per fleet size and shield
+        setting, with ``pibt_shield`` saying which.
+    """
+    from sb3_agv.evaluation.lifelong import evaluate_lifelong
+    from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
+
+    tests = []
+    for n_agents in spec.lifelong_fleets:
+        options = {**spec.env_kwargs, "n_agents": n_agents}
+        if spec.test_steps is not None:
+            options["max_steps"] = spec.test_steps
+        reward_distance = spec.method_entry.reward_distance or DEFAULT_REWARD_DISTANCE
+        env = make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **options)
+        if model is None:
+            fleet = untrained_fleet(spec, env)
+        else:
+            fleet = model.policy_for(env) if hasattr(model, "policy_for") else model
+        shields = (False,) if spec.method_entry.kind == "step planner" else (False, True)
+        for pibt_shield in shields:
+            helped, suffix = with_stuck_agv_help(fleet, env.grid, spec.seed, None, pibt_shield)
+            result = evaluate_lifelong(helped, env, n_episodes=spec.eval_episodes, seed=UNSEEN_TASK_SEED,
+                                       name=spec.label + suffix)
+            tests.append({**result.to_dict(), "pibt_shield": pibt_shield})
+    values = {"lifelong": tests}
+    write_json(folder / EVAL_FILE, values)
     return values

@@ -12,6 +12,8 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
 * ``eval.json``: the evaluation harness's metrics of the greedy policy (epsilon = 0), of the
   control or of the planner's plan, see :func:`sb3_agv.evaluation.evaluate`;
 * ``rollout.json``: the cells every AGV visits in one greedy episode (for the route figures);
+  a lifelong run (:attr:`RunSpec.lifelong`) has none, and its ``eval.json`` holds throughput
+  tests instead (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`);
 * ``complete.json``: the completion marker, written last. A folder without it is an
   interrupted run and is redone from scratch by the next sweep;
 * ``eta_selection.json``: a guided random-task run's test-time eta chosen on validation tasks
@@ -30,8 +32,8 @@ from typing import Any, Iterable, Literal, Mapping, Optional, Union
 
 import numpy as np
 
-from sb3_agv.envs.config import OPTION_NAMES
-from sb3_agv.envs.layouts import LAYOUTS
+from sb3_agv.envs.config import ON_MAP_ON_TARGET, OPTION_NAMES
+from sb3_agv.envs.layouts import LAYOUTS, load_layout
 from sb3_agv.experiments.metrics import Progress, read_progress
 from sb3_agv.methods import METHOD_NAMES, Method, get_method
 
@@ -70,11 +72,17 @@ class RunSpec:
         env_kwargs: env options (names in :data:`ENV_OPTIONS`, e.g. ``{"on_target": "finish"}``)
             of every env the run makes: for training and for the test. Empty: the env's
             defaults. JSON-serialisable values.
+        test_steps: a lifelong run's (:attr:`lifelong`) steps per test stream; None (default):
+            the env's ``max_steps``, as in training.
+        test_fleets: a lifelong run's fleet sizes (AGVs) to test, each on its own
+            ``eval_episodes`` streams; empty (default): the training fleet alone.
 
     Raises:
         ValueError: an unknown layout or method, a negative budget, a learned method with
             no training episodes (or another with some), hyperparameters or env options that
-            are not JSON values, or an env option not in :data:`ENV_OPTIONS`.
+            are not JSON values, an env option not in :data:`ENV_OPTIONS`, a step planner in
+            a world whose AGVs park or leave, a planner in a lifelong world, or test steps or
+            fleets for a run that is not lifelong (or below 1).
     """
 
     layout: str
@@ -84,6 +92,8 @@ class RunSpec:
     eval_episodes: int = 1
     hyperparameters: Mapping[str, Any] = field(default_factory=dict)
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    test_steps: Optional[int] = None
+    test_fleets: tuple[int, ...] = ()
 
     def __post_init__(self):
         if self.layout not in LAYOUTS:
@@ -98,6 +108,22 @@ class RunSpec:
         if unknown:
             raise ValueError(f"run {self.method} on {self.layout}: unknown env option(s) {', '.join(unknown)}; "
                              f"a plan may set {', '.join(ENV_OPTIONS)}")
+        on_target = self.env_kwargs.get("on_target", "nothing")
+        if self.method_entry.kind == "step planner" and on_target not in ON_MAP_ON_TARGET:
+            raise ValueError(f"run {self.method} on {self.layout}: a step planner drives fleets that stay on the map "
+                             f"(on_target {' or '.join(ON_MAP_ON_TARGET)}), not on_target={on_target!r}")
+        if self.is_planner and self.lifelong:
+            raise ValueError(f"run {self.method} on {self.layout}: a planner solves one-shot tasks, and a lifelong "
+                             "world (on_target='restart') has none; its yardstick is the step planner pibt")
+        object.__setattr__(self, "test_fleets", tuple(int(n) for n in self.test_fleets))
+        if self.test_steps is not None:
+            object.__setattr__(self, "test_steps", int(self.test_steps))
+        if (self.test_steps is not None or self.test_fleets) and not self.lifelong:
+            raise ValueError(f"run {self.method} on {self.layout}: test_steps and test_fleets are for lifelong runs "
+                             "(on_target='restart')")
+        if (self.test_steps is not None and self.test_steps < 1) or any(n < 1 for n in self.test_fleets):
+            raise ValueError(f"run {self.method} on {self.layout}: test steps and fleet sizes must be >= 1, "
+                             f"got {self.test_steps} and {list(self.test_fleets)}")
         for name in ("hyperparameters", "env_kwargs"):
             try:
                 # Stored as its JSON form, so a spec read back from config.json compares equal.
@@ -127,6 +153,20 @@ class RunSpec:
         return self.env_kwargs.get("task") == "random"
 
     @property
+    def lifelong(self) -> bool:
+        """Whether the run trains and tests lifelong (``env_kwargs["on_target"] == "restart"``):
+        its test measures throughput (:mod:`sb3_agv.experiments.throughput`), not success."""
+        return self.env_kwargs.get("on_target") == "restart"
+
+    @property
+    def lifelong_fleets(self) -> tuple[int, ...]:
+        """The fleet sizes a lifelong run is tested with: :attr:`test_fleets`, or the training
+        fleet alone (the ``n_agents`` env option, else the layout's task size)."""
+        if self.test_fleets:
+            return self.test_fleets
+        return (int(self.env_kwargs.get("n_agents") or load_layout(self.layout).n_agents),)
+
+    @property
     def label(self) -> str:
         """The method's name in the paper's tables."""
         return self.method_entry.label
@@ -146,6 +186,7 @@ class RunSpec:
             "eval_episodes": self.eval_episodes,
             "hyperparameters": dict(self.hyperparameters),
             "env_kwargs": dict(self.env_kwargs),
+            **({"test_steps": self.test_steps, "test_fleets": list(self.test_fleets)} if self.lifelong else {}),
         }
 
     @classmethod
@@ -167,6 +208,8 @@ class RunSpec:
             eval_episodes=int(data.get("eval_episodes", 1)),
             hyperparameters=data.get("hyperparameters", {}),
             env_kwargs=data.get("env_kwargs", {}),
+            test_steps=data.get("test_steps"),
+            test_fleets=tuple(data.get("test_fleets", ())),
         )
 
 
@@ -266,7 +309,7 @@ class RunRecord:
         spec: its configuration.
         progress: the training progress columns (None for planners and controls).
         evaluation: the ``eval.json`` metrics, in the current definitions
-            (:func:`upgrade_evaluation`).
+            (:func:`upgrade_evaluation`); a lifelong run's throughput tests as written.
         rollout: the ``rollout.json`` content: ``starts``, ``goals`` and ``paths`` (one list
             of ``[row, col]`` per AGV), or None when the rollout is missing.
         seconds: wall time of the whole run (training, saving, testing), from ``complete.json``;
@@ -301,7 +344,7 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         folder=folder,
         spec=spec,
         progress=progress,
-        evaluation=upgrade_evaluation(_read_json(folder / EVAL_FILE)),
+        evaluation=_read_json(folder / EVAL_FILE) if spec.lifelong else upgrade_evaluation(_read_json(folder / EVAL_FILE)),
         rollout=_read_json(rollout_path) if rollout_path.exists() else None,
         seconds=_read_json(folder / COMPLETE_FILE).get("seconds"),
         eta_selection=read_eta_selection(folder),

@@ -41,8 +41,9 @@ CONTROL = CONTROL_METHODS[0]
 
 
 def is_random_task_sweep(records: Sequence[RunRecord]) -> bool:
-    """Whether every run trained and was tested on random tasks (:attr:`~sb3_agv.experiments.runs.RunSpec.random_tasks`)."""
-    return bool(records) and all(record.spec.random_tasks for record in records)
+    """Whether every run trained and was tested on random one-shot tasks
+    (:attr:`~sb3_agv.experiments.runs.RunSpec.random_tasks`, not lifelong)."""
+    return bool(records) and all(record.spec.random_tasks and not record.spec.lifelong for record in records)
 
 
 def ratios_to_reference(

@@ -18,12 +18,13 @@ from os import PathLike
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
-from sb3_agv.experiments.rollout import evaluate_and_record, run_control
+from sb3_agv.experiments.rollout import evaluate_and_record, evaluate_lifelong_and_record, untrained_fleet
 from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, RunSpec, write_json
 
 
 def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
-    """Do the run: train (or plan, or build the control), save, evaluate, and write the marker last.
+    """Do the run: train (or plan, or build the control or step planner), save, evaluate (a
+    lifelong run for throughput), and write the marker last.
 
     Whatever ``folder`` held before is removed first, so an interrupted run starts over.
     Torch is limited to one thread: runs of a sweep run side by side, one per core.
@@ -42,16 +43,19 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     write_json(folder / CONFIG_FILE, spec.to_dict())
-    if spec.is_planner:
+    model = None
+    if spec.is_trained:
+        from sb3_agv.experiments.training import train_and_record  # torch: learned runs only
+
+        model = train_and_record(spec, folder)
+    if spec.lifelong:
+        evaluate_lifelong_and_record(spec, folder, model)
+    elif spec.is_planner:
         from sb3_agv.planners import make_planner
 
         evaluate_and_record(spec, folder, make_planner(spec.method, **spec.hyperparameters))
-    elif not spec.is_trained:
-        evaluate_and_record(spec, folder, run_control(spec))
     else:
-        from sb3_agv.experiments.training import train_and_record  # torch: learned runs only
-
-        evaluate_and_record(spec, folder, train_and_record(spec, folder))
+        evaluate_and_record(spec, folder, model if model is not None else untrained_fleet(spec))
     marker = {"seconds": time.perf_counter() - start, "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     write_json(folder / COMPLETE_FILE, marker)
     return marker

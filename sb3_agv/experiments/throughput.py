@@ -1,0 +1,175 @@
+"""The report of a lifelong sweep (plan ``lifelong``): goals reached per 100 steps when every AGV
+that reaches its goal gets a new one, beside step-by-step PIBT.
+
+Every run of such a sweep is tested on the same unseen task streams (reset seeds from
+:data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`) at each of its fleet sizes, a fleet
+without and with the PIBT shield (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`).
+Per (layout, method, shield, fleet size), over its seeds:
+
+* **throughput**: deliveries per 100 steps, each seed's mean over its streams, then mean and
+  standard deviation over seeds;
+* **vs PIBT**: that mean over PIBT's on the same layout and fleet size, and Welch's p-value
+  between the two methods' per-stream throughputs, every seed's streams pooled (so it speaks
+  of these trained models, not of training seeds in general);
+* **interventions per step** (rule-pool interventions per AGV-step), **decision ms per step**
+  (wall time of the method's choice of one fleet step) and **executed collisions** (must be 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+from sb3_agv.envs.layouts import LAYOUTS
+from sb3_agv.experiments.formatting import TextTable, csv_text, format_p, format_pm
+from sb3_agv.experiments.metrics import welch_p_value
+from sb3_agv.experiments.runs import RunRecord, find_runs, group_runs, load_run
+from sb3_agv.methods import STEP_PLANNER_METHODS, get_method
+from sb3_agv.planners.shield import DEFAULT_SHIELD_PATIENCE
+
+#: The method every throughput is compared with.
+REFERENCE = STEP_PLANNER_METHODS[0]
+
+
+def is_lifelong_sweep(records: Sequence[RunRecord]) -> bool:
+    """Whether every run trained and was tested lifelong (:attr:`~sb3_agv.experiments.runs.RunSpec.lifelong`)."""
+    return bool(records) and all(record.spec.lifelong for record in records)
+
+
+def stream_throughputs(test: dict) -> list[float]:
+    """Deliveries per 100 steps of each stream of one test (an entry of a lifelong ``eval.json``)."""
+    return [100.0 * deliveries / test["steps"] for deliveries in test["deliveries"]]
+
+
+def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
+    """One dict per (layout, method, shield, fleet size) with the measures of the module docstring.
+
+    Raises:
+        ValueError: the runs of one layout were tested on different streams (numbers or
+            lengths), so they cannot be compared.
+    """
+    for layout in {record.spec.layout for record in records}:
+        shapes = {(test["n_episodes"], test["steps"]) for record in records if record.spec.layout == layout
+                  for test in record.evaluation["lifelong"]}
+        if len(shapes) > 1:
+            raise ValueError(f"the lifelong runs on {layout} were tested on different streams "
+                             f"(streams, steps: {sorted(shapes)}): they cannot be compared")
+    cells: dict[tuple, list[dict]] = {}
+    for (layout, method), runs in group_runs(records).items():
+        for run in runs:
+            for test in run.evaluation["lifelong"]:
+                cells.setdefault((layout, method, test["pibt_shield"], test["n_agents"]), []).append(test)
+    rows = []
+    for (layout, method, shield, n_agents), tests in cells.items():
+        per_seed = [float(np.mean(stream_throughputs(test))) for test in tests]
+        streams = [value for test in tests for value in stream_throughputs(test)]
+        reference = cells.get((layout, REFERENCE, False, n_agents))
+        reference_streams = [value for test in reference or () for value in stream_throughputs(test)]
+        compared = reference is not None and method != REFERENCE
+        rows.append({
+            "layout": layout,
+            "method": method,
+            "label": get_method(method).label,
+            "pibt_shield": shield,
+            "n_agents": n_agents,
+            "seeds": len(tests),
+            "streams": tests[0]["n_episodes"],
+            "steps": tests[0]["steps"],
+            "throughput": float(np.mean(per_seed)),
+            "throughput_std": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else None,
+            "vs_reference": float(np.mean(streams) / np.mean(reference_streams)) if compared else None,
+            "p_vs_reference": welch_p_value(streams, reference_streams) if compared else None,
+            "intervention_rate": float(np.mean([test["intervention_rate"] for test in tests])),
+            "decision_ms": float(np.mean([test["decision_ms"] for test in tests])),
+            "executed_collisions": int(sum(test["executed_collisions"] for test in tests)),
+        })
+    return sorted(rows, key=lambda row: (LAYOUTS.index(row["layout"]), row["n_agents"]))
+
+
+def throughput_table(rows: Sequence[dict]) -> TextTable:
+    """The rows as a table."""
+    def ratio(row: dict) -> str:
+        return "-" if row["vs_reference"] is None else f"{row['vs_reference']:.3f}"
+
+    streams = sorted({(row["streams"], row["steps"]) for row in rows})
+    return TextTable(
+        title="Lifelong operation (" + ", ".join(f"{n} streams of {steps} steps" for n, steps in streams)
+              + " per fleet size, the same for every method)",
+        headers=("Layout", "AGVs", "Method", "PIBT shield", "Seeds", "Throughput / 100 steps", "vs PIBT", "Welch p",
+                 "Interv. / step", "Decision ms / step", "Exec. coll."),
+        rows=tuple(
+            (row["layout"], str(row["n_agents"]), row["label"], "yes" if row["pibt_shield"] else "-", str(row["seeds"]),
+             format_pm(row["throughput"], row["throughput_std"], 1), ratio(row),
+             "-" if row["vs_reference"] is None else format_p(row["p_vs_reference"]),
+             f"{row['intervention_rate']:.3f}", f"{row['decision_ms']:.2f}", str(row["executed_collisions"]))
+            for row in rows
+        ),
+        note=f"PIBT shield: the fleet's moves made one conflict-free step by PIBT (patience {DEFAULT_SHIELD_PATIENCE}). "
+             "Throughput: goals reached per 100 steps (mean ± std over seeds of each seed's mean over its streams). "
+             "vs PIBT: mean throughput over PIBT's on the same layout and fleet size; Welch p: between the two "
+             "methods' per-stream throughputs, every seed's streams pooled.",
+    )
+
+
+@dataclass
+class ThroughputReport:
+    """A lifelong sweep's report.
+
+    Attributes:
+        root: the sweep root.
+        records: the complete runs.
+        interrupted: folders of runs without a completion marker (left out).
+        rows: see :func:`throughput_rows`.
+    """
+
+    root: Path
+    records: list[RunRecord] = field(repr=False)
+    interrupted: list[Path]
+    rows: list[dict]
+
+
+def build_throughput_report(root: Union[str, PathLike]) -> ThroughputReport:
+    """Load every complete run below ``root`` and compute the throughput table.
+
+    Raises:
+        ValueError: ``root`` holds no complete run, or runs that are not lifelong runs.
+    """
+    complete, interrupted = find_runs(root)
+    records = [load_run(folder) for folder in complete]
+    if not is_lifelong_sweep(records):
+        raise ValueError(f"{root} holds no complete lifelong runs only (sb3-agv sweep --preset lifelong)")
+    return ThroughputReport(Path(root), records, interrupted, throughput_rows(records))
+
+
+def write_throughput_report(report: ThroughputReport, out: Union[str, PathLike, None] = None,
+                            command: Optional[str] = None, figures: bool = True) -> list[Path]:
+    """Write ``lifelong.md`` and ``lifelong.csv`` to ``out`` (default ``<root>/report``), with
+    ``figures=True`` also ``figures/lifelong_throughput.png``, and return their paths."""
+    out = Path(out) if out is not None else report.root / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    figure = []
+    if figures:
+        from sb3_agv.experiments.figures import plot_lifelong_throughput
+
+        (out / "figures").mkdir(exist_ok=True)
+        figure = [plot_lifelong_throughput(report.rows, out / "figures" / "lifelong_throughput.png")]
+    lines = ["# Lifelong operation: a new goal at every arrival", "",
+             f"Runs: {len(report.records)} complete below `{report.root}`"
+             + (f", {len(report.interrupted)} interrupted (left out)." if report.interrupted else "."), ""]
+    if command:
+        lines += [f"Made with: `{command}`", ""]
+    markdown, table = out / "lifelong.md", out / "lifelong.csv"
+    images = [f"![lifelong throughput]({path.relative_to(out).as_posix()})" for path in figure]
+    markdown.write_text("\n".join([*lines, throughput_table(report.rows).markdown(), *images, ""]))
+    table.write_text(csv_text(report.rows))
+    return [markdown, table, *figure]
+
+
+__all__ = [
+    "REFERENCE", "ThroughputReport", "build_throughput_report", "is_lifelong_sweep", "stream_throughputs",
+    "throughput_rows", "throughput_table", "write_throughput_report",
+]

@@ -1,0 +1,167 @@
+"""The lifelong sweep plan: lifelong runs (``on_target="restart"``) trained and tested for
+throughput by ``sb3-agv sweep``, and their report against step-by-step PIBT."""
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sb3_agv.cli import main as cli_main
+from sb3_agv.envs import make_env
+from sb3_agv.evaluation.lifelong import evaluate_lifelong
+from sb3_agv.experiments.eta_selection import has_test_time_eta
+from sb3_agv.experiments.plans import LIFELONG_ENV, estimate_sweep, get_plan, run_cpu_seconds
+from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
+from sb3_agv.experiments.runs import CONFIG_FILE, EVAL_FILE, ROLLOUT_FILE, RunSpec, load_run, run_status
+from sb3_agv.experiments.sweep import run_sweep
+from sb3_agv.experiments.throughput import build_throughput_report, stream_throughputs, throughput_rows
+from sb3_agv.planners import LifelongPIBT, make_step_planner
+
+#: The lifelong plan at smoke budgets: 4 training episodes, 2 test streams of 20 steps.
+SMOKE_SETTINGS = {"batch_size": 2, "buffer_size": 16, "target_update_interval": 2}
+
+
+def smoke_lifelong_plan():
+    plan = get_plan("lifelong").with_episodes(4).with_hyperparameters(SMOKE_SETTINGS)
+    return replace(plan, eval_episodes=2, test_steps=20)
+
+
+@pytest.fixture(scope="module")
+def lifelong_sweep(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lifelong_sweep")
+    result = run_sweep(smoke_lifelong_plan(), root, workers=2, layouts=["simple"], seeds=[0, 1])
+    assert not result.failed and len(result.completed) == 6
+    return root
+
+
+def test_the_lifelong_plan_tests_one_two_and_four_times_the_training_fleet():
+    runs = get_plan("lifelong").runs(["congested"], seeds=[0])
+    assert [run.method for run in runs] == ["astar-qmix", "astar-greedy", "pibt"]
+    assert [run.episodes for run in runs] == [3000, 0, 0]
+    for run in runs:
+        assert run.lifelong and run.test_steps == 500 and run.test_fleets == (16, 32, 64) and run.eval_episodes == 100
+        assert dict(run.env_kwargs) == dict(LIFELONG_ENV)
+        assert RunSpec.from_dict(json.loads(json.dumps(run.to_dict()))) == run  # config.json reads back equal
+    assert get_plan("lifelong").runs(["simple"], ["pibt"], [0])[0].test_fleets == (5, 10, 20)
+
+
+def test_lifelong_runs_refuse_what_cannot_run_there():
+    lifelong = {"task": "random", "on_target": "restart", "max_steps": 50}
+    with pytest.raises(ValueError, match="a planner solves one-shot tasks"):
+        RunSpec("simple", "cbs", 0, 0, env_kwargs=lifelong)
+    with pytest.raises(ValueError, match="a step planner drives fleets that stay on the map"):
+        RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "stay"})
+    with pytest.raises(ValueError, match="test_steps and test_fleets are for lifelong runs"):
+        RunSpec("simple", "astar-greedy", 0, 0, test_fleets=(5,))
+    with pytest.raises(ValueError, match="must be >= 1"):
+        RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_steps=0)
+    with pytest.raises(ValueError, match="step planner drives fleets"):  # the paper's AGVs park
+        get_plan("paper").runs(["simple"], ["pibt"], [0])
+    with pytest.raises(ValueError, match="unknown step planner 'lacam'"):
+        make_step_planner("lacam", make_env("simple"))
+    with pytest.raises(ValueError, match="this env's AGVs park at their goals"):
+        make_step_planner("pibt", make_env("simple", on_target="stay"))
+    # a lifelong run has no tasks to choose a test-time eta on
+    assert not has_test_time_eta(RunSpec("simple", "astar-qmix", 0, 4, env_kwargs=lifelong))
+
+
+def test_any_plan_runs_lifelong_with_on_target_restart(tmp_path, capsys):
+    plan = get_plan("random-tasks").with_env_options({"on_target": "restart"})
+    run = plan.runs(["large"], ["astar-qmix"], [0])[0]
+    assert run.lifelong and run.test_fleets == () and run.test_steps is None  # tested as trained: 16 AGVs, 100 steps
+    args = ["sweep", "--preset", "random-tasks", "--env", "on_target=restart", "--out", str(tmp_path), "--dry-run"]
+    assert cli_main([*args, "--methods", "astar-qmix", "astar-greedy"]) == 0
+    assert cli_main([*args, "--methods", "cbs"]) == 2
+    assert "a planner solves one-shot tasks" in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_lifelong_run_costs_its_training_and_its_test_agv_steps():
+    plan = get_plan("lifelong")
+    learned, control, pibt = plan.runs(["congested"], seeds=[0])
+    assert run_cpu_seconds(learned) > run_cpu_seconds(control) > 1.0 and run_cpu_seconds(pibt) > 1.0
+    longer = replace(control, eval_episodes=200)
+    assert run_cpu_seconds(longer) == pytest.approx(2 * run_cpu_seconds(control))
+    cpu, wall = estimate_sweep(plan.runs(["congested"]), workers=2, cores=2)
+    assert cpu == pytest.approx(sum(run_cpu_seconds(run) for run in plan.runs(["congested"]))) and wall < cpu
+
+
+def test_every_lifelong_run_is_tested_at_each_fleet_size_without_and_with_the_shield(lifelong_sweep):
+    for method, shields in (("astar-qmix", [False, True]), ("astar-greedy", [False, True]), ("pibt", [False])):
+        for seed in (0, 1):
+            folder = lifelong_sweep / "simple" / method / f"seed_{seed}"
+            assert run_status(folder, RunSpec.from_dict(json.loads((folder / CONFIG_FILE).read_text()))) == "complete"
+            assert not (folder / ROLLOUT_FILE).exists()  # no one-shot episode to draw
+            tests = json.loads((folder / EVAL_FILE).read_text())["lifelong"]
+            assert [(t["n_agents"], t["pibt_shield"]) for t in tests] == [(n, s) for n in (5, 10, 20) for s in shields]
+            for test in tests:
+                assert test["steps"] == 20 and test["n_episodes"] == 2 and len(test["deliveries"]) == 2
+                assert test["executed_collisions"] == 0
+                if test["pibt_shield"] or method == "pibt":
+                    assert test["intervention_rate"] == 0.0  # conflict-free by construction
+    assert (lifelong_sweep / "simple" / "astar-qmix" / "seed_0" / "model.zip").exists()
+
+
+def test_a_sweep_runs_pibt_as_sb3_agv_lifelong_does(lifelong_sweep):
+    # One evaluation path: the sweep's PIBT test is the lifelong evaluation of the same streams.
+    env = make_env("simple", **{**LIFELONG_ENV, "max_steps": 20}, n_agents=10, seed=1)
+    direct = evaluate_lifelong(LifelongPIBT(env, seed=1), env, n_episodes=2, seed=UNSEEN_TASK_SEED)
+    recorded = load_run(lifelong_sweep / "simple" / "pibt" / "seed_1").evaluation["lifelong"]
+    assert next(t for t in recorded if t["n_agents"] == 10)["deliveries"] == direct.deliveries
+
+
+def test_a_resumed_lifelong_sweep_skips_its_complete_runs(lifelong_sweep):
+    result = run_sweep(smoke_lifelong_plan(), lifelong_sweep, workers=1, layouts=["simple"], seeds=[0, 1])
+    assert len(result.skipped) == 6 and not result.completed and not result.failed
+
+
+def test_the_throughput_report_compares_every_fleet_with_pibt(lifelong_sweep):
+    report = build_throughput_report(lifelong_sweep)
+    rows = {(row["method"], row["pibt_shield"], row["n_agents"]): row for row in report.rows}
+    assert len(rows) == 3 * 5 and all(row["seeds"] == 2 for row in rows.values())
+    tests = {(m, s): load_run(lifelong_sweep / "simple" / m / f"seed_{s}").evaluation["lifelong"]
+             for m in ("astar-greedy", "pibt") for s in (0, 1)}
+
+    def streams(method, shield, n):
+        return [v for s in (0, 1) for t in tests[(method, s)] if (t["n_agents"], t["pibt_shield"]) == (n, shield)
+                for v in stream_throughputs(t)]
+
+    for n in (5, 10, 20):
+        control, pibt = rows[("astar-greedy", True, n)], rows[("pibt", False, n)]
+        assert control["throughput"] == pytest.approx(np.mean(streams("astar-greedy", True, n)))
+        assert control["vs_reference"] == pytest.approx(np.mean(streams("astar-greedy", True, n))
+                                                        / np.mean(streams("pibt", False, n)))
+        assert pibt["vs_reference"] is None and pibt["p_vs_reference"] is None
+    # the same streams for every method, or no comparison
+    broken = load_run(lifelong_sweep / "simple" / "pibt" / "seed_0")
+    broken.evaluation["lifelong"][0]["steps"] = 40
+    with pytest.raises(ValueError, match="tested on different streams"):
+        throughput_rows([*report.records, broken])
+
+
+def test_sb3_agv_report_writes_the_lifelong_table_and_figure(lifelong_sweep, tmp_path, capsys):
+    assert cli_main(["report", str(lifelong_sweep), "--out", str(tmp_path)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "Lifelong operation" in out and "vs PIBT" in out
+    markdown = (tmp_path / "lifelong.md").read_text()
+    assert "| simple | 20 | PIBT | - | 2 |" in markdown
+    assert (tmp_path / "lifelong.csv").read_text().startswith("layout,method,label,pibt_shield,n_agents")
+    assert (tmp_path / "figures" / "lifelong_throughput.png").stat().st_size > 10_000
+
+
+def test_sb3_agv_report_refuses_a_root_that_mixes_lifelong_and_one_shot_runs(lifelong_sweep, tmp_path, capsys):
+    root = tmp_path / "mixed"
+    result = run_sweep(get_plan("smoke"), root, workers=1, methods=["astar-greedy"], seeds=[0])
+    assert not result.failed
+    (root / "simple" / "pibt").mkdir(parents=True)
+    shutil.copytree(lifelong_sweep / "simple" / "pibt" / "seed_0", root / "simple" / "pibt" / "seed_0")
+    assert cli_main(["report", str(root), "--out", str(tmp_path / "report")]) == 2
+    assert "mixes lifelong runs with one-shot ones" in " ".join(capsys.readouterr().out.split())
+
+
+def test_sb3_agv_evaluate_runs_pibt_on_one_shot_tasks_whose_agvs_stay_on_the_map(capsys):
+    assert cli_main(["evaluate", "pibt", "--layout", "simple"]) == 0
+    assert "PIBT" in capsys.readouterr().out
+    assert cli_main(["evaluate", "pibt", "--layout", "simple", "--on-target", "stay"]) == 2
+    assert "pibt drives fleets that stay on the map" in " ".join(capsys.readouterr().out.split())
