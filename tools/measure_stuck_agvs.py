@@ -50,7 +50,7 @@ from rich.console import Console
 from sb3_agv.envs import DistanceOracle, sealed_agvs
 from sb3_agv.evaluation import StandoffBreaker, evaluate, load_model
 from sb3_agv.experiments.formatting import TextTable
-from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
+from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, untrained_fleet
 from sb3_agv.experiments.runs import ETA_SELECTION_FILE, RunSpec, read_eta_selection
 from sb3_agv.methods import CONTROL_METHODS
 
@@ -130,7 +130,7 @@ def measure(run: Path, test: TestOptions) -> dict:
     eta = tested_eta(run, spec, test)
     # the fleet as the sweep tested it: the control as its run built it, or the model on the test env
     if spec.method in CONTROL_METHODS:
-        fleet = run_control(spec, env)
+        fleet = untrained_fleet(spec, env)
     else:
         model = load_model(run / "model.zip")
         if eta is not None:

@@ -57,7 +57,7 @@ from sb3_agv.envs.config import DISTANCE_MAPS
 from sb3_agv.evaluation import EpsilonGreedyFleet, StandoffBreaker, evaluate
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.metrics import mcnemar_p_value
-from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, run_control
+from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, untrained_fleet
 from sb3_agv.experiments.runs import RunSpec
 from sb3_agv.experiments.unseen import REFERENCE, ratios_to_reference
 from sb3_agv.methods import CONTROL_METHODS
@@ -148,7 +148,7 @@ def main() -> None:
             return json.loads((folder / "eval.json").read_text())["episodes"]
         control = tested(RunSpec.from_dict(json.loads((folder / "config.json").read_text())))
         env = evaluation_env(control)
-        return test(run_control(control, env), env)
+        return test(untrained_fleet(control, env), env)
 
     control_root = args.controls or layout_root / CONTROL_METHODS[0]
     controls = {folder.name: control_episodes(folder) for folder in sorted(control_root.glob("seed_*"))}
