@@ -170,6 +170,16 @@ def test_read_progress_names_bad_files(tmp_path):
         read_progress(bad)
 
 
+def test_progress_files_written_before_the_deliveries_column_read_as_empty_deliveries(tmp_path):
+    old = tmp_path / "old.csv"
+    write_progress(old, [1.0, 2.0], [0, 1])
+    lines = old.read_text().splitlines()
+    old.write_text("\n".join(line.rsplit(",", 1)[0] for line in lines) + "\n")  # drop the last column
+    assert "deliveries" not in old.read_text()
+    progress = read_progress(old)
+    assert np.isnan(progress["deliveries"]).all() and list(progress["team_reward"]) == [1.0, 2.0]
+
+
 # ----------------------------------------------------------------------------- runs
 def test_run_spec_validation_and_round_trip():
     spec = RunSpec("large", "astar-qmix", 3, 2000, hyperparameters={"learning_rate": 1e-5})

@@ -100,7 +100,11 @@ def test_every_lifelong_run_is_tested_at_each_fleet_size_without_and_with_the_sh
                 assert test["executed_collisions"] == 0
                 if test["pibt_shield"] or method == "pibt":
                     assert test["intervention_rate"] == 0.0  # conflict-free by construction
-    assert (lifelong_sweep / "simple" / "astar-qmix" / "seed_0" / "model.zip").exists()
+    learned = load_run(lifelong_sweep / "simple" / "astar-qmix" / "seed_0")
+    assert (learned.folder / "model.zip").exists()
+    # training records each episode's deliveries (the lifelong measure; success never comes)
+    assert len(learned.progress["deliveries"]) == 4 and not np.isnan(learned.progress["deliveries"]).any()
+    assert (learned.progress["success"] == 0).all()
 
 
 def test_a_sweep_runs_pibt_as_sb3_agv_lifelong_does(lifelong_sweep):

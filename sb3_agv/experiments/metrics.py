@@ -31,7 +31,8 @@ import numpy as np
 #: did; ``length`` env steps; ``epsilon`` the exploration rate used (empty for methods
 #: without one); ``loss`` the mean training loss of the episode's gradient steps (empty
 #: before learning starts); ``oracle_queries`` distance-oracle lookups (A*-equivalent calls)
-#: made during the episode; ``wall_time`` seconds since training started, at episode end.
+#: made during the episode; ``wall_time`` seconds since training started, at episode end;
+#: ``deliveries`` goals reached in a lifelong episode (``on_target="restart"``; empty otherwise).
 PROGRESS_COLUMNS = (
     "episode",
     "team_reward",
@@ -42,7 +43,10 @@ PROGRESS_COLUMNS = (
     "loss",
     "oracle_queries",
     "wall_time",
+    "deliveries",
 )
+#: Columns that progress files written before they existed lack: read as empty.
+LATER_PROGRESS_COLUMNS = ("deliveries",)
 
 #: Window (episodes) of the final reward and of the success-rate milestone.
 WINDOW = 100
@@ -55,19 +59,23 @@ Progress = dict[str, np.ndarray]
 def read_progress(path: Union[str, PathLike]) -> Progress:
     """Read a ``progress.csv`` into one float64 array per column (empty cells are NaN).
 
+    A file without a column of :data:`LATER_PROGRESS_COLUMNS` (written before it existed)
+    reads as if that column were empty.
+
     Raises:
         ValueError: the file lacks a column of :data:`PROGRESS_COLUMNS` or holds a value
             that is not a number (the file, row and column are named).
     """
     with open(path, newline="") as handle:
         reader = csv.DictReader(handle)
-        missing = [name for name in PROGRESS_COLUMNS if name not in (reader.fieldnames or [])]
+        present = reader.fieldnames or []
+        missing = [name for name in PROGRESS_COLUMNS if name not in present and name not in LATER_PROGRESS_COLUMNS]
         if missing:
             raise ValueError(f"{path}: progress file lacks column(s) {', '.join(missing)}")
         columns: dict[str, list[float]] = {name: [] for name in PROGRESS_COLUMNS}
         for row_number, row in enumerate(reader, start=2):
             for name in PROGRESS_COLUMNS:
-                text = row[name]
+                text = row.get(name, "")
                 try:
                     columns[name].append(float(text) if text not in ("", None) else math.nan)
                 except ValueError:

@@ -53,7 +53,10 @@ _QMIX_KEYS = {
     "train/loss": "loss",
     "rollout/oracle_queries": "oracle_queries",
     "time/time_elapsed": "wall_time",
+    "rollout/deliveries": "deliveries",
 }
+#: Keys a dump may lack: the loss before learning starts, deliveries outside lifelong episodes.
+_OPTIONAL_QMIX_KEYS = ("train/loss", "rollout/deliveries")
 
 
 class ProgressWriter:
@@ -113,7 +116,7 @@ class ProgressFormat(KVWriter):
         Raises:
             KeyError: the dump lacks a per-episode key that every QMIX episode records.
         """
-        missing = [key for key in _QMIX_KEYS if key not in key_values and key != "train/loss"]
+        missing = [key for key in _QMIX_KEYS if key not in key_values and key not in _OPTIONAL_QMIX_KEYS]
         if missing:
             raise KeyError(f"QMIX's logger dump lacks {', '.join(missing)}: is learn(log_interval=1) in use?")
         self.progress.write({column: key_values.get(key) for key, column in _QMIX_KEYS.items()})
@@ -169,6 +172,7 @@ class MAPPOProgress(BaseCallback):
                     "loss": self.model.logger.name_to_value.get("train/loss"),
                     "oracle_queries": int(queries - self.queries[index] - self.reset_queries),
                     "wall_time": time.perf_counter() - self.start,
+                    "deliveries": summary.get("deliveries"),
                 }
             )
             self.queries[index] = queries
