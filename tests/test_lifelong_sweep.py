@@ -55,6 +55,9 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
         RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "stay"})
     with pytest.raises(ValueError, match="test_steps and test_fleets are for lifelong runs"):
         RunSpec("simple", "astar-greedy", 0, 0, test_fleets=(5,))
+    with pytest.raises(ValueError, match="MAPPO drives only the fleet it trained with"):
+        get_plan("lifelong").runs(["simple"], ["mappo"], [0])
+    assert RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5,)).lifelong_fleets == (5,)
     with pytest.raises(ValueError, match="must be >= 1"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_steps=0)
     with pytest.raises(ValueError, match="step planner drives fleets"):  # the paper's AGVs park

@@ -56,8 +56,8 @@ from functools import partial
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-from sb3_agv.envs.layouts import LAYOUTS, load_layout
-from sb3_agv.experiments.runs import RunSpec
+from sb3_agv.envs.layouts import LAYOUTS
+from sb3_agv.experiments.runs import RunSpec, fleet_size
 from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
@@ -259,7 +259,7 @@ class SweepPlan:
         for layout in layouts:
             tests = {}
             if lifelong:
-                fleet = int(self.env_kwargs.get("n_agents") or load_layout(layout).n_agents)
+                fleet = fleet_size(layout, self.env_kwargs)
                 tests = {"test_steps": self.test_steps, "test_fleets": tuple(f * fleet for f in self.fleet_factors)}
             for method in methods:
                 entry = get_method(method)

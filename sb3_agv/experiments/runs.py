@@ -53,6 +53,12 @@ RunStatus = Literal["complete", "interrupted", "missing"]
 ENV_OPTIONS: tuple[str, ...] = ("task", *(n for n in OPTION_NAMES if n not in ("seed", "reward_distance", "name", "render_mode")))
 
 
+def fleet_size(layout: str, env_kwargs: Mapping[str, Any]) -> int:
+    """The AGVs of an env of ``layout`` with the env options ``env_kwargs``: their ``n_agents``,
+    else the layout's task size."""
+    return int(env_kwargs.get("n_agents") or load_layout(layout).n_agents)
+
+
 class RunConflictError(ValueError):
     """A run folder holds a run with a different configuration than the one asked for."""
 
@@ -81,8 +87,9 @@ class RunSpec:
         ValueError: an unknown layout or method, a negative budget, a learned method with
             no training episodes (or another with some), hyperparameters or env options that
             are not JSON values, an env option not in :data:`ENV_OPTIONS`, a step planner in
-            a world whose AGVs park or leave, a planner in a lifelong world, or test steps or
-            fleets for a run that is not lifelong (or below 1).
+            a world whose AGVs park or leave, a planner in a lifelong world, MAPPO tested at
+            another fleet size than its own, or test steps or fleets for a run that is not
+            lifelong (or below 1).
     """
 
     layout: str
@@ -121,6 +128,10 @@ class RunSpec:
         if (self.test_steps is not None or self.test_fleets) and not self.lifelong:
             raise ValueError(f"run {self.method} on {self.layout}: test_steps and test_fleets are for lifelong runs "
                              "(on_target='restart')")
+        if self.method_entry.algorithm == "MAPPO" and self.lifelong and set(self.lifelong_fleets) != {self.training_fleet}:
+            raise ValueError(f"run {self.method} on {self.layout}: MAPPO drives only the fleet it trained with "
+                             f"({self.training_fleet} AGVs: agent ids and the critic's state are in its input), "
+                             f"not test fleets {list(self.test_fleets)}")
         if (self.test_steps is not None and self.test_steps < 1) or any(n < 1 for n in self.test_fleets):
             raise ValueError(f"run {self.method} on {self.layout}: test steps and fleet sizes must be >= 1, "
                              f"got {self.test_steps} and {list(self.test_fleets)}")
@@ -159,12 +170,15 @@ class RunSpec:
         return self.env_kwargs.get("on_target") == "restart"
 
     @property
+    def training_fleet(self) -> int:
+        """The run's AGVs in training (:func:`fleet_size`)."""
+        return fleet_size(self.layout, self.env_kwargs)
+
+    @property
     def lifelong_fleets(self) -> tuple[int, ...]:
         """The fleet sizes a lifelong run is tested with: :attr:`test_fleets`, or the training
-        fleet alone (the ``n_agents`` env option, else the layout's task size)."""
-        if self.test_fleets:
-            return self.test_fleets
-        return (int(self.env_kwargs.get("n_agents") or load_layout(self.layout).n_agents),)
+        fleet alone (:attr:`training_fleet`)."""
+        return self.test_fleets or (self.training_fleet,)
 
     @property
     def label(self) -> str:
