@@ -50,7 +50,7 @@ def register(subparsers) -> None:
     sweep.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT", help=f"only these layouts ({', '.join(LAYOUTS)})")
     sweep.add_argument("--methods", nargs="+", choices=METHOD_NAMES, metavar="METHOD", help=f"only these methods ({', '.join(METHOD_NAMES)})")
     sweep.add_argument("--seeds", nargs="+", type=int, metavar="SEED",
-                       help="these seeds for the learned methods and the control instead of the plan's")
+                       help="these seeds for the learned methods, the control and PIBT instead of the plan's")
     sweep.add_argument("--env", nargs="+", default=[], metavar="KEY=VALUE",
                        help="env options added to the plan's for every run, e.g. distance_map=parked "
                             "(values are read as JSON where they parse, else as text)")

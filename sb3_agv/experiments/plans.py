@@ -238,7 +238,7 @@ class SweepPlan:
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).
             methods: subset of methods (any registered method).
-            seeds: seeds for the learned methods and controls instead of the plan's.
+            seeds: seeds for the learned methods, controls and step planners instead of the plan's.
 
         Raises:
             ValueError: an unknown layout or method, an empty selection, or a method that cannot
@@ -288,8 +288,8 @@ def _overridden(base: Hyperparameters, overrides: Mapping[str, Any], layout: str
 def run_cpu_seconds(spec: RunSpec) -> float:
     """Estimated CPU seconds of a run: :data:`RUN_CPU_SECONDS` scaled to its training budget
     (at least :data:`UNTRAINED_RUN_SECONDS`), or :data:`UNTRAINED_RUN_SECONDS` for planners
-    and controls. A layout or family missing from the table counts as the dearest known run
-    of its family (a pessimistic guess)."""
+    and controls; a lifelong run's is :func:`lifelong_run_cpu_seconds`. A layout or family
+    missing from the table counts as the dearest known run of its family (a pessimistic guess)."""
     if spec.lifelong:
         return lifelong_run_cpu_seconds(spec)
     if not spec.is_trained:

@@ -86,12 +86,12 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
 def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
     """Test a lifelong run (:attr:`~sb3_agv.experiments.runs.RunSpec.lifelong`) and write ``eval.json``.
 
-    For each fleet size of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_fleets`, the run's fleet (``model`` driving
-    that fleet through ``policy_for`` where it has one, or the run's control or step planner,
-    :func:`untrained_fleet`) runs ``spec.eval_episodes`` unseen task streams of
-    ``spec.test_steps`` steps (reset seeds from :data:`UNSEEN_TASK_SEED`, the same streams for
-    every method) with :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`; a fleet that is
-    not a step planner runs them a second time through the PIBT shield
+    For each fleet size of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_fleets`, the run's
+    fleet (``model`` driving that fleet through ``policy_for`` where it has one, or the run's
+    control or step planner, :func:`untrained_fleet`) runs ``spec.eval_episodes`` unseen task
+    streams of ``spec.test_steps`` steps (reset seeds from :data:`UNSEEN_TASK_SEED`, the same
+    streams for every method) with :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`; a
+    fleet that is not a step planner runs them a second time through the PIBT shield
     (:class:`sb3_agv.evaluation.PIBTShield`, seeded with the run's seed, default patience),
     which made the learned fleets' best lifelong steps (docs/results/README.md).
 
@@ -108,18 +108,18 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None)
     from sb3_agv.evaluation.lifelong import evaluate_lifelong
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
+    reward_distance = spec.method_entry.reward_distance or DEFAULT_REWARD_DISTANCE
+    shields = (False,) if spec.method_entry.kind == "step planner" else (False, True)
     tests = []
     for n_agents in spec.lifelong_fleets:
         options = {**spec.env_kwargs, "n_agents": n_agents}
         if spec.test_steps is not None:
             options["max_steps"] = spec.test_steps
-        reward_distance = spec.method_entry.reward_distance or DEFAULT_REWARD_DISTANCE
         env = make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **options)
         if model is None:
             fleet = untrained_fleet(spec, env)
         else:
             fleet = model.policy_for(env) if hasattr(model, "policy_for") else model
-        shields = (False,) if spec.method_entry.kind == "step planner" else (False, True)
         for pibt_shield in shields:
             helped, suffix = with_stuck_agv_help(fleet, env.grid, spec.seed, None, pibt_shield)
             result = evaluate_lifelong(helped, env, n_episodes=spec.eval_episodes, seed=UNSEEN_TASK_SEED,
