@@ -154,7 +154,7 @@ def test_sb3_agv_report_writes_the_lifelong_table_and_figure(lifelong_sweep, tmp
     markdown = (tmp_path / "lifelong.md").read_text()
     assert "| simple | 20 | PIBT | - | 2 |" in markdown
     assert (tmp_path / "lifelong.csv").read_text().startswith("layout,method,label,pibt_shield,n_agents")
-    assert (tmp_path / "figures" / "lifelong_throughput.png").stat().st_size > 10_000
+    assert (tmp_path / "figures" / "lifelong.png").stat().st_size > 10_000
 
 
 def test_sb3_agv_report_refuses_a_root_that_mixes_lifelong_and_one_shot_runs(lifelong_sweep, tmp_path, capsys):

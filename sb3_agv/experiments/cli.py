@@ -262,22 +262,20 @@ def report_command(args: argparse.Namespace) -> int:
     from sb3_agv.experiments.throughput import build_throughput_report, throughput_table, write_throughput_report
     from sb3_agv.experiments.unseen import build_unseen_report, unseen_task_table, write_unseen_report
 
+    # the sweeps whose report is one table (their RunSpec property, build, write, table), checked in this order
+    table_reports = (("lifelong", build_throughput_report, write_throughput_report, throughput_table),
+                     ("random_tasks", build_unseen_report, write_unseen_report, unseen_task_table))
     console = Console()
     try:
-        if _sweep_of(args.runs, "lifelong"):
-            lifelong = build_throughput_report(args.runs)
-            written = write_throughput_report(lifelong, args.out, command=args.command, figures=not args.no_figures)
-            console.print(throughput_table(lifelong.rows).rich())
-            console.print(f"wrote {len(written)} files to {written[0].parent}")
-            return 0
-        if _sweep_of(args.runs, "lifelong", any_run=True):
-            raise ValueError(f"{args.runs} mixes lifelong runs with one-shot ones: report each kind from its own root")
-        if _sweep_of(args.runs, "random_tasks"):
-            unseen = build_unseen_report(args.runs)
-            written = write_unseen_report(unseen, args.out, command=args.command, figures=not args.no_figures)
-            console.print(unseen_task_table(unseen.rows).rich())
-            console.print(f"wrote {len(written)} files to {written[0].parent}")
-            return 0
+        for kind, build, write, table in table_reports:
+            if _sweep_of(args.runs, kind):
+                report = build(args.runs)
+                written = write(report, args.out, command=args.command, figures=not args.no_figures)
+                console.print(table(report.rows).rich())
+                console.print(f"wrote {len(written)} files to {written[0].parent}")
+                return 0
+            if kind == "lifelong" and _sweep_of(args.runs, kind, any_run=True):
+                raise ValueError(f"{args.runs} mixes lifelong runs with one-shot ones: report each kind from its own root")
         report = build_report(args.runs)
     except ValueError as exc:  # no runs there, or an unreadable run file
         console.print(f"[red]error:[/red] {escape(str(exc))}")

@@ -10,7 +10,7 @@
 * ``layouts.png``: the four layouts with their default tasks.
 * ``unseen_tasks.png`` (random-task sweeps, :mod:`sb3_agv.experiments.unseen`): the share of
   unseen tasks each method solves, per layout, with the spread over seeds.
-* ``lifelong_throughput.png`` (lifelong sweeps, :mod:`sb3_agv.experiments.throughput`): goals
+* ``lifelong.png`` (lifelong sweeps, :mod:`sb3_agv.experiments.throughput`): goals
   reached per 100 steps against the fleet size, per layout, with the spread over seeds.
 
 Curves: the reward and loss panels show a trailing mean over :data:`SMOOTHING` episodes, the
@@ -45,6 +45,14 @@ PANELS = (
     ("success", f"success rate ({WINDOW}-episode window)", WINDOW),
     ("epsilon", "exploration rate ε", 1),
 )
+
+
+def save_figure(fig: plt.Figure, path: Path) -> Path:
+    """Lay ``fig`` out, write it to ``path`` as PNG, close it and return ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
 
 
 def seed_band(curves: Sequence[np.ndarray], window: int) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -122,10 +130,7 @@ def plot_training_panels(
     for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     fig.suptitle(title + " (mean ± 1 std over seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_layouts(path: Path, layouts: Sequence[str] = LAYOUTS) -> Path:
@@ -141,10 +146,7 @@ def plot_layouts(path: Path, layouts: Sequence[str] = LAYOUTS) -> Path:
         draw_task(ax, layout.task.starts, layout.task.goals, agent_colors(layout.n_agents) / 255.0)
         density = layout.grid.obstacles.mean()
         ax.set_title(f"{name}: {layout.grid.height}x{layout.grid.width}, {layout.n_agents} AGVs, {density:.0%} obstacles", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def representative_run(runs: Sequence[RunRecord]) -> Optional[RunRecord]:
@@ -222,10 +224,7 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
     ax.set_ylim(0, 105)
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title("Trained on random tasks, tested on tasks never seen")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:
@@ -249,7 +248,4 @@ def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:
         ax.set_title(layout)
         ax.legend(fontsize=7, loc="upper left")
     fig.suptitle("Lifelong operation: a new goal at every arrival")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -9,7 +9,8 @@ import csv
 import io
 import math
 from dataclasses import dataclass
-from typing import Optional
+from pathlib import Path
+from typing import Callable, Optional
 
 from rich.table import Table as RichTable
 
@@ -85,3 +86,34 @@ class TextTable:
         for row in self.rows:
             table.add_row(*row)
         return table
+
+
+def write_table_report(report, out: Optional[Path], stem: str, heading: str, table: TextTable,
+                       plot: Optional[Callable[[list, Path], Path]] = None, command: Optional[str] = None) -> list[Path]:
+    """Write a one-table report of a sweep and return the paths written.
+
+    Args:
+        report: the :class:`~sb3_agv.experiments.runs.TableReport`.
+        out: the output folder (None: ``<root>/report``), created.
+        stem: the files' name: ``<stem>.md`` (``heading``, the runs read, the command that made
+            them, ``table`` and the figure) and ``<stem>.csv`` (the report's rows).
+        heading: the Markdown file's title.
+        table: the rows as a table.
+        plot: ``plot(rows, path) -> path`` draws the figure ``figures/<stem>.png``; None: no figure.
+        command: the command that made the runs, quoted in the Markdown file.
+    """
+    out = Path(out) if out is not None else report.root / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    images = []
+    if plot is not None:
+        (out / "figures").mkdir(exist_ok=True)
+        images = [plot(report.rows, out / "figures" / f"{stem}.png")]
+    runs = f"Runs: {len(report.records)} complete below `{report.root}`"
+    lines = [f"# {heading}", "", runs + (f", {len(report.interrupted)} interrupted (left out)." if report.interrupted else "."), ""]
+    if command:
+        lines += [f"Made with: `{command}`", ""]
+    markdown, data = out / f"{stem}.md", out / f"{stem}.csv"
+    pictures = [f"![{path.stem.replace('_', ' ')}]({path.relative_to(out).as_posix()})" for path in images]
+    markdown.write_text("\n".join([*lines, table.markdown(), *pictures, ""]))
+    data.write_text(csv_text(report.rows))
+    return [markdown, data, *images]

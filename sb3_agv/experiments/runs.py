@@ -412,6 +412,34 @@ def find_runs(root: Union[str, PathLike]) -> tuple[list[Path], list[Path]]:
     return complete, interrupted
 
 
+@dataclass
+class TableReport:
+    """A sweep's report that is one table (the random-task and lifelong sweeps').
+
+    Attributes:
+        root: the sweep root.
+        records: the complete runs.
+        interrupted: folders of runs without a completion marker (left out).
+        rows: the table, one dict per row.
+    """
+
+    root: Path
+    records: list[RunRecord] = field(repr=False)
+    interrupted: list[Path]
+    rows: list[dict]
+
+
+def load_sweep(root: Union[str, PathLike]) -> tuple[list[RunRecord], list[Path]]:
+    """``(records, interrupted)``: every complete run below ``root``, loaded, and the folders of
+    the interrupted ones.
+
+    Raises:
+        ValueError: ``root`` is not a folder, or a run file is unreadable (named).
+    """
+    complete, interrupted = find_runs(root)
+    return [load_run(folder) for folder in complete], interrupted
+
+
 def group_runs(records: Iterable[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
     """Runs by ``(layout, method)``, in layout then registry order, each list by seed."""
     groups: dict[tuple[str, str], list[RunRecord]] = {}

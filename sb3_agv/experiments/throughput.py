@@ -17,7 +17,6 @@ Per (layout, method, shield, fleet size), over its seeds:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from typing import Optional, Sequence, Union
@@ -25,9 +24,9 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.experiments.formatting import TextTable, csv_text, format_p, format_pm
+from sb3_agv.experiments.formatting import TextTable, format_p, format_pm, write_table_report
 from sb3_agv.experiments.metrics import welch_p_value
-from sb3_agv.experiments.runs import RunRecord, find_runs, group_runs, load_run
+from sb3_agv.experiments.runs import RunRecord, TableReport, group_runs, load_sweep
 from sb3_agv.methods import STEP_PLANNER_METHODS, get_method
 from sb3_agv.planners.shield import DEFAULT_SHIELD_PATIENCE
 
@@ -115,61 +114,30 @@ def throughput_table(rows: Sequence[dict]) -> TextTable:
     )
 
 
-@dataclass
-class ThroughputReport:
-    """A lifelong sweep's report.
-
-    Attributes:
-        root: the sweep root.
-        records: the complete runs.
-        interrupted: folders of runs without a completion marker (left out).
-        rows: see :func:`throughput_rows`.
-    """
-
-    root: Path
-    records: list[RunRecord] = field(repr=False)
-    interrupted: list[Path]
-    rows: list[dict]
-
-
-def build_throughput_report(root: Union[str, PathLike]) -> ThroughputReport:
+def build_throughput_report(root: Union[str, PathLike]) -> TableReport:
     """Load every complete run below ``root`` and compute the throughput table.
 
     Raises:
         ValueError: ``root`` holds no complete run, or runs that are not lifelong runs.
     """
-    complete, interrupted = find_runs(root)
-    records = [load_run(folder) for folder in complete]
+    records, interrupted = load_sweep(root)
     if not is_lifelong_sweep(records):
         raise ValueError(f"{root} holds no complete lifelong runs only (sb3-agv sweep --preset lifelong)")
-    return ThroughputReport(Path(root), records, interrupted, throughput_rows(records))
+    return TableReport(Path(root), records, interrupted, throughput_rows(records))
 
 
-def write_throughput_report(report: ThroughputReport, out: Union[str, PathLike, None] = None,
+def write_throughput_report(report: TableReport, out: Union[str, PathLike, None] = None,
                             command: Optional[str] = None, figures: bool = True) -> list[Path]:
     """Write ``lifelong.md`` and ``lifelong.csv`` to ``out`` (default ``<root>/report``), with
-    ``figures=True`` also ``figures/lifelong_throughput.png``, and return their paths."""
-    out = Path(out) if out is not None else report.root / "report"
-    out.mkdir(parents=True, exist_ok=True)
-    figure = []
+    ``figures=True`` also ``figures/lifelong.png``, and return their paths."""
+    plot = None
     if figures:
-        from sb3_agv.experiments.figures import plot_lifelong_throughput
-
-        (out / "figures").mkdir(exist_ok=True)
-        figure = [plot_lifelong_throughput(report.rows, out / "figures" / "lifelong_throughput.png")]
-    lines = ["# Lifelong operation: a new goal at every arrival", "",
-             f"Runs: {len(report.records)} complete below `{report.root}`"
-             + (f", {len(report.interrupted)} interrupted (left out)." if report.interrupted else "."), ""]
-    if command:
-        lines += [f"Made with: `{command}`", ""]
-    markdown, table = out / "lifelong.md", out / "lifelong.csv"
-    images = [f"![lifelong throughput]({path.relative_to(out).as_posix()})" for path in figure]
-    markdown.write_text("\n".join([*lines, throughput_table(report.rows).markdown(), *images, ""]))
-    table.write_text(csv_text(report.rows))
-    return [markdown, table, *figure]
+        from sb3_agv.experiments.figures import plot_lifelong_throughput as plot
+    return write_table_report(report, out, "lifelong", "Lifelong operation: a new goal at every arrival",
+                              throughput_table(report.rows), plot, command)
 
 
 __all__ = [
-    "REFERENCE", "ThroughputReport", "build_throughput_report", "is_lifelong_sweep", "stream_throughputs",
+    "REFERENCE", "build_throughput_report", "is_lifelong_sweep", "stream_throughputs",
     "throughput_rows", "throughput_table", "write_throughput_report",
 ]

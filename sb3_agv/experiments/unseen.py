@@ -23,15 +23,14 @@ at that eta.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from sb3_agv.experiments.formatting import TextTable, csv_text, format_percent, format_pm
-from sb3_agv.experiments.runs import RunRecord, find_runs, group_runs, load_run
+from sb3_agv.experiments.formatting import TextTable, format_percent, format_pm, write_table_report
+from sb3_agv.experiments.runs import RunRecord, TableReport, group_runs, load_sweep
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, get_method
 
 #: The planner every ratio is relative to (optimal in sum of costs).
@@ -161,61 +160,30 @@ def unseen_task_table(rows: Sequence[dict]) -> TextTable:
     )
 
 
-@dataclass
-class UnseenReport:
-    """A random-task sweep's report.
-
-    Attributes:
-        root: the sweep root.
-        records: the complete runs.
-        interrupted: folders of runs without a completion marker (left out).
-        rows: see :func:`unseen_task_rows`.
-    """
-
-    root: Path
-    records: list[RunRecord] = field(repr=False)
-    interrupted: list[Path]
-    rows: list[dict]
-
-
-def build_unseen_report(root: Union[str, PathLike]) -> UnseenReport:
+def build_unseen_report(root: Union[str, PathLike]) -> TableReport:
     """Load every complete run below ``root`` and compute the unseen-task table.
 
     Raises:
         ValueError: ``root`` holds no complete run, or runs that are not random-task runs.
     """
-    complete, interrupted = find_runs(root)
-    records = [load_run(folder) for folder in complete]
+    records, interrupted = load_sweep(root)
     if not is_random_task_sweep(records):
         raise ValueError(f"{root} holds no complete random-task runs only (sb3-agv sweep --preset random-tasks)")
-    return UnseenReport(Path(root), records, interrupted, unseen_task_rows(records))
+    return TableReport(Path(root), records, interrupted, unseen_task_rows(records))
 
 
-def write_unseen_report(report: UnseenReport, out: Union[str, PathLike, None] = None,
+def write_unseen_report(report: TableReport, out: Union[str, PathLike, None] = None,
                         command: Optional[str] = None, figures: bool = True) -> list[Path]:
     """Write ``unseen_tasks.md`` and ``unseen_tasks.csv`` to ``out`` (default ``<root>/report``),
     with ``figures=True`` also ``figures/unseen_tasks.png``, and return their paths."""
-    out = Path(out) if out is not None else report.root / "report"
-    out.mkdir(parents=True, exist_ok=True)
-    figure = []
+    plot = None
     if figures:
-        from sb3_agv.experiments.figures import plot_unseen_success
-
-        (out / "figures").mkdir(exist_ok=True)
-        figure = [plot_unseen_success(report.rows, out / "figures" / "unseen_tasks.png")]
-    lines = ["# Fleets on tasks they never saw", "",
-             f"Runs: {len(report.records)} complete below `{report.root}`"
-             + (f", {len(report.interrupted)} interrupted (left out)." if report.interrupted else "."), ""]
-    if command:
-        lines += [f"Made with: `{command}`", ""]
-    markdown, table = out / "unseen_tasks.md", out / "unseen_tasks.csv"
-    images = [f"![unseen tasks]({path.relative_to(out).as_posix()})" for path in figure]
-    markdown.write_text("\n".join([*lines, unseen_task_table(report.rows).markdown(), *images, ""]))
-    table.write_text(csv_text(report.rows))
-    return [markdown, table, *figure]
+        from sb3_agv.experiments.figures import plot_unseen_success as plot
+    return write_table_report(report, out, "unseen_tasks", "Fleets on tasks they never saw", unseen_task_table(report.rows),
+                              plot, command)
 
 
 __all__ = [
-    "REFERENCE", "UnseenReport", "build_unseen_report", "is_random_task_sweep", "ratios_to_reference", "unseen_task_rows",
+    "REFERENCE", "build_unseen_report", "is_random_task_sweep", "ratios_to_reference", "unseen_task_rows",
     "unseen_task_table", "write_unseen_report",
 ]
