@@ -22,7 +22,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from sb3_agv.envs.actions import N_ACTIONS, action_between
+from sb3_agv.envs.actions import N_ACTIONS, actions_between
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells
@@ -277,9 +277,10 @@ class LifelongPIBT:
         for before, after in zip(positions, config_to):
             step.occupied_now[before] = step.occupied_next[after] = FREE
         step.first_choices = None
-        cell = self.grid.cell
-        actions = np.array([action_between(cell(a), cell(b)) for a, b in zip(positions, config_to)], dtype=np.int64)
-        return actions, step.next_priorities(priorities, config_to)
+        width = self.grid.width
+        cells = np.stack(np.divmod(np.asarray(positions), width), axis=1)
+        next_cells = np.stack(np.divmod(np.asarray(config_to), width), axis=1)
+        return actions_between(cells, next_cells), step.next_priorities(priorities, config_to)
 
     def _field(self, goal: int) -> array:
         field = self._fields.get(goal)
