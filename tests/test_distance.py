@@ -74,6 +74,30 @@ def test_fields_are_cached_and_counted():
     assert (oracle.fields_built, oracle.queries) == (0, 0)
 
 
+@settings(max_examples=30, deadline=None)
+@given(random_maps(), st.integers(0, 2**31 - 1))
+def test_batch_lookups_stay_exact_while_new_goals_keep_arriving(grid, seed):
+    # Lifelong episodes ask for a new set of goals nearly every step: the fields of the new goals
+    # join the oracle's field matrix as it grows, and every lookup must still be each goal's own field.
+    rng = np.random.default_rng(seed)
+    free = np.flatnonzero(~grid.obstacles.ravel())
+    oracle = DistanceOracle(grid)
+    first = oracle.field(grid.cell(int(free[0])))
+    asked = {int(free[0])}
+    for _ in range(8):
+        goals = rng.choice(free, size=min(3, free.size))
+        positions = rng.choice(free, size=goals.size)
+        fields = [distance.distance_field(grid, grid.cell(int(goal))) for goal in goals]
+        if any(field[p] == UNREACHABLE for field, p in zip(fields, positions)):
+            continue  # the oracle names such an agent (tested below)
+        asked.update(goals.tolist())
+        assert oracle.distances(positions, goals).tolist() == [field[p] for field, p in zip(fields, positions)]
+        dest = np.where(grid.move_table[positions] >= 0, grid.move_table[positions], positions[:, None])
+        assert oracle.action_distances(positions, goals).tolist() == [f[d].tolist() for f, d in zip(fields, dest)]
+    assert first.tolist() == distance.distance_field(grid, grid.cell(int(free[0]))).tolist()  # an early field stays valid
+    assert not first.flags.writeable and oracle.fields_built == len(asked)
+
+
 def test_action_distances_in_both_modes():
     grid = GridMap.from_ascii("...\n.@.\n...")
     positions = np.array([grid.index((0, 0)), grid.index((2, 1))])

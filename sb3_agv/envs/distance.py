@@ -191,8 +191,8 @@ class DistanceOracle:
         queries: distances answered so far, in either mode; this is the number of A* calls
             the paper's implementation would have made for the same work.
         astar_calls: A* searches actually run (astar mode).
-        nbytes: bytes of the distance fields and stacks this oracle caches (its oracles round
-            parked AGVs not included; :meth:`around` bounds theirs by :data:`AROUND_CACHE_BYTES`).
+        nbytes: bytes of the distance fields this oracle caches (its oracles round parked AGVs
+            not included; :meth:`around` bounds theirs by :data:`AROUND_CACHE_BYTES`).
     """
 
     def __init__(self, grid: GridMap, mode: Literal["field", "astar"] = "field"):
@@ -204,8 +204,11 @@ class DistanceOracle:
         self.queries = 0
         self.astar_calls = 0
         self.nbytes = 0
-        self._fields: dict[int, np.ndarray] = {}
-        self._stacks: dict[bytes, np.ndarray] = {}
+        # every built field is a row of one matrix, so that a batch of lookups for any goals is
+        # one gather (no copying of whole fields when the goals change, as in lifelong episodes)
+        self._matrix = np.empty((0, grid.height * grid.width), dtype=np.int64)
+        self._rows: dict[int, int] = {}  # flat goal cell -> its row of _matrix
+        self._goal_rows: dict[bytes, np.ndarray] = {}  # the rows of a goal tuple, as an episode repeats it
         self._around: dict[bytes, DistanceOracle] = {}
         self._graph = None
 
@@ -217,10 +220,12 @@ class DistanceOracle:
     def field(self, goal: Cell) -> np.ndarray:
         """The cached distance field of ``goal`` (see :func:`distance_field`), read-only."""
         key = self.grid.index(goal) if self.grid.in_bounds(goal) else -1
-        field = self._fields.get(key)
-        if field is None:
+        row = self._rows.get(key)
+        if row is None:
             self.build_fields([goal])
-            field = self._fields[key]
+            row = self._rows[key]
+        field = self._matrix[row]
+        field.setflags(write=False)
         return field
 
     def build_fields(self, goals: Sequence[Cell]) -> None:
@@ -232,15 +237,22 @@ class DistanceOracle:
         for goal in goals:
             _check_free(self.grid, goal, "goal")
         missing = {self.grid.index(goal): goal for goal in goals}
-        missing = [goal for key, goal in missing.items() if key not in self._fields]
+        missing = [goal for key, goal in missing.items() if key not in self._rows]
         if not missing:
             return
         if self._graph is None:
             self._graph = move_graph(self.grid)
-        for goal, field in zip(missing, distance_fields(self.grid, missing, self._graph)):
-            field.setflags(write=False)
-            self._fields[self.grid.index(goal)] = field
-            self.nbytes += field.nbytes
+        fields = distance_fields(self.grid, missing, self._graph)
+        used = len(self._rows)
+        if used + len(missing) > len(self._matrix):  # grow by doubling: amortised one copy per field
+            capacity = max(2 * len(self._matrix), used + len(missing))
+            grown = np.empty((capacity, self._matrix.shape[1]), dtype=np.int64)
+            grown[:used] = self._matrix[:used]
+            self._matrix = grown
+            self.nbytes = grown.nbytes
+        self._matrix[used : used + len(missing)] = fields
+        for row, goal in enumerate(missing, start=used):
+            self._rows[self.grid.index(goal)] = row
         self.fields_built += len(missing)
 
     def distance(self, cell: Cell, goal: Cell) -> int:
@@ -283,7 +295,8 @@ class DistanceOracle:
             result = np.array([self._astar(p, g) for p, g in zip(positions.tolist(), np.asarray(goals).tolist())],
                               dtype=np.int64)
         else:
-            result = self._stack(goals)[np.arange(positions.size), positions]
+            rows = self._rows_of(goals)  # first: it may grow the matrix
+            result = self._matrix[rows, positions]
         self._check_reachable(result, positions, goals)
         if parked is not None and len(parked):
             result = self.around_parked(parked, positions, goals, result[:, None], positions[:, None])[:, 0]
@@ -318,7 +331,8 @@ class DistanceOracle:
                 [[self._astar(d, goal_list[i]) for d in row] for i, row in enumerate(dest.tolist())], dtype=np.int64
             )
         else:
-            result = self._stack(goals)[np.arange(positions.size)[:, None], dest]
+            rows = self._rows_of(goals)  # first: it may grow the matrix
+            result = self._matrix[rows[:, None], dest]
         self._check_reachable(result[:, N_ACTIONS - 1], positions, goals)
         if parked is not None and len(parked):
             dest = np.where(np.isin(dest, parked), positions[:, None], dest)
@@ -377,23 +391,20 @@ class DistanceOracle:
         return oracle
 
     # ----------------------------------------------------------------------------- internal
-    def _stack(self, goals: np.ndarray) -> np.ndarray:
-        """Fields of ``goals`` stacked as ``(n, cells)``; cached per goal tuple because an
-        episode asks for the same goals every step."""
+    def _rows_of(self, goals: np.ndarray) -> np.ndarray:
+        """The field matrix's rows of ``goals`` (flat cells), building the missing fields; cached
+        per goal tuple because an episode asks for the same goals step after step."""
         goals = np.asarray(goals, dtype=np.int64)
         key = goals.tobytes()
-        stack = self._stacks.get(key)
-        if stack is None:
-            if len(self._stacks) > 256:
-                self.nbytes -= sum(cached.nbytes for cached in self._stacks.values())
-                self._stacks.clear()
+        rows = self._goal_rows.get(key)
+        if rows is None:
+            if len(self._goal_rows) > 4096:
+                self._goal_rows.clear()
             indices = goals.tolist()
-            if not all(index in self._fields for index in indices):  # fields are keyed by valid goals
+            if not all(index in self._rows for index in indices):  # fields are keyed by valid goals
                 self.build_fields([self.grid.cell(index) for index in indices])
-            stack = np.stack([self._fields[index] for index in indices])
-            self._stacks[key] = stack
-            self.nbytes += stack.nbytes
-        return stack
+            rows = self._goal_rows[key] = np.array([self._rows[index] for index in indices], dtype=np.int64)
+        return rows
 
     def _check_reachable(self, values: np.ndarray, positions: np.ndarray, goals: np.ndarray) -> None:
         if np.count_nonzero(values == UNREACHABLE):
