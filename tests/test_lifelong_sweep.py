@@ -128,7 +128,7 @@ def test_the_throughput_report_compares_every_fleet_with_pibt(lifelong_sweep):
     rows = {(row["method"], row["pibt_shield"], row["n_agents"]): row for row in report.rows}
     assert len(rows) == 3 * 5 and all(row["seeds"] == 2 for row in rows.values())
     tests = {(m, s): load_run(lifelong_sweep / "simple" / m / f"seed_{s}").evaluation["lifelong"]
-             for m in ("astar-greedy", "pibt") for s in (0, 1)}
+             for m in ("astar-qmix", "astar-greedy", "pibt") for s in (0, 1)}
 
     def streams(method, shield, n):
         return [v for s in (0, 1) for t in tests[(method, s)] if (t["n_agents"], t["pibt_shield"]) == (n, shield)
@@ -140,6 +140,11 @@ def test_the_throughput_report_compares_every_fleet_with_pibt(lifelong_sweep):
         assert control["vs_reference"] == pytest.approx(np.mean(streams("astar-greedy", True, n))
                                                         / np.mean(streams("pibt", False, n)))
         assert pibt["vs_reference"] is None and pibt["p_vs_reference"] is None
+        for shield in (False, True):  # what learning adds: against the control with the same shield setting
+            learned = rows[("astar-qmix", shield, n)]
+            assert learned["vs_control"] == pytest.approx(np.mean(streams("astar-qmix", shield, n))
+                                                          / np.mean(streams("astar-greedy", shield, n)))
+        assert control["vs_control"] is None and pibt["vs_control"] is None
     # the same streams for every method, or no comparison
     broken = load_run(lifelong_sweep / "simple" / "pibt" / "seed_0")
     broken.evaluation["lifelong"][0]["steps"] = 40

@@ -11,6 +11,8 @@ Per (layout, method, shield, fleet size), over its seeds:
 * **vs PIBT**: that mean over PIBT's on the same layout and fleet size, and Welch's p-value
   between the two methods' per-stream throughputs, every seed's streams pooled (so it speaks
   of these trained models, not of training seeds in general);
+* **vs control**: a learned fleet's the same way over the no-learning control's with the same
+  shield setting: what learning adds to the A*-distances;
 * **interventions per step** (rule-pool interventions per AGV-step), **decision ms per step**
   (wall time of the method's choice of one fleet step) and **executed collisions** (must be 0).
 """
@@ -27,11 +29,13 @@ from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.formatting import TextTable, format_p, format_pm, write_table_report
 from sb3_agv.experiments.metrics import welch_p_value
 from sb3_agv.experiments.runs import RunRecord, TableReport, group_runs, load_sweep
-from sb3_agv.methods import STEP_PLANNER_METHODS, get_method
+from sb3_agv.methods import CONTROL_METHODS, STEP_PLANNER_METHODS, get_method
 from sb3_agv.planners.shield import DEFAULT_SHIELD_PATIENCE
 
 #: The method every throughput is compared with.
 REFERENCE = STEP_PLANNER_METHODS[0]
+#: The no-learning control every learned fleet is also compared with (with the same shield setting).
+CONTROL = CONTROL_METHODS[0]
 
 
 def is_lifelong_sweep(records: Sequence[RunRecord]) -> bool:
@@ -62,13 +66,23 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
         for run in runs:
             for test in run.evaluation["lifelong"]:
                 cells.setdefault((layout, method, test["pibt_shield"], test["n_agents"]), []).append(test)
+
+    def comparison(streams: list[float], other: Optional[list[dict]]) -> tuple[Optional[float], Optional[float]]:
+        """Mean throughput over ``other``'s (its tests pooled) and Welch's p; Nones without ``other``
+        (or when it delivered nothing: no ratio)."""
+        theirs = [value for test in other or () for value in stream_throughputs(test)]
+        if not np.mean(theirs or [0.0]):
+            return None, None
+        return float(np.mean(streams) / np.mean(theirs)), welch_p_value(streams, theirs)
+
     rows = []
     for (layout, method, shield, n_agents), tests in cells.items():
         per_seed = [float(np.mean(stream_throughputs(test))) for test in tests]
         streams = [value for test in tests for value in stream_throughputs(test)]
-        reference = cells.get((layout, REFERENCE, False, n_agents))
-        reference_streams = [value for test in reference or () for value in stream_throughputs(test)]
-        compared = reference is not None and method != REFERENCE
+        vs_reference, p_vs_reference = comparison(streams, cells.get((layout, REFERENCE, False, n_agents))
+                                                  if method != REFERENCE else None)
+        vs_control, p_vs_control = comparison(streams, cells.get((layout, CONTROL, shield, n_agents))
+                                              if get_method(method).learned else None)
         rows.append({
             "layout": layout,
             "method": method,
@@ -80,8 +94,10 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
             "steps": tests[0]["steps"],
             "throughput": float(np.mean(per_seed)),
             "throughput_std": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else None,
-            "vs_reference": float(np.mean(streams) / np.mean(reference_streams)) if compared else None,
-            "p_vs_reference": welch_p_value(streams, reference_streams) if compared else None,
+            "vs_reference": vs_reference,
+            "p_vs_reference": p_vs_reference,
+            "vs_control": vs_control,
+            "p_vs_control": p_vs_control,
             "intervention_rate": float(np.mean([test["intervention_rate"] for test in tests])),
             "decision_ms": float(np.mean([test["decision_ms"] for test in tests])),
             "executed_collisions": int(sum(test["executed_collisions"] for test in tests)),
@@ -91,26 +107,30 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
 
 def throughput_table(rows: Sequence[dict]) -> TextTable:
     """The rows as a table."""
-    def ratio(row: dict) -> str:
-        return "-" if row["vs_reference"] is None else f"{row['vs_reference']:.3f}"
+    def ratio(value: Optional[float]) -> str:
+        return "-" if value is None else f"{value:.3f}"
+
+    def p(row: dict, against: str) -> str:
+        return "-" if row[f"vs_{against}"] is None else format_p(row[f"p_vs_{against}"])
 
     streams = sorted({(row["streams"], row["steps"]) for row in rows})
     return TextTable(
         title="Lifelong operation (" + ", ".join(f"{n} streams of {steps} steps" for n, steps in streams)
               + " per fleet size, the same for every method)",
         headers=("Layout", "AGVs", "Method", "PIBT shield", "Seeds", "Throughput / 100 steps", "vs PIBT", "Welch p",
-                 "Interv. / step", "Decision ms / step", "Exec. coll."),
+                 "vs control", "Welch p", "Interv. / step", "Decision ms / step", "Exec. coll."),
         rows=tuple(
             (row["layout"], str(row["n_agents"]), row["label"], "yes" if row["pibt_shield"] else "-", str(row["seeds"]),
-             format_pm(row["throughput"], row["throughput_std"], 1), ratio(row),
-             "-" if row["vs_reference"] is None else format_p(row["p_vs_reference"]),
+             format_pm(row["throughput"], row["throughput_std"], 1), ratio(row["vs_reference"]), p(row, "reference"),
+             ratio(row["vs_control"]), p(row, "control"),
              f"{row['intervention_rate']:.3f}", f"{row['decision_ms']:.2f}", str(row["executed_collisions"]))
             for row in rows
         ),
         note=f"PIBT shield: the fleet's moves made one conflict-free step by PIBT (patience {DEFAULT_SHIELD_PATIENCE}). "
              "Throughput: goals reached per 100 steps (mean ± std over seeds of each seed's mean over its streams). "
-             "vs PIBT: mean throughput over PIBT's on the same layout and fleet size; Welch p: between the two "
-             "methods' per-stream throughputs, every seed's streams pooled.",
+             "vs PIBT: mean throughput over PIBT's on the same layout and fleet size; vs control: a learned "
+             "fleet's over the control's with the same shield setting; Welch p: between the two methods' per-stream "
+             "throughputs, every seed's streams pooled.",
     )
 
 
@@ -138,6 +158,6 @@ def write_throughput_report(report: TableReport, out: Union[str, PathLike, None]
 
 
 __all__ = [
-    "REFERENCE", "build_throughput_report", "is_lifelong_sweep", "stream_throughputs",
+    "CONTROL", "REFERENCE", "build_throughput_report", "is_lifelong_sweep", "stream_throughputs",
     "throughput_rows", "throughput_table", "write_throughput_report",
 ]
