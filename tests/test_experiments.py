@@ -170,6 +170,12 @@ def test_read_progress_names_bad_files(tmp_path):
         read_progress(bad)
 
 
+def test_p_values_are_shown_in_two_digits_and_an_underflow_is_not_shown_as_zero():
+    from sb3_agv.experiments.formatting import format_p
+
+    assert [format_p(p) for p in (0.41, 3.2e-05, 0.0, None)] == ["0.41", "3.2e-05", "< 1e-300", "n/a"]
+
+
 def test_progress_files_written_before_the_deliveries_column_read_as_empty_deliveries(tmp_path):
     old = tmp_path / "old.csv"
     write_progress(old, [1.0, 2.0], [0, 1])

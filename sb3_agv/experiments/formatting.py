@@ -35,9 +35,12 @@ def format_percent(rate: Optional[float]) -> str:
 
 
 def format_p(p: Optional[float]) -> str:
-    """A p-value in two significant digits (``"3.2e-05"``, ``"0.41"``); None -> ``"n/a"``."""
+    """A p-value in two significant digits (``"3.2e-05"``, ``"0.41"``); None -> ``"n/a"``; one too
+    small for a float (0.0) -> ``"< 1e-300"``."""
     if p is None:
         return "n/a"
+    if p == 0.0:
+        return "< 1e-300"
     return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
 
 
