@@ -127,15 +127,18 @@ LIFELONG_TEST_STEPS = 500
 #: large and congested): the observation is local, so one network drives any fleet size.
 LIFELONG_FLEET_FACTORS = (1, 2, 4)
 #: CPU seconds of training a lifelong QMIX run per :data:`MEASURED_EPISODES` episodes, per
-#: layout (every episode runs its 100 steps), measured with ``examples/train_lifelong.py``
-#: beside one other run: congested 2,242 s and large 1,935 s for 3,000 episodes with 16 AGVs
-#: (docs/results/lifelong_training). A layout missing here counts as the dearest.
-LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1495.0, "large": 1290.0})
+#: layout (every episode runs its 100 steps): congested from the lifelong sweep in
+#: docs/results/lifelong (2,497-2,507 s for 3,000 episodes with 16 AGVs, two runs on the two
+#: cores), large from ``examples/train_lifelong.py`` (1,935 s for 3,000, beside one other run).
+#: A layout missing here counts as the dearest.
+LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1670.0, "large": 1290.0})
 #: CPU seconds per AGV-step of a lifelong test, per method kind, both shield settings of a
-#: fleet included: the lifelong plan's test on congested (3 streams of 500 steps with 16, 32 and
-#: 64 AGVs; A*-QMIX the seed-0 model of docs/results/lifelong_training) beside two trainings.
+#: fleet included, measured in that sweep's tests (100 streams of 500 steps with 16, 32 and 64
+#: AGVs): on congested A*-QMIX 78-106 us, the control 47-58 us and PIBT 32-38 us (before the
+#: faster PIBT actions and distance lookups), on large the control 38-48 us and PIBT 19-20 us
+#: (after them).
 LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
-    {"learned": 107e-6, "control": 60e-6, "step planner": 40e-6}
+    {"learned": 90e-6, "control": 50e-6, "step planner": 30e-6}
 )
 
 #: ``f(layout, method) -> dict`` of a run's keyword overrides.
