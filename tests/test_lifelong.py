@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 from sb3_agv import QMIX
 from sb3_agv.cli import main
 from sb3_agv.envs import GridMap, make_env
-from sb3_agv.envs.actions import STOP, UP
+from sb3_agv.envs.actions import LEFT, RIGHT, STOP, UP
 from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
 from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
 from sb3_agv.planners import LaCAM, LifelongPIBT
+from sb3_agv.planners.shield import ProgressSteps
 
 # Two AGVs that must pass each other in a one-cell corridor with a single passing bay.
 BAY = GridMap.from_ascii(
@@ -111,6 +112,36 @@ def test_the_shield_moves_an_agv_its_fleet_holds_still_after_patience_steps(pati
         PIBTShield(ConstantFleet(STOP), BAY, patience=0)
     with pytest.raises(ValueError, match=r"first_actions must be 1 actions in 0..4.*got \[5\]"):
         PIBTShield(ConstantFleet(5), BAY).act(np.stack(list(env.reset(seed=0)[0].values())), None, None, True)
+
+
+class ShuttlingFleet:
+    """A fleet whose every AGV goes left and right in turn, for ever: it never stands still."""
+
+    def act(self, observations, env_state=None, hidden=None, episode_start=False):
+        step = 0 if episode_start or hidden is None else hidden
+        return np.full(len(observations), LEFT if step % 2 else RIGHT, dtype=np.int64), None, step + 1
+
+
+@pytest.mark.parametrize("progress_patience, expected", [
+    (None, [(1, 1), (1, 0)] * 4),  # it shuttles, so the still-step patience never acts
+    # two steps without a new low hand it to PIBT's order (steps 4 and 8), a new low back to its fleet
+    (2, [(1, 1), (1, 0), (1, 1), (1, 2), (1, 3), (1, 2), (1, 3), (1, 4)]),
+])
+def test_the_shield_hands_an_agv_that_shuttles_to_pibt_after_progress_patience_steps(progress_patience, expected):
+    env = make_env(BAY, task=[((1, 0), (1, 4))], on_target="nothing", max_steps=8, seed=0)
+    shield = PIBTShield(ShuttlingFleet(), BAY, seed=0, progress_patience=progress_patience)
+    assert shielded_cells(shield, env, 8) == expected
+    with pytest.raises(ValueError, match="patience must be an integer >= 1"):
+        PIBTShield(ShuttlingFleet(), BAY, progress_patience=0)
+
+
+def test_progress_steps_count_from_the_last_new_low_and_restart_with_a_new_goal():
+    progress = ProgressSteps()
+    goals = np.array([7, 9])
+    stalled = [progress.stalled(goals, np.array(d), 2, start).tolist()
+               for d, start in (([5, 3], True), ([4, 4], False), ([5, 4], False), ([4, 4], False), ([3, 0], False))]
+    assert stalled == [[False, False], [False, False], [False, True], [True, True], [False, False]]  # at its goal: never
+    assert progress.stalled(np.array([8, 9]), np.array([6, 1]), 2, False).tolist() == [False, False]  # a new goal
 
 
 def test_the_shield_lets_greedy_agvs_pass_in_a_corridor():
@@ -253,6 +284,11 @@ def test_lifelong_command_with_the_pibt_shield(tmp_path, capsys):
     assert "patience must be an integer >= 1" in capsys.readouterr().out
     assert main(["lifelong", "lacam", "--layout", "simple", "--steps", "20", "--pibt-shield"]) == 2
     assert "--pibt-shield makes a fleet's steps conflict-free; a planner's plan" in capsys.readouterr().out
+    assert main([*argv, "--progress-patience", "8"]) == 0
+    assert json.loads(out.read_text())[0]["method"] == "A*-greedy (no learning), PIBT shield, patience 1, progress patience 8"
+    capsys.readouterr()
+    assert main([*argv[:-3], "--json", str(out), "--progress-patience", "8"]) == 2  # without --pibt-shield
+    assert "a progress patience is the PIBT shield's" in capsys.readouterr().out
 
 
 def test_lifelong_command_notes_a_model_trained_through_the_shield_tested_without_it(tmp_path, capsys):

@@ -103,6 +103,10 @@ def register(subparsers) -> None:
                           help="make the control's and the models' steps conflict-free with PIBT, each AGV trying "
                                "its fleet's move first unless it has stood still off its goal for K steps "
                                "(sb3_agv.evaluation.PIBTShield, seeded with --seed)")
+    lifelong.add_argument("--progress-patience", type=int, default=None, metavar="K",
+                          help="with --pibt-shield: also hand to PIBT's order every AGV that has gone K steps without "
+                               "getting closer to its goal than before (AGVs that shuttle back and forth); default: "
+                               "no such limit")
     lifelong.set_defaults(func=lifelong_command)
 
 
@@ -228,7 +232,8 @@ def _acting_fleet(method, what: str):
     return method
 
 
-def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int], pibt_shield: bool = False):
+def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int], pibt_shield: bool = False,
+                         progress_patience: Optional[int] = None):
     """``(method, name suffix)`` with the help of ``--standoff-patience`` / ``--pibt-shield`` on
     ``env``'s map (:func:`~sb3_agv.evaluation.pibt_shield.with_stuck_agv_help`); ``method``
     itself and ``""`` when neither is asked for.
@@ -238,10 +243,11 @@ def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int
     """
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
-    if not pibt_shield and standoff_patience is None:
+    if not pibt_shield and standoff_patience is None and progress_patience is None:
         return method, ""
     what = "--pibt-shield makes a fleet's steps conflict-free" if pibt_shield else "--standoff-patience moves stuck AGVs"
-    return with_stuck_agv_help(_acting_fleet(method, what), env.grid, seed, standoff_patience, pibt_shield)
+    return with_stuck_agv_help(_acting_fleet(method, what), env.grid, seed, standoff_patience, pibt_shield,
+                               progress_patience)
 
 
 def lifelong_command(args: argparse.Namespace) -> int:
@@ -272,7 +278,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
                     if model in model_files and len(model_files) > 1:  # two QMIX rows: say which file is which
                         name = f"{name} ({model})"
                     method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience,
-                                                          args.pibt_shield)
+                                                          args.pibt_shield, args.progress_patience)
                     name += suffix
                 results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))
     except ValueError as error:

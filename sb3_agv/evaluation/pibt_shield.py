@@ -33,17 +33,20 @@ class PIBTShield(FleetWrapper):
         patience: steps an AGV off its goal may stand still on its fleet's choice before PIBT's
             order moves it (an integer >= 1; default :data:`DEFAULT_SHIELD_PATIENCE`); None: the
             fleet's move always comes first.
+        progress_patience: steps an AGV may go without getting closer to its goal than it has
+            been before PIBT's order moves it (an integer >= 1), for fleets that shuttle back
+            and forth; None (default): no such limit.
 
     Attributes:
         shield: the :class:`~sb3_agv.planners.shield.CollisionShield` that makes the steps.
 
     Raises:
-        ValueError: ``patience`` is neither None nor an integer >= 1.
+        ValueError: a patience that is neither None nor an integer >= 1.
     """
 
     def __init__(self, fleet: Any, grid: GridMap, seed: Optional[int] = 0,
-                 patience: Optional[int] = DEFAULT_SHIELD_PATIENCE):
-        self.shield = CollisionShield(grid, seed, patience)
+                 patience: Optional[int] = DEFAULT_SHIELD_PATIENCE, progress_patience: Optional[int] = None):
+        self.shield = CollisionShield(grid, seed, patience, progress_patience)
         super().__init__(fleet, grid)
 
     def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: Any = None,
@@ -73,7 +76,7 @@ class PIBTShield(FleetWrapper):
 
 
 def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff_patience: Optional[int] = None,
-                        pibt_shield: bool = False) -> tuple[Any, str]:
+                        pibt_shield: bool = False, progress_patience: Optional[int] = None) -> tuple[Any, str]:
     """``fleet`` with the help for AGVs that stand still that ``sb3-agv lifelong`` and
     ``examples/train_lifelong.py`` give the control and the models, and the suffix of its name.
 
@@ -84,6 +87,7 @@ def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff
         standoff_patience: the standoff breaker's patience, or with ``pibt_shield`` the shield's
             (None: :data:`DEFAULT_SHIELD_PATIENCE`).
         pibt_shield: wrap ``fleet`` in :class:`PIBTShield` instead of the breaker.
+        progress_patience: the shield's ``progress_patience`` (with ``pibt_shield`` only).
 
     Returns:
         ``(fleet, suffix)``: :class:`PIBTShield` and ``", PIBT shield, patience K"``, the
@@ -91,11 +95,15 @@ def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff
         ``fleet`` itself and ``""`` when neither is asked for.
 
     Raises:
-        ValueError: a patience that is not an integer >= 1.
+        ValueError: a patience that is not an integer >= 1, or ``progress_patience`` without
+            ``pibt_shield``.
     """
     if pibt_shield:
         patience = DEFAULT_SHIELD_PATIENCE if standoff_patience is None else standoff_patience
-        return PIBTShield(fleet, grid, seed, patience), f", PIBT shield, patience {patience}"
+        progress = "" if progress_patience is None else f", progress patience {progress_patience}"
+        return PIBTShield(fleet, grid, seed, patience, progress_patience), f", PIBT shield, patience {patience}{progress}"
+    if progress_patience is not None:
+        raise ValueError("a progress patience is the PIBT shield's: give it with the shield (--pibt-shield)")
     if standoff_patience is not None:
         return StandoffBreaker(fleet, grid, standoff_patience), f", standoff patience {standoff_patience}"
     return fleet, ""

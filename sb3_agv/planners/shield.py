@@ -72,13 +72,35 @@ class StillSteps:
         return (self._still >= patience) & observations.any(axis=1) & (cells != goals)
 
 
+class ProgressSteps:
+    """How many steps in a row each AGV has gone without getting closer to its goal than it has
+    been since the goal was set (a new goal, or an episode start, starts the count again)."""
+
+    def __init__(self):
+        self.goals: Optional[np.ndarray] = None
+        self._best: Optional[np.ndarray] = None
+        self._since: Optional[np.ndarray] = None
+
+    def stalled(self, goals: np.ndarray, distances: np.ndarray, patience: int, episode_start: bool) -> np.ndarray:
+        """bool ``(n,)``: the AGVs whose distance to their goal (``distances``, int ``(n,)``) has not
+        reached a new low over the last ``patience`` steps or more (``goals``: flat cells, ``(n,)``)."""
+        fresh = episode_start or self.goals is None or self.goals.shape != goals.shape
+        new_goal = np.ones(len(goals), dtype=bool) if fresh else goals != self.goals
+        improved = new_goal | (distances < (distances if fresh else self._best))
+        self._best = np.where(improved, distances, self._best if not fresh else distances)
+        self._since = np.where(improved, 0, (0 if fresh else self._since) + 1)
+        self.goals = goals
+        return (self._since >= patience) & (distances > 0)
+
+
 class CollisionShield:
     """Turns the moves a fleet intends into one conflict-free step of the fleet, by PIBT.
 
     Each call, :meth:`~sb3_agv.planners.LifelongPIBT.plan` assigns every AGV a next cell in
     priority order, trying its intended move first
     (:attr:`~sb3_agv.planners.PIBT.first_choices`), except for AGVs that have stood still off
-    their goals for ``patience`` steps, which follow PIBT's own order. Like
+    their goals for ``patience`` steps (and, with ``progress_patience``, AGVs that have not got
+    closer to their goals for that many steps), which follow PIBT's own order. Like
     :class:`~sb3_agv.planners.LifelongPIBT` it drives fleets that all stay on the map
     (``on_target="restart"`` or ``"nothing"``). One shield serves one env at a time: it counts
     each AGV's still steps from call to call.
@@ -89,15 +111,22 @@ class CollisionShield:
         patience: steps an AGV off its goal may stand still on its intended move before PIBT's
             order moves it (an integer >= 1; default :data:`DEFAULT_SHIELD_PATIENCE`); None: the
             intended move always comes first.
+        progress_patience: steps an AGV may go without getting closer to its goal than it has
+            been since the goal was set before PIBT's order moves it (an integer >= 1), so that
+            AGVs that shuttle back and forth, which never stand still, cannot pen others in;
+            None (default): no such limit.
 
     Raises:
-        ValueError: ``patience`` is neither None nor an integer >= 1.
+        ValueError: a patience that is neither None nor an integer >= 1.
     """
 
-    def __init__(self, grid: GridMap, seed: Optional[int] = 0, patience: Optional[int] = DEFAULT_SHIELD_PATIENCE):
+    def __init__(self, grid: GridMap, seed: Optional[int] = 0, patience: Optional[int] = DEFAULT_SHIELD_PATIENCE,
+                 progress_patience: Optional[int] = None):
         self.patience = None if patience is None else check_patience(patience)
+        self.progress_patience = None if progress_patience is None else check_patience(progress_patience)
         self.pibt = LifelongPIBT(grid, seed=seed)
         self._still = StillSteps(grid)
+        self._progress = ProgressSteps()
 
     def resolve(self, observations: np.ndarray, intended: np.ndarray, priorities: Optional[list] = None,
                 episode_start: bool = False) -> tuple[np.ndarray, list]:
@@ -120,7 +149,12 @@ class CollisionShield:
         intended = np.asarray(intended, dtype=np.int64)
         if self.patience is not None:
             intended = np.where(self._still.stuck(observations, self.patience, episode_start), -1, intended)
+        if self.progress_patience is not None:
+            cells, goals = observation_cells(observations, self.pibt.grid)
+            distances = self.pibt.oracle.distances(cells, goals)
+            stalled = self._progress.stalled(goals, distances, self.progress_patience, episode_start)
+            intended = np.where(stalled, -1, intended)
         return self.pibt.plan(observations, None if episode_start else priorities, first_actions=intended)
 
 
-__all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "StillSteps", "check_patience"]
+__all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "ProgressSteps", "StillSteps", "check_patience"]
