@@ -84,11 +84,12 @@ class ProgressSteps:
     def stalled(self, goals: np.ndarray, distances: np.ndarray, patience: int, episode_start: bool) -> np.ndarray:
         """bool ``(n,)``: the AGVs whose distance to their goal (``distances``, int ``(n,)``) has not
         reached a new low over the last ``patience`` steps or more (``goals``: flat cells, ``(n,)``)."""
-        fresh = episode_start or self.goals is None or self.goals.shape != goals.shape
-        new_goal = np.ones(len(goals), dtype=bool) if fresh else goals != self.goals
-        improved = new_goal | (distances < (distances if fresh else self._best))
-        self._best = np.where(improved, distances, self._best if not fresh else distances)
-        self._since = np.where(improved, 0, (0 if fresh else self._since) + 1)
+        if episode_start or self.goals is None or self.goals.shape != goals.shape:
+            self._best, self._since = distances.copy(), np.zeros(len(goals), dtype=np.int64)
+        else:
+            improved = (goals != self.goals) | (distances < self._best)
+            self._best = np.where(improved, distances, self._best)
+            self._since = np.where(improved, 0, self._since + 1)
         self.goals = goals
         return (self._since >= patience) & (distances > 0)
 
