@@ -267,14 +267,15 @@ def report_command(args: argparse.Namespace) -> int:
                      ("random_tasks", build_unseen_report, write_unseen_report, unseen_task_table))
     console = Console()
     try:
+        specs = _complete_run_specs(args.runs)
         for kind, build, write, table in table_reports:
-            if _sweep_of(args.runs, kind):
+            if specs and all(getattr(spec, kind) for spec in specs):
                 report = build(args.runs)
                 written = write(report, args.out, command=args.command, figures=not args.no_figures)
                 console.print(table(report.rows).rich())
                 console.print(f"wrote {len(written)} files to {written[0].parent}")
                 return 0
-            if kind == "lifelong" and _sweep_of(args.runs, kind, any_run=True):
+            if kind == "lifelong" and any(spec.lifelong for spec in specs):
                 raise ValueError(f"{args.runs} mixes lifelong runs with one-shot ones: report each kind from its own root")
         report = build_report(args.runs)
     except ValueError as exc:  # no runs there, or an unreadable run file
@@ -288,12 +289,16 @@ def report_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep_of(root: Path, kind: str, any_run: bool = False) -> bool:
-    """Whether the complete runs below ``root`` all (``any_run``: any of them) have the
-    :class:`~sb3_agv.experiments.runs.RunSpec` property ``kind``: ``"lifelong"`` (``--preset
-    lifelong``), whose report is the throughput table, or ``"random_tasks"`` (``--preset
-    random-tasks``), whose report is the unseen-task table, instead of the paper's."""
+def _complete_run_specs(root: Path) -> list:
+    """The :class:`~sb3_agv.experiments.runs.RunSpec` of every complete run below ``root``, by
+    which ``sb3-agv report`` picks the report: all lifelong (``--preset lifelong``): the
+    throughput table; all on random tasks (``--preset random-tasks``): the unseen-task table;
+    else the paper's.
+
+    Raises:
+        ValueError: ``root`` is not a folder, or a run config is unreadable.
+    """
     from sb3_agv.experiments.runs import find_runs, read_spec
 
     complete, _ = find_runs(root)
-    return bool(complete) and (any if any_run else all)(getattr(read_spec(folder), kind) for folder in complete)
+    return [read_spec(folder) for folder in complete]

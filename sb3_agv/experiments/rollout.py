@@ -36,12 +36,13 @@ def evaluation_seed(spec: RunSpec) -> int:
     return UNSEEN_TASK_SEED if spec.random_tasks else spec.seed
 
 
-def evaluation_env(spec: RunSpec) -> WarehouseEnv:
+def evaluation_env(spec: RunSpec, **overrides: Any) -> WarehouseEnv:
     """The env a run is tested on: the layout's default task, seeded with the run's seed, with
     the reward distance the method trained with (:data:`DEFAULT_REWARD_DISTANCE` for planners
-    and controls) and the plan's env options (``spec.env_kwargs``, as in training)."""
+    and controls) and the plan's env options (``spec.env_kwargs``, as in training), with
+    ``overrides`` on top (a lifelong test's fleet size and stream length)."""
     reward_distance = spec.method_entry.reward_distance or DEFAULT_REWARD_DISTANCE
-    return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **spec.env_kwargs)
+    return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **{**spec.env_kwargs, **overrides})
 
 
 def untrained_fleet(spec: RunSpec, env: Optional[WarehouseEnv] = None):
@@ -108,14 +109,11 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None)
     from sb3_agv.evaluation.lifelong import evaluate_lifelong
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
-    reward_distance = spec.method_entry.reward_distance or DEFAULT_REWARD_DISTANCE
     shields = (False,) if spec.method_entry.kind == "step planner" else (False, True)
+    steps = {} if spec.test_steps is None else {"max_steps": spec.test_steps}
     tests = []
     for n_agents in spec.lifelong_fleets:
-        options = {**spec.env_kwargs, "n_agents": n_agents}
-        if spec.test_steps is not None:
-            options["max_steps"] = spec.test_steps
-        env = make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **options)
+        env = evaluation_env(spec, n_agents=n_agents, **steps)
         if model is None:
             fleet = untrained_fleet(spec, env)
         else:
