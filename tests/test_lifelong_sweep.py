@@ -12,15 +12,38 @@ from sb3_agv.cli import main as cli_main
 from sb3_agv.envs import make_env
 from sb3_agv.evaluation.lifelong import evaluate_lifelong
 from sb3_agv.experiments.eta_selection import has_test_time_eta
-from sb3_agv.experiments.plans import LIFELONG_ENV, estimate_sweep, get_plan, run_cpu_seconds
-from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
-from sb3_agv.experiments.runs import CONFIG_FILE, EVAL_FILE, ROLLOUT_FILE, RunSpec, load_run, run_status
-from sb3_agv.experiments.sweep import run_sweep
+from sb3_agv.experiments.plans import (
+    LIFELONG_ENV,
+    LIFELONG_PROGRESS_PATIENCE,
+    LIFELONG_TEST_SECONDS_PER_AGV_STEP,
+    estimate_sweep,
+    get_plan,
+    run_cpu_seconds,
+)
+from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED, lifelong_test_key
+from sb3_agv.experiments.runs import (
+    COMPLETE_FILE,
+    CONFIG_FILE,
+    EVAL_FILE,
+    ROLLOUT_FILE,
+    RunConflictError,
+    RunSpec,
+    load_run,
+    read_spec,
+    run_status,
+)
+from sb3_agv.experiments.sweep import plan_sweep, run_sweep
 from sb3_agv.experiments.throughput import build_throughput_report, stream_throughputs, throughput_rows
+from sb3_agv.experiments.worker import execute_run_to_files
 from sb3_agv.planners import LifelongPIBT, make_step_planner
 
 #: The lifelong plan at smoke budgets: 4 training episodes, 2 test streams of 20 steps.
 SMOKE_SETTINGS = {"batch_size": 2, "buffer_size": 16, "target_update_interval": 2}
+
+
+def measured(tests):
+    """Lifelong tests without their wall times (which no two runs share)."""
+    return [{key: value for key, value in test.items() if key not in ("decision_ms", "wall_time")} for test in tests]
 
 
 def smoke_lifelong_plan():
@@ -44,6 +67,10 @@ def test_the_lifelong_plan_tests_one_two_and_four_times_the_training_fleet():
         assert run.lifelong and run.test_steps == 500 and run.test_fleets == (16, 32, 64) and run.eval_episodes == 100
         assert dict(run.env_kwargs) == dict(LIFELONG_ENV)
         assert RunSpec.from_dict(json.loads(json.dumps(run.to_dict()))) == run  # config.json reads back equal
+    # the shielded fleets' third test: the shield with the plan's progress patience; PIBT is never shielded
+    assert [run.test_progress_patience for run in runs] == [LIFELONG_PROGRESS_PATIENCE] * 2 + [None]
+    assert runs[0].lifelong_tests[:3] == ((16, False, None), (16, True, None), (16, True, LIFELONG_PROGRESS_PATIENCE))
+    assert runs[2].lifelong_tests == ((16, False, None), (32, False, None), (64, False, None))
     assert get_plan("lifelong").runs(["simple"], ["pibt"], [0])[0].test_fleets == (5, 10, 20)
 
 
@@ -53,8 +80,12 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
         RunSpec("simple", "cbs", 0, 0, env_kwargs=lifelong)
     with pytest.raises(ValueError, match="a step planner drives fleets that stay on the map"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "stay"})
-    with pytest.raises(ValueError, match="test_steps and test_fleets are for lifelong runs"):
+    with pytest.raises(ValueError, match="test_steps, test_fleets and test_progress_patience are for lifelong runs"):
         RunSpec("simple", "astar-greedy", 0, 0, test_fleets=(5,))
+    with pytest.raises(ValueError, match="a step planner is not shielded"):
+        RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_progress_patience=8)
+    with pytest.raises(ValueError, match="must be >= 1"):
+        RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=lifelong, test_progress_patience=0)
     with pytest.raises(ValueError, match="MAPPO drives only the fleet it trained with"):
         get_plan("lifelong").runs(["simple"], ["mappo"], [0])
     assert RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5,)).lifelong_fleets == (5,)
@@ -91,13 +122,14 @@ def test_a_lifelong_run_costs_its_training_and_its_test_agv_steps():
 
 
 def test_every_lifelong_run_is_tested_at_each_fleet_size_without_and_with_the_shield(lifelong_sweep):
-    for method, shields in (("astar-qmix", [False, True]), ("astar-greedy", [False, True]), ("pibt", [False])):
+    shielded = [(False, None), (True, None), (True, LIFELONG_PROGRESS_PATIENCE)]
+    for method, shields in (("astar-qmix", shielded), ("astar-greedy", shielded), ("pibt", [(False, None)])):
         for seed in (0, 1):
             folder = lifelong_sweep / "simple" / method / f"seed_{seed}"
             assert run_status(folder, RunSpec.from_dict(json.loads((folder / CONFIG_FILE).read_text()))) == "complete"
             assert not (folder / ROLLOUT_FILE).exists()  # no one-shot episode to draw
             tests = json.loads((folder / EVAL_FILE).read_text())["lifelong"]
-            assert [(t["n_agents"], t["pibt_shield"]) for t in tests] == [(n, s) for n in (5, 10, 20) for s in shields]
+            assert [lifelong_test_key(t) for t in tests] == [(n, *s) for n in (5, 10, 20) for s in shields]
             for test in tests:
                 assert test["steps"] == 20 and test["n_episodes"] == 2 and len(test["deliveries"]) == 2
                 assert test["executed_collisions"] == 0
@@ -123,27 +155,83 @@ def test_a_resumed_lifelong_sweep_skips_its_complete_runs(lifelong_sweep):
     assert len(result.skipped) == 6 and not result.completed and not result.failed
 
 
+def test_a_lifelong_run_asked_more_tests_is_retested_from_its_model_as_if_made_with_them(lifelong_sweep, tmp_path):
+    # Runs made with fewer tests (the training fleet alone, no progress patience), then the full plan.
+    fewer = replace(smoke_lifelong_plan(), fleet_factors=(1,), progress_patience=None)
+    root, methods = tmp_path / "root", ["astar-qmix", "astar-greedy"]
+    assert len(run_sweep(fewer, root, workers=1, layouts=["simple"], methods=methods, seeds=[0]).completed) == 2
+    before = {m: (root / "simple" / m / "seed_0" / EVAL_FILE).read_text() for m in methods}
+    planned = plan_sweep(smoke_lifelong_plan(), root, ["simple"], methods, [0])
+    assert [run.status for run in planned] == ["retest", "retest"]
+    # the dry run's estimate: a re-test costs its missing tests alone (no training)
+    spec, stored = planned[0].spec, read_spec(planned[0].folder)
+    missing_agv_steps = 2 * 20 * (5 + 2 * 10 + 3 * 20)
+    assert run_cpu_seconds(spec, retest_of=stored) == pytest.approx(
+        max(1.0, missing_agv_steps * LIFELONG_TEST_SECONDS_PER_AGV_STEP["learned"]))
+    result = run_sweep(smoke_lifelong_plan(), root, workers=1, layouts=["simple"], methods=methods, seeds=[0])
+    assert len(result.completed) == 2 and not result.failed
+    for method in methods:
+        folder = root / "simple" / method / "seed_0"
+        tests = json.loads((folder / EVAL_FILE).read_text())["lifelong"]
+        # every test equals the one of the run made with all tests from the start ...
+        made = json.loads((lifelong_sweep / "simple" / method / "seed_0" / EVAL_FILE).read_text())["lifelong"]
+        assert measured(tests) == measured(made)
+        # ... and what it recorded before is kept as it was
+        assert tests[0] == json.loads(before[method])["lifelong"][0]
+        spec = next(run.spec for run in planned if run.spec.method == method)
+        assert read_spec(folder) == spec and run_status(folder, spec) == "complete"
+        marker = json.loads((folder / COMPLETE_FILE).read_text())
+        assert marker["retest_seconds"] > 0 and "retested" in marker and "seconds" in marker
+    assert not run_sweep(smoke_lifelong_plan(), root, workers=1, layouts=["simple"], methods=methods, seeds=[0]).completed
+
+
+def test_a_retest_on_a_worker_without_the_run_folder_gets_its_files(lifelong_sweep, tmp_path):
+    # What the Ray backend does: the run's files travel with the task, the task's files come back.
+    fewer = replace(smoke_lifelong_plan(), fleet_factors=(1,), progress_patience=None)
+    root = tmp_path / "root"
+    run_sweep(fewer, root, workers=1, layouts=["simple"], methods=["astar-greedy"], seeds=[0])
+    folder = root / "simple" / "astar-greedy" / "seed_0"
+    spec = smoke_lifelong_plan().runs(["simple"], ["astar-greedy"], [0])[0]
+    files = execute_run_to_files(spec, {path.name: path.read_bytes() for path in folder.iterdir()})
+    full = json.loads((lifelong_sweep / "simple" / "astar-greedy" / "seed_0" / EVAL_FILE).read_text())
+    assert measured(json.loads(files[EVAL_FILE])["lifelong"]) == measured(full["lifelong"])
+    assert RunSpec.from_dict(json.loads(files[CONFIG_FILE])) == spec
+
+
+def test_a_lifelong_run_with_other_streams_is_not_retested_but_refused(lifelong_sweep):
+    planned = replace(smoke_lifelong_plan(), test_steps=40).runs(["simple"], ["astar-greedy"], [0])[0]
+    with pytest.raises(RunConflictError, match="test_steps"):
+        run_status(lifelong_sweep / "simple" / "astar-greedy" / "seed_0", planned)
+    fewer = replace(smoke_lifelong_plan(), fleet_factors=(1,)).runs(["simple"], ["astar-greedy"], [0])[0]
+    with pytest.raises(RunConflictError, match="test_fleets"):  # fewer tests than recorded: nothing to add
+        run_status(lifelong_sweep / "simple" / "astar-greedy" / "seed_0", fewer)
+
+
 def test_the_throughput_report_compares_every_fleet_with_pibt(lifelong_sweep):
     report = build_throughput_report(lifelong_sweep)
-    rows = {(row["method"], row["pibt_shield"], row["n_agents"]): row for row in report.rows}
-    assert len(rows) == 3 * 5 and all(row["seeds"] == 2 for row in rows.values())
+    rows = {(row["method"], row["pibt_shield"], row["progress_patience"], row["n_agents"]): row for row in report.rows}
+    assert len(rows) == 3 * 7 and all(row["seeds"] == 2 for row in rows.values())
     tests = {(m, s): load_run(lifelong_sweep / "simple" / m / f"seed_{s}").evaluation["lifelong"]
              for m in ("astar-qmix", "astar-greedy", "pibt") for s in (0, 1)}
 
-    def streams(method, shield, n):
-        return [v for s in (0, 1) for t in tests[(method, s)] if (t["n_agents"], t["pibt_shield"]) == (n, shield)
+    def streams(method, shield, progress, n):
+        return [v for s in (0, 1) for t in tests[(method, s)] if lifelong_test_key(t) == (n, shield, progress)
                 for v in stream_throughputs(t)]
 
+    progress = LIFELONG_PROGRESS_PATIENCE
     for n in (5, 10, 20):
-        control, pibt = rows[("astar-greedy", True, n)], rows[("pibt", False, n)]
-        assert control["throughput"] == pytest.approx(np.mean(streams("astar-greedy", True, n)))
-        assert control["vs_reference"] == pytest.approx(np.mean(streams("astar-greedy", True, n))
-                                                        / np.mean(streams("pibt", False, n)))
+        control, pibt = rows[("astar-greedy", True, None, n)], rows[("pibt", False, None, n)]
+        assert control["throughput"] == pytest.approx(np.mean(streams("astar-greedy", True, None, n)))
+        assert control["vs_reference"] == pytest.approx(np.mean(streams("astar-greedy", True, None, n))
+                                                        / np.mean(streams("pibt", False, None, n)))
+        assert rows[("astar-qmix", True, progress, n)]["vs_reference"] == pytest.approx(
+            np.mean(streams("astar-qmix", True, progress, n)) / np.mean(streams("pibt", False, None, n)))
         assert pibt["vs_reference"] is None and pibt["p_vs_reference"] is None
-        for shield in (False, True):  # what learning adds: against the control with the same shield setting
-            learned = rows[("astar-qmix", shield, n)]
-            assert learned["vs_control"] == pytest.approx(np.mean(streams("astar-qmix", shield, n))
-                                                          / np.mean(streams("astar-greedy", shield, n)))
+        for shield in ((False, None), (True, None), (True, progress)):  # what learning adds: against the control
+            # with the same shield setting
+            learned = rows[("astar-qmix", *shield, n)]
+            assert learned["vs_control"] == pytest.approx(np.mean(streams("astar-qmix", *shield, n))
+                                                          / np.mean(streams("astar-greedy", *shield, n)))
         assert control["vs_control"] is None and pibt["vs_control"] is None
     # the same streams for every method, or no comparison
     broken = load_run(lifelong_sweep / "simple" / "pibt" / "seed_0")
@@ -158,7 +246,8 @@ def test_sb3_agv_report_writes_the_lifelong_table_and_figure(lifelong_sweep, tmp
     assert "Lifelong operation" in out and "vs PIBT" in out
     markdown = (tmp_path / "lifelong.md").read_text()
     assert "| simple | 20 | PIBT | - | 2 |" in markdown
-    assert (tmp_path / "lifelong.csv").read_text().startswith("layout,method,label,pibt_shield,n_agents")
+    assert f"| simple | 20 | A*-QMIX (Full) | yes, progress {LIFELONG_PROGRESS_PATIENCE} | 2 |" in markdown
+    assert (tmp_path / "lifelong.csv").read_text().startswith("layout,method,label,pibt_shield,progress_patience,n_agents")
     assert (tmp_path / "figures" / "lifelong.png").stat().st_size > 10_000
 
 

@@ -28,7 +28,8 @@ from rich.table import Table
 from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.eta_selection import VALIDATION_TASKS
 from sb3_agv.experiments.formatting import format_duration
-from sb3_agv.experiments.plans import SWEEP_PLANS, available_cores, estimate_sweep, get_plan
+from sb3_agv.experiments.plans import SWEEP_PLANS, available_cores, estimate_sweep, get_plan, run_cpu_seconds
+from sb3_agv.experiments.runs import read_spec
 from sb3_agv.methods import METHOD_NAMES
 
 
@@ -247,7 +248,8 @@ def _key_values(pairs: list[str], flag: str) -> dict:
 
 def _print_estimate(console: Console, planned, workers: int) -> None:
     """The dry run's estimate of CPU and wall time, for the whole selection and for what is left."""
-    todo = [run.spec for run in planned if run.status != "complete"]
+    todo = [run_cpu_seconds(run.spec, read_spec(run.folder)) if run.status == "retest" else run.spec
+            for run in planned if run.status != "complete"]
     for what, specs in (("all runs", [run.spec for run in planned]), ("runs left", todo)):
         cpu, wall = estimate_sweep(specs, workers)
         console.print(f"estimate, {what} ({len(specs)}): {format_duration(cpu)} CPU time, "

@@ -230,18 +230,21 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
 def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:
     """One panel per layout of :func:`sb3_agv.experiments.throughput.throughput_rows`: each
     method's throughput against the fleet size (error bars: standard deviation over seeds), a
-    fleet through the PIBT shield dashed in its method's colour."""
+    fleet through the PIBT shield dashed in its method's colour, with its progress patience
+    dotted."""
     layouts = list(dict.fromkeys(row["layout"] for row in rows))
     fig, axes = plt.subplots(1, len(layouts), figsize=(4.2 * len(layouts), 3.6), squeeze=False)
     for ax, layout in zip(axes[0], layouts):
         mine = [row for row in rows if row["layout"] == layout]
-        for method, shield in dict.fromkeys((row["method"], row["pibt_shield"]) for row in mine):
-            series = sorted((row for row in mine if (row["method"], row["pibt_shield"]) == (method, shield)),
-                            key=lambda row: row["n_agents"])
+        for method, shield, progress in dict.fromkeys((row["method"], row["pibt_shield"], row["progress_patience"])
+                                                      for row in mine):
+            series = sorted((row for row in mine if (row["method"], row["pibt_shield"], row["progress_patience"])
+                             == (method, shield, progress)), key=lambda row: row["n_agents"])
+            suffix = "" if not shield else ", PIBT shield" + ("" if progress is None else f", progress {progress}")
             ax.errorbar([row["n_agents"] for row in series], [row["throughput"] for row in series],
                         yerr=[row["throughput_std"] or 0.0 for row in series], capsize=2, marker="o", markersize=3,
-                        color=METHOD_COLORS[method], linestyle="--" if shield else "-",
-                        label=get_method(method).label + (", PIBT shield" if shield else ""))
+                        color=METHOD_COLORS[method], linestyle="-" if not shield else "--" if progress is None else ":",
+                        label=get_method(method).label + suffix)
         ax.set_xticks(sorted({row["n_agents"] for row in mine}))
         ax.set_xlabel("AGVs")
         ax.set_ylabel("goals reached per 100 steps")

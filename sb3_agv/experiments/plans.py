@@ -54,7 +54,7 @@ import os
 from dataclasses import dataclass, field, replace
 from functools import partial
 from types import MappingProxyType
-from typing import Any, Callable, Mapping, Optional, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.runs import RunSpec, fleet_size
@@ -132,14 +132,19 @@ LIFELONG_FLEET_FACTORS = (1, 2, 4)
 #: cores), large from ``examples/train_lifelong.py`` (1,935 s for 3,000, beside one other run).
 #: A layout missing here counts as the dearest.
 LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1670.0, "large": 1290.0})
-#: CPU seconds per AGV-step of a lifelong test, per method kind, both shield settings of a
-#: fleet included, measured in that sweep's tests (100 streams of 500 steps with 16, 32 and 64
-#: AGVs): on congested A*-QMIX 78-106 us, the control 47-58 us and PIBT 32-38 us (before the
-#: faster PIBT actions and distance lookups), on large the control 38-48 us and PIBT 19-20 us
-#: (after them).
+#: CPU seconds per AGV-step of one lifelong test (one entry of
+#: :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests`), per method kind, from that sweep's
+#: tests (100 streams of 500 steps with 16, 32 and 64 AGVs, a fleet without and with the shield,
+#: whose mean this is): on congested A*-QMIX 39-53 us, the control 24-29 us and PIBT 32-38 us
+#: (before the faster PIBT actions and distance lookups), on large the control 19-24 us and
+#: PIBT 19-20 us (after them).
 LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
-    {"learned": 90e-6, "control": 50e-6, "step planner": 30e-6}
+    {"learned": 45e-6, "control": 25e-6, "step planner": 30e-6}
 )
+#: The PIBT shield's progress patience of the lifelong plan's third test per fleet size (see
+#: :class:`sb3_agv.planners.CollisionShield`): 8 ended seed 2's jams with 64 AGVs on congested
+#: (docs/results/lifelong).
+LIFELONG_PROGRESS_PATIENCE = 8
 
 #: ``f(layout, method) -> dict`` of a run's keyword overrides.
 Hyperparameters = Callable[[str, str], dict]
@@ -166,6 +171,8 @@ class SweepPlan:
             None (default): the training episodes' ``max_steps``.
         fleet_factors: fleet sizes of the lifelong runs' tests, as multiples of the training
             fleet; empty (default): the training fleet alone.
+        progress_patience: the shield's progress patience of a third test per fleet size of
+            the lifelong runs that are shielded (not step planners); None (default): none.
     """
 
     name: str
@@ -179,6 +186,7 @@ class SweepPlan:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     test_steps: Optional[int] = None
     fleet_factors: tuple[int, ...] = ()
+    progress_patience: Optional[int] = None
 
     def with_env_options(self, options: Mapping[str, Any]) -> "SweepPlan":
         """The plan with ``options`` added to (or replacing) its env options, for every run.
@@ -236,7 +244,8 @@ class SweepPlan:
         Learned methods, controls and step planners get one run per seed (the latter two with
         no training episodes); a planner gets one run per layout (seed :data:`PLANNER_SEED`),
         since the task is fixed and the planners deterministic. Every run gets the plan's
-        ``env_kwargs``, and a lifelong run the plan's test steps and fleet sizes.
+        ``env_kwargs``, and a lifelong run the plan's test steps, fleet sizes and (unless a step
+        planner) progress patience.
 
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).
@@ -266,6 +275,7 @@ class SweepPlan:
                 tests = {"test_steps": self.test_steps, "test_fleets": tuple(f * fleet for f in self.fleet_factors)}
             for method in methods:
                 entry = get_method(method)
+                progress = {"test_progress_patience": self.progress_patience} if lifelong and entry.kind != "step planner" else {}
                 for seed in seeds if entry.seeded else (PLANNER_SEED,):
                     specs.append(
                         RunSpec(
@@ -277,6 +287,7 @@ class SweepPlan:
                             hyperparameters=self.hyperparameters(layout, method),
                             env_kwargs=self.env_kwargs,
                             **tests,
+                            **progress,
                         )
                     )
         return specs
@@ -288,13 +299,14 @@ def _overridden(base: Hyperparameters, overrides: Mapping[str, Any], layout: str
     return {**settings, **overrides} if get_method(method).learned else settings
 
 
-def run_cpu_seconds(spec: RunSpec) -> float:
+def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a run: :data:`RUN_CPU_SECONDS` scaled to its training budget
     (at least :data:`UNTRAINED_RUN_SECONDS`), or :data:`UNTRAINED_RUN_SECONDS` for planners
-    and controls; a lifelong run's is :func:`lifelong_run_cpu_seconds`. A layout or family
-    missing from the table counts as the dearest known run of its family (a pessimistic guess)."""
+    and controls; a lifelong run's is :func:`lifelong_run_cpu_seconds` (``retest_of``: the
+    complete run it re-tests). A layout or family missing from the table counts as the dearest
+    known run of its family (a pessimistic guess)."""
     if spec.lifelong:
-        return lifelong_run_cpu_seconds(spec)
+        return lifelong_run_cpu_seconds(spec, retest_of)
     if not spec.is_trained:
         return UNTRAINED_RUN_SECONDS
     family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
@@ -303,16 +315,18 @@ def run_cpu_seconds(spec: RunSpec) -> float:
     return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES)
 
 
-def lifelong_run_cpu_seconds(spec: RunSpec) -> float:
+def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a lifelong run: training at :data:`LIFELONG_RUN_CPU_SECONDS`
-    (scaled to its budget) for a learned run, plus its test's AGV-steps at
-    :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`."""
+    (scaled to its budget) for a learned run, plus its tests' AGV-steps at
+    :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`. A
+    re-test of the complete run ``retest_of`` costs the tests it lacks alone."""
     training = 0.0
-    if spec.is_trained:
+    if spec.is_trained and retest_of is None:
         full = LIFELONG_RUN_CPU_SECONDS.get(spec.layout, max(LIFELONG_RUN_CPU_SECONDS.values()))
         training = full * spec.episodes / MEASURED_EPISODES
     steps = spec.test_steps or int(spec.env_kwargs["max_steps"])
-    agent_steps = spec.eval_episodes * steps * sum(spec.lifelong_fleets)
+    recorded = set(retest_of.lifelong_tests) if retest_of is not None else set()
+    agent_steps = spec.eval_episodes * steps * sum(test[0] for test in spec.lifelong_tests if test not in recorded)
     return max(UNTRAINED_RUN_SECONDS, training + agent_steps * LIFELONG_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind])
 
 
@@ -323,10 +337,11 @@ def available_cores() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def estimate_sweep(specs: Sequence[RunSpec], workers: int, cores: Optional[int] = None) -> tuple[float, float]:
+def estimate_sweep(specs: Sequence[Union[RunSpec, float]], workers: int, cores: Optional[int] = None) -> tuple[float, float]:
     """``(cpu_seconds, wall_seconds)`` of doing ``specs`` with ``workers`` runs at a time.
 
-    CPU time is the sum of :func:`run_cpu_seconds`. Wall time schedules the runs dearest
+    ``specs``: the runs, or their CPU seconds where the caller knows better (a re-test,
+    :func:`run_cpu_seconds` with ``retest_of``). CPU time is the sum of :func:`run_cpu_seconds`. Wall time schedules the runs dearest
     first, each on the worker free soonest; with more workers than ``cores`` (default:
     :func:`available_cores`) the workers share the cores, so every run takes
     ``workers / cores`` times longer.
@@ -336,7 +351,7 @@ def estimate_sweep(specs: Sequence[RunSpec], workers: int, cores: Optional[int] 
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    costs = sorted((run_cpu_seconds(spec) for spec in specs), reverse=True)
+    costs = sorted((spec if isinstance(spec, (int, float)) else run_cpu_seconds(spec) for spec in specs), reverse=True)
     finish = [0.0] * min(workers, max(1, len(costs)))
     for cost in costs:
         heapq.heappush(finish, heapq.heappop(finish) + cost)
@@ -428,7 +443,8 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             name="lifelong",
             description=f"lifelong operation: A*-QMIX trained {LIFELONG_EPISODES} episodes with a new goal at every "
             f"arrival, then A*-QMIX, the A*-greedy control and PIBT on 100 unseen {LIFELONG_TEST_STEPS}-step task "
-            "streams with 1, 2 and 4 times the fleet, with and without the PIBT shield",
+            "streams with 1, 2 and 4 times the fleet, without and with the PIBT shield (and its progress patience "
+            f"{LIFELONG_PROGRESS_PATIENCE})",
             layouts=("congested", "large"),
             methods=("astar-qmix", "astar-greedy", "pibt"),
             seeds=(0, 1, 2),
@@ -438,6 +454,7 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             env_kwargs=LIFELONG_ENV,
             test_steps=LIFELONG_TEST_STEPS,
             fleet_factors=LIFELONG_FLEET_FACTORS,
+            progress_patience=LIFELONG_PROGRESS_PATIENCE,
         ),
         "smoke": SweepPlan(
             name="smoke",

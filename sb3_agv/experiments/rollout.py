@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.evaluation import evaluate
-from sb3_agv.experiments.runs import EVAL_FILE, ROLLOUT_FILE, RunSpec, write_json
+from sb3_agv.experiments.runs import EVAL_FILE, ROLLOUT_FILE, LifelongTest, RunSpec, write_json
 
 #: The env's reward distance when a method has none (planners, controls): the test metrics
 #: do not depend on it, only the rewards the env hands out do.
@@ -84,45 +84,59 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
     return values
 
 
-def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
+def lifelong_test_key(test: dict) -> LifelongTest:
+    """Which of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests` an entry of a lifelong
+    ``eval.json`` is (an entry written before the progress patience existed had none)."""
+    return test["n_agents"], test["pibt_shield"], test.get("progress_patience")
+
+
+def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None, recorded: Sequence[dict] = ()) -> dict:
     """Test a lifelong run (:attr:`~sb3_agv.experiments.runs.RunSpec.lifelong`) and write ``eval.json``.
 
-    For each fleet size of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_fleets`, the run's
-    fleet (``model`` driving that fleet through ``policy_for`` where it has one, or the run's
-    control or step planner, :func:`untrained_fleet`) runs ``spec.eval_episodes`` unseen task
-    streams of ``spec.test_steps`` steps (reset seeds from :data:`UNSEEN_TASK_SEED`, the same
-    streams for every method) with :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`; a
-    fleet that is not a step planner runs them a second time through the PIBT shield
-    (:class:`sb3_agv.evaluation.PIBTShield`, seeded with the run's seed, default patience),
-    which made the learned fleets' best lifelong steps (docs/results/README.md).
+    Each test of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests` runs the run's fleet
+    (``model`` driving a fleet of that size through ``policy_for`` where it has one, or the
+    run's control or step planner, :func:`untrained_fleet`) on ``spec.eval_episodes`` unseen
+    task streams of ``spec.test_steps`` steps (reset seeds from :data:`UNSEEN_TASK_SEED`, the
+    same streams for every method) with :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`:
+    as it is, through the PIBT shield (:class:`sb3_agv.evaluation.PIBTShield`, seeded with the
+    run's seed, default patience), which made the learned fleets' best lifelong steps
+    (docs/results/README.md), and with ``spec.test_progress_patience`` through the shield with
+    that progress patience. A step planner runs the first alone.
 
     Args:
         spec: the run.
         folder: the run folder.
         model: the trained model of a learned run; None for a control or step planner.
+        recorded: tests this run recorded before (entries of its ``eval.json``, a re-test):
+            they are kept as they are, and only the others run.
 
     Returns:
         the content of ``eval.json``: ``{"lifelong": [test, ...]}``, one
-        :meth:`~sb3_agv.evaluation.lifelong.LifelongResult.to_dict` per fleet size and shield
-        setting, with ``pibt_shield`` saying which.
+        :meth:`~sb3_agv.evaluation.lifelong.LifelongResult.to_dict` per test, with
+        ``pibt_shield`` and ``progress_patience`` saying which.
     """
     from sb3_agv.evaluation.lifelong import evaluate_lifelong
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
-    shields = (False,) if spec.method_entry.kind == "step planner" else (False, True)
+    done = {lifelong_test_key(test): test for test in recorded}
     steps = {} if spec.test_steps is None else {"max_steps": spec.test_steps}
     tests = []
     for n_agents in spec.lifelong_fleets:
-        env = evaluation_env(spec, n_agents=n_agents, **steps)
-        if model is None:
-            fleet = untrained_fleet(spec, env)
-        else:
-            fleet = model.policy_for(env) if hasattr(model, "policy_for") else model
-        for pibt_shield in shields:
-            helped, suffix = with_stuck_agv_help(fleet, env.grid, spec.seed, None, pibt_shield)
-            result = evaluate_lifelong(helped, env, n_episodes=spec.eval_episodes, seed=UNSEEN_TASK_SEED,
-                                       name=spec.label + suffix)
-            tests.append({**result.to_dict(), "pibt_shield": pibt_shield})
+        fleet_tests = [test for test in spec.lifelong_tests if test[0] == n_agents]
+        if any(test not in done for test in fleet_tests):
+            env = evaluation_env(spec, n_agents=n_agents, **steps)
+            if model is None:
+                fleet = untrained_fleet(spec, env)
+            else:
+                fleet = model.policy_for(env) if hasattr(model, "policy_for") else model
+        for test in fleet_tests:
+            if test not in done:
+                _, pibt_shield, progress_patience = test
+                helped, suffix = with_stuck_agv_help(fleet, env.grid, spec.seed, None, pibt_shield, progress_patience)
+                result = evaluate_lifelong(helped, env, n_episodes=spec.eval_episodes, seed=UNSEEN_TASK_SEED,
+                                           name=spec.label + suffix)
+                done[test] = {**result.to_dict(), "pibt_shield": pibt_shield, "progress_patience": progress_patience}
+            tests.append(done[test])
     values = {"lifelong": tests}
     write_json(folder / EVAL_FILE, values)
     return values

@@ -15,7 +15,9 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
   a lifelong run (:attr:`RunSpec.lifelong`) has none, and its ``eval.json`` holds throughput
   tests instead (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`);
 * ``complete.json``: the completion marker, written last. A folder without it is an
-  interrupted run and is redone from scratch by the next sweep;
+  interrupted run and is redone from scratch by the next sweep. A complete lifelong run that a
+  plan now asks more tests of (:meth:`RunSpec.extends_tests_of`) is re-tested from its model,
+  keeping what it recorded (:func:`sb3_agv.experiments.worker.execute_run`);
 * ``eta_selection.json``: a guided random-task run's test-time eta chosen on validation tasks
   and its test at that eta, written after the run by ``sb3-agv select-eta``
   (:mod:`~sb3_agv.experiments.eta_selection`); most runs have none.
@@ -45,7 +47,9 @@ ROLLOUT_FILE = "rollout.json"
 COMPLETE_FILE = "complete.json"
 ETA_SELECTION_FILE = "eta_selection.json"
 
-RunStatus = Literal["complete", "interrupted", "missing"]
+RunStatus = Literal["complete", "interrupted", "missing", "retest"]
+#: A lifelong test: ``(AGVs, through the PIBT shield, the shield's progress patience or None)``.
+LifelongTest = tuple[int, bool, Optional[int]]
 #: Env options a plan may set for all its runs: ``make_env``'s ``task`` and the
 #: :class:`~sb3_agv.envs.WarehouseConfig` options, except the ones each run sets itself
 #: (``seed``: the run's seed; ``reward_distance``: the method's; ``name``: the layout's) or
@@ -82,14 +86,18 @@ class RunSpec:
             the env's ``max_steps``, as in training.
         test_fleets: a lifelong run's fleet sizes (AGVs) to test, each on its own
             ``eval_episodes`` streams; empty (default): the training fleet alone.
+        test_progress_patience: a shielded lifelong run's third test per fleet size, through
+            the PIBT shield with this progress patience (see
+            :class:`sb3_agv.planners.CollisionShield`); None (default): no such test. Not for
+            a step planner, which is never shielded.
 
     Raises:
         ValueError: an unknown layout or method, a negative budget, a learned method with
             no training episodes (or another with some), hyperparameters or env options that
             are not JSON values, an env option not in :data:`ENV_OPTIONS`, a step planner in
             a world whose AGVs park or leave, a planner in a lifelong world, MAPPO tested at
-            another fleet size than its own, or test steps or fleets for a run that is not
-            lifelong (or below 1).
+            another fleet size than its own, or test steps, fleets or a progress patience for a
+            run that is not lifelong (or below 1), or a progress patience for a step planner.
     """
 
     layout: str
@@ -101,6 +109,7 @@ class RunSpec:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     test_steps: Optional[int] = None
     test_fleets: tuple[int, ...] = ()
+    test_progress_patience: Optional[int] = None
 
     def __post_init__(self):
         if self.layout not in LAYOUTS:
@@ -123,18 +132,22 @@ class RunSpec:
             raise ValueError(f"run {self.method} on {self.layout}: a planner solves one-shot tasks, and a lifelong "
                              "world (on_target='restart') has none; its yardstick is the step planner pibt")
         object.__setattr__(self, "test_fleets", tuple(int(n) for n in self.test_fleets))
-        if self.test_steps is not None:
-            object.__setattr__(self, "test_steps", int(self.test_steps))
-        if (self.test_steps is not None or self.test_fleets) and not self.lifelong:
-            raise ValueError(f"run {self.method} on {self.layout}: test_steps and test_fleets are for lifelong runs "
-                             "(on_target='restart')")
+        for name in ("test_steps", "test_progress_patience"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, int(getattr(self, name)))
+        if (self.test_steps is not None or self.test_fleets or self.test_progress_patience is not None) and not self.lifelong:
+            raise ValueError(f"run {self.method} on {self.layout}: test_steps, test_fleets and test_progress_patience "
+                             "are for lifelong runs (on_target='restart')")
+        if self.test_progress_patience is not None and self.method_entry.kind == "step planner":
+            raise ValueError(f"run {self.method} on {self.layout}: a step planner is not shielded, so it takes no "
+                             "test_progress_patience")
         if self.method_entry.algorithm == "MAPPO" and self.lifelong and set(self.lifelong_fleets) != {self.training_fleet}:
             raise ValueError(f"run {self.method} on {self.layout}: MAPPO drives only the fleet it trained with "
                              f"({self.training_fleet} AGVs: agent ids and the critic's state are in its input), "
                              f"not test fleets {list(self.test_fleets)}")
-        if (self.test_steps is not None and self.test_steps < 1) or any(n < 1 for n in self.test_fleets):
-            raise ValueError(f"run {self.method} on {self.layout}: test steps and fleet sizes must be >= 1, "
-                             f"got {self.test_steps} and {list(self.test_fleets)}")
+        if any(n is not None and n < 1 for n in (self.test_steps, self.test_progress_patience, *self.test_fleets)):
+            raise ValueError(f"run {self.method} on {self.layout}: test steps, fleet sizes and progress patience must "
+                             f"be >= 1, got {self.test_steps}, {list(self.test_fleets)} and {self.test_progress_patience}")
         for name in ("hyperparameters", "env_kwargs"):
             try:
                 # Stored as its JSON form, so a spec read back from config.json compares equal.
@@ -181,6 +194,29 @@ class RunSpec:
         return self.test_fleets or (self.training_fleet,)
 
     @property
+    def lifelong_tests(self) -> tuple[LifelongTest, ...]:
+        """The tests of a lifelong run, in ``eval.json``'s order: per fleet size of
+        :attr:`lifelong_fleets` the fleet as it is, then (unless a step planner) through the PIBT
+        shield, then with :attr:`test_progress_patience` through the shield with that progress
+        patience."""
+        shields: list[tuple[bool, Optional[int]]] = [(False, None)]
+        if self.method_entry.kind != "step planner":
+            shields.append((True, None))
+            if self.test_progress_patience is not None:
+                shields.append((True, self.test_progress_patience))
+        return tuple((n_agents, *shield) for n_agents in self.lifelong_fleets for shield in shields)
+
+    def extends_tests_of(self, stored: "RunSpec") -> bool:
+        """Whether this lifelong run is ``stored`` with more tests (a superset of its
+        :attr:`lifelong_tests`, from more fleet sizes or a progress patience) and otherwise the
+        same: training, streams and their length. Such a complete run is re-tested from its
+        model instead of made again (status ``"retest"`` of :func:`run_status`)."""
+        test_fields = {"test_fleets": None, "test_progress_patience": None}
+        return (self.lifelong and stored.lifelong
+                and {**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
+                and set(stored.lifelong_tests) <= set(self.lifelong_tests))
+
+    @property
     def label(self) -> str:
         """The method's name in the paper's tables."""
         return self.method_entry.label
@@ -200,7 +236,8 @@ class RunSpec:
             "eval_episodes": self.eval_episodes,
             "hyperparameters": dict(self.hyperparameters),
             "env_kwargs": dict(self.env_kwargs),
-            **({"test_steps": self.test_steps, "test_fleets": list(self.test_fleets)} if self.lifelong else {}),
+            **({"test_steps": self.test_steps, "test_fleets": list(self.test_fleets),
+                "test_progress_patience": self.test_progress_patience} if self.lifelong else {}),
         }
 
     @classmethod
@@ -224,6 +261,7 @@ class RunSpec:
             env_kwargs=data.get("env_kwargs", {}),
             test_steps=data.get("test_steps"),
             test_fleets=tuple(data.get("test_fleets", ())),
+            test_progress_patience=data.get("test_progress_patience"),
         )
 
 
@@ -242,13 +280,15 @@ def read_spec(folder: Union[str, PathLike]) -> RunSpec:
 
 def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> RunStatus:
     """Whether the run in ``folder`` is ``"complete"`` (its marker exists), ``"interrupted"``
-    (the folder exists without a marker) or ``"missing"``.
+    (the folder exists without a marker), ``"missing"``, or ``"retest"``: a complete lifelong
+    run that ``spec`` asks more tests of (:meth:`RunSpec.extends_tests_of`).
 
     Args:
         folder: the run folder.
-        spec: when given, a complete run must have been made with exactly this spec, and on
-            the task its env gets today (the starts and goals its ``rollout.json`` recorded),
-            so that a change of a layout's default task is not mistaken for the same run.
+        spec: when given, a complete run must have been made with exactly this spec (or be
+            one to retest), and on the task its env gets today (the starts and goals its
+            ``rollout.json`` recorded), so that a change of a layout's default task is not
+            mistaken for the same run.
 
     Raises:
         RunConflictError: a complete run in ``folder`` was made with another spec or on
@@ -262,6 +302,8 @@ def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> 
         return "interrupted"
     stored = read_spec(folder) if spec is not None else None
     if stored is not None and stored != spec:
+        if spec.extends_tests_of(stored):
+            return "retest"
         # Name the fields that differ (hyperparameters, env options, budgets) before the configs.
         old, new = stored.to_dict(), spec.to_dict()
         differ = ", ".join(key for key in new if old.get(key) != new[key])
@@ -284,7 +326,7 @@ def _check_task(folder: Path, spec: RunSpec) -> None:
 
     env = make_env(spec.layout, **spec.env_kwargs)
     env.reset(seed=spec.seed)
-    recorded = _read_json(rollout)
+    recorded = read_json(rollout)
     expected = {"starts": [list(cell) for cell in env.starts], "goals": [list(cell) for cell in env.goals]}
     if any(recorded.get(key) != value for key, value in expected.items()):
         raise RunConflictError(
@@ -358,9 +400,9 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         folder=folder,
         spec=spec,
         progress=progress,
-        evaluation=_read_json(folder / EVAL_FILE) if spec.lifelong else upgrade_evaluation(_read_json(folder / EVAL_FILE)),
-        rollout=_read_json(rollout_path) if rollout_path.exists() else None,
-        seconds=_read_json(folder / COMPLETE_FILE).get("seconds"),
+        evaluation=read_json(folder / EVAL_FILE) if spec.lifelong else upgrade_evaluation(read_json(folder / EVAL_FILE)),
+        rollout=read_json(rollout_path) if rollout_path.exists() else None,
+        seconds=read_json(folder / COMPLETE_FILE).get("seconds"),
         eta_selection=read_eta_selection(folder),
     )
 
@@ -372,7 +414,7 @@ def read_eta_selection(folder: Union[str, PathLike]) -> Optional[dict]:
         ValueError: the file is there but unreadable (named).
     """
     path = Path(folder) / ETA_SELECTION_FILE
-    return _read_json(path) if path.exists() else None
+    return read_json(path) if path.exists() else None
 
 
 def upgrade_evaluation(values: Mapping[str, Any]) -> dict:
@@ -463,7 +505,12 @@ def _json_value(value: Any):
     raise TypeError(f"a value of type {type(value).__name__} is not JSON-serialisable")
 
 
-def _read_json(path: Path) -> dict:
+def read_json(path: Path) -> dict:
+    """The JSON content of a run file.
+
+    Raises:
+        ValueError: the file is missing or not JSON (the path is named).
+    """
     try:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:

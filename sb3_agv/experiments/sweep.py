@@ -1,8 +1,10 @@
 """Sweeps: every missing run of a sweep plan, on local processes or on Ray.
 
 A sweep looks at each run folder below the output root: a complete run (its marker exists)
-is skipped, an interrupted one is redone from scratch, a missing one is done. So a killed
-sweep resumes where it stopped, and a sweep can be spread over several sittings.
+is skipped, an interrupted one is redone from scratch, a missing one is done, and a complete
+lifelong run that the plan asks more tests of (more fleet sizes, the shield's progress
+patience) is re-tested from its saved model, keeping what it recorded. So a killed sweep
+resumes where it stopped, and a sweep can be spread over several sittings.
 
 Backends:
 
@@ -39,7 +41,7 @@ from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, T
 import sb3_agv
 from sb3_agv.experiments.formatting import format_duration
 from sb3_agv.experiments.plans import SweepPlan, available_cores, get_plan
-from sb3_agv.experiments.runs import RunSpec, run_status, write_run_files
+from sb3_agv.experiments.runs import COMPLETE_FILE, RunSpec, run_status, write_run_files
 from sb3_agv.experiments.worker import execute_run_to_files
 
 BACKENDS = ("local", "ray")
@@ -63,7 +65,8 @@ class PlannedRun:
     Attributes:
         spec: the run.
         folder: its folder below the sweep root.
-        status: ``"complete"``, ``"interrupted"`` or ``"missing"`` before the sweep.
+        status: ``"complete"``, ``"interrupted"``, ``"missing"`` or ``"retest"`` before the
+            sweep (see :func:`~sb3_agv.experiments.runs.run_status`).
     """
 
     spec: RunSpec
@@ -76,7 +79,7 @@ class SweepResult:
     """What a sweep did.
 
     Attributes:
-        completed: folders of the runs this sweep did.
+        completed: folders of the runs this sweep did (or re-tested).
         skipped: folders of runs that were already complete.
         failed: ``(folder, end of the error output)`` of runs that raised; the whole output
             is in ``folder/error.log``. They stay incomplete and the next sweep redoes them.
@@ -337,8 +340,11 @@ class _RayBackend:
         self.folders: dict[Any, Path] = {}
 
     def submit(self, spec: RunSpec, folder: Path):
-        """Start the run as a Ray task."""
-        handle = self.task.remote(spec)
+        """Start the run as a Ray task; a complete run (one to re-test) goes with its files."""
+        recorded = None
+        if (folder / COMPLETE_FILE).exists():
+            recorded = {path.name: path.read_bytes() for path in folder.iterdir() if path.is_file()}
+        handle = self.task.remote(spec, recorded)
         self.folders[handle] = folder
         return handle
 

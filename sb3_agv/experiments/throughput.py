@@ -3,8 +3,9 @@ that reaches its goal gets a new one, beside step-by-step PIBT.
 
 Every run of such a sweep is tested on the same unseen task streams (reset seeds from
 :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`) at each of its fleet sizes, a fleet
-without and with the PIBT shield (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`).
-Per (layout, method, shield, fleet size), over its seeds:
+without and with the PIBT shield, and through the shield with its progress patience where the
+plan asks (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`). Per (layout,
+method, shield setting, fleet size), over its seeds:
 
 * **throughput**: deliveries per 100 steps, each seed's mean over its streams, then mean and
   standard deviation over seeds;
@@ -28,6 +29,7 @@ import numpy as np
 from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.formatting import TextTable, format_p, format_pm, write_table_report
 from sb3_agv.experiments.metrics import welch_p_value
+from sb3_agv.experiments.rollout import lifelong_test_key
 from sb3_agv.experiments.runs import RunRecord, TableReport, group_runs, load_sweep
 from sb3_agv.methods import CONTROL_METHODS, STEP_PLANNER_METHODS, get_method
 from sb3_agv.planners.shield import DEFAULT_SHIELD_PATIENCE
@@ -48,8 +50,16 @@ def stream_throughputs(test: dict) -> list[float]:
     return [100.0 * deliveries / test["steps"] for deliveries in test["deliveries"]]
 
 
+def shield_setting(row: dict) -> str:
+    """A row's (or test's) shield setting in words: ``"-"``, ``"yes"`` or ``"yes, progress K"``."""
+    if not row["pibt_shield"]:
+        return "-"
+    return "yes" if row.get("progress_patience") is None else f"yes, progress {row['progress_patience']}"
+
+
 def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
-    """One dict per (layout, method, shield, fleet size) with the measures of the module docstring.
+    """One dict per (layout, method, shield setting, fleet size) with the measures of the module
+    docstring; ``pibt_shield`` and ``progress_patience`` (None without) name the shield setting.
 
     Raises:
         ValueError: the runs of one layout were tested on different streams (numbers or
@@ -65,7 +75,8 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
     for (layout, method), runs in group_runs(records).items():
         for run in runs:
             for test in run.evaluation["lifelong"]:
-                cells.setdefault((layout, method, test["pibt_shield"], test["n_agents"]), []).append(test)
+                n_agents, *shield = lifelong_test_key(test)
+                cells.setdefault((layout, method, tuple(shield), n_agents), []).append(test)
 
     def comparison(streams: list[float], other: Optional[list[dict]]) -> tuple[Optional[float], Optional[float]]:
         """Mean throughput over ``other``'s (its tests pooled) and Welch's p; Nones without ``other``
@@ -79,7 +90,7 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
     for (layout, method, shield, n_agents), tests in cells.items():
         per_seed = [float(np.mean(stream_throughputs(test))) for test in tests]
         streams = [value for test in tests for value in stream_throughputs(test)]
-        vs_reference, p_vs_reference = comparison(streams, cells.get((layout, REFERENCE, False, n_agents))
+        vs_reference, p_vs_reference = comparison(streams, cells.get((layout, REFERENCE, (False, None), n_agents))
                                                   if method != REFERENCE else None)
         vs_control, p_vs_control = comparison(streams, cells.get((layout, CONTROL, shield, n_agents))
                                               if get_method(method).learned else None)
@@ -87,7 +98,8 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
             "layout": layout,
             "method": method,
             "label": get_method(method).label,
-            "pibt_shield": shield,
+            "pibt_shield": shield[0],
+            "progress_patience": shield[1],
             "n_agents": n_agents,
             "seeds": len(tests),
             "streams": tests[0]["n_episodes"],
@@ -120,13 +132,14 @@ def throughput_table(rows: Sequence[dict]) -> TextTable:
         headers=("Layout", "AGVs", "Method", "PIBT shield", "Seeds", "Throughput / 100 steps", "vs PIBT", "Welch p",
                  "vs control", "Welch p", "Interv. / step", "Decision ms / step", "Exec. coll."),
         rows=tuple(
-            (row["layout"], str(row["n_agents"]), row["label"], "yes" if row["pibt_shield"] else "-", str(row["seeds"]),
+            (row["layout"], str(row["n_agents"]), row["label"], shield_setting(row), str(row["seeds"]),
              format_pm(row["throughput"], row["throughput_std"], 1), ratio(row["vs_reference"]), p(row, "reference"),
              ratio(row["vs_control"]), p(row, "control"),
              f"{row['intervention_rate']:.3f}", f"{row['decision_ms']:.2f}", str(row["executed_collisions"]))
             for row in rows
         ),
-        note=f"PIBT shield: the fleet's moves made one conflict-free step by PIBT (patience {DEFAULT_SHIELD_PATIENCE}). "
+        note=f"PIBT shield: the fleet's moves made one conflict-free step by PIBT (patience {DEFAULT_SHIELD_PATIENCE}); "
+             "progress K: and an AGV that has gone K steps without getting closer to its goal follows PIBT's order. "
              "Throughput: goals reached per 100 steps (mean ± std over seeds of each seed's mean over its streams). "
              "vs PIBT: mean throughput over PIBT's on the same layout and fleet size; vs control: a learned "
              "fleet's over the control's with the same shield setting; Welch p: between the two methods' per-stream "
@@ -158,6 +171,6 @@ def write_throughput_report(report: TableReport, out: Union[str, PathLike, None]
 
 
 __all__ = [
-    "CONTROL", "REFERENCE", "build_throughput_report", "is_lifelong_sweep", "stream_throughputs",
+    "CONTROL", "REFERENCE", "build_throughput_report", "is_lifelong_sweep", "shield_setting", "stream_throughputs",
     "throughput_rows", "throughput_table", "write_throughput_report",
 ]

@@ -5,6 +5,10 @@ of a local sweep: ``CONFIG`` is the run's ``config.json`` content (a
 :class:`~sb3_agv.experiments.runs.RunSpec` as JSON) and ``FOLDER`` the run folder. A fresh
 interpreter per run keeps runs independent of each other and of the caller's main module (a
 script, a notebook, a test runner). The Ray backend calls :func:`execute_run_to_files`.
+
+A complete lifelong run that the spec asks more tests of (status ``"retest"`` of
+:func:`~sb3_agv.experiments.runs.run_status`) is not made again: its saved model (or its
+control or step planner) runs the tests it lacks, and what it recorded stays.
 """
 
 from __future__ import annotations
@@ -19,15 +23,26 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 from sb3_agv.experiments.rollout import evaluate_and_record, evaluate_lifelong_and_record, untrained_fleet
-from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, RunSpec, write_json
+from sb3_agv.experiments.runs import (
+    COMPLETE_FILE,
+    CONFIG_FILE,
+    EVAL_FILE,
+    MODEL_FILE,
+    RunSpec,
+    read_json,
+    run_status,
+    write_json,
+    write_run_files,
+)
 
 
 def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     """Do the run: train (or plan, or build the control or step planner), save, evaluate (a
-    lifelong run for throughput), and write the marker last.
+    lifelong run for throughput), and write the marker last; or re-test a complete lifelong
+    run that ``spec`` asks more tests of (:func:`retest_run`).
 
-    Whatever ``folder`` held before is removed first, so an interrupted run starts over.
-    Torch is limited to one thread: runs of a sweep run side by side, one per core.
+    Otherwise whatever ``folder`` held before is removed first, so an interrupted run starts
+    over. Torch is limited to one thread: runs of a sweep run side by side, one per core.
 
     Args:
         spec: the run.
@@ -38,6 +53,8 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         ``finished`` (a UTC timestamp).
     """
     folder = Path(folder)
+    if run_status(folder, spec) == "retest":
+        return retest_run(spec, folder)
     start = time.perf_counter()
     if folder.exists():
         shutil.rmtree(folder)
@@ -61,14 +78,45 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     return marker
 
 
-def execute_run_to_files(spec: RunSpec) -> dict[str, bytes]:
+def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
+    """Run the tests of ``spec`` that the complete lifelong run in ``folder`` lacks (it was made
+    with fewer, :meth:`~sb3_agv.experiments.runs.RunSpec.extends_tests_of`), from its saved
+    model for a learned run, and rewrite ``eval.json`` (its recorded tests kept, in ``spec``'s
+    order), ``config.json`` (``spec``) and the marker, last.
+
+    A re-test is an addition: the streams are seeded as in the first test, and the model
+    saved after training drives them as the trained one did, so a re-tested run holds what
+    the run made with ``spec`` from the start would (a test in tests/test_lifelong_sweep.py).
+
+    Returns:
+        The content of ``complete.json``: the run's marker, with ``retested`` (a UTC timestamp)
+        and ``retest_seconds`` (wall time of the re-test) added.
+    """
+    from sb3_agv.evaluation.loading import load_model
+
+    folder = Path(folder)
+    start = time.perf_counter()
+    model = load_model(folder / MODEL_FILE) if spec.is_trained else None
+    evaluate_lifelong_and_record(spec, folder, model, recorded=read_json(folder / EVAL_FILE)["lifelong"])
+    write_json(folder / CONFIG_FILE, spec.to_dict())
+    marker = {**read_json(folder / COMPLETE_FILE), "retested": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+              "retest_seconds": time.perf_counter() - start}
+    write_json(folder / COMPLETE_FILE, marker)
+    return marker
+
+
+def execute_run_to_files(spec: RunSpec, recorded: Optional[dict[str, bytes]] = None) -> dict[str, bytes]:
     """Do the run in a temporary folder and return its files' contents by name.
 
     The Ray backend uses this: a worker may not share a file system with the driver,
     which writes the files with :func:`sb3_agv.experiments.runs.write_run_files`.
+    ``recorded``: the files of the run's folder where it is complete (a run to re-test),
+    put in the temporary folder first.
     """
     with tempfile.TemporaryDirectory(prefix="sb3agv_run_") as scratch:
         folder = Path(scratch) / "run"
+        if recorded:
+            write_run_files(folder, recorded)
         execute_run(spec, folder)
         return {path.name: path.read_bytes() for path in folder.iterdir() if path.is_file()}
 
