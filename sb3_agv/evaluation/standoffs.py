@@ -25,6 +25,7 @@ import numpy as np
 from sb3_agv.envs.actions import STOP
 from sb3_agv.envs.conflicts import fallback_scores
 from sb3_agv.envs.grid import GridMap
+from sb3_agv.envs.warehouse import observation_cells
 from sb3_agv.evaluation.fleet_wrapper import FleetWrapper
 from sb3_agv.planners.shield import StillSteps, check_patience
 from sb3_agv.qmix.exploration import available_actions
@@ -56,7 +57,7 @@ class StandoffBreaker(FleetWrapper):
     def __init__(self, fleet: Any, grid: GridMap, patience: int):
         self.patience = check_patience(patience)
         super().__init__(fleet, grid)
-        self._still = StillSteps(grid)
+        self._still = StillSteps()
 
     def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: Any = None,
             episode_start: bool = False):
@@ -72,7 +73,8 @@ class StandoffBreaker(FleetWrapper):
             ``(actions int64 (n,), scores float64 (n, 5), hidden)``: the wrapped fleet's state.
         """
         observations = np.asarray(observations)
-        stuck = self._still.stuck(observations, self.patience, episode_start)
+        stuck = self._still.stuck(*observation_cells(observations, self.grid), self.patience, episode_start,
+                                  on_map=observations.any(axis=1))
         actions, scores, hidden = self.fleet.act(observations, env_state, hidden, episode_start)
         actions = np.asarray(actions, dtype=np.int64)
         scores = fallback_scores(actions) if scores is None else np.array(scores, dtype=np.float64)

@@ -234,7 +234,8 @@ class LifelongPIBT:
 
     def plan(self, observations: np.ndarray, priorities: Optional[list] = None,
              first_actions: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:
-        """The moves of one conflict-free step of the fleet and the priorities after it.
+        """The moves of one conflict-free step of the fleet and the priorities after it
+        (:meth:`plan_cells` of the cells and goals in ``observations``).
 
         Args:
             observations: float ``(n, obs_dim)``, one row per AGV, every AGV on the map.
@@ -251,11 +252,17 @@ class LifelongPIBT:
                 drives fleets that all stay in play, ``on_target="restart"`` or ``"nothing"``),
                 or ``first_actions`` not ``n`` integers below 5.
         """
-        observations = np.asarray(observations)
-        if not observations.any(axis=1).all():
-            raise ValueError("LifelongPIBT needs every AGV on the map (on_target 'restart' or 'nothing'); "
-                             f"rows {np.flatnonzero(~observations.any(axis=1)).tolist()} are all zeros")
-        positions, goals = (index.tolist() for index in observation_cells(observations, self.grid))
+        return self.plan_cells(*fleet_cells(observations, self.grid), priorities, first_actions)
+
+    def plan_cells(self, cells: np.ndarray, goals: np.ndarray, priorities: Optional[list] = None,
+                   first_actions: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:
+        """:meth:`plan` from every AGV's flat cell and goal (int ``(n,)`` each, as
+        :func:`fleet_cells` reads them), for a caller that has read them already.
+
+        Raises:
+            ValueError: ``first_actions`` not ``n`` integers below 5.
+        """
+        positions, goals = cells.tolist(), goals.tolist()
         n = len(positions)
         step = self._step
         step.dist, step.goals = [self._field(goal) for goal in goals], goals
@@ -289,4 +296,20 @@ class LifelongPIBT:
         return field
 
 
-__all__ = ["FREE", "PIBT", "LifelongPIBT"]
+def fleet_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:
+    """Every AGV's flat cell and goal (int64 ``(n,)`` each, :func:`~sb3_agv.envs.warehouse.observation_cells`)
+    of a fleet that is all on the map.
+
+    Raises:
+        ValueError: an all-zero observation row (an AGV that left the map or parked: PIBT drives
+            fleets that all stay in play, ``on_target="restart"`` or ``"nothing"``).
+    """
+    observations = np.asarray(observations)
+    on_map = observations.any(axis=1)
+    if not on_map.all():
+        raise ValueError("LifelongPIBT needs every AGV on the map (on_target 'restart' or 'nothing'); "
+                         f"rows {np.flatnonzero(~on_map).tolist()} are all zeros")
+    return observation_cells(observations, grid)
+
+
+__all__ = ["FREE", "PIBT", "LifelongPIBT", "fleet_cells"]

@@ -30,8 +30,7 @@ from typing import Optional
 import numpy as np
 
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.warehouse import observation_cells
-from sb3_agv.planners.pibt import LifelongPIBT
+from sb3_agv.planners.pibt import LifelongPIBT, fleet_cells
 
 #: The shield's patience when none is given (steps).
 DEFAULT_SHIELD_PATIENCE = 1
@@ -49,27 +48,29 @@ def check_patience(patience: int) -> int:
 
 
 class StillSteps:
-    """How many steps in a row each AGV has stood on its cell, from one observation to the next.
+    """How many steps in a row each AGV has stood on its cell, from one step to the next.
 
     Attributes:
         cells: int64 ``(n,)``, every AGV's flat cell at the last :meth:`stuck` call.
     """
 
-    def __init__(self, grid: GridMap):
-        self.grid = grid
+    def __init__(self):
         self.cells: Optional[np.ndarray] = None
         self._still: Optional[np.ndarray] = None
 
-    def stuck(self, observations: np.ndarray, patience: int, episode_start: bool) -> np.ndarray:
-        """bool ``(n,)``: the AGVs on the map, off their goals, that have stood on their cell for
-        the last ``patience`` steps or more (counting restarts at ``episode_start``)."""
-        cells, goals = observation_cells(observations, self.grid)
+    def stuck(self, cells: np.ndarray, goals: np.ndarray, patience: int, episode_start: bool,
+              on_map: Optional[np.ndarray] = None) -> np.ndarray:
+        """bool ``(n,)``: the AGVs on the map (``on_map``, bool ``(n,)``; None: all), off their
+        goals, that have stood on their cell for the last ``patience`` steps or more (counting
+        restarts at ``episode_start``); ``cells`` and ``goals``: flat cells, int ``(n,)``, as
+        :func:`~sb3_agv.envs.warehouse.observation_cells` reads them."""
         if episode_start or self.cells is None or self.cells.shape != cells.shape:
             self._still = np.zeros(len(cells), dtype=np.int64)
         else:
             self._still = np.where(cells == self.cells, self._still + 1, 0)
         self.cells = cells
-        return (self._still >= patience) & observations.any(axis=1) & (cells != goals)
+        stuck = (self._still >= patience) & (cells != goals)
+        return stuck if on_map is None else stuck & on_map
 
 
 class ProgressSteps:
@@ -126,7 +127,7 @@ class CollisionShield:
         self.patience = None if patience is None else check_patience(patience)
         self.progress_patience = None if progress_patience is None else check_patience(progress_patience)
         self.pibt = LifelongPIBT(grid, seed=seed)
-        self._still = StillSteps(grid)
+        self._still = StillSteps()
         self._progress = ProgressSteps()
 
     def resolve(self, observations: np.ndarray, intended: np.ndarray, priorities: Optional[list] = None,
@@ -146,16 +147,15 @@ class CollisionShield:
             ValueError: an all-zero observation row (an AGV that left the map or parked), or
                 ``intended`` not ``n`` actions below 5.
         """
-        observations = np.asarray(observations)
+        cells, goals = fleet_cells(observations, self.pibt.grid)  # read once for all three
         intended = np.asarray(intended, dtype=np.int64)
         if self.patience is not None:
-            intended = np.where(self._still.stuck(observations, self.patience, episode_start), -1, intended)
+            intended = np.where(self._still.stuck(cells, goals, self.patience, episode_start), -1, intended)
         if self.progress_patience is not None:
-            cells, goals = observation_cells(observations, self.pibt.grid)
             distances = self.pibt.oracle.distances(cells, goals)
             stalled = self._progress.stalled(goals, distances, self.progress_patience, episode_start)
             intended = np.where(stalled, -1, intended)
-        return self.pibt.plan(observations, None if episode_start else priorities, first_actions=intended)
+        return self.pibt.plan_cells(cells, goals, None if episode_start else priorities, first_actions=intended)
 
 
 __all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "ProgressSteps", "StillSteps", "check_patience"]
