@@ -47,9 +47,10 @@ PANELS = (
 )
 
 
-def save_figure(fig: plt.Figure, path: Path) -> Path:
-    """Lay ``fig`` out, write it to ``path`` as PNG, close it and return ``path``."""
-    fig.tight_layout()
+def save_figure(fig: plt.Figure, path: Path, rect: tuple[float, float, float, float] = (0, 0, 1, 1)) -> Path:
+    """Lay ``fig`` out within ``rect`` (figure fractions: left, bottom, right, top; room left
+    outside it for a figure legend), write it to ``path`` as PNG, close it and return ``path``."""
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
@@ -228,27 +229,35 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
 
 
 def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:
-    """One panel per layout of :func:`sb3_agv.experiments.throughput.throughput_rows`: each
-    method's throughput against the fleet size (error bars: standard deviation over seeds), a
-    fleet through the PIBT shield dashed in its method's colour, with its progress patience
-    dotted."""
+    """One column per layout of :func:`sb3_agv.experiments.throughput.throughput_rows`: above,
+    each method's throughput against the fleet size (error bars: standard deviation over
+    seeds); below, the same over PIBT's (``vs_reference``), where the shield settings' few
+    percent show. A fleet through the PIBT shield is dashed in its method's colour, with its
+    progress patience dotted."""
     layouts = list(dict.fromkeys(row["layout"] for row in rows))
-    fig, axes = plt.subplots(1, len(layouts), figsize=(4.2 * len(layouts), 3.6), squeeze=False)
-    for ax, layout in zip(axes[0], layouts):
+    fig, axes = plt.subplots(2, len(layouts), figsize=(4.6 * len(layouts), 6.4), squeeze=False, sharex="col",
+                             gridspec_kw={"height_ratios": (3, 2)})
+    for column, layout in enumerate(layouts):
+        above, below = axes[0][column], axes[1][column]
         mine = [row for row in rows if row["layout"] == layout]
         for method, shield, progress in dict.fromkeys((row["method"], row["pibt_shield"], row["progress_patience"])
                                                       for row in mine):
             series = sorted((row for row in mine if (row["method"], row["pibt_shield"], row["progress_patience"])
                              == (method, shield, progress)), key=lambda row: row["n_agents"])
             suffix = "" if not shield else ", PIBT shield" + ("" if progress is None else f", progress {progress}")
-            ax.errorbar([row["n_agents"] for row in series], [row["throughput"] for row in series],
-                        yerr=[row["throughput_std"] or 0.0 for row in series], capsize=2, marker="o", markersize=3,
-                        color=METHOD_COLORS[method], linestyle="-" if not shield else "--" if progress is None else ":",
-                        label=get_method(method).label + suffix)
-        ax.set_xticks(sorted({row["n_agents"] for row in mine}))
-        ax.set_xlabel("AGVs")
-        ax.set_ylabel("goals reached per 100 steps")
-        ax.set_title(layout)
-        ax.legend(fontsize=7, loc="upper left")
+            style = {"color": METHOD_COLORS[method], "marker": "o", "markersize": 3,
+                     "linestyle": "-" if not shield else "--" if progress is None else ":"}
+            agvs = [row["n_agents"] for row in series]
+            above.errorbar(agvs, [row["throughput"] for row in series], yerr=[row["throughput_std"] or 0.0 for row in series],
+                           capsize=2, label=get_method(method).label + suffix if column == 0 else None, **style)
+            if shield:  # unshielded fleets are far below PIBT; their ratio would flatten the shielded ones'
+                below.plot(agvs, [row["vs_reference"] for row in series], **style)
+        below.axhline(1.0, color=METHOD_COLORS["pibt"], linewidth=1)
+        above.set_ylabel("goals reached per 100 steps")
+        above.set_title(layout)
+        below.set_xticks(sorted({row["n_agents"] for row in mine}))
+        below.set_xlabel("AGVs")
+        below.set_ylabel("shielded fleets over PIBT")
     fig.suptitle("Lifelong operation: a new goal at every arrival")
-    return save_figure(fig, path)
+    fig.legend(loc="lower center", ncol=3, fontsize=7, frameon=False)
+    return save_figure(fig, path, rect=(0, 0.09, 1, 1))
