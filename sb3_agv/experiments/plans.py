@@ -137,7 +137,8 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1
 #: tests (100 streams of 500 steps with 16, 32 and 64 AGVs, a fleet without and with the shield,
 #: whose mean this is): on congested A*-QMIX 39-53 us, the control 24-29 us and PIBT 32-38 us
 #: (before the faster PIBT actions and distance lookups), on large the control 19-24 us and
-#: PIBT 19-20 us (after them).
+#: PIBT 19-20 us (after them); the shield with its progress patience, tested alone (a re-test),
+#: A*-QMIX 39-43 us and the control 21-24 us on both layouts.
 LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"learned": 45e-6, "control": 25e-6, "step planner": 30e-6}
 )
@@ -341,8 +342,8 @@ def estimate_sweep(specs: Sequence[Union[RunSpec, float]], workers: int, cores: 
     """``(cpu_seconds, wall_seconds)`` of doing ``specs`` with ``workers`` runs at a time.
 
     ``specs``: the runs, or their CPU seconds where the caller knows better (a re-test,
-    :func:`run_cpu_seconds` with ``retest_of``). CPU time is the sum of :func:`run_cpu_seconds`. Wall time schedules the runs dearest
-    first, each on the worker free soonest; with more workers than ``cores`` (default:
+    :func:`run_cpu_seconds` with ``retest_of``). CPU time is the sum of :func:`run_cpu_seconds`.
+    Wall time schedules the runs dearest first, each on the worker free soonest; with more workers than ``cores`` (default:
     :func:`available_cores`) the workers share the cores, so every run takes
     ``workers / cores`` times longer.
 
