@@ -240,10 +240,10 @@ def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:
     for column, layout in enumerate(layouts):
         above, below = axes[0][column], axes[1][column]
         mine = [row for row in rows if row["layout"] == layout]
-        for method, shield, progress in dict.fromkeys((row["method"], row["pibt_shield"], row["progress_patience"])
-                                                      for row in mine):
-            series = sorted((row for row in mine if (row["method"], row["pibt_shield"], row["progress_patience"])
-                             == (method, shield, progress)), key=lambda row: row["n_agents"])
+        lines: dict[tuple, list[dict]] = {}  # one line per method and shield setting, in fleet-size order
+        for row in sorted(mine, key=lambda row: row["n_agents"]):
+            lines.setdefault((row["method"], row["pibt_shield"], row["progress_patience"]), []).append(row)
+        for (method, shield, progress), series in lines.items():
             suffix = "" if not shield else ", PIBT shield" + ("" if progress is None else f", progress {progress}")
             style = {"color": METHOD_COLORS[method], "marker": "o", "markersize": 3,
                      "linestyle": "-" if not shield else "--" if progress is None else ":"}
