@@ -10,6 +10,7 @@ Examples::
     sb3-agv evaluate astar_qmix_random.zip --layout large --task random --on-target stay --max-steps 100 --episodes 100 --seed 1000000
     sb3-agv evaluate astar_qmix_random.zip --layout congested --task random --on-target stay --distance-map parked --eta 10 --epsilon 0.05
     sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --standoff-patience 6
+    sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --pibt-shield
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
     sb3-agv lifelong pibt astar-greedy --layout large --agents 32 --steps 300 --standoff-patience 6
     sb3-agv lifelong pibt astar_qmix_lifelong.zip --layout congested --agents 32 --observation guided --pibt-shield
@@ -71,7 +72,16 @@ def register(subparsers) -> None:
                                "test; seeded with --seed); not for planners")
     evaluate.add_argument("--standoff-patience", type=int, default=None, metavar="K",
                           help="move every AGV that has stood still off its goal for K steps: it ranks stop last "
-                               "(sb3_agv.evaluation.StandoffBreaker); not for planners")
+                               "(sb3_agv.evaluation.StandoffBreaker; with --pibt-shield: the shield's patience, "
+                               "default 1); not for planners")
+    evaluate.add_argument("--pibt-shield", action="store_true",
+                          help="make a fleet's steps conflict-free with PIBT, each AGV trying its fleet's move first "
+                               "unless it has stood still off its goal for K steps (sb3_agv.evaluation.PIBTShield, "
+                               "seeded with --seed; with --on-target stay the parked AGVs keep their cells); not for "
+                               "planners")
+    evaluate.add_argument("--progress-patience", type=int, default=None, metavar="K",
+                          help="with --pibt-shield: also hand to PIBT's order every AGV that has gone K steps without "
+                               "getting closer to its goal than before; default: no such limit")
     evaluate.set_defaults(func=evaluate_command)
 
     lifelong = subparsers.add_parser(
@@ -206,7 +216,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
     try:
         env = _env_from_arguments(args)
         method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
-        method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience)
+        method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience, args.pibt_shield,
+                                              args.progress_patience)
         title += suffix
         if args.epsilon:
             method = _acting_fleet(method, "--epsilon mixes random moves into a fleet's actions")
@@ -239,15 +250,19 @@ def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int
     itself and ``""`` when neither is asked for.
 
     Raises:
-        ValueError: ``method`` is a planner, or a patience that is not an integer >= 1.
+        ValueError: ``method`` is a planner, a patience that is not an integer >= 1, or the shield
+            on an env whose AGVs leave the map (``on_target="finish"``).
     """
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
     if not pibt_shield and standoff_patience is None and progress_patience is None:
         return method, ""
+    if pibt_shield and env.on_target == "finish":
+        raise ValueError("--pibt-shield drives AGVs that stay on the map or park at their goals; with --on-target "
+                         "finish they leave it")
     what = "--pibt-shield makes a fleet's steps conflict-free" if pibt_shield else "--standoff-patience moves stuck AGVs"
     return with_stuck_agv_help(_acting_fleet(method, what), env.grid, seed, standoff_patience, pibt_shield,
-                               progress_patience)
+                               progress_patience, stay=env.on_target == "stay")
 
 
 def lifelong_command(args: argparse.Namespace) -> int:

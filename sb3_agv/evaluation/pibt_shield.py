@@ -21,8 +21,8 @@ class PIBTShield(FleetWrapper):
     Each step the wrapped fleet acts; then its :class:`~sb3_agv.planners.shield.CollisionShield`
     assigns every AGV a next cell by PIBT, trying the fleet's move first unless the AGV has
     stood still off its goal for ``patience`` steps. The scores the fleet gives are not used.
-    Like :class:`~sb3_agv.planners.LifelongPIBT`, it drives fleets that all stay on the map
-    (``on_target="restart"`` or ``"nothing"``).
+    It drives fleets that all stay on the map (``on_target="restart"`` or ``"nothing"``) or, with
+    ``stay``, fleets whose AGVs park at their goals (``on_target="stay"``, one-shot tasks).
 
     Args:
         fleet: the wrapped fleet policy (``act(observations, env_state, hidden, episode_start)
@@ -36,6 +36,10 @@ class PIBTShield(FleetWrapper):
         progress_patience: steps an AGV may go without getting closer to its goal than it has
             been before PIBT's order moves it (an integer >= 1), for fleets that shuttle back
             and forth; None (default): no such limit.
+        stay: the AGVs park at their goals (``on_target="stay"``): the parked AGVs keep their
+            cells and the others drive around them (default False).
+        seal_guard: with ``stay``, an AGV does not enter its goal while parking there would seal
+            another driving AGV off from its goal (default False).
 
     Attributes:
         shield: the :class:`~sb3_agv.planners.shield.CollisionShield` that makes the steps.
@@ -45,8 +49,9 @@ class PIBTShield(FleetWrapper):
     """
 
     def __init__(self, fleet: Any, grid: GridMap, seed: Optional[int] = 0,
-                 patience: Optional[int] = DEFAULT_SHIELD_PATIENCE, progress_patience: Optional[int] = None):
-        self.shield = CollisionShield(grid, seed, patience, progress_patience)
+                 patience: Optional[int] = DEFAULT_SHIELD_PATIENCE, progress_patience: Optional[int] = None,
+                 stay: bool = False, seal_guard: bool = False):
+        self.shield = CollisionShield(grid, seed, patience, progress_patience, stay, seal_guard)
         super().__init__(fleet, grid)
 
     def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: Any = None,
@@ -54,8 +59,10 @@ class PIBTShield(FleetWrapper):
         """The wrapped fleet's step, made conflict-free by PIBT.
 
         Args:
-            observations: float ``(n, obs_dim)``, one row per AGV, every AGV on the map.
-            env_state: the env's global state, passed on.
+            observations: float ``(n, obs_dim)``, one row per AGV: every AGV on the map, or with
+                ``stay`` all-zero rows for the parked ones.
+            env_state: the env's global state, passed on (and with ``stay`` read for the parked
+                AGVs' cells).
             hidden: ``(the wrapped fleet's recurrent state, PIBT's priorities)`` from the
                 previous call, or None at an episode start.
             episode_start: passed on; also starts PIBT from fresh priorities and restarts the
@@ -66,17 +73,19 @@ class PIBTShield(FleetWrapper):
             re-selection by the rule pool.
 
         Raises:
-            ValueError: an all-zero observation row (an AGV that left the map or parked).
+            ValueError: an all-zero observation row without ``stay`` (an AGV that left the map
+                or parked), or with ``stay`` no ``env_state``.
         """
         observations = np.asarray(observations)
         fleet_hidden, priorities = (None, None) if hidden is None or episode_start else hidden
         actions, _, fleet_hidden = self.fleet.act(observations, env_state, fleet_hidden, episode_start)
-        actions, priorities = self.shield.resolve(observations, actions, priorities, episode_start)
+        actions, priorities = self.shield.resolve(observations, actions, priorities, episode_start, env_state)
         return actions, None, (fleet_hidden, priorities)
 
 
 def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff_patience: Optional[int] = None,
-                        pibt_shield: bool = False, progress_patience: Optional[int] = None) -> tuple[Any, str]:
+                        pibt_shield: bool = False, progress_patience: Optional[int] = None,
+                        stay: bool = False) -> tuple[Any, str]:
     """``fleet`` with the help for AGVs that stand still that ``sb3-agv lifelong`` and
     ``examples/train_lifelong.py`` give the control and the models, and the suffix of its name.
 
@@ -88,6 +97,7 @@ def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff
             (None: :data:`DEFAULT_SHIELD_PATIENCE`).
         pibt_shield: wrap ``fleet`` in :class:`PIBTShield` instead of the breaker.
         progress_patience: the shield's ``progress_patience`` (with ``pibt_shield`` only).
+        stay: the shield's ``stay``: the fleet's AGVs park at their goals (``on_target="stay"``).
 
     Returns:
         ``(fleet, suffix)``: :class:`PIBTShield` and ``", PIBT shield, patience K"``, the
@@ -101,7 +111,8 @@ def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff
     if pibt_shield:
         patience = DEFAULT_SHIELD_PATIENCE if standoff_patience is None else standoff_patience
         progress = "" if progress_patience is None else f", progress patience {progress_patience}"
-        return PIBTShield(fleet, grid, seed, patience, progress_patience), f", PIBT shield, patience {patience}{progress}"
+        return (PIBTShield(fleet, grid, seed, patience, progress_patience, stay=stay),
+                f", PIBT shield, patience {patience}{progress}")
     if progress_patience is not None:
         raise ValueError("a progress patience is the PIBT shield's: give it with the shield (--pibt-shield)")
     if standoff_patience is not None:

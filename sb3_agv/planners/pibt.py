@@ -23,7 +23,7 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from sb3_agv.envs.actions import N_ACTIONS, actions_between
-from sb3_agv.envs.distance import DistanceOracle
+from sb3_agv.envs.distance import UNREACHABLE, DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells
 from sb3_agv.planners.base import successor_lists
@@ -46,6 +46,9 @@ class PIBT:
         first_choices: None, or per AGV a flat cell it tries before the others (``FREE``: none),
             e.g. the move a learned fleet chose (:class:`~sb3_agv.planners.shield.CollisionShield`); its
             other cells keep their order by distance.
+        forbidden: None, or per AGV a flat cell it may not take this step (``FREE``: none), e.g.
+            a goal where parking would seal another AGV's way
+            (:func:`~sb3_agv.planners.shield.sealing_goals`); never the AGV's own cell.
 
     ``config_from`` / ``config_to`` below are per-AGV flat cells (``FREE`` for "not assigned
     yet"); :attr:`occupied_now` and :attr:`occupied_next` map cells to AGVs and must be
@@ -59,6 +62,7 @@ class PIBT:
         self.stay = stay
         self.rng = rng
         self.first_choices: Optional[list[int]] = None
+        self.forbidden: Optional[list[int]] = None
         self.occupied_now = [FREE] * len(successors)
         self.occupied_next = [FREE] * len(successors)
 
@@ -112,13 +116,16 @@ class PIBT:
 
     def candidates(self, agent: int, here: int) -> list[int]:
         """The cells ``agent`` may take from ``here``, best first: its first choice if it has
-        one, then closer to its goal first, ties broken at random."""
+        one, then closer to its goal first, ties broken at random; never its forbidden cell."""
         dist, rand = self.dist[agent], self.rng.random
         cells = sorted(self.successors[here], key=lambda cell: dist[cell] + rand())
         first = FREE if self.first_choices is None else self.first_choices[agent]
         if first != FREE and first != cells[0]:
             cells.remove(first)
             cells.insert(0, first)
+        banned = FREE if self.forbidden is None else self.forbidden[agent]
+        if banned != FREE and banned in cells:
+            cells.remove(banned)
         return cells
 
     def swap_partner(self, agent: int, best: int, here: int, config_to: list) -> int:
@@ -210,7 +217,10 @@ class LifelongPIBT:
         self.oracle = DistanceOracle(self.grid)
         # one PIBT step generator, its occupancy tables emptied again after every step
         self._step = PIBT(successor_lists(self.grid), [], [], False, self.rng)
-        self._fields: dict[int, array] = {}
+        self._static: dict[int, array] = {}
+        # the fields around the last set of parked AGVs' cells (on_target="stay")
+        self._around_walls: Optional[np.ndarray] = None
+        self._around_fields: dict[int, array] = {}
 
     def act(self, observations: np.ndarray, env_state: Any = None, hidden: Optional[list] = None,
             episode_start: bool = False):
@@ -255,17 +265,31 @@ class LifelongPIBT:
         return self.plan_cells(*fleet_cells(observations, self.grid), priorities, first_actions)
 
     def plan_cells(self, cells: np.ndarray, goals: np.ndarray, priorities: Optional[list] = None,
-                   first_actions: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:
+                   first_actions: Optional[np.ndarray] = None, parked: Optional[np.ndarray] = None,
+                   forbidden: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:
         """:meth:`plan` from every AGV's flat cell and goal (int ``(n,)`` each, as
         :func:`fleet_cells` reads them), for a caller that has read them already.
+
+        Args:
+            cells: int ``(n,)``, every AGV's flat cell.
+            goals: int ``(n,)``, every AGV's flat goal cell.
+            priorities: as in :meth:`plan`.
+            first_actions: as in :meth:`plan`.
+            parked: optional bool ``(n,)``, the AGVs parked on their goals for good
+                (``on_target="stay"``): they keep their cells, no AGV pushes or pulls them, and
+                every other AGV ranks its cells by its distance around them, where they leave it a
+                way (:meth:`~sb3_agv.envs.distance.DistanceOracle.around`; else on the static map).
+                None (default): every AGV drives.
+            forbidden: optional bool ``(n,)``, the AGVs that may not enter their goals this step.
 
         Raises:
             ValueError: ``first_actions`` not ``n`` integers below 5.
         """
-        positions, goals = cells.tolist(), goals.tolist()
+        positions = cells.tolist()
         n = len(positions)
         step = self._step
-        step.dist, step.goals = [self._field(goal) for goal in goals], goals
+        step.stay = parked is not None
+        step.dist, step.goals = self._fields(cells, goals, parked), goals.tolist()
         if first_actions is not None:
             first_actions = np.asarray(first_actions, dtype=np.int64)
             if first_actions.shape != (n,) or (first_actions >= N_ACTIONS).any():
@@ -273,26 +297,58 @@ class LifelongPIBT:
                                  f"got {first_actions.tolist()}")
             moves = self.grid.move_table[positions, np.maximum(first_actions, 0)]
             step.first_choices = np.where(first_actions < 0, FREE, moves).tolist()
+        if forbidden is not None:
+            step.forbidden = np.where(forbidden, goals, FREE).tolist()
         if priorities is None:
             priorities = step.initial_priorities(positions)
         for agent, cell in enumerate(positions):
             step.occupied_now[cell] = agent
         config_to = [FREE] * n
-        for agent in sorted(range(n), key=priorities.__getitem__, reverse=True):
+        # parked AGVs keep their cells before anything else is placed
+        for agent in [] if parked is None else np.flatnonzero(parked).tolist():
+            config_to[agent] = positions[agent]
+            step.occupied_next[positions[agent]] = agent
+        order = sorted(range(n), key=priorities.__getitem__, reverse=True)
+        if forbidden is not None and forbidden.any():  # AGVs kept off their goals give way to all others
+            order = [a for a in order if not forbidden[a]] + [a for a in order if forbidden[a]]
+        for agent in order:
             if config_to[agent] == FREE:
                 step.pibt(agent, positions, config_to)
         for before, after in zip(positions, config_to):
             step.occupied_now[before] = step.occupied_next[after] = FREE
-        step.first_choices = None
+        step.first_choices = step.forbidden = None
         width = self.grid.width
         cells = np.stack(np.divmod(np.asarray(positions), width), axis=1)
         next_cells = np.stack(np.divmod(np.asarray(config_to), width), axis=1)
         return actions_between(cells, next_cells), step.next_priorities(priorities, config_to)
 
-    def _field(self, goal: int) -> array:
-        field = self._fields.get(goal)
+    def _fields(self, cells: np.ndarray, goals: np.ndarray, parked: Optional[np.ndarray]) -> list:
+        """Each AGV's distance field: around the ``parked`` AGVs where they leave it a way to its
+        goal, else the static one."""
+        static = [self._static_field(goal) for goal in goals.tolist()]
+        if parked is None or not parked.any():
+            return static
+        walls = np.sort(cells[parked])
+        if self._around_walls is None or not np.array_equal(walls, self._around_walls):
+            self._around_walls, self._around_fields = walls, {}
+            driving_goals = [self.grid.cell(goal) for goal in goals[~parked].tolist()]
+            self.oracle.around(walls).build_fields(driving_goals)
+        around = self.oracle.around(walls)
+        unreached = self.grid.height * self.grid.width  # farther than any cell with a way
+        fields = []
+        for agent, (cell, goal) in enumerate(zip(cells.tolist(), goals.tolist())):
+            field = self._around_fields.get(goal)
+            if field is None and not parked[agent]:
+                measured = around.field(self.grid.cell(goal))
+                field = self._around_fields[goal] = array(
+                    "q", np.where(measured == UNREACHABLE, unreached, measured).tobytes())
+            fields.append(static[agent] if parked[agent] or field[cell] == unreached else field)
+        return fields
+
+    def _static_field(self, goal: int) -> array:
+        field = self._static.get(goal)
         if field is None:
-            field = self._fields[goal] = array("q", self.oracle.field(self.grid.cell(goal)).tobytes())  # int64
+            field = self._static[goal] = array("q", self.oracle.field(self.grid.cell(goal)).tobytes())  # int64
         return field
 
 

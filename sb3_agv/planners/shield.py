@@ -21,6 +21,13 @@ Two choices differ from CS-PIBT, both measured on congested (``docs/results/READ
   its goal. So an AGV that has stood still off its goal for ``patience`` steps follows PIBT's
   order until it moves (with no patience, one of the one-shot congested models delivered 41%
   less than PIBT with 16 AGVs).
+
+With ``on_target="stay"`` (one-shot tasks: an AGV parks for good where it arrives) the shield
+keeps the parked AGVs on their cells, ranks the others' cells by their distances around the
+parked ones, and, with ``seal_guard``, keeps an AGV off its goal while parking there would
+close the last way of another driving AGV to its goal (:func:`sealing_goals`): the order of
+parking that a one-step fleet cannot see, which sealed most of the tasks the fleets failed on
+congested. PIBT's priorities then move the waiting AGV out of the other's way.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from typing import Optional
 import numpy as np
 
 from sb3_agv.envs.grid import GridMap
+from sb3_agv.envs.warehouse import observation_cells, parked_cells, sealed_agvs
 from sb3_agv.planners.pibt import LifelongPIBT, fleet_cells
 
 #: The shield's patience when none is given (steps).
@@ -95,6 +103,37 @@ class ProgressSteps:
         return (self._since >= patience) & (distances > 0)
 
 
+def sealing_goals(grid: GridMap, cells: np.ndarray, goals: np.ndarray, parked: np.ndarray) -> np.ndarray:
+    """Which driving AGVs would seal another one off from its goal by parking on their own next.
+
+    With ``on_target="stay"`` an AGV that enters its goal stays there for good; if that cell is
+    on every way left to another driving AGV's goal, the task becomes unsolvable
+    (:func:`~sb3_agv.envs.sealed_agvs`). Only AGVs one step from their goals can park next, so
+    only they are checked, one labelling of the map each.
+
+    Args:
+        grid: the map.
+        cells: int ``(n,)`` flat cell of every AGV.
+        goals: int ``(n,)`` flat goal cell of every AGV.
+        parked: bool ``(n,)``, the AGVs parked on their goals.
+
+    Returns:
+        bool ``(n,)``: True for each driving AGV next to its goal whose parking there would leave
+        some other driving AGV, that has a way to its goal now, without one.
+    """
+    cells, goals, parked = np.asarray(cells), np.asarray(goals), np.asarray(parked, dtype=bool)
+    sealing = np.zeros(len(cells), dtype=bool)
+    near = ~parked & (cells != goals) & (grid.move_table[cells] == goals[:, None]).any(axis=1)
+    if not near.any():
+        return sealing
+    sealed_now = sealed_agvs(grid, cells, goals, parked)
+    for agent in np.flatnonzero(near).tolist():
+        cells_after, parked_after = cells.copy(), parked.copy()
+        cells_after[agent], parked_after[agent] = goals[agent], True
+        sealing[agent] = (sealed_agvs(grid, cells_after, goals, parked_after) & ~sealed_now).any()
+    return sealing
+
+
 class CollisionShield:
     """Turns the moves a fleet intends into one conflict-free step of the fleet, by PIBT.
 
@@ -102,10 +141,10 @@ class CollisionShield:
     priority order, trying its intended move first
     (:attr:`~sb3_agv.planners.PIBT.first_choices`), except for AGVs that have stood still off
     their goals for ``patience`` steps (and, with ``progress_patience``, AGVs that have not got
-    closer to their goals for that many steps), which follow PIBT's own order. Like
-    :class:`~sb3_agv.planners.LifelongPIBT` it drives fleets that all stay on the map
-    (``on_target="restart"`` or ``"nothing"``). One shield serves one env at a time: it counts
-    each AGV's still steps from call to call.
+    closer to their goals for that many steps), which follow PIBT's own order. It drives fleets
+    that all stay on the map (``on_target="restart"`` or ``"nothing"``) or, with ``stay``, fleets
+    whose AGVs park at their goals (``on_target="stay"``). One shield serves one env at a time: it
+    counts each AGV's still steps from call to call.
 
     Args:
         grid: the map the fleet drives (each AGV's cell and goal are read from its observation).
@@ -117,45 +156,80 @@ class CollisionShield:
             been since the goal was set before PIBT's order moves it (an integer >= 1), so that
             AGVs that shuttle back and forth, which never stand still, cannot pen others in;
             None (default): no such limit.
+        stay: the AGVs park at their goals (``on_target="stay"``): all-zero observation rows are
+            parked AGVs, whose cells come from the env's global state; they keep them, and the
+            others' distances are measured around them (default False: every AGV drives).
+        seal_guard: with ``stay``, an AGV does not enter its goal while parking there would seal
+            another driving AGV off from its goal (:func:`sealing_goals`; default False).
 
     Raises:
         ValueError: a patience that is neither None nor an integer >= 1.
     """
 
     def __init__(self, grid: GridMap, seed: Optional[int] = 0, patience: Optional[int] = DEFAULT_SHIELD_PATIENCE,
-                 progress_patience: Optional[int] = None):
+                 progress_patience: Optional[int] = None, stay: bool = False, seal_guard: bool = False):
         self.patience = None if patience is None else check_patience(patience)
         self.progress_patience = None if progress_patience is None else check_patience(progress_patience)
+        self.stay, self.seal_guard = bool(stay), bool(seal_guard)
         self.pibt = LifelongPIBT(grid, seed=seed)
         self._still = StillSteps()
         self._progress = ProgressSteps()
 
     def resolve(self, observations: np.ndarray, intended: np.ndarray, priorities: Optional[list] = None,
-                episode_start: bool = False) -> tuple[np.ndarray, list]:
+                episode_start: bool = False, env_state: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:
         """The conflict-free step closest to the intended moves, and PIBT's priorities after it.
 
         Args:
-            observations: float ``(n, obs_dim)``, one row per AGV, every AGV on the map.
+            observations: float ``(n, obs_dim)``, one row per AGV: every AGV on the map, or with
+                ``stay`` all-zero rows for the parked ones.
             intended: int ``(n,)``, the move each AGV intends (0..4).
             priorities: the priorities the previous call returned; None starts from fresh ones.
             episode_start: also restarts the count of still steps.
+            env_state: the env's global state (:meth:`~sb3_agv.envs.WarehouseEnv.state`), which
+                holds the parked AGVs' cells; needed with ``stay`` only.
 
         Returns:
             ``(actions int64 (n,), priorities)``.
 
         Raises:
-            ValueError: an all-zero observation row (an AGV that left the map or parked), or
-                ``intended`` not ``n`` actions below 5.
+            ValueError: an all-zero observation row without ``stay`` (an AGV that left the map
+                or parked), with ``stay`` no ``env_state`` or one whose parked AGVs are not the
+                all-zero rows, or ``intended`` not ``n`` actions below 5.
         """
-        cells, goals = fleet_cells(observations, self.pibt.grid)  # read once for all three
+        cells, goals, parked = self._fleet(observations, env_state)  # read once for all three
         intended = np.asarray(intended, dtype=np.int64)
         if self.patience is not None:
             intended = np.where(self._still.stuck(cells, goals, self.patience, episode_start), -1, intended)
         if self.progress_patience is not None:
-            distances = self.pibt.oracle.distances(cells, goals)
+            walls = None if parked is None else cells[parked]
+            distances = self.pibt.oracle.distances(cells, goals, parked=walls)
             stalled = self._progress.stalled(goals, distances, self.progress_patience, episode_start)
             intended = np.where(stalled, -1, intended)
-        return self.pibt.plan_cells(cells, goals, None if episode_start else priorities, first_actions=intended)
+        forbidden = sealing_goals(self.pibt.grid, cells, goals, parked) if parked is not None and self.seal_guard else None
+        return self.pibt.plan_cells(cells, goals, None if episode_start else priorities, first_actions=intended,
+                                    parked=parked, forbidden=forbidden)
+
+    def _fleet(self, observations: np.ndarray, env_state: Optional[np.ndarray]):
+        """``(cells, goals, parked)`` of every AGV (flat cells int64 ``(n,)``, bool ``(n,)``; parked
+        None without ``stay``)."""
+        grid = self.pibt.grid
+        if not self.stay:
+            return (*fleet_cells(observations, grid), None)
+        observations = np.asarray(observations)
+        parked = ~observations.any(axis=1)
+        cells, goals = observation_cells(observations, grid)
+        if parked.any():
+            if env_state is None:
+                raise ValueError("a shield for AGVs that park (stay=True) reads the parked AGVs' cells from the env's "
+                                 "global state: pass env_state=env.state()")
+            at_goals = parked_cells(env_state, grid, len(observations))
+            if len(at_goals) != parked.sum():
+                raise ValueError(f"the global state has {len(at_goals)} AGVs on their goals but the observations "
+                                 f"{int(parked.sum())} all-zero rows: the shield drives AGVs that park at their "
+                                 "goals (on_target='stay')")
+            cells[parked] = goals[parked] = at_goals
+        return cells, goals, parked
 
 
-__all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "ProgressSteps", "StillSteps", "check_patience"]
+__all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "ProgressSteps", "StillSteps", "check_patience",
+           "sealing_goals"]

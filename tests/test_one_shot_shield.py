@@ -1,0 +1,110 @@
+"""The PIBT shield on one-shot tasks, where AGVs park at their goals (``on_target="stay"``)."""
+
+import re
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sb3_agv.cli import main
+from sb3_agv.envs import GridMap, make_env
+from sb3_agv.envs.actions import DOWN, RIGHT, STOP
+from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
+from sb3_agv.planners import LifelongPIBT
+from sb3_agv.planners.shield import CollisionShield, sealing_goals
+
+# A one-cell corridor with a single bay above its middle.
+BAY = GridMap.from_ascii(
+    """
+@@.@@
+.....
+""")
+
+# Two ways from the top-left corner to the top-right one: along the top (4 steps) or round
+# the bottom (8 steps).
+RING = GridMap.from_ascii(
+    """
+.....
+.@@@.
+.....
+""")
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(2, 10), st.booleans())
+def test_fleets_through_the_one_shot_shield_never_need_the_rule_pool(seed, n_agents, seal_guard):
+    """Random moves through the shield, on random maps with random one-shot tasks where AGVs
+    park for good at their goals: every step is conflict-free under the env's model (no
+    intervention, no executed collision), parked AGVs included."""
+    rng = np.random.default_rng(seed)
+    height, width = rng.integers(3, 9, size=2)
+    grid = GridMap(rng.random((height, width)) < 0.25)
+    if grid.n_free == 0 or np.bincount(grid.components()[~grid.obstacles]).max() <= n_agents:
+        return
+    env = make_env(grid, task="random", n_agents=n_agents, on_target="stay", max_steps=30)
+    fleet = PIBTShield(RandomPolicy(seed), grid, seed=seed, stay=True, seal_guard=seal_guard)
+    result = evaluate(fleet, env, n_episodes=2, seed=seed)
+    assert result.intervention_rate == 0.0 and result.executed_collisions == 0
+
+
+def test_pibt_keeps_parked_agvs_and_drives_the_others_around_them():
+    # AGV 0 is parked in the top row, on the way AGV 1 would take on the static map
+    cells, goals = np.array([RING.index((0, 2)), RING.index((0, 0))]), np.array([RING.index((0, 2)), RING.index((0, 4))])
+    pibt = LifelongPIBT(RING, seed=0)
+    actions, _ = pibt.plan_cells(cells, goals, parked=np.array([True, False]))
+    assert actions.tolist() == [STOP, DOWN]  # round the bottom: the top row is closed
+    actions, _ = pibt.plan_cells(cells, goals)
+    assert actions.tolist() == [STOP, RIGHT]  # as if AGV 0 could make way
+
+
+def test_an_agv_next_to_its_goal_seals_another_only_where_its_goal_closes_the_last_way():
+    line = GridMap.from_ascii(".....")
+    cells, goals, parked = np.array([0, 2]), np.array([4, 3]), np.array([False, False])
+    assert sealing_goals(line, cells, goals, parked).tolist() == [False, True]  # parking on 3 closes 0's way to 4
+    assert sealing_goals(line, cells, np.array([1, 3]), parked).tolist() == [False, False]  # 0's goal is on this side
+    assert sealing_goals(line, np.array([0, 1]), goals, parked).tolist() == [False, False]  # AGV 1 is two steps away
+    # an AGV its goal is already sealed from is not sealed again
+    assert sealing_goals(line, np.array([0, 2, 1]), np.array([4, 3, 1]), np.array([False, False, True])).tolist() == [
+        False, False, False]
+
+
+@pytest.mark.parametrize("seal_guard, success, sealed", [(False, False, 1), (True, True, 0)])
+def test_the_seal_guard_keeps_an_agv_off_its_goal_until_the_agv_behind_it_has_passed(seal_guard, success, sealed):
+    # AGV 1 stands next to its goal (1, 3), which is on AGV 0's only way to (1, 4): parking at
+    # once seals AGV 0 in; kept off its goal, AGV 1 gives way into the bay and parks after it
+    env = make_env(BAY, task=[((1, 0), (1, 4)), ((1, 2), (1, 3))], on_target="stay", max_steps=12, seed=0)
+    fleet = PIBTShield(AStarGreedyPolicy(env, seed=0), BAY, seed=0, stay=True, seal_guard=seal_guard)
+    episode = evaluate(fleet, env).to_dict()["episodes"][0]
+    assert (episode["success"], episode["sealed"]) == (success, sealed)
+
+
+def test_the_one_shot_shield_reads_the_parked_agvs_from_the_global_state():
+    env = make_env(BAY, task=[((1, 0), (1, 4)), ((1, 2), (1, 3))], on_target="stay", max_steps=12, seed=0)
+    observations = env.reset(seed=0)[0]
+    observations = env.step_arrays(np.array([STOP, RIGHT]))[0]  # AGV 1 parks
+    assert not observations[1].any()
+    shield = CollisionShield(BAY, seed=0, stay=True)
+    with pytest.raises(ValueError, match=r"parked AGVs' cells from the env's global state: pass env_state=env.state\(\)"):
+        shield.resolve(observations, np.array([RIGHT, STOP]))
+    wrong_state = env.state().copy()
+    wrong_state[8:10] = 0.0  # no AGV on its goal
+    with pytest.raises(ValueError, match="0 AGVs on their goals but the observations 1 all-zero rows"):
+        shield.resolve(observations, np.array([RIGHT, STOP]), env_state=wrong_state)
+    actions, _ = shield.resolve(observations, np.array([RIGHT, STOP]), env_state=env.state())
+    assert actions.tolist() == [RIGHT, STOP]
+    with pytest.raises(ValueError, match="LifelongPIBT needs every AGV on the map"):
+        CollisionShield(BAY, seed=0).resolve(observations, np.array([RIGHT, STOP]), env_state=env.state())
+
+
+def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys):
+    args = ["evaluate", "astar-greedy", "--layout", "congested", "--task", "random", "--on-target", "stay",
+            "--distance-map", "parked", "--max-steps", "100", "--episodes", "2", "--seed", "1000000"]
+    assert main(args + ["--pibt-shield"]) == 0
+    out = capsys.readouterr().out
+    assert "astar-greedy, PIBT shield, patience 1 on congested" in out
+    assert re.search(r"Interv\./step\s*│\s*0\.000", out)  # the shield's steps never need the rule pool
+    assert main(args[:7] + ["finish", "--pibt-shield"]) == 2
+    assert "with --on-target finish they leave it" in capsys.readouterr().out
+    assert main(["evaluate", "cbs", "--layout", "simple", "--pibt-shield"]) == 2
+    assert "a planner's plan is replayed as planned" in capsys.readouterr().out
