@@ -104,6 +104,10 @@ def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys):
     out = capsys.readouterr().out
     assert "astar-greedy, PIBT shield, patience 1 on congested" in out
     assert re.search(r"Interv\./step\s*│\s*0\.000", out)  # the shield's steps never need the rule pool
+    assert main(args + ["--pibt-shield", "--seal-guard"]) == 0
+    assert "PIBT shield, patience 1, seal guard on congested" in capsys.readouterr().out
+    assert main(args + ["--seal-guard"]) == 2
+    assert "the seal guard is the PIBT shield's" in capsys.readouterr().out
     assert main(args[:7] + ["finish", "--pibt-shield"]) == 2
     assert "with --on-target finish they leave it" in capsys.readouterr().out
     assert main(["evaluate", "cbs", "--layout", "simple", "--pibt-shield"]) == 2

@@ -29,17 +29,21 @@ epsilon-greedily: each AGV takes a random available move with probability E per 
 (:class:`~sb3_agv.evaluation.EpsilonGreedyFleet`, seeded 0), instead of the greedy test.
 ``--standoff-patience K`` tests every fleet, the controls included (run again), with the
 standoff breaker: an AGV that has stood still off its goal for K steps ranks stop last
-(:class:`~sb3_agv.evaluation.StandoffBreaker`).
+(:class:`~sb3_agv.evaluation.StandoffBreaker`). ``--pibt-shield`` tests every fleet, the controls
+included (run again), through the PIBT shield for AGVs that park
+(:class:`~sb3_agv.evaluation.PIBTShield` with ``stay``, seeded 0; ``--standoff-patience K`` is then
+its patience, ``--seal-guard`` adds its seal guard).
 
     python tools/measure_test_eta.py RUN_FOLDER [--etas 0.1 1 3 10 100] [--untrained-seeds 0 1]
         [--controls FOLDER] [--tasks N [--first-task K]] [--distance-map MAP] [--epsilon E]
-        [--standoff-patience K] [--out FOLDER]
+        [--standoff-patience K] [--pibt-shield [--seal-guard]] [--out FOLDER]
 
 It writes ``test_eta_<layout>.json`` and ``test_eta_<layout>.md`` to ``--out`` (default: the
 sweep's folder above ``runs``); with ``--tasks N``, ``test_eta_<layout>_<N>_tasks.*`` (with
 ``--first-task K``, ``..._<N>_tasks_from_<K>.*``); with ``--distance-map MAP`` other than the
 run's, ``..._<MAP>_distances.*``; with ``--epsilon E``, ``..._epsilon_<E>.*``; with
-``--standoff-patience K``, ``..._patience_<K>.*``.
+``--standoff-patience K``, ``..._patience_<K>.*``; with ``--pibt-shield``, ``..._pibt_shield.*``
+(``..._pibt_shield_seal_guard.*``).
 """
 
 from __future__ import annotations
@@ -54,7 +58,8 @@ from rich.console import Console
 
 from sb3_agv import QMIX
 from sb3_agv.envs.config import DISTANCE_MAPS
-from sb3_agv.evaluation import EpsilonGreedyFleet, StandoffBreaker, evaluate
+from sb3_agv.evaluation import EpsilonGreedyFleet, evaluate
+from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 from sb3_agv.experiments.formatting import TextTable
 from sb3_agv.experiments.metrics import mcnemar_p_value
 from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed, untrained_fleet
@@ -98,6 +103,12 @@ def main() -> None:
     parser.add_argument("--standoff-patience", type=int, default=None, metavar="K",
                         help="test every fleet with the standoff breaker: an AGV still off its goal for K steps ranks "
                              "stop last (default: none); the controls run again with it")
+    parser.add_argument("--pibt-shield", action="store_true",
+                        help="test every fleet through the PIBT shield for AGVs that park (--standoff-patience: its "
+                             "patience); the controls run again with it")
+    parser.add_argument("--seal-guard", action="store_true",
+                        help="with --pibt-shield: the shield's seal guard (an AGV stays off its goal while parking "
+                             "there would seal another)")
     parser.add_argument("--out", type=Path, default=None, help="default: the folder above the sweep's runs/")
     args = parser.parse_args()
     if args.tasks is not None and args.tasks < 1:
@@ -110,6 +121,8 @@ def main() -> None:
         raise SystemExit(f"--epsilon must be in [0, 1], got {args.epsilon}")
     if args.standoff_patience is not None and args.standoff_patience < 1:
         raise SystemExit(f"--standoff-patience must be at least 1 (steps), got {args.standoff_patience}")
+    if args.seal_guard and not args.pibt_shield:
+        raise SystemExit("--seal-guard is the PIBT shield's: give it with --pibt-shield")
     spec = RunSpec.from_dict(json.loads((args.run / "config.json").read_text()))
     if not spec.random_tasks:
         raise SystemExit(f"{args.run} is not a random-task run: its test is one fixed task")
@@ -132,8 +145,8 @@ def main() -> None:
     n_tasks = args.tasks or spec.eval_episodes
 
     def test(fleet, env) -> list[dict]:
-        if args.standoff_patience:
-            fleet = StandoffBreaker(fleet, env.grid, args.standoff_patience)
+        fleet = with_stuck_agv_help(fleet, env.grid, 0, args.standoff_patience, args.pibt_shield,
+                                    stay=env.on_target == "stay", seal_guard=args.seal_guard)[0]
         if args.epsilon:
             fleet = EpsilonGreedyFleet(fleet, env.grid, args.epsilon, seed=0)
         return evaluate(fleet, env, n_episodes=n_tasks, seed=evaluation_seed(spec) + args.first_task).to_dict()["episodes"]
@@ -144,7 +157,8 @@ def main() -> None:
         return test(model.policy_for(env), env)
 
     def control_episodes(folder: Path) -> list[dict]:
-        if args.tasks is None and not other_map and not args.epsilon and not args.standoff_patience:  # the run's own test
+        retest = other_map or args.epsilon or args.standoff_patience or args.pibt_shield
+        if args.tasks is None and not retest:  # the run's own test
             return json.loads((folder / "eval.json").read_text())["episodes"]
         control = tested(RunSpec.from_dict(json.loads((folder / "config.json").read_text())))
         env = evaluation_env(control)
@@ -179,6 +193,8 @@ def main() -> None:
     command += f" --distance-map {args.distance_map}" if args.distance_map else ""
     command += f" --epsilon {args.epsilon:g}" if args.epsilon else ""
     command += f" --standoff-patience {args.standoff_patience}" if args.standoff_patience else ""
+    command += " --pibt-shield" if args.pibt_shield else ""
+    command += " --seal-guard" if args.seal_guard else ""
     command += f" --out {args.out}" if args.out else ""
     table = TextTable(
         title=f"{spec.layout}: {n_tasks} unseen tasks ({'the run' if args.tasks is None else 'from the run'}'s test seeds"
@@ -186,7 +202,9 @@ def main() -> None:
               + f"model trained with eta {training_eta:g} on {trained_map} distances"
               + (f", tested on {args.distance_map} distances" if other_map else "")
               + (f", epsilon {args.epsilon:g} at test" if args.epsilon else "")
-              + (f", standoff patience {args.standoff_patience} at test" if args.standoff_patience else ""),
+              + (f", standoff patience {args.standoff_patience} at test" if args.standoff_patience else "")
+              + (", through the PIBT shield" + (" with its seal guard" if args.seal_guard else "") if args.pibt_shield
+                 else ""),
         headers=("Fleet", "eta at test", "Solved", f"p vs control {reference_name} (McNemar)", "SoC / CBS"),
         rows=tuple((row["fleet"], "-" if row["eta"] is None else f"{row['eta']:g}", f"{row['solved']} of {row['tasks']}",
                     "-" if row["p_vs_control"] is None else f"{row['p_vs_control']:.3f}",
@@ -198,6 +216,8 @@ def main() -> None:
     stem += f"_{args.distance_map}_distances" if other_map else ""
     stem += f"_epsilon_{args.epsilon:g}" if args.epsilon else ""
     stem += f"_patience_{args.standoff_patience}" if args.standoff_patience else ""
+    stem += "_pibt_shield" if args.pibt_shield else ""
+    stem += "_seal_guard" if args.seal_guard else ""
     (out / f"{stem}.md").write_text(text)
     (out / f"{stem}.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
     console.print(text)

@@ -17,7 +17,7 @@ no-learning control and the planners, every method on the same unseen tasks (res
 
     python tools/measure_transfer.py MODEL.zip [--tasks 20] [--steps 500] [--distance-map static|parked]
         [--worlds double warehouse lifelong] [--fleets 32 64] [--eta ETA] [--standoff-patience K]
-        [--out docs/results/random_tasks] [--stem transfer]
+        [--pibt-shield [--seal-guard]] [--out docs/results/random_tasks] [--stem transfer]
 
 ``--worlds`` picks the measurements (default all three): ``double``, the training layout with
 twice its AGVs (with CBS, and the sum of costs over CBS's on the tasks both solved);
@@ -25,6 +25,10 @@ twice its AGVs (with CBS, and the sum of costs over CBS's on the tasks both solv
 writes ``STEM.json`` and ``STEM.md`` to ``--out``. ``--standoff-patience K`` tests the learned fleet
 and the control with :class:`~sb3_agv.evaluation.StandoffBreaker` (an AGV that has stood still off
 its goal for K steps ranks stop last), in every world; the planners and PIBT are unchanged.
+``--pibt-shield`` tests the learned fleet and the control through the PIBT shield instead
+(:class:`~sb3_agv.evaluation.PIBTShield`, seeded 0; on one-shot tasks the parked AGVs keep their
+cells; ``--standoff-patience K`` is then its patience), ``--seal-guard`` with its seal guard on the
+one-shot tasks.
 """
 
 from __future__ import annotations
@@ -38,8 +42,9 @@ from rich.console import Console
 from sb3_agv.data import movingai_path
 from sb3_agv.envs import make_env
 from sb3_agv.envs.config import DISTANCE_MAPS
-from sb3_agv.evaluation import AStarGreedyPolicy, StandoffBreaker, evaluate, load_model
+from sb3_agv.evaluation import AStarGreedyPolicy, evaluate, load_model
 from sb3_agv.evaluation.lifelong import LIFELONG_COLUMNS, evaluate_lifelong, lifelong_table
+from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 from sb3_agv.experiments.formatting import TextTable, format_p, format_percent
 from sb3_agv.experiments.metrics import mcnemar_p_value, welch_p_value
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
@@ -97,14 +102,26 @@ def main() -> None:
     parser.add_argument("--stem", default="transfer", help="name of the output files, STEM.json and STEM.md")
     parser.add_argument("--standoff-patience", type=int, default=None, metavar="K",
                         help="move the learned fleet's and the control's AGVs that stood still off their goals for "
-                             "K steps (default: none)")
+                             "K steps (default: none; with --pibt-shield: the shield's patience)")
+    parser.add_argument("--pibt-shield", action="store_true",
+                        help="test the learned fleet and the control through the PIBT shield (default: off)")
+    parser.add_argument("--seal-guard", action="store_true",
+                        help="with --pibt-shield: the shield's seal guard on the one-shot tasks (default: off)")
     args = parser.parse_args()
     if args.standoff_patience is not None and args.standoff_patience < 1:
         raise SystemExit(f"--standoff-patience must be at least 1 (steps), got {args.standoff_patience}")
+    if args.seal_guard and not args.pibt_shield:
+        raise SystemExit("--seal-guard is the PIBT shield's: give it with --pibt-shield")
 
     def acting(fleet, env):
-        """The learned fleet or the control as tested: with the standoff breaker when asked for."""
-        return StandoffBreaker(fleet, env.grid, args.standoff_patience) if args.standoff_patience else fleet
+        """The learned fleet or the control as tested: with the standoff breaker or the shield when
+        asked for."""
+        stay = env.on_target == "stay"
+        return with_stuck_agv_help(fleet, env.grid, 0, args.standoff_patience, args.pibt_shield, stay=stay,
+                                   seal_guard=args.seal_guard and stay)[0]
+
+    help_note = ("" if not args.pibt_shield else ", PIBT shield" + (" with seal guard" if args.seal_guard else ""))
+    help_note += "" if args.standoff_patience is None else f", standoff patience {args.standoff_patience}"
 
     console = Console(width=200)
     model = load_model(args.model)
@@ -143,7 +160,7 @@ def main() -> None:
     table = TextTable(
         title=f"One-shot unseen tasks ({args.tasks} per world), A*-QMIX trained on {layout} with {model.n_agents} AGVs"
               + ("" if eta is None else f", tested at eta {eta:g}")
-              + ("" if args.standoff_patience is None else f", standoff patience {args.standoff_patience} (fleets)"),
+              + ("" if not help_note else f"{help_note} (fleets)"),
         headers=("World", "AGVs", "Method", "Success", "p vs A*-QMIX", "Arrival", "Makespan", "Sum of costs",
                  "SoC / CBS", "s / task"),
         rows=tuple((r["world"], str(r["n_agents"]), r["method"], format_percent(r["success"]),
@@ -189,15 +206,15 @@ def main() -> None:
     record = {"model": str(args.model), "trained_on": {"layout": layout, "n_agents": model.n_agents,
                                                        "shape": list(trained_on.shape)},
               "distance_map": args.distance_map, "observation": observation, "eta": eta,
-              "standoff_patience": args.standoff_patience,
+              "standoff_patience": args.standoff_patience, "pibt_shield": args.pibt_shield,
+              "seal_guard": args.seal_guard,
               "one_shot": one_shot, "lifelong": [r.to_dict() for r in lifelong], "lifelong_tests": lifelong_tests}
     json_path, md_path = args.out / f"{args.stem}.json", args.out / f"{args.stem}.md"
     json_path.write_text(json.dumps(record, indent=2) + "\n")
     sections = [table.markdown()] if one_shot else []
     if lifelong:
         sections.append(TextTable(title=f"Lifelong operation, {args.steps} steps x {args.episodes} episodes"
-                                        + ("" if args.standoff_patience is None
-                                           else f", standoff patience {args.standoff_patience} (A*-QMIX, A*-greedy)"),
+                                        + ("" if not help_note else f"{help_note} (A*-QMIX, A*-greedy)"),
                                   headers=LIFELONG_COLUMNS, rows=tuple(tuple(r.row()) for r in lifelong)).markdown())
         sections.append(lifelong_test_table.markdown())
     command = (f"python tools/measure_transfer.py {args.model} --tasks {args.tasks} --steps {args.steps} "
@@ -205,6 +222,7 @@ def main() -> None:
                + ("" if tuple(args.fleets) == WAREHOUSE_FLEETS else f" --fleets {' '.join(map(str, args.fleets))}")
                + ("" if args.eta is None else f" --eta {args.eta:g}")
                + ("" if args.standoff_patience is None else f" --standoff-patience {args.standoff_patience}")
+               + (" --pibt-shield" if args.pibt_shield else "") + (" --seal-guard" if args.seal_guard else "")
                + f" --out {args.out} --stem {args.stem}")
     md_path.write_text(f"# Transfer of `{args.model}`\n\nMade with: `{command}`\n\n" + "\n".join(sections))
     console.print(f"wrote {json_path} and {md_path}")

@@ -82,6 +82,9 @@ def register(subparsers) -> None:
     evaluate.add_argument("--progress-patience", type=int, default=None, metavar="K",
                           help="with --pibt-shield: also hand to PIBT's order every AGV that has gone K steps without "
                                "getting closer to its goal than before; default: no such limit")
+    evaluate.add_argument("--seal-guard", action="store_true",
+                          help="with --pibt-shield and --on-target stay: keep an AGV off its goal while parking there "
+                               "would close the last way of another AGV to its goal (default: off)")
     evaluate.set_defaults(func=evaluate_command)
 
     lifelong = subparsers.add_parser(
@@ -217,7 +220,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
         env = _env_from_arguments(args)
         method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
         method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience, args.pibt_shield,
-                                              args.progress_patience)
+                                              args.progress_patience, args.seal_guard)
         title += suffix
         if args.epsilon:
             method = _acting_fleet(method, "--epsilon mixes random moves into a fleet's actions")
@@ -244,7 +247,7 @@ def _acting_fleet(method, what: str):
 
 
 def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int], pibt_shield: bool = False,
-                         progress_patience: Optional[int] = None):
+                         progress_patience: Optional[int] = None, seal_guard: bool = False):
     """``(method, name suffix)`` with the help of ``--standoff-patience`` / ``--pibt-shield`` on
     ``env``'s map (:func:`~sb3_agv.evaluation.pibt_shield.with_stuck_agv_help`); ``method``
     itself and ``""`` when neither is asked for.
@@ -255,14 +258,14 @@ def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int
     """
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
-    if not pibt_shield and standoff_patience is None and progress_patience is None:
+    if not pibt_shield and standoff_patience is None and progress_patience is None and not seal_guard:
         return method, ""
     if pibt_shield and env.on_target == "finish":
         raise ValueError("--pibt-shield drives AGVs that stay on the map or park at their goals; with --on-target "
                          "finish they leave it")
     what = "--pibt-shield makes a fleet's steps conflict-free" if pibt_shield else "--standoff-patience moves stuck AGVs"
     return with_stuck_agv_help(_acting_fleet(method, what), env.grid, seed, standoff_patience, pibt_shield,
-                               progress_patience, stay=env.on_target == "stay")
+                               progress_patience, stay=env.on_target == "stay", seal_guard=seal_guard)
 
 
 def lifelong_command(args: argparse.Namespace) -> int:

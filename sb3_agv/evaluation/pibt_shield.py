@@ -85,7 +85,7 @@ class PIBTShield(FleetWrapper):
 
 def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff_patience: Optional[int] = None,
                         pibt_shield: bool = False, progress_patience: Optional[int] = None,
-                        stay: bool = False) -> tuple[Any, str]:
+                        stay: bool = False, seal_guard: bool = False) -> tuple[Any, str]:
     """``fleet`` with the help for AGVs that stand still that ``sb3-agv lifelong`` and
     ``examples/train_lifelong.py`` give the control and the models, and the suffix of its name.
 
@@ -98,6 +98,7 @@ def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff
         pibt_shield: wrap ``fleet`` in :class:`PIBTShield` instead of the breaker.
         progress_patience: the shield's ``progress_patience`` (with ``pibt_shield`` only).
         stay: the shield's ``stay``: the fleet's AGVs park at their goals (``on_target="stay"``).
+        seal_guard: the shield's ``seal_guard`` (with ``pibt_shield`` and ``stay`` only).
 
     Returns:
         ``(fleet, suffix)``: :class:`PIBTShield` and ``", PIBT shield, patience K"``, the
@@ -105,14 +106,18 @@ def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff
         ``fleet`` itself and ``""`` when neither is asked for.
 
     Raises:
-        ValueError: a patience that is not an integer >= 1, or ``progress_patience`` without
-            ``pibt_shield``.
+        ValueError: a patience that is not an integer >= 1, ``progress_patience`` without
+            ``pibt_shield``, or ``seal_guard`` without ``pibt_shield`` and ``stay``.
     """
+    if seal_guard and not (pibt_shield and stay):
+        raise ValueError("the seal guard is the PIBT shield's, for AGVs that park at their goals: give it with the "
+                         "shield (--pibt-shield) on one-shot tasks (--on-target stay)")
     if pibt_shield:
         patience = DEFAULT_SHIELD_PATIENCE if standoff_patience is None else standoff_patience
         progress = "" if progress_patience is None else f", progress patience {progress_patience}"
-        return (PIBTShield(fleet, grid, seed, patience, progress_patience, stay=stay),
-                f", PIBT shield, patience {patience}{progress}")
+        guard = ", seal guard" if seal_guard else ""
+        return (PIBTShield(fleet, grid, seed, patience, progress_patience, stay=stay, seal_guard=seal_guard),
+                f", PIBT shield, patience {patience}{progress}{guard}")
     if progress_patience is not None:
         raise ValueError("a progress patience is the PIBT shield's: give it with the shield (--pibt-shield)")
     if standoff_patience is not None:
