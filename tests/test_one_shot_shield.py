@@ -95,6 +95,8 @@ def test_the_one_shot_shield_reads_the_parked_agvs_from_the_global_state():
     assert actions.tolist() == [RIGHT, STOP]
     with pytest.raises(ValueError, match="LifelongPIBT needs every AGV on the map"):
         CollisionShield(BAY, seed=0).resolve(observations, np.array([RIGHT, STOP]), env_state=env.state())
+    with pytest.raises(ValueError, match="it needs stay=True"):
+        CollisionShield(BAY, seal_guard=True)
 
 
 def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys):

@@ -372,22 +372,31 @@ class DistanceOracle:
                 result[i] = field[dest[i]]
         return result
 
-    def around(self, cells: np.ndarray) -> "DistanceOracle":
-        """The oracle of this map with the flat ``cells`` as extra obstacles (cached per cell set).
+    def around(self, cells: np.ndarray, cache: bool = True) -> "DistanceOracle":
+        """The oracle of this map with the flat ``cells`` as extra obstacles.
 
         Its counters are its own: lookups on it do not count in this oracle's ``queries``.
+
+        Args:
+            cells: flat cells, any order.
+            cache: keep the oracle for later calls with the same cells (default True; the cache
+                is bounded by :data:`AROUND_CACHE_BYTES`); False: a new oracle that only the caller
+                holds, for a caller that keeps it while the cells stay the same.
         """
         cells = np.unique(np.asarray(cells, dtype=np.int64))
         key = cells.tobytes()
         oracle = self._around.get(key)
-        if oracle is None:
+        if oracle is not None:
+            return oracle
+        obstacles = self.grid.obstacles.copy()
+        obstacles.ravel()[cells] = True
+        oracle = DistanceOracle(GridMap(obstacles), mode=self.mode)
+        if cache:
             # parked sets of past steps and episodes, the oldest first
             cached_bytes = sum(cached.nbytes for cached in self._around.values())
             while self._around and (len(self._around) >= AROUND_CACHE_ORACLES or cached_bytes > AROUND_CACHE_BYTES):
                 cached_bytes -= self._around.pop(next(iter(self._around))).nbytes
-            obstacles = self.grid.obstacles.copy()
-            obstacles.ravel()[cells] = True
-            oracle = self._around[key] = DistanceOracle(GridMap(obstacles), mode=self.mode)
+            self._around[key] = oracle
         return oracle
 
     # ----------------------------------------------------------------------------- internal

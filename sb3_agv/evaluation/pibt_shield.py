@@ -45,7 +45,8 @@ class PIBTShield(FleetWrapper):
         shield: the :class:`~sb3_agv.planners.shield.CollisionShield` that makes the steps.
 
     Raises:
-        ValueError: a patience that is neither None nor an integer >= 1.
+        ValueError: a patience that is neither None nor an integer >= 1, or ``seal_guard``
+            without ``stay``.
     """
 
     def __init__(self, fleet: Any, grid: GridMap, seed: Optional[int] = 0,

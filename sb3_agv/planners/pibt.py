@@ -218,7 +218,8 @@ class LifelongPIBT:
         # one PIBT step generator, its occupancy tables emptied again after every step
         self._step = PIBT(successor_lists(self.grid), [], [], False, self.rng)
         self._static: dict[int, array] = {}
-        # the fields around the last set of parked AGVs' cells (on_target="stay")
+        # the oracle and fields around the last set of parked AGVs' cells (on_target="stay")
+        self._around: Optional[DistanceOracle] = None
         self._around_walls: Optional[np.ndarray] = None
         self._around_fields: dict[int, array] = {}
 
@@ -329,11 +330,11 @@ class LifelongPIBT:
         if parked is None or not parked.any():
             return static
         walls = np.sort(cells[parked])
-        if self._around_walls is None or not np.array_equal(walls, self._around_walls):
-            self._around_walls, self._around_fields = walls, {}
-            driving_goals = [self.grid.cell(goal) for goal in goals[~parked].tolist()]
-            self.oracle.around(walls).build_fields(driving_goals)
-        around = self.oracle.around(walls)
+        if self._around is None or not np.array_equal(walls, self._around_walls):
+            # a new parked set: the old one never comes back within the episode, so no cache
+            self._around, self._around_walls, self._around_fields = self.oracle.around(walls, cache=False), walls, {}
+            self._around.build_fields([self.grid.cell(goal) for goal in goals[~parked].tolist()])
+        around = self._around
         unreached = self.grid.height * self.grid.width  # farther than any cell with a way
         fields = []
         for agent, (cell, goal) in enumerate(zip(cells.tolist(), goals.tolist())):

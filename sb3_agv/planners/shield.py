@@ -163,11 +163,14 @@ class CollisionShield:
             another driving AGV off from its goal (:func:`sealing_goals`; default False).
 
     Raises:
-        ValueError: a patience that is neither None nor an integer >= 1.
+        ValueError: a patience that is neither None nor an integer >= 1, or ``seal_guard``
+            without ``stay``.
     """
 
     def __init__(self, grid: GridMap, seed: Optional[int] = 0, patience: Optional[int] = DEFAULT_SHIELD_PATIENCE,
                  progress_patience: Optional[int] = None, stay: bool = False, seal_guard: bool = False):
+        if seal_guard and not stay:
+            raise ValueError("seal_guard keeps AGVs that park at their goals from sealing others in: it needs stay=True")
         self.patience = None if patience is None else check_patience(patience)
         self.progress_patience = None if progress_patience is None else check_patience(progress_patience)
         self.stay, self.seal_guard = bool(stay), bool(seal_guard)
