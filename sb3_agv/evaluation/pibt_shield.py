@@ -87,8 +87,9 @@ class PIBTShield(FleetWrapper):
 def with_stuck_agv_help(fleet: Any, grid: GridMap, seed: Optional[int], standoff_patience: Optional[int] = None,
                         pibt_shield: bool = False, progress_patience: Optional[int] = None,
                         stay: bool = False, seal_guard: bool = False) -> tuple[Any, str]:
-    """``fleet`` with the help for AGVs that stand still that ``sb3-agv lifelong`` and
-    ``examples/train_lifelong.py`` give the control and the models, and the suffix of its name.
+    """``fleet`` with the help for AGVs that stand still that ``sb3-agv evaluate``, ``sb3-agv
+    lifelong``, ``examples/train_lifelong.py`` and the measurement tools give the control and the
+    models, and the suffix of its name.
 
     Args:
         fleet: the fleet policy to wrap.
