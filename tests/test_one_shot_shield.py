@@ -58,6 +58,33 @@ def test_pibt_keeps_parked_agvs_and_drives_the_others_around_them():
     assert actions.tolist() == [STOP, RIGHT]  # as if AGV 0 could make way
 
 
+class WithoutOracle:
+    """A fleet policy that acts as ``fleet`` does but shows no distance oracle."""
+
+    def __init__(self, fleet):
+        self.fleet = fleet
+
+    def act(self, observations, env_state=None, hidden=None, episode_start=False):
+        return self.fleet.act(observations, env_state, hidden, episode_start)
+
+
+def test_the_one_shot_shield_reads_the_fleets_distances_around_parked_agvs_and_steps_as_with_its_own():
+    env = make_env("congested", task="random", on_target="stay", distance_map="parked", max_steps=60)
+    control = AStarGreedyPolicy(env, seed=0)
+    shared = PIBTShield(control, env.grid, seed=0, stay=True)
+    assert shared.shield.pibt.parked_oracle is control.oracle
+    own = PIBTShield(WithoutOracle(AStarGreedyPolicy(env, seed=0)), env.grid, seed=0, stay=True)
+    assert own.shield.pibt.parked_oracle is None
+
+    def episodes(fleet):
+        return [{k: v for k, v in e.items() if k != "wall_time"}
+                for e in evaluate(fleet, env, n_episodes=4, seed=1_000_000).to_dict()["episodes"]]
+
+    assert episodes(shared) == episodes(own)
+    with pytest.raises(ValueError, match="parked_oracle measures another map"):
+        LifelongPIBT(BAY, parked_oracle=control.oracle)
+
+
 def test_an_agv_next_to_its_goal_seals_another_only_where_its_goal_closes_the_last_way():
     line = GridMap.from_ascii(".....")
     cells, goals, parked = np.array([0, 2]), np.array([4, 3]), np.array([False, False])

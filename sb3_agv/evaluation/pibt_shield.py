@@ -37,7 +37,8 @@ class PIBTShield(FleetWrapper):
             been before PIBT's order moves it (an integer >= 1), for fleets that shuttle back
             and forth; None (default): no such limit.
         stay: the AGVs park at their goals (``on_target="stay"``): the parked AGVs keep their
-            cells and the others drive around them (default False).
+            cells and the others drive around them (default False); the shield reads the
+            distances around them from the fleet's oracle where the fleet has one on ``grid``.
         seal_guard: with ``stay``, an AGV does not enter its goal while parking there would seal
             another driving AGV off from its goal (default False).
 
@@ -52,8 +53,12 @@ class PIBTShield(FleetWrapper):
     def __init__(self, fleet: Any, grid: GridMap, seed: Optional[int] = 0,
                  patience: Optional[int] = DEFAULT_SHIELD_PATIENCE, progress_patience: Optional[int] = None,
                  stay: bool = False, seal_guard: bool = False):
-        self.shield = CollisionShield(grid, seed, patience, progress_patience, stay, seal_guard)
         super().__init__(fleet, grid)
+        # a fleet that measures distances around the parked AGVs has measured this step's already
+        oracle = self.oracle if stay else None
+        shared = oracle is not None and np.array_equal(oracle.grid.obstacles, grid.obstacles)
+        self.shield = CollisionShield(grid, seed, patience, progress_patience, stay, seal_guard,
+                                      oracle if shared else None)
 
     def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: Any = None,
             episode_start: bool = False):

@@ -205,16 +205,30 @@ class LifelongPIBT:
     Args:
         world: the env (its map is used) or the map the observations come from.
         seed: seed of PIBT's random tie-breaking.
+        parked_oracle: a distance oracle on the same map that measures the distances around
+            parked AGVs (:meth:`plan_cells`' ``parked``), cached per parked set: the oracle of a
+            fleet that measures the same ones every step (the A*-greedy control and the guided
+            models with ``distance_map="parked"``), whose fields PIBT then reads instead of
+            measuring them again; None (default): :attr:`oracle`, without caching them.
 
     Attributes:
         oracle: the distance oracle whose fields PIBT reads (one per goal, cached).
+        parked_oracle: the ``parked_oracle`` given, or None.
+
+    Raises:
+        ValueError: a ``parked_oracle`` on another map.
     """
 
-    def __init__(self, world: Union[WarehouseEnv, GridMap], seed: Optional[int] = 0):
+    def __init__(self, world: Union[WarehouseEnv, GridMap], seed: Optional[int] = 0,
+                 parked_oracle: Optional[DistanceOracle] = None):
         self.grid = world.grid if isinstance(world, WarehouseEnv) else world
         self.seed = seed
         self.rng = random.Random(seed)
         self.oracle = DistanceOracle(self.grid)
+        if parked_oracle is not None and not np.array_equal(parked_oracle.grid.obstacles, self.grid.obstacles):
+            raise ValueError(f"parked_oracle measures another map ({parked_oracle.grid.shape}) than PIBT's "
+                             f"({self.grid.shape})")
+        self.parked_oracle = parked_oracle
         # one PIBT step generator, its occupancy tables emptied again after every step
         self._step = PIBT(successor_lists(self.grid), [], [], False, self.rng)
         self._static: dict[int, array] = {}
@@ -331,8 +345,11 @@ class LifelongPIBT:
             return static
         walls = np.sort(cells[parked])
         if self._around is None or not np.array_equal(walls, self._around_walls):
-            # a new parked set: the old one never comes back within the episode, so no cache
-            self._around, self._around_walls, self._around_fields = self.oracle.around(walls, cache=False), walls, {}
+            # a new parked set: PIBT's own oracle keeps no cache of the old ones (they never come
+            # back within an episode), a shared one has just measured the new one for its fleet
+            shared = self.parked_oracle is not None
+            self._around = (self.parked_oracle if shared else self.oracle).around(walls, cache=shared)
+            self._around_walls, self._around_fields = walls, {}
             self._around.build_fields([self.grid.cell(goal) for goal in goals[~parked].tolist()])
         around = self._around
         unreached = self.grid.height * self.grid.width  # farther than any cell with a way

@@ -36,6 +36,7 @@ from typing import Optional
 
 import numpy as np
 
+from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.warehouse import observation_cells, parked_cells, sealed_agvs
 from sb3_agv.planners.pibt import LifelongPIBT, fleet_cells
@@ -161,20 +162,23 @@ class CollisionShield:
             others' distances are measured around them (default False: every AGV drives).
         seal_guard: with ``stay``, an AGV does not enter its goal while parking there would seal
             another driving AGV off from its goal (:func:`sealing_goals`; default False).
+        parked_oracle: with ``stay``, the oracle to read the distances around the parked AGVs
+            from (see :class:`~sb3_agv.planners.LifelongPIBT`); None (default): the shield's own.
 
     Raises:
-        ValueError: a patience that is neither None nor an integer >= 1, or ``seal_guard``
-            without ``stay``.
+        ValueError: a patience that is neither None nor an integer >= 1, ``seal_guard`` without
+            ``stay``, or a ``parked_oracle`` on another map.
     """
 
     def __init__(self, grid: GridMap, seed: Optional[int] = 0, patience: Optional[int] = DEFAULT_SHIELD_PATIENCE,
-                 progress_patience: Optional[int] = None, stay: bool = False, seal_guard: bool = False):
+                 progress_patience: Optional[int] = None, stay: bool = False, seal_guard: bool = False,
+                 parked_oracle: Optional[DistanceOracle] = None):
         if seal_guard and not stay:
             raise ValueError("seal_guard keeps AGVs that park at their goals from sealing others in: it needs stay=True")
         self.patience = None if patience is None else check_patience(patience)
         self.progress_patience = None if progress_patience is None else check_patience(progress_patience)
         self.stay, self.seal_guard = bool(stay), bool(seal_guard)
-        self.pibt = LifelongPIBT(grid, seed=seed)
+        self.pibt = LifelongPIBT(grid, seed=seed, parked_oracle=parked_oracle if stay else None)
         self._still = StillSteps()
         self._progress = ProgressSteps()
 
