@@ -120,8 +120,11 @@ def main() -> None:
         return with_stuck_agv_help(fleet, env.grid, 0, args.standoff_patience, args.pibt_shield, stay=stay,
                                    seal_guard=args.seal_guard and stay)[0]
 
-    help_note = ("" if not args.pibt_shield else ", PIBT shield" + (" with seal guard" if args.seal_guard else ""))
-    help_note += "" if args.standoff_patience is None else f", standoff patience {args.standoff_patience}"
+    patience = "" if args.standoff_patience is None else f", patience {args.standoff_patience}"
+    if args.pibt_shield:
+        fleet_help = ", PIBT shield" + (" with seal guard" if args.seal_guard else "") + patience
+    else:
+        fleet_help = "" if args.standoff_patience is None else f", standoff patience {args.standoff_patience}"
 
     console = Console(width=200)
     model = load_model(args.model)
@@ -160,7 +163,7 @@ def main() -> None:
     table = TextTable(
         title=f"One-shot unseen tasks ({args.tasks} per world), A*-QMIX trained on {layout} with {model.n_agents} AGVs"
               + ("" if eta is None else f", tested at eta {eta:g}")
-              + ("" if not help_note else f"{help_note} (fleets)"),
+              + ("" if not fleet_help else f"{fleet_help} (fleets)"),
         headers=("World", "AGVs", "Method", "Success", "p vs A*-QMIX", "Arrival", "Makespan", "Sum of costs",
                  "SoC / CBS", "s / task"),
         rows=tuple((r["world"], str(r["n_agents"]), r["method"], format_percent(r["success"]),
@@ -214,7 +217,7 @@ def main() -> None:
     sections = [table.markdown()] if one_shot else []
     if lifelong:
         sections.append(TextTable(title=f"Lifelong operation, {args.steps} steps x {args.episodes} episodes"
-                                        + ("" if not help_note else f"{help_note} (A*-QMIX, A*-greedy)"),
+                                        + ("" if not fleet_help else f"{fleet_help} (A*-QMIX, A*-greedy)"),
                                   headers=LIFELONG_COLUMNS, rows=tuple(tuple(r.row()) for r in lifelong)).markdown())
         sections.append(lifelong_test_table.markdown())
     command = (f"python tools/measure_transfer.py {args.model} --tasks {args.tasks} --steps {args.steps} "
