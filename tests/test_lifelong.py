@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from random_worlds import random_grid
 
 from sb3_agv import QMIX
 from sb3_agv.cli import main
@@ -41,10 +42,8 @@ def test_pibt_steps_never_need_the_rule_pool(make_fleet, seed, n_agents):
     """Every step of PIBT, and of any fleet through the PIBT shield, is conflict-free under the
     env's model: no intervention, no executed collision, on random maps with random task
     streams."""
-    rng = np.random.default_rng(seed)
-    height, width = rng.integers(3, 9, size=2)
-    grid = GridMap(rng.random((height, width)) < 0.25)
-    if grid.n_free == 0 or np.bincount(grid.components()[~grid.obstacles]).max() <= n_agents:
+    grid = random_grid(seed, n_agents)
+    if grid is None:
         return
     env = make_env(grid, task="random", n_agents=n_agents, on_target="restart", max_steps=40)
     result = evaluate_lifelong(make_fleet(env, seed=seed), env, seed=seed)

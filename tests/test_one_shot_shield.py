@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from random_worlds import random_grid
 
 from sb3_agv.cli import main
 from sb3_agv.envs import GridMap, make_env
@@ -37,10 +38,8 @@ def test_fleets_through_the_one_shot_shield_never_need_the_rule_pool(seed, n_age
     """Random moves through the shield, on random maps with random one-shot tasks where AGVs
     park for good at their goals: every step is conflict-free under the env's model (no
     intervention, no executed collision), parked AGVs included."""
-    rng = np.random.default_rng(seed)
-    height, width = rng.integers(3, 9, size=2)
-    grid = GridMap(rng.random((height, width)) < 0.25)
-    if grid.n_free == 0 or np.bincount(grid.components()[~grid.obstacles]).max() <= n_agents:
+    grid = random_grid(seed, n_agents)
+    if grid is None:
         return
     env = make_env(grid, task="random", n_agents=n_agents, on_target="stay", max_steps=30)
     fleet = PIBTShield(RandomPolicy(seed), grid, seed=seed, stay=True, seal_guard=seal_guard)
