@@ -1,5 +1,6 @@
 """The PIBT shield on one-shot tasks, where AGVs park at their goals (``on_target="stay"``)."""
 
+import json
 import re
 
 import numpy as np
@@ -125,12 +126,15 @@ def test_the_one_shot_shield_reads_the_parked_agvs_from_the_global_state():
         CollisionShield(BAY, seal_guard=True)
 
 
-def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys):
+def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys, tmp_path):
     args = ["evaluate", "astar-greedy", "--layout", "congested", "--task", "random", "--on-target", "stay",
             "--distance-map", "parked", "--max-steps", "100", "--episodes", "2", "--seed", "1000000"]
-    assert main(args + ["--pibt-shield"]) == 0
+    assert main(args + ["--pibt-shield", "--json", str(tmp_path / "shield.json")]) == 0
     out = capsys.readouterr().out
     assert "astar-greedy, PIBT shield, patience 1 on congested" in out
+    record = json.loads((tmp_path / "shield.json").read_text())
+    assert record["fleet"] == "astar-greedy, PIBT shield, patience 1" and len(record["episodes"]) == 2
+    assert record["intervention_rate"] == 0.0 and all(episode["interventions"] == 0 for episode in record["episodes"])
     assert re.search(r"Interv\./step\s*│\s*0\.000", out)  # the shield's steps never need the rule pool
     assert main(args + ["--pibt-shield", "--seal-guard"]) == 0
     assert "PIBT shield, patience 1, seal guard on congested" in capsys.readouterr().out

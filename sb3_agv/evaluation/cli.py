@@ -85,6 +85,8 @@ def register(subparsers) -> None:
     evaluate.add_argument("--seal-guard", action="store_true",
                           help="with --pibt-shield and --on-target stay: keep an AGV off its goal while parking there "
                                "would close the last way of another AGV to its goal (default: off)")
+    evaluate.add_argument("--json", type=Path, default=None,
+                          help="also write the results, every episode's included, to this JSON file")
     evaluate.set_defaults(func=evaluate_command)
 
     lifelong = subparsers.add_parser(
@@ -231,6 +233,9 @@ def evaluate_command(args: argparse.Namespace) -> int:
         return 2
     console.print(f"[bold]{escape(title)} on {env.name} ({args.episodes} episodes)[/bold]", soft_wrap=True)
     console.print(results_table([result], title="", vertical=True))
+    if args.json is not None:
+        args.json.write_text(json.dumps({"fleet": title, **result.to_dict()}, indent=2) + "\n")
+        console.print(f"results written to {escape(str(args.json))}")
     return 0
 
 
