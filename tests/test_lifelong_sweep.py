@@ -2,6 +2,7 @@
 throughput by ``sb3-agv sweep``, and their report against step-by-step PIBT."""
 
 import json
+import re
 import shutil
 from dataclasses import replace
 
@@ -78,7 +79,7 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
     lifelong = {"task": "random", "on_target": "restart", "max_steps": 50}
     with pytest.raises(ValueError, match="a planner solves one-shot tasks"):
         RunSpec("simple", "cbs", 0, 0, env_kwargs=lifelong)
-    with pytest.raises(ValueError, match="a step planner drives fleets that stay on the map"):
+    with pytest.raises(ValueError, match="a sweep runs a step planner on fleets that stay on the map"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "stay"})
     with pytest.raises(ValueError, match="test_steps, test_fleets and test_progress_patience are for lifelong runs"):
         RunSpec("simple", "astar-greedy", 0, 0, test_fleets=(5,))
@@ -91,12 +92,13 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
     assert RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5,)).lifelong_fleets == (5,)
     with pytest.raises(ValueError, match="must be >= 1"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_steps=0)
-    with pytest.raises(ValueError, match="step planner drives fleets"):  # the paper's AGVs park
-        get_plan("paper").runs(["simple"], ["pibt"], [0])
+    with pytest.raises(ValueError, match="a sweep runs a step planner on fleets that stay on the map"):
+        get_plan("paper").runs(["simple"], ["pibt"], [0])  # the paper's AGVs park
     with pytest.raises(ValueError, match="unknown step planner 'lacam'"):
         make_step_planner("lacam", make_env("simple"))
-    with pytest.raises(ValueError, match="this env's AGVs park at their goals"):
-        make_step_planner("pibt", make_env("simple", on_target="stay"))
+    assert make_step_planner("pibt", make_env("simple", on_target="stay")).stay
+    with pytest.raises(ValueError, match="this env's AGVs leave it at their goals"):
+        make_step_planner("pibt", make_env("simple", on_target="finish"))
     # a lifelong run has no tasks to choose a test-time eta on
     assert not has_test_time_eta(RunSpec("simple", "astar-qmix", 0, 4, env_kwargs=lifelong))
 
@@ -261,8 +263,10 @@ def test_sb3_agv_report_refuses_a_root_that_mixes_lifelong_and_one_shot_runs(lif
     assert "mixes lifelong runs with one-shot ones" in " ".join(capsys.readouterr().out.split())
 
 
-def test_sb3_agv_evaluate_runs_pibt_on_one_shot_tasks_whose_agvs_stay_on_the_map(capsys):
+def test_sb3_agv_evaluate_runs_pibt_on_one_shot_tasks(capsys):
     assert cli_main(["evaluate", "pibt", "--layout", "simple"]) == 0
     assert "PIBT" in capsys.readouterr().out
-    assert cli_main(["evaluate", "pibt", "--layout", "simple", "--on-target", "stay"]) == 2
-    assert "pibt drives fleets that stay on the map" in " ".join(capsys.readouterr().out.split())
+    assert cli_main(["evaluate", "pibt", "--layout", "simple", "--on-target", "stay"]) == 0  # the AGVs park
+    assert re.search(r"Success\s*│\s*100\.0%", capsys.readouterr().out)
+    assert cli_main(["evaluate", "pibt", "--layout", "simple", "--on-target", "finish"]) == 2
+    assert "pibt drives fleets that stay on the map or park" in " ".join(capsys.readouterr().out.split())

@@ -13,7 +13,7 @@ from sb3_agv.cli import main
 from sb3_agv.envs import GridMap, make_env
 from sb3_agv.envs.actions import DOWN, RIGHT, STOP
 from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
-from sb3_agv.planners import LifelongPIBT
+from sb3_agv.planners import LifelongPIBT, make_step_planner
 from sb3_agv.planners.shield import CollisionShield, sealing_goals
 
 # A one-cell corridor with a single bay above its middle.
@@ -83,6 +83,29 @@ def test_the_one_shot_shield_reads_the_fleets_distances_around_parked_agvs_and_s
     assert episodes(shared) == episodes(own)
     with pytest.raises(ValueError, match="parked_oracle measures another map"):
         LifelongPIBT(BAY, parked_oracle=control.oracle)
+
+
+def test_pibt_alone_drives_one_shot_tasks_with_the_parked_agvs_kept_on_their_cells():
+    # the step planner is the shield with no fleet's choice: the same steps
+    env = make_env("congested", task="random", on_target="stay", distance_map="parked", max_steps=60)
+    alone = evaluate(make_step_planner("pibt", env, seed=0), env, n_episodes=3, seed=1_000_000)
+    assert alone.intervention_rate == 0.0 and alone.success_rate > 0
+    shield = evaluate(PIBTShield(NoChoice(), env.grid, seed=0, stay=True), env, n_episodes=3, seed=1_000_000)
+    assert [e["sum_of_costs"] for e in alone.to_dict()["episodes"]] == [
+        e["sum_of_costs"] for e in shield.to_dict()["episodes"]]
+    with pytest.raises(ValueError, match="reads the parked AGVs' cells from the env's global state"):
+        observations = env.reset(seed=0)[0]
+        planner = LifelongPIBT(env, stay=True)
+        observations = np.stack(list(observations.values()))
+        observations[0] = 0.0
+        planner.act(observations, None, None, True)
+
+
+class NoChoice:
+    """A fleet policy that leaves every move to PIBT."""
+
+    def act(self, observations, env_state=None, hidden=None, episode_start=False):
+        return np.full(len(observations), -1, dtype=np.int64), None, None
 
 
 def test_an_agv_next_to_its_goal_seals_another_only_where_its_goal_closes_the_last_way():

@@ -59,8 +59,8 @@ def register(subparsers) -> None:
         "model",
         metavar="MODEL_OR_METHOD",
         help="a saved model's .zip file (from model.save), or the name of a method that needs no training: "
-        f"the control {', '.join(CONTROL_METHODS)} (seeded with --seed), a planner ({', '.join(PLANNER_METHODS)}) or, "
-        f"with --on-target nothing, the step planner {', '.join(STEP_PLANNER_METHODS)}",
+        f"the control {', '.join(CONTROL_METHODS)} (seeded with --seed), a planner ({', '.join(PLANNER_METHODS)}) or "
+        f"the step planner {', '.join(STEP_PLANNER_METHODS)} (not with --on-target finish)",
     )
     _add_layout_arguments(evaluate, random_tasks=True)
     evaluate.add_argument("--episodes", type=int, default=1, help="evaluation episodes (default 1)")

@@ -126,8 +126,9 @@ class RunSpec:
                              f"a plan may set {', '.join(ENV_OPTIONS)}")
         on_target = self.env_kwargs.get("on_target", "nothing")
         if self.method_entry.kind == "step planner" and on_target not in ON_MAP_ON_TARGET:
-            raise ValueError(f"run {self.method} on {self.layout}: a step planner drives fleets that stay on the map "
-                             f"(on_target {' or '.join(ON_MAP_ON_TARGET)}), not on_target={on_target!r}")
+            raise ValueError(f"run {self.method} on {self.layout}: a sweep runs a step planner on fleets that stay on "
+                             f"the map (on_target {' or '.join(ON_MAP_ON_TARGET)}), not on_target={on_target!r}; "
+                             "test it on one-shot tasks with sb3-agv evaluate")
         if self.is_planner and self.lifelong:
             raise ValueError(f"run {self.method} on {self.layout}: a planner solves one-shot tasks, and a lifelong "
                              "world (on_target='restart') has none; its yardstick is the step planner pibt")

@@ -63,18 +63,21 @@ def make_step_planner(name: str, world, seed=0) -> LifelongPIBT:
         world: the env (its map is used) or the :class:`~sb3_agv.envs.GridMap` it drives.
         seed: seed of its random tie-breaking.
 
+    Returns:
+        the step planner; on an env whose AGVs park at their goals (``on_target="stay"``) it
+        keeps the parked AGVs on their cells (``LifelongPIBT(..., stay=True)``).
+
     Raises:
         ValueError: ``name`` is not a registered step planner (the known ones are listed), or
-            ``world`` is an env whose AGVs park or leave at their goals (a step planner drives
-            fleets that stay on the map: ``on_target`` ``"nothing"`` or ``"restart"``).
+            ``world`` is an env whose AGVs leave the map at their goals (``on_target="finish"``).
     """
     if name not in STEP_PLANNER_METHODS:
         raise ValueError(f"unknown step planner {name!r}; expected one of {', '.join(STEP_PLANNER_METHODS)}")
-    if isinstance(world, WarehouseEnv) and world.on_target not in ON_MAP_ON_TARGET:
-        raise ValueError(f"{name} drives fleets that stay on the map (on_target {' or '.join(ON_MAP_ON_TARGET)}); "
-                         f"this env's AGVs {'park' if world.on_target == 'stay' else 'leave'} at their goals "
-                         f"(on_target={world.on_target!r})")
-    return _STEP_PLANNER_CLASSES[get_method(name).algorithm](world, seed=seed)
+    stay = isinstance(world, WarehouseEnv) and world.on_target == "stay"
+    if isinstance(world, WarehouseEnv) and world.on_target not in (*ON_MAP_ON_TARGET, "stay"):
+        raise ValueError(f"{name} drives fleets that stay on the map or park at their goals; this env's AGVs leave "
+                         f"it at their goals (on_target={world.on_target!r})")
+    return _STEP_PLANNER_CLASSES[get_method(name).algorithm](world, seed=seed, stay=stay)
 
 __all__ = [
     "CBS",

@@ -25,7 +25,7 @@ import numpy as np
 from sb3_agv.envs.actions import N_ACTIONS, actions_between
 from sb3_agv.envs.distance import UNREACHABLE, DistanceOracle
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells
+from sb3_agv.envs.warehouse import WarehouseEnv, observation_cells, parked_cells
 from sb3_agv.planners.base import successor_lists
 
 FREE = -1  #: no AGV in a cell / no next cell yet
@@ -196,7 +196,8 @@ class PIBT:
 class LifelongPIBT:
     """PIBT as a fleet policy: every call plans one step of the whole fleet from the AGVs'
     current cells and goals (decoded from their observations), so goals may change between
-    steps, as they do with ``on_target="restart"``.
+    steps, as they do with ``on_target="restart"``; with ``stay``, one-shot tasks whose AGVs
+    park at their goals (``on_target="stay"``), the parked AGVs kept on their cells.
 
     Priorities are the policy's recurrent state (``hidden``): they start at each AGV's
     distance to its goal over the fleet size, grow by one per step spent away from the goal
@@ -210,6 +211,9 @@ class LifelongPIBT:
             fleet that measures the same ones every step (the A*-greedy control and the guided
             models with ``distance_map="parked"``), whose fields PIBT then reads instead of
             measuring them again; None (default): :attr:`oracle`, without caching them.
+        stay: as a fleet policy (:meth:`act`), drive AGVs that park at their goals: the all-zero
+            observation rows are the parked AGVs, read from the env's global state (default
+            False: every AGV on the map).
 
     Attributes:
         oracle: the distance oracle whose fields PIBT reads (one per goal, cached).
@@ -220,9 +224,10 @@ class LifelongPIBT:
     """
 
     def __init__(self, world: Union[WarehouseEnv, GridMap], seed: Optional[int] = 0,
-                 parked_oracle: Optional[DistanceOracle] = None):
+                 parked_oracle: Optional[DistanceOracle] = None, stay: bool = False):
         self.grid = world.grid if isinstance(world, WarehouseEnv) else world
         self.seed = seed
+        self.stay = bool(stay)
         self.rng = random.Random(seed)
         self.oracle = DistanceOracle(self.grid)
         if parked_oracle is not None and not np.array_equal(parked_oracle.grid.obstacles, self.grid.obstacles):
@@ -242,8 +247,9 @@ class LifelongPIBT:
         """One PIBT step of the fleet.
 
         Args:
-            observations: float ``(n, obs_dim)``, one row per AGV, every AGV on the map.
-            env_state: unused.
+            observations: float ``(n, obs_dim)``, one row per AGV: every AGV on the map, or with
+                ``stay`` all-zero rows for the parked ones.
+            env_state: with ``stay``, the env's global state (the parked AGVs' cells); else unused.
             hidden: the priorities returned by the previous call, or None at an episode start.
             episode_start: start from fresh priorities.
 
@@ -252,9 +258,15 @@ class LifelongPIBT:
             scores: the rule pool has nothing to re-select).
 
         Raises:
-            ValueError: an all-zero observation row (see :meth:`plan`).
+            ValueError: an all-zero observation row without ``stay`` (see :meth:`plan`), or with
+                it no ``env_state`` (see :func:`parked_fleet_cells`).
         """
-        actions, priorities = self.plan(observations, None if episode_start else hidden)
+        priorities = None if episode_start else hidden
+        if self.stay:
+            cells, goals, parked = parked_fleet_cells(observations, self.grid, env_state)
+            actions, priorities = self.plan_cells(cells, goals, priorities, parked=parked)
+        else:
+            actions, priorities = self.plan(observations, priorities)
         return actions, None, priorities
 
     def plan(self, observations: np.ndarray, priorities: Optional[list] = None,
@@ -370,6 +382,32 @@ class LifelongPIBT:
         return field
 
 
+def parked_fleet_cells(observations: np.ndarray, grid: GridMap,
+                       env_state: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every AGV's flat cell and goal (int64 ``(n,)`` each) and whether it is parked (bool
+    ``(n,)``), of a fleet whose AGVs park at their goals (``on_target="stay"``): the all-zero
+    observation rows are the parked AGVs, whose cells come from the env's global state.
+
+    Raises:
+        ValueError: parked AGVs and no ``env_state``, or a state whose AGVs on their goals are not
+            the all-zero rows.
+    """
+    observations = np.asarray(observations)
+    parked = ~observations.any(axis=1)
+    cells, goals = observation_cells(observations, grid)
+    if parked.any():
+        if env_state is None:
+            raise ValueError("PIBT for AGVs that park (stay=True) reads the parked AGVs' cells from the env's "
+                             "global state: pass env_state=env.state()")
+        at_goals = parked_cells(env_state, grid, len(observations))
+        if len(at_goals) != parked.sum():
+            raise ValueError(f"the global state has {len(at_goals)} AGVs on their goals but the observations "
+                             f"{int(parked.sum())} all-zero rows: stay=True drives AGVs that park at their goals "
+                             "(on_target='stay')")
+        cells[parked] = goals[parked] = at_goals
+    return cells, goals, parked
+
+
 def fleet_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np.ndarray]:
     """Every AGV's flat cell and goal (int64 ``(n,)`` each, :func:`~sb3_agv.envs.warehouse.observation_cells`)
     of a fleet that is all on the map.
@@ -386,4 +424,4 @@ def fleet_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np
     return observation_cells(observations, grid)
 
 
-__all__ = ["FREE", "PIBT", "LifelongPIBT", "fleet_cells"]
+__all__ = ["FREE", "PIBT", "LifelongPIBT", "fleet_cells", "parked_fleet_cells"]

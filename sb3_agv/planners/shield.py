@@ -38,8 +38,8 @@ import numpy as np
 
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
-from sb3_agv.envs.warehouse import observation_cells, parked_cells, sealed_agvs
-from sb3_agv.planners.pibt import LifelongPIBT, fleet_cells
+from sb3_agv.envs.warehouse import sealed_agvs
+from sb3_agv.planners.pibt import LifelongPIBT, fleet_cells, parked_fleet_cells
 
 #: The shield's patience when none is given (steps).
 DEFAULT_SHIELD_PATIENCE = 1
@@ -219,23 +219,9 @@ class CollisionShield:
     def _fleet(self, observations: np.ndarray, env_state: Optional[np.ndarray]):
         """``(cells, goals, parked)`` of every AGV (flat cells int64 ``(n,)``, bool ``(n,)``; parked
         None without ``stay``)."""
-        grid = self.pibt.grid
         if not self.stay:
-            return (*fleet_cells(observations, grid), None)
-        observations = np.asarray(observations)
-        parked = ~observations.any(axis=1)
-        cells, goals = observation_cells(observations, grid)
-        if parked.any():
-            if env_state is None:
-                raise ValueError("a shield for AGVs that park (stay=True) reads the parked AGVs' cells from the env's "
-                                 "global state: pass env_state=env.state()")
-            at_goals = parked_cells(env_state, grid, len(observations))
-            if len(at_goals) != parked.sum():
-                raise ValueError(f"the global state has {len(at_goals)} AGVs on their goals but the observations "
-                                 f"{int(parked.sum())} all-zero rows: the shield drives AGVs that park at their "
-                                 "goals (on_target='stay')")
-            cells[parked] = goals[parked] = at_goals
-        return cells, goals, parked
+            return (*fleet_cells(observations, self.pibt.grid), None)
+        return parked_fleet_cells(observations, self.pibt.grid, env_state)
 
 
 __all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "ProgressSteps", "StillSteps", "check_patience",
