@@ -7,7 +7,8 @@ to the makespan; ``validate_paths`` checks any plan against the env's conflict m
 ``make_planner`` builds a planner by its name in the method registry (``sb3_agv.methods``),
 ``make_step_planner`` a step planner (``"pibt"``).
 ``LifelongPIBT`` plans one step at a time, as a fleet policy, for lifelong operation
-(``on_target="restart"``), where goals change as AGVs reach them; ``CollisionShield`` makes any
+(``on_target="restart"``), where goals change as AGVs reach them, and (``stay=True``) for
+one-shot tasks whose AGVs park at their goals; ``CollisionShield`` makes any
 fleet's intended moves one conflict-free step by PIBT (at test time through
 ``sb3_agv.evaluation.PIBTShield``, in training through ``QMIX(..., pibt_shield=True)``).
 """
