@@ -258,16 +258,23 @@ class LifelongPIBT:
             scores: the rule pool has nothing to re-select).
 
         Raises:
-            ValueError: an all-zero observation row without ``stay`` (see :meth:`plan`), or with
-                it no ``env_state`` (see :func:`parked_fleet_cells`).
+            ValueError: see :meth:`read_fleet`.
         """
-        priorities = None if episode_start else hidden
-        if self.stay:
-            cells, goals, parked = parked_fleet_cells(observations, self.grid, env_state)
-            actions, priorities = self.plan_cells(cells, goals, priorities, parked=parked)
-        else:
-            actions, priorities = self.plan(observations, priorities)
+        cells, goals, parked = self.read_fleet(observations, env_state)
+        actions, priorities = self.plan_cells(cells, goals, None if episode_start else hidden, parked=parked)
         return actions, None, priorities
+
+    def read_fleet(self, observations: np.ndarray, env_state: Any = None):
+        """``(cells, goals, parked)``: every AGV's flat cell and goal (int64 ``(n,)`` each) and,
+        with ``stay``, which AGVs are parked (bool ``(n,)``; None without ``stay``).
+
+        Raises:
+            ValueError: an all-zero observation row without ``stay`` (:func:`fleet_cells`), or with
+                it no ``env_state`` or one that does not match (:func:`parked_fleet_cells`).
+        """
+        if self.stay:
+            return parked_fleet_cells(observations, self.grid, env_state)
+        return (*fleet_cells(observations, self.grid), None)
 
     def plan(self, observations: np.ndarray, priorities: Optional[list] = None,
              first_actions: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:

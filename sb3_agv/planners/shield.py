@@ -39,7 +39,7 @@ import numpy as np
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.warehouse import sealed_agvs
-from sb3_agv.planners.pibt import LifelongPIBT, fleet_cells, parked_fleet_cells
+from sb3_agv.planners.pibt import LifelongPIBT
 
 #: The shield's patience when none is given (steps).
 DEFAULT_SHIELD_PATIENCE = 1
@@ -177,8 +177,8 @@ class CollisionShield:
             raise ValueError("seal_guard keeps AGVs that park at their goals from sealing others in: it needs stay=True")
         self.patience = None if patience is None else check_patience(patience)
         self.progress_patience = None if progress_patience is None else check_patience(progress_patience)
-        self.stay, self.seal_guard = bool(stay), bool(seal_guard)
-        self.pibt = LifelongPIBT(grid, seed=seed, parked_oracle=parked_oracle if stay else None)
+        self.seal_guard = bool(seal_guard)
+        self.pibt = LifelongPIBT(grid, seed=seed, parked_oracle=parked_oracle if stay else None, stay=stay)
         self._still = StillSteps()
         self._progress = ProgressSteps()
 
@@ -203,7 +203,7 @@ class CollisionShield:
                 or parked), with ``stay`` no ``env_state`` or one whose parked AGVs are not the
                 all-zero rows, or ``intended`` not ``n`` actions below 5.
         """
-        cells, goals, parked = self._fleet(observations, env_state)  # read once for all three
+        cells, goals, parked = self.pibt.read_fleet(observations, env_state)  # read once for all three
         intended = np.asarray(intended, dtype=np.int64)
         if self.patience is not None:
             intended = np.where(self._still.stuck(cells, goals, self.patience, episode_start), -1, intended)
@@ -215,13 +215,6 @@ class CollisionShield:
         forbidden = sealing_goals(self.pibt.grid, cells, goals, parked) if parked is not None and self.seal_guard else None
         return self.pibt.plan_cells(cells, goals, None if episode_start else priorities, first_actions=intended,
                                     parked=parked, forbidden=forbidden)
-
-    def _fleet(self, observations: np.ndarray, env_state: Optional[np.ndarray]):
-        """``(cells, goals, parked)`` of every AGV (flat cells int64 ``(n,)``, bool ``(n,)``; parked
-        None without ``stay``)."""
-        if not self.stay:
-            return (*fleet_cells(observations, self.pibt.grid), None)
-        return parked_fleet_cells(observations, self.pibt.grid, env_state)
 
 
 __all__ = ["DEFAULT_SHIELD_PATIENCE", "CollisionShield", "ProgressSteps", "StillSteps", "check_patience",
