@@ -21,7 +21,6 @@ from machine import describe_machine
 from rich.console import Console
 from rich.table import Table
 
-from sb3_agv.data import MOVINGAI_NAMES, movingai_path
 from sb3_agv.envs import make_env
 from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, StandoffBreaker, evaluate
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED
@@ -47,8 +46,7 @@ def main() -> None:
         table.add_column(column, justify="left" if column in ("world", "fleet") else "right")
     for world in args.worlds:
         layout, _, agents = world.partition(":")
-        env = make_env(movingai_path(layout, "map") if layout in MOVINGAI_NAMES else layout, task="random",
-                       n_agents=int(agents), on_target="stay", distance_map="parked", observation="guided")
+        env = make_env(layout, task="random", n_agents=int(agents), on_target="stay", distance_map="parked", observation="guided")
         # untimed: the env's own distance fields for these tasks, so that no fleet pays for them
         evaluate(AStarGreedyPolicy(env, seed=0), env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED)
         for name, fleet_of in FLEETS.items():

@@ -26,6 +26,28 @@ def test_load_round_trip():
     assert env.task == load_movingai("empty-8-8", n_agents=4).task
 
 
+def test_make_env_takes_a_bundled_name():
+    env = make_env("empty-8-8", n_agents=4)
+    env.reset()
+    assert env.grid == load_movingai("empty-8-8").grid
+    assert env.task == load_movingai("empty-8-8", n_agents=4).task  # the bundled scenario is the default task
+    assert env.config.name == "empty-8-8"
+    random_env = make_env("warehouse-10-20-10-2-1", task="random", n_agents=8, on_target="stay")
+    random_env.reset(seed=3)
+    assert random_env.grid.shape == (63, 161) and random_env.task.n_agents == 8
+    with pytest.raises(ValueError, match="names a layout task"):
+        make_env("empty-8-8", task="paper")
+    with pytest.raises(ValueError, match="neither a layout .* a bundled MovingAI map .*empty-8-8"):
+        make_env("empty-8-9")
+
+
+def test_bundled_names_reach_the_cli(capsys):
+    from sb3_agv.cli import main
+
+    assert main(["solve", "--layout", "empty-8-8", "--agents", "4", "--planner", "cbs"]) == 0
+    assert "makespan" in capsys.readouterr().out.lower()
+
+
 def test_unknown_name_lists_the_bundled_ones():
     for call in (lambda: load_movingai("warehouse"), lambda: movingai_path("warehouse", "scen")):
         with pytest.raises(ValueError, match="unknown MovingAI map 'warehouse'") as error:

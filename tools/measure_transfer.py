@@ -39,7 +39,6 @@ from pathlib import Path
 
 from rich.console import Console
 
-from sb3_agv.data import movingai_path
 from sb3_agv.envs import make_env
 from sb3_agv.envs.config import DISTANCE_MAPS
 from sb3_agv.evaluation import AStarGreedyPolicy, evaluate, load_model
@@ -73,7 +72,7 @@ def one_shot_worlds(layout: str, n_agents: int, worlds: tuple[str, ...],
     if "double" in worlds:
         tests.append((layout, layout, 2 * n_agents, True))
     if "warehouse" in worlds:
-        tests += [(WAREHOUSE, movingai_path(WAREHOUSE, "map"), fleet, False) for fleet in fleets]
+        tests += [(WAREHOUSE, WAREHOUSE, fleet, False) for fleet in fleets]
     return tests
 
 
@@ -181,8 +180,8 @@ def main() -> None:
     # lifelong: the learned fleet, PIBT and the control
     lifelong, lifelong_tests = [], []
     for n_agents in (16, 32, 64) if "lifelong" in args.worlds else ():
-        env = make_env(movingai_path(WAREHOUSE, "map"), task="random", n_agents=n_agents, on_target="restart",
-                       max_steps=args.steps, observation=observation, name=WAREHOUSE)
+        env = make_env(WAREHOUSE, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
+                       observation=observation)
         fleets = {LEARNED: acting(model.policy_for(env), env), "PIBT": LifelongPIBT(env, seed=0),
                   CONTROL: acting(AStarGreedyPolicy(env, seed=0), env)}
         results = [evaluate_lifelong(fleet, env, n_episodes=args.episodes, seed=0, name=name)

@@ -7,6 +7,7 @@ format). Each bundled name has a map ``<name>.map`` and a scenario ``<name>-rand
     from sb3_agv import make_env
 
     grid, task = load_movingai("warehouse-10-20-10-2-1", n_agents=100)
+    env = make_env("warehouse-10-20-10-2-1", n_agents=100)  # the same map and task
     env = make_env(movingai_path("warehouse-10-20-10-2-1"),
                    task=movingai_path("warehouse-10-20-10-2-1", "scen"), n_agents=100)
 

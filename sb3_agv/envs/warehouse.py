@@ -863,11 +863,12 @@ def make_env(
     """Build a :class:`WarehouseEnv`.
 
     Args:
-        layout_or_grid: a layout name from :data:`LAYOUTS`, a path to a MovingAI ``.map`` (or
-            ASCII) file, a :class:`GridMap`, or a :class:`Layout`.
+        layout_or_grid: a layout name from :data:`LAYOUTS`, the name of a bundled MovingAI map
+            (:data:`sb3_agv.data.MOVINGAI_NAMES`, e.g. ``"warehouse-10-20-10-2-1"``), a path to a
+            MovingAI ``.map`` (or ASCII) file, a :class:`GridMap`, or a :class:`Layout`.
         task: ``"default"`` (the layout's task: for a layout name its ``"paper"`` task, for
-            a :class:`Layout` its own task; a ``.map`` path looks for a ``.scen`` file of the
-            same name beside it), a layout task name from :data:`TASKS` (``"paper"``,
+            a :class:`Layout` its own task, for a bundled MovingAI map its ``-random-1.scen``
+            scenario; a ``.map`` path looks for a ``.scen`` file of the same name beside it), a layout task name from :data:`TASKS` (``"paper"``,
             ``"crossed"``; only with a layout), ``"random"`` (a new task every reset), a path
             to a ``.scen`` file, a :class:`Scenario`, or a list of ``(start, goal)`` pairs.
         config: a :class:`WarehouseConfig`; default: the defaults.
@@ -884,6 +885,8 @@ def make_env(
             name with a map that is not a layout, a bad option value, or any bad map or task
             (the offending cell or agent is named).
     """
+    from sb3_agv.data import MOVINGAI_NAMES, load_movingai  # here: sb3_agv.data imports sb3_agv.envs
+
     config = WarehouseConfig.build(config, **options)
     n_agents = config.n_agents
     name, default_task = "custom", None
@@ -894,10 +897,13 @@ def make_env(
     elif isinstance(layout_or_grid, str) and layout_or_grid in LAYOUTS:
         layout = load_layout(layout_or_grid)
         name, grid, default_task = layout.name, layout.grid, layout.task
+    elif isinstance(layout_or_grid, str) and layout_or_grid in MOVINGAI_NAMES:
+        name, (grid, default_task) = layout_or_grid, load_movingai(layout_or_grid)
     else:
         path = Path(layout_or_grid)
         if not path.exists():
-            raise ValueError(f"{layout_or_grid!r} is neither a layout ({', '.join(LAYOUTS)}) nor an existing map file")
+            raise ValueError(f"{layout_or_grid!r} is neither a layout ({', '.join(LAYOUTS)}), a bundled MovingAI map "
+                             f"({', '.join(MOVINGAI_NAMES)}) nor an existing map file")
         grid, name = GridMap.load(path), path.stem
         if path.with_suffix(".scen").exists():
             default_task = read_scen(path.with_suffix(".scen"))

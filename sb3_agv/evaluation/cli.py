@@ -11,6 +11,7 @@ Examples::
     sb3-agv evaluate astar_qmix_random.zip --layout congested --task random --on-target stay --distance-map parked --eta 10 --epsilon 0.05
     sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --standoff-patience 6
     sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --pibt-shield
+    sb3-agv evaluate pibt --layout warehouse-10-20-10-2-1 --agents 64 --task random --on-target stay --distance-map parked --max-steps 500
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
     sb3-agv lifelong pibt astar-greedy --layout large --agents 32 --steps 300 --standoff-patience 6
     sb3-agv lifelong pibt astar_qmix_lifelong.zip --layout congested --agents 32 --observation guided --pibt-shield
@@ -129,7 +130,8 @@ def _add_layout_arguments(parser: argparse.ArgumentParser, random_tasks: bool = 
     """The options that describe the env; ``random_tasks`` adds ``--task random`` and ``--max-steps``
     (an evaluation over many episodes, where each episode draws its own task)."""
     parser.add_argument("--layout", default="simple",
-                        help=f"a paper layout ({', '.join(LAYOUTS)}) or a MovingAI .map file with a .scen beside it "
+                        help=f"a paper layout ({', '.join(LAYOUTS)}), a bundled MovingAI map ({', '.join(MOVINGAI_NAMES)}; "
+                             "its scenario is the default task) or a MovingAI .map file with a .scen beside it "
                              "(default: simple)")
     parser.add_argument("--agents", type=int, default=None, help="use the first N AGVs of the task")
     tasks, task_help = TASKS, "a paper layout's task: 'paper' (Table 3's, the default) or 'crossed' (the older, longer one)"
@@ -275,13 +277,11 @@ def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int
 
 def lifelong_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv lifelong``; exit status 2 on bad input (map, method, fleet size, step count)."""
-    from sb3_agv.data import movingai_path
     from sb3_agv.envs.warehouse import make_env
     from sb3_agv.evaluation.lifelong import evaluate_lifelong, lifelong_table
     from sb3_agv.planners import make_step_planner
 
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
-    layout = movingai_path(args.layout, "map") if args.layout in MOVINGAI_NAMES else args.layout
     results = []
     model_files = [model for model in args.methods if model not in STEP_PLANNER_METHODS and not _names_a_built_in(model)]
     try:
@@ -291,7 +291,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
                 console.print(f"[yellow]note:[/yellow] {escape(model)} trained through the PIBT shield; it is "
                               "tested without it here (add --pibt-shield)", soft_wrap=True)
         for n_agents in args.agents or [None]:
-            env = make_env(layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
+            env = make_env(args.layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
                            observation=args.observation or "paper")
             for model in args.methods:
                 if model in STEP_PLANNER_METHODS:
