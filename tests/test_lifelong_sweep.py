@@ -79,8 +79,8 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
     lifelong = {"task": "random", "on_target": "restart", "max_steps": 50}
     with pytest.raises(ValueError, match="a planner solves one-shot tasks"):
         RunSpec("simple", "cbs", 0, 0, env_kwargs=lifelong)
-    with pytest.raises(ValueError, match="a sweep runs a step planner on fleets that stay on the map"):
-        RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "stay"})
+    with pytest.raises(ValueError, match="a step planner drives fleets that stay on the map .* not on_target='finish'"):
+        RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "finish"})
     with pytest.raises(ValueError, match="test_steps, test_fleets and test_progress_patience are for lifelong runs"):
         RunSpec("simple", "astar-greedy", 0, 0, test_fleets=(5,))
     with pytest.raises(ValueError, match="a step planner is not shielded"):
@@ -92,8 +92,8 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
     assert RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5,)).lifelong_fleets == (5,)
     with pytest.raises(ValueError, match="must be >= 1"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_steps=0)
-    with pytest.raises(ValueError, match="a sweep runs a step planner on fleets that stay on the map"):
-        get_plan("paper").runs(["simple"], ["pibt"], [0])  # the paper's AGVs park
+    with pytest.raises(ValueError, match="a step planner drives fleets that stay on the map"):
+        get_plan("paper").with_env_options({"on_target": "finish"}).runs(["simple"], ["pibt"], [0])
     with pytest.raises(ValueError, match="unknown step planner 'lacam'"):
         make_step_planner("lacam", make_env("simple"))
     assert make_step_planner("pibt", make_env("simple", on_target="stay")).stay

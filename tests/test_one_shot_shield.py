@@ -2,6 +2,7 @@
 
 import json
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,6 +14,10 @@ from sb3_agv.cli import main
 from sb3_agv.envs import GridMap, make_env
 from sb3_agv.envs.actions import DOWN, RIGHT, STOP
 from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
+from sb3_agv.experiments.plans import get_plan, run_cpu_seconds
+from sb3_agv.experiments.runs import EVAL_FILE, SHIELD_EVAL_FILE, RunSpec, load_run, read_spec
+from sb3_agv.experiments.sweep import plan_sweep, run_sweep
+from sb3_agv.experiments.unseen import build_unseen_report
 from sb3_agv.planners import LifelongPIBT, make_step_planner
 from sb3_agv.planners.shield import CollisionShield, sealing_goals
 
@@ -167,3 +172,63 @@ def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys, tmp_pat
     assert "with --on-target finish they leave it" in capsys.readouterr().out
     assert main(["evaluate", "cbs", "--layout", "simple", "--pibt-shield"]) == 2
     assert "a planner's plan is replayed as planned" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ the shielded test of one-shot sweeps
+def one_shot_plan(pibt_shield_tests: bool):
+    """The random-task plan at smoke budgets: 4 training episodes, 3 unseen test tasks."""
+    plan = get_plan("random-tasks").with_episodes(4).with_hyperparameters(
+        {"batch_size": 2, "buffer_size": 16, "target_update_interval": 2})
+    return replace(plan, eval_episodes=3, pibt_shield_tests=pibt_shield_tests)
+
+
+def measured(values: dict) -> dict:
+    """An eval.json's metrics without the wall times, which no two runs share."""
+    return {key: value if key != "episodes" else [{k: v for k, v in e.items() if k != "wall_time"} for e in value]
+            for key, value in values.items() if key != "wall_time"}
+
+
+def test_the_random_task_plan_tests_its_fleets_once_more_through_the_shield():
+    runs = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
+    assert {method for method, run in runs.items() if run.test_pibt_shield} == {"astar-qmix", "mappo", "astar-greedy"}
+    assert RunSpec.from_dict(json.loads(json.dumps(runs["astar-qmix"].to_dict()))) == runs["astar-qmix"]
+    assert "test_pibt_shield" not in runs["pibt"].to_dict()  # so configs written before the shielded test still match
+    nothing = get_plan("random-tasks").with_env_options({"on_target": "nothing"})
+    assert not nothing.runs(["simple"], ["astar-greedy"], [0])[0].test_pibt_shield  # parked AGVs need 'stay'
+    stay = {"task": "random", "on_target": "stay"}
+    for method, env_kwargs in (("cbs", stay), ("pibt", stay), ("astar-greedy", {**stay, "on_target": "nothing"})):
+        with pytest.raises(ValueError, match="the shielded test is for learned and control fleets whose AGVs park"):
+            RunSpec("simple", method, 0, 0, env_kwargs=env_kwargs, test_pibt_shield=True)
+
+
+def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made_with_it(tmp_path):
+    root, fresh, fleets = tmp_path / "root", tmp_path / "fresh", ["astar-qmix", "astar-greedy"]
+    made = run_sweep(one_shot_plan(False), root, workers=2, layouts=["simple"], methods=[*fleets, "cbs", "pibt"],
+                     seeds=[0])
+    assert len(made.completed) == 4 and not made.failed
+    before = {method: (root / "simple" / method / "seed_0" / EVAL_FILE).read_text() for method in fleets}
+    planned = {run.spec.method: run for run in plan_sweep(one_shot_plan(True), root, ["simple"], [*fleets, "cbs", "pibt"], [0])}
+    assert {method: run.status for method, run in planned.items()} == {
+        "astar-qmix": "retest", "astar-greedy": "retest", "cbs": "complete", "pibt": "complete"}
+    retest = planned["astar-qmix"]
+    assert run_cpu_seconds(retest.spec, retest_of=read_spec(retest.folder)) < run_cpu_seconds(retest.spec)  # no training
+    assert len(run_sweep(one_shot_plan(True), root, workers=2, layouts=["simple"], methods=fleets, seeds=[0]).completed) == 2
+    assert len(run_sweep(one_shot_plan(True), fresh, workers=2, layouts=["simple"], methods=fleets, seeds=[0]).completed) == 2
+    for method in fleets:
+        folder = root / "simple" / method / "seed_0"
+        assert (folder / EVAL_FILE).read_text() == before[method]  # the first test is kept as it was
+        shielded = json.loads((folder / SHIELD_EVAL_FILE).read_text())
+        # the re-test equals the shielded test of the run made with it from the start ...
+        assert measured(shielded) == measured(json.loads((fresh / "simple" / method / "seed_0" / SHIELD_EVAL_FILE).read_text()))
+        # ... drives the same unseen tasks, and the shield's steps never need the rule pool
+        assert shielded["n_episodes"] == 3 and shielded["intervention_rate"] == 0.0 and shielded["executed_collisions"] == 0
+        assert ", PIBT shield, patience" in shielded["method"]
+        assert load_run(folder).spec == planned[method].spec
+    rows = {(row["method"], row["pibt_shield"]): row for row in build_unseen_report(root).rows}
+    assert set(rows) == {("astar-qmix", False), ("astar-qmix", True), ("astar-greedy", False), ("astar-greedy", True),
+                         ("cbs", False), ("pibt", False)}
+    assert rows["astar-greedy", True]["label"] == "A*-greedy (no learning), PIBT shield"
+    shielded_control = rows["astar-greedy", True]["success"]
+    assert rows["astar-qmix", True]["beats_control"] == (rows["astar-qmix", True]["success"] > shielded_control)
+    assert main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
+    assert "A*-greedy (no learning), PIBT shield" in (tmp_path / "report" / "unseen_tasks.md").read_text()

@@ -206,19 +206,22 @@ def write_figures(records: Iterable[RunRecord], folder: Path) -> list[Path]:
 def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
     """Grouped bars of :func:`sb3_agv.experiments.unseen.unseen_task_rows`: per layout, the
     success rate on unseen tasks of each method (error bars: standard deviation over seeds); a
-    method's tests at its validated test-time eta are a hatched bar of its colour beside its own."""
+    method's tests at its validated test-time eta are a bar of its colour hatched ``//`` beside
+    its own, its tests through the PIBT shield one hatched ``xx``."""
     layouts = list(dict.fromkeys(row["layout"] for row in rows))
-    series = list(dict.fromkeys((row["method"], row["validated_eta"]) for row in rows))
+    series = list(dict.fromkeys((row["method"], row["validated_eta"], row["pibt_shield"]) for row in rows))
     width = 0.8 / len(series)
     fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(layouts), 3.6))
-    for k, (method, validated) in enumerate(series):
-        cells = {row["layout"]: row for row in rows if (row["method"], row["validated_eta"]) == (method, validated)}
+    for k, (method, validated, shielded) in enumerate(series):
+        cells = {row["layout"]: row for row in rows
+                 if (row["method"], row["validated_eta"], row["pibt_shield"]) == (method, validated, shielded)}
         x = np.array([i for i, layout in enumerate(layouts) if layout in cells]) + (k - (len(series) - 1) / 2) * width
         values = [100 * cells[layout]["success"] for layout in layouts if layout in cells]
         spread = [100 * (cells[layout]["success_std"] or 0.0) for layout in layouts if layout in cells]
-        label = get_method(method).label + (", validated eta" if validated else "")
+        label = get_method(method).label + (", validated eta" if validated else "") + (", PIBT shield" if shielded else "")
+        hatch = "//" if validated else "xx" if shielded else None
         ax.bar(x, values, width, yerr=spread, capsize=2, color=METHOD_COLORS[method], label=label,
-               hatch="//" if validated else None, edgecolor="white" if validated else None)
+               hatch=hatch, edgecolor="white" if hatch else None)
     ax.set_xticks(range(len(layouts)), [f"{layout} ({next(r['n_agents'] for r in rows if r['layout'] == layout)} AGVs)"
                                         for layout in layouts])
     ax.set_ylabel("unseen tasks solved (%)")

@@ -12,8 +12,10 @@ options, and what they cost.
 * ``"random-tasks"``: beyond the paper, fleets that solve tasks they never saw. A*-QMIX and
   MAPPO train on a new random task every episode (``task="random"``, otherwise the paper
   plan's world and settings) for :data:`RANDOM_TASK_EPISODES` episodes; then every method,
-  CBS (10 s per task), LaCAM and the control included, is tested on the same 100 unseen tasks
-  (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`).
+  CBS (10 s per task), LaCAM, step-by-step PIBT and the control included, is tested on the
+  same 100 unseen tasks (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`), and the
+  learned fleets and the control once more through the PIBT shield
+  (:attr:`SweepPlan.pibt_shield_tests`).
 * ``"parked-distance"``: beyond the paper, the paper plan's three guided or A*-rewarded arms
   and the control with A*-distances measured around parked AGVs (:data:`PARKED_DISTANCE_ENV`,
   which the control follows too): on congested the static distance of the paper rates an
@@ -142,6 +144,10 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1
 LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"learned": 45e-6, "control": 25e-6, "step planner": 30e-6}
 )
+#: CPU seconds per AGV-step of a one-shot test through the PIBT shield, env step included, from
+#: ``python benchmarks/bench_shield.py`` (the control, idle machine): 95 us on congested with 16
+#: AGVs, 77 us with 32, 164 us on the MovingAI warehouse with 64.
+SHIELDED_TEST_SECONDS_PER_AGV_STEP = 100e-6
 #: The PIBT shield's progress patience of the lifelong plan's third test per fleet size (see
 #: :class:`sb3_agv.planners.CollisionShield`): 8 ended seed 2's jams with 64 AGVs on congested
 #: (docs/results/lifelong).
@@ -174,6 +180,9 @@ class SweepPlan:
             fleet; empty (default): the training fleet alone.
         progress_patience: the shield's progress patience of a third test per fleet size of
             the lifelong runs that are shielded (not step planners); None (default): none.
+        pibt_shield_tests: test the plan's one-shot learned and control runs whose AGVs park
+            (``on_target="stay"``) a second time, through the PIBT shield
+            (:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`); False (default): not.
     """
 
     name: str
@@ -188,6 +197,7 @@ class SweepPlan:
     test_steps: Optional[int] = None
     fleet_factors: tuple[int, ...] = ()
     progress_patience: Optional[int] = None
+    pibt_shield_tests: bool = False
 
     def with_env_options(self, options: Mapping[str, Any]) -> "SweepPlan":
         """The plan with ``options`` added to (or replacing) its env options, for every run.
@@ -245,8 +255,9 @@ class SweepPlan:
         Learned methods, controls and step planners get one run per seed (the latter two with
         no training episodes); a planner gets one run per layout (seed :data:`PLANNER_SEED`),
         since the task is fixed and the planners deterministic. Every run gets the plan's
-        ``env_kwargs``, and a lifelong run the plan's test steps, fleet sizes and (unless a step
-        planner) progress patience.
+        ``env_kwargs``, a lifelong run the plan's test steps, fleet sizes and (unless a step
+        planner) progress patience, and with :attr:`pibt_shield_tests` a one-shot learned or
+        control run whose AGVs park the shielded test.
 
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).
@@ -268,6 +279,7 @@ class SweepPlan:
         if not (layouts and methods and seeds):
             raise ValueError("the selection is empty: give at least one layout, method and seed")
         lifelong = self.env_kwargs.get("on_target") == "restart"
+        shielded = self.pibt_shield_tests and self.env_kwargs.get("on_target") == "stay"
         specs = []
         for layout in layouts:
             tests = {}
@@ -277,6 +289,7 @@ class SweepPlan:
             for method in methods:
                 entry = get_method(method)
                 progress = {"test_progress_patience": self.progress_patience} if lifelong and entry.kind != "step planner" else {}
+                shield = {"test_pibt_shield": True} if shielded and entry.kind in ("learned", "control") else {}
                 for seed in seeds if entry.seeded else (PLANNER_SEED,):
                     specs.append(
                         RunSpec(
@@ -289,6 +302,7 @@ class SweepPlan:
                             env_kwargs=self.env_kwargs,
                             **tests,
                             **progress,
+                            **shield,
                         )
                     )
         return specs
@@ -303,17 +317,24 @@ def _overridden(base: Hyperparameters, overrides: Mapping[str, Any], layout: str
 def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a run: :data:`RUN_CPU_SECONDS` scaled to its training budget
     (at least :data:`UNTRAINED_RUN_SECONDS`), or :data:`UNTRAINED_RUN_SECONDS` for planners
-    and controls; a lifelong run's is :func:`lifelong_run_cpu_seconds` (``retest_of``: the
-    complete run it re-tests). A layout or family missing from the table counts as the dearest
-    known run of its family (a pessimistic guess)."""
+    and controls, plus a shielded test's AGV-steps at :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP`
+    (a re-test of the complete run ``retest_of`` costs that alone); a lifelong run's is
+    :func:`lifelong_run_cpu_seconds`. A layout or family missing from the table counts as the
+    dearest known run of its family (a pessimistic guess)."""
     if spec.lifelong:
         return lifelong_run_cpu_seconds(spec, retest_of)
+    shielded = 0.0
+    if spec.test_pibt_shield:
+        steps = int(spec.env_kwargs.get("max_steps") or PAPER_ENV["max_steps"])  # the paper plan's where none is set
+        shielded = spec.eval_episodes * steps * spec.training_fleet * SHIELDED_TEST_SECONDS_PER_AGV_STEP
+    if retest_of is not None:
+        return max(UNTRAINED_RUN_SECONDS, shielded)
     if not spec.is_trained:
-        return UNTRAINED_RUN_SECONDS
+        return UNTRAINED_RUN_SECONDS + shielded
     family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
     known = [seconds for (_, name), seconds in RUN_CPU_SECONDS.items() if name == family]
     full = RUN_CPU_SECONDS.get((spec.layout, family), max(known))
-    return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES)
+    return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES) + shielded
 
 
 def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
@@ -419,14 +440,15 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
         "random-tasks": SweepPlan(
             name="random-tasks",
             description=f"train on random tasks ({RANDOM_TASK_EPISODES} episodes), test on 100 unseen tasks beside CBS, "
-            "LaCAM and the A*-greedy control",
+            "LaCAM, PIBT and the A*-greedy control, the fleets once more through the PIBT shield",
             layouts=LAYOUTS,
-            methods=("astar-qmix", "mappo", "cbs", "lacam", "astar-greedy"),
+            methods=("astar-qmix", "mappo", "cbs", "lacam", "pibt", "astar-greedy"),
             seeds=(0, 1, 2),
             episodes=RANDOM_TASK_EPISODES,
             eval_episodes=100,
             hyperparameters=random_task_hyperparameters,
             env_kwargs=RANDOM_TASK_ENV,
+            pibt_shield_tests=True,
         ),
         "parked-distance": SweepPlan(
             name="parked-distance",

@@ -2,9 +2,10 @@
 :func:`sb3_agv.evaluation.evaluate` on the layout's default task (or, for a run that trains on
 random tasks, on unseen ones: :data:`UNSEEN_TASK_SEED`), greedy, and write what it
 measured (``eval.json``) and the cells every AGV visited (``rollout.json``), both recorded by
-the harness. A lifelong run (``on_target="restart"``) is tested for throughput instead
-(:func:`evaluate_lifelong_and_record`). Importing it does not import torch, so planner runs
-start fast.
+the harness. A run with :attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield` is tested
+again through the PIBT shield (:func:`evaluate_through_shield_and_record`). A lifelong run
+(``on_target="restart"``) is tested for throughput instead (:func:`evaluate_lifelong_and_record`).
+Importing it does not import torch, so planner runs start fast.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any, Optional, Sequence
 
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.evaluation import evaluate
-from sb3_agv.experiments.runs import EVAL_FILE, ROLLOUT_FILE, LifelongTest, RunSpec, write_json
+from sb3_agv.experiments.runs import EVAL_FILE, ROLLOUT_FILE, SHIELD_EVAL_FILE, LifelongTest, RunSpec, write_json
 
 #: The env's reward distance when a method has none (planners, controls): the test metrics
 #: do not depend on it, only the rewards the env hands out do.
@@ -60,6 +61,15 @@ def untrained_fleet(spec: RunSpec, env: Optional[WarehouseEnv] = None):
     return make_control(spec.method, env, seed=spec.seed, **spec.hyperparameters)
 
 
+def fleet_on(spec: RunSpec, env: WarehouseEnv, model: Any = None):
+    """The fleet policy that drives ``env`` in a run's test: ``model``'s for ``env``'s fleet
+    (through ``policy_for`` where it has one), or for a run without a model its control or
+    step planner (:func:`untrained_fleet`)."""
+    if model is None:
+        return untrained_fleet(spec, env)
+    return model.policy_for(env) if hasattr(model, "policy_for") else model
+
+
 def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
     """Test ``method`` (the trained model, the run's planner or control) for ``spec.eval_episodes``
     episodes and write ``eval.json`` and ``rollout.json`` (the AGVs' cells in the last test
@@ -81,6 +91,30 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
         "paths": [[list(cell) for cell in path] for path in result.episodes[-1].paths],
     }
     (folder / ROLLOUT_FILE).write_text(json.dumps(rollout) + "\n")
+    return values
+
+
+def evaluate_through_shield_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
+    """The shielded test of a one-shot run (:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`):
+    the run's fleet (:func:`fleet_on`) on the same tasks as its first test, through the PIBT
+    shield for AGVs that park (:class:`sb3_agv.evaluation.PIBTShield` with ``stay=True``,
+    seeded with the run's seed, default patience), written to ``pibt_shield_eval.json``.
+
+    Args:
+        spec: the run.
+        folder: the run folder.
+        model: the trained model of a learned run; None for a control.
+
+    Returns:
+        the evaluation metrics as a dict (the content of ``pibt_shield_eval.json``).
+    """
+    from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
+
+    env = evaluation_env(spec)
+    shielded, suffix = with_stuck_agv_help(fleet_on(spec, env, model), env.grid, spec.seed, pibt_shield=True, stay=True)
+    values = evaluate(shielded, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
+                      name=spec.label + suffix).to_dict()
+    write_json(folder / SHIELD_EVAL_FILE, values)
     return values
 
 
@@ -125,10 +159,7 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None,
         fleet_tests = [test for test in spec.lifelong_tests if test[0] == n_agents]
         if any(test not in done for test in fleet_tests):
             env = evaluation_env(spec, n_agents=n_agents, **steps)
-            if model is None:
-                fleet = untrained_fleet(spec, env)
-            else:
-                fleet = model.policy_for(env) if hasattr(model, "policy_for") else model
+            fleet = fleet_on(spec, env, model)
         for test in fleet_tests:
             if test not in done:
                 _, pibt_shield, progress_patience = test

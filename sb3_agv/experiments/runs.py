@@ -14,9 +14,12 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
 * ``rollout.json``: the cells every AGV visits in one greedy episode (for the route figures);
   a lifelong run (:attr:`RunSpec.lifelong`) has none, and its ``eval.json`` holds throughput
   tests instead (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`);
+* ``pibt_shield_eval.json``: a one-shot run's second test (:attr:`RunSpec.test_pibt_shield`),
+  the same metrics on the same tasks with the fleet driven through the PIBT shield
+  (:func:`sb3_agv.experiments.rollout.evaluate_through_shield_and_record`);
 * ``complete.json``: the completion marker, written last. A folder without it is an
-  interrupted run and is redone from scratch by the next sweep. A complete lifelong run that a
-  plan now asks more tests of (:meth:`RunSpec.extends_tests_of`) is re-tested from its model,
+  interrupted run and is redone from scratch by the next sweep. A complete run that a plan
+  now asks more tests of (:meth:`RunSpec.extends_tests_of`) is re-tested from its model,
   keeping what it recorded (:func:`sb3_agv.experiments.worker.execute_run`);
 * ``eta_selection.json``: a guided random-task run's test-time eta chosen on validation tasks
   and its test at that eta, written after the run by ``sb3-agv select-eta``
@@ -27,7 +30,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
 from typing import Any, Iterable, Literal, Mapping, Optional, Union
@@ -46,6 +49,7 @@ EVAL_FILE = "eval.json"
 ROLLOUT_FILE = "rollout.json"
 COMPLETE_FILE = "complete.json"
 ETA_SELECTION_FILE = "eta_selection.json"
+SHIELD_EVAL_FILE = "pibt_shield_eval.json"
 
 RunStatus = Literal["complete", "interrupted", "missing", "retest"]
 #: A lifelong test: ``(AGVs, through the PIBT shield, the shield's progress patience or None)``.
@@ -90,6 +94,10 @@ class RunSpec:
             the PIBT shield with this progress patience (see
             :class:`sb3_agv.planners.CollisionShield`); None (default): no such test. Not for
             a step planner, which is never shielded.
+        test_pibt_shield: a one-shot run whose AGVs park (``on_target="stay"``, not lifelong)
+            of a learned method or the control: after its test, the same tasks again with the
+            fleet driven through the PIBT shield (``pibt_shield_eval.json``); False (default):
+            the one test. Not for planners and step planners, whose steps are conflict-free.
 
     Raises:
         ValueError: an unknown layout or method, a negative budget, a learned method with
@@ -97,7 +105,8 @@ class RunSpec:
             are not JSON values, an env option not in :data:`ENV_OPTIONS`, a step planner in
             a world whose AGVs park or leave, a planner in a lifelong world, MAPPO tested at
             another fleet size than its own, or test steps, fleets or a progress patience for a
-            run that is not lifelong (or below 1), or a progress patience for a step planner.
+            run that is not lifelong (or below 1), a progress patience for a step planner, or
+            a shielded test of a run that is not a learned or control run whose AGVs park.
     """
 
     layout: str
@@ -110,6 +119,7 @@ class RunSpec:
     test_steps: Optional[int] = None
     test_fleets: tuple[int, ...] = ()
     test_progress_patience: Optional[int] = None
+    test_pibt_shield: bool = False
 
     def __post_init__(self):
         if self.layout not in LAYOUTS:
@@ -125,10 +135,13 @@ class RunSpec:
             raise ValueError(f"run {self.method} on {self.layout}: unknown env option(s) {', '.join(unknown)}; "
                              f"a plan may set {', '.join(ENV_OPTIONS)}")
         on_target = self.env_kwargs.get("on_target", "nothing")
-        if self.method_entry.kind == "step planner" and on_target not in ON_MAP_ON_TARGET:
-            raise ValueError(f"run {self.method} on {self.layout}: a sweep runs a step planner on fleets that stay on "
-                             f"the map (on_target {' or '.join(ON_MAP_ON_TARGET)}), not on_target={on_target!r}; "
-                             "test it on one-shot tasks with sb3-agv evaluate")
+        if self.method_entry.kind == "step planner" and on_target not in (*ON_MAP_ON_TARGET, "stay"):
+            raise ValueError(f"run {self.method} on {self.layout}: a step planner drives fleets that stay on the map "
+                             f"(on_target {', '.join(ON_MAP_ON_TARGET)} or stay), not on_target={on_target!r}")
+        if self.test_pibt_shield and (on_target != "stay" or self.method_entry.kind not in ("learned", "control")):
+            raise ValueError(f"run {self.method} on {self.layout}: the shielded test is for learned and control fleets "
+                             f"whose AGVs park at their goals (on_target='stay'), not a {self.method_entry.kind} with "
+                             f"on_target={on_target!r}")
         if self.is_planner and self.lifelong:
             raise ValueError(f"run {self.method} on {self.layout}: a planner solves one-shot tasks, and a lifelong "
                              "world (on_target='restart') has none; its yardstick is the step planner pibt")
@@ -208,12 +221,15 @@ class RunSpec:
         return tuple((n_agents, *shield) for n_agents in self.lifelong_fleets for shield in shields)
 
     def extends_tests_of(self, stored: "RunSpec") -> bool:
-        """Whether this lifelong run is ``stored`` with more tests (a superset of its
-        :attr:`lifelong_tests`, from more fleet sizes or a progress patience) and otherwise the
-        same: training, streams and their length. Such a complete run is re-tested from its
-        model instead of made again (status ``"retest"`` of :func:`run_status`)."""
+        """Whether this run is ``stored`` with more tests and otherwise the same (training, test
+        tasks or streams and their length): a lifelong run with a superset of its
+        :attr:`lifelong_tests` (from more fleet sizes or a progress patience), or a one-shot run
+        that adds the shielded test (:attr:`test_pibt_shield`). Such a complete run is re-tested
+        from its model instead of made again (status ``"retest"`` of :func:`run_status`)."""
+        if not self.lifelong:
+            return self.test_pibt_shield and not stored.test_pibt_shield and replace(self, test_pibt_shield=False) == stored
         test_fields = {"test_fleets": None, "test_progress_patience": None}
-        return (self.lifelong and stored.lifelong
+        return (stored.lifelong
                 and {**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
                 and set(stored.lifelong_tests) <= set(self.lifelong_tests))
 
@@ -239,6 +255,8 @@ class RunSpec:
             "env_kwargs": dict(self.env_kwargs),
             **({"test_steps": self.test_steps, "test_fleets": list(self.test_fleets),
                 "test_progress_patience": self.test_progress_patience} if self.lifelong else {}),
+            # only when set, so that the configs of runs made before the shielded test still match
+            **({"test_pibt_shield": True} if self.test_pibt_shield else {}),
         }
 
     @classmethod
@@ -263,6 +281,7 @@ class RunSpec:
             test_steps=data.get("test_steps"),
             test_fleets=tuple(data.get("test_fleets", ())),
             test_progress_patience=data.get("test_progress_patience"),
+            test_pibt_shield=bool(data.get("test_pibt_shield", False)),
         )
 
 
@@ -281,8 +300,8 @@ def read_spec(folder: Union[str, PathLike]) -> RunSpec:
 
 def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> RunStatus:
     """Whether the run in ``folder`` is ``"complete"`` (its marker exists), ``"interrupted"``
-    (the folder exists without a marker), ``"missing"``, or ``"retest"``: a complete lifelong
-    run that ``spec`` asks more tests of (:meth:`RunSpec.extends_tests_of`).
+    (the folder exists without a marker), ``"missing"``, or ``"retest"``: a complete run that
+    ``spec`` asks more tests of (:meth:`RunSpec.extends_tests_of`).
 
     Args:
         folder: the run folder.
@@ -374,6 +393,9 @@ class RunRecord:
         eta_selection: the ``eta_selection.json`` content (the test-time eta chosen on
             validation tasks and the test at it, see
             :func:`sb3_agv.experiments.eta_selection.select_eta`), or None when there is none.
+        shield_evaluation: the ``pibt_shield_eval.json`` metrics (the test through the PIBT
+            shield, :attr:`RunSpec.test_pibt_shield`), in the current definitions, or None when
+            the run has none.
     """
 
     folder: Path
@@ -383,6 +405,7 @@ class RunRecord:
     rollout: Optional[dict]
     seconds: Optional[float] = None
     eta_selection: Optional[dict] = None
+    shield_evaluation: Optional[dict] = None
 
 
 def load_run(folder: Union[str, PathLike]) -> RunRecord:
@@ -396,7 +419,7 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         raise ValueError(f"{folder} is not a complete run (no {COMPLETE_FILE})")
     spec = read_spec(folder)
     progress = read_progress(folder / PROGRESS_FILE) if spec.is_trained else None
-    rollout_path = folder / ROLLOUT_FILE
+    rollout_path, shield_path = folder / ROLLOUT_FILE, folder / SHIELD_EVAL_FILE
     return RunRecord(
         folder=folder,
         spec=spec,
@@ -405,6 +428,7 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         rollout=read_json(rollout_path) if rollout_path.exists() else None,
         seconds=read_json(folder / COMPLETE_FILE).get("seconds"),
         eta_selection=read_eta_selection(folder),
+        shield_evaluation=upgrade_evaluation(read_json(shield_path)) if shield_path.exists() else None,
     )
 
 

@@ -14,11 +14,14 @@ its seeds (each seed's test counts once):
 * **tasks vs CBS**: how many tasks those ratios are taken over (summed over seeds);
 * **ms / step**: wall-clock milliseconds per fleet step of the test, the method's decisions or
   planning included (a planner's search is spread over the steps of its plan);
-* **beats control**: a learned method's mean success above the control's.
+* **beats control**: a learned method's mean success above the control's (through the PIBT
+  shield: above the shielded control's).
 
 A guided method whose runs all have a test-time eta chosen on validation tasks
 (:mod:`~sb3_agv.experiments.eta_selection`) gets a second row, the same measures of its tests
-at that eta.
+at that eta; a method whose runs all have a shielded test
+(:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`) a row of that test, "through the
+PIBT shield" (its fleet's moves made conflict-free by PIBT, at the model's own eta).
 """
 
 from __future__ import annotations
@@ -76,10 +79,11 @@ def ratios_to_reference(
 
 
 def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
-    """One dict per (layout, method) with the measures of the module docstring, and a second
-    one (``validated_eta`` True, the chosen etas in its ``label``) for a guided method whose
-    runs all have a test-time eta chosen on validation tasks (``sb3-agv select-eta``): their
-    tests at that eta, on the same unseen tasks.
+    """One dict per (layout, method) with the measures of the module docstring, a second one
+    (``validated_eta`` True, the chosen etas in its ``label``) for a guided method whose runs
+    all have a test-time eta chosen on validation tasks (``sb3-agv select-eta``): their tests
+    at that eta, and one more (``pibt_shield`` True) for a method whose runs all have a
+    shielded test: that test; all on the same unseen tasks.
 
     Raises:
         ValueError: the runs of one layout were tested on different numbers of tasks (they
@@ -96,23 +100,27 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
         reference = groups.get((layout, REFERENCE))
         reference_episodes = reference[0].evaluation["episodes"] if reference else None
         label = get_method(method).label
-        rows.append(_row(layout, method, label, [run.evaluation for run in runs], reference_episodes, False))
+        rows.append(_row(layout, method, label, [run.evaluation for run in runs], reference_episodes))
         if all(run.eta_selection is not None for run in runs):
             chosen = ", ".join(f"{run.eta_selection['eta']:g}" for run in runs)
             rows.append(_row(layout, method, f"{label}, eta {chosen} (validated)",
-                             [run.eta_selection["evaluation"] for run in runs], reference_episodes, True))
-    control = {row["layout"]: row["success"] for row in rows if row["method"] == CONTROL}
+                             [run.eta_selection["evaluation"] for run in runs], reference_episodes, validated_eta=True))
+        if all(run.shield_evaluation is not None for run in runs):
+            rows.append(_row(layout, method, f"{label}, PIBT shield", [run.shield_evaluation for run in runs],
+                             reference_episodes, pibt_shield=True))
+    control = {(row["layout"], row["pibt_shield"]): row["success"] for row in rows if row["method"] == CONTROL}
     for row in rows:
-        row["beats_control"] = (row["success"] > control[row["layout"]]
-                                if row["method"] in LEARNED_METHODS and row["layout"] in control else None)
+        versus = control.get((row["layout"], row["pibt_shield"]))
+        row["beats_control"] = row["success"] > versus if row["method"] in LEARNED_METHODS and versus is not None else None
     return rows
 
 
 def _row(layout: str, method: str, label: str, tests: Sequence[dict], reference: Optional[Sequence[dict]],
-         validated_eta: bool) -> dict:
+         validated_eta: bool = False, pibt_shield: bool = False) -> dict:
     """One row of :func:`unseen_task_rows`: the measures over ``tests`` (per seed, the harness's
     metrics of its test, as in ``eval.json``), against CBS's episodes ``reference``;
-    ``validated_eta`` says whether the tests are at the validated test-time eta."""
+    ``validated_eta`` says whether the tests are at the validated test-time eta, ``pibt_shield``
+    whether they went through the PIBT shield."""
     success = [float(np.mean([e["success"] for e in test["episodes"]])) for test in tests]
     makespan_ratio, soc_ratio, pairs = ratios_to_reference([test["episodes"] for test in tests], reference)
     steps = sum(e["length"] for test in tests for e in test["episodes"])
@@ -122,6 +130,7 @@ def _row(layout: str, method: str, label: str, tests: Sequence[dict], reference:
         "method": method,
         "label": label,
         "validated_eta": validated_eta,
+        "pibt_shield": pibt_shield,
         "n_agents": tests[0]["n_agents"],
         "seeds": len(tests),
         "tasks": len(tests[0]["episodes"]),

@@ -6,9 +6,10 @@ of a local sweep: ``CONFIG`` is the run's ``config.json`` content (a
 interpreter per run keeps runs independent of each other and of the caller's main module (a
 script, a notebook, a test runner). The Ray backend calls :func:`execute_run_to_files`.
 
-A complete lifelong run that the spec asks more tests of (status ``"retest"`` of
-:func:`~sb3_agv.experiments.runs.run_status`) is not made again: its saved model (or its
-control or step planner) runs the tests it lacks, and what it recorded stays.
+A complete run that the spec asks more tests of (status ``"retest"`` of
+:func:`~sb3_agv.experiments.runs.run_status`: a lifelong run's fleet sizes or progress
+patience, a one-shot run's shielded test) is not made again: its saved model (or its control
+or step planner) runs the tests it lacks, and what it recorded stays.
 """
 
 from __future__ import annotations
@@ -22,7 +23,12 @@ from os import PathLike
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
-from sb3_agv.experiments.rollout import evaluate_and_record, evaluate_lifelong_and_record, untrained_fleet
+from sb3_agv.experiments.rollout import (
+    evaluate_and_record,
+    evaluate_lifelong_and_record,
+    evaluate_through_shield_and_record,
+    untrained_fleet,
+)
 from sb3_agv.experiments.runs import (
     COMPLETE_FILE,
     CONFIG_FILE,
@@ -38,8 +44,9 @@ from sb3_agv.experiments.runs import (
 
 def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     """Do the run: train (or plan, or build the control or step planner), save, evaluate (a
-    lifelong run for throughput), and write the marker last; or re-test a complete lifelong
-    run that ``spec`` asks more tests of (:func:`retest_run`).
+    lifelong run for throughput; with ``spec.test_pibt_shield`` once more through the PIBT
+    shield), and write the marker last; or re-test a complete run that ``spec`` asks more
+    tests of (:func:`retest_run`).
 
     Otherwise whatever ``folder`` held before is removed first, so an interrupted run starts
     over. Torch is limited to one thread: runs of a sweep run side by side, one per core.
@@ -73,20 +80,24 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         evaluate_and_record(spec, folder, make_planner(spec.method, **spec.hyperparameters))
     else:
         evaluate_and_record(spec, folder, model if model is not None else untrained_fleet(spec))
+        if spec.test_pibt_shield:
+            evaluate_through_shield_and_record(spec, folder, model)
     marker = {"seconds": time.perf_counter() - start, "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     write_json(folder / COMPLETE_FILE, marker)
     return marker
 
 
 def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
-    """Run the tests of ``spec`` that the complete lifelong run in ``folder`` lacks (it was made
-    with fewer, :meth:`~sb3_agv.experiments.runs.RunSpec.extends_tests_of`), from its saved
-    model for a learned run, and rewrite ``eval.json`` (its recorded tests kept, in ``spec``'s
-    order), ``config.json`` (``spec``) and the marker, last.
+    """Run the tests of ``spec`` that the complete run in ``folder`` lacks (it was made with
+    fewer, :meth:`~sb3_agv.experiments.runs.RunSpec.extends_tests_of`), from its saved model
+    for a learned run: a lifelong run's are added to ``eval.json`` (its recorded tests kept, in
+    ``spec``'s order), a one-shot run's shielded test goes to ``pibt_shield_eval.json``. Then
+    ``config.json`` (``spec``) and the marker are rewritten, the marker last.
 
-    A re-test is an addition: the streams are seeded as in the first test, and the model
-    saved after training drives them as the trained one did, so a re-tested run holds what
-    the run made with ``spec`` from the start would (a test in tests/test_lifelong_sweep.py).
+    A re-test is an addition: the tasks and streams are seeded as in the first test, and the
+    model saved after training drives them as the trained one did, so a re-tested run holds
+    what the run made with ``spec`` from the start would (tests in tests/test_lifelong_sweep.py
+    and tests/test_one_shot_shield.py).
 
     Returns:
         The content of ``complete.json``: the run's marker, with ``retested`` (a UTC timestamp)
@@ -97,7 +108,10 @@ def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     folder = Path(folder)
     start = time.perf_counter()
     model = load_model(folder / MODEL_FILE) if spec.is_trained else None
-    evaluate_lifelong_and_record(spec, folder, model, recorded=read_json(folder / EVAL_FILE)["lifelong"])
+    if spec.lifelong:
+        evaluate_lifelong_and_record(spec, folder, model, recorded=read_json(folder / EVAL_FILE)["lifelong"])
+    else:
+        evaluate_through_shield_and_record(spec, folder, model)
     write_json(folder / CONFIG_FILE, spec.to_dict())
     marker = {**read_json(folder / COMPLETE_FILE), "retested": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
               "retest_seconds": time.perf_counter() - start}
