@@ -14,6 +14,7 @@ from sb3_agv.cli import main
 from sb3_agv.envs import GridMap, make_env
 from sb3_agv.envs.actions import DOWN, RIGHT, STOP
 from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
+from sb3_agv.experiments.eta_selection import select_eta_below
 from sb3_agv.experiments.plans import get_plan, run_cpu_seconds
 from sb3_agv.experiments.runs import EVAL_FILE, SHIELD_EVAL_FILE, RunSpec, load_run, read_spec
 from sb3_agv.experiments.sweep import plan_sweep, run_sweep
@@ -207,6 +208,8 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
                      seeds=[0])
     assert len(made.completed) == 4 and not made.failed
     before = {method: (root / "simple" / method / "seed_0" / EVAL_FILE).read_text() for method in fleets}
+    [(_, unshielded, _)] = select_eta_below(root, [0.1, 1], validation_tasks=2)
+    assert "pibt_shield_evaluation" not in unshielded
     planned = {run.spec.method: run for run in plan_sweep(one_shot_plan(True), root, ["simple"], [*fleets, "cbs", "pibt"], [0])}
     assert {method: run.status for method, run in planned.items()} == {
         "astar-qmix": "retest", "astar-greedy": "retest", "cbs": "complete", "pibt": "complete"}
@@ -224,9 +227,16 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
         assert shielded["n_episodes"] == 3 and shielded["intervention_rate"] == 0.0 and shielded["executed_collisions"] == 0
         assert ", PIBT shield, patience" in shielded["method"]
         assert load_run(folder).spec == planned[method].spec
-    rows = {(row["method"], row["pibt_shield"]): row for row in build_unseen_report(root).rows}
-    assert set(rows) == {("astar-qmix", False), ("astar-qmix", True), ("astar-greedy", False), ("astar-greedy", True),
-                         ("cbs", False), ("pibt", False)}
+    # the eta chosen before the shielded test existed gets that test at it, as a selection made after it has
+    [(_, added, made)] = select_eta_below(root, [0.1, 1], validation_tasks=2)
+    [(_, selected, _)] = select_eta_below(fresh, [0.1, 1], validation_tasks=2)
+    assert made and {**added, "pibt_shield_evaluation": None} == {**unshielded, "pibt_shield_evaluation": None}
+    assert measured(added["pibt_shield_evaluation"]) == measured(selected["pibt_shield_evaluation"])
+    rows = {(row["method"], row["validated_eta"], row["pibt_shield"]): row for row in build_unseen_report(root).rows}
+    assert set(rows) == {("astar-qmix", False, False), ("astar-qmix", False, True), ("astar-qmix", True, False),
+                         ("astar-qmix", True, True), ("astar-greedy", False, False), ("astar-greedy", False, True),
+                         ("cbs", False, False), ("pibt", False, False)}
+    rows = {(method, shielded): row for (method, validated, shielded), row in rows.items() if not validated}
     assert rows["astar-greedy", True]["label"] == "A*-greedy (no learning), PIBT shield"
     shielded_control = rows["astar-greedy", True]["success"]
     assert rows["astar-qmix", True]["beats_control"] == (rows["astar-qmix", True]["success"] > shielded_control)

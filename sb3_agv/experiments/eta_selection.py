@@ -9,7 +9,9 @@ random tasks whose reset seeds follow the run's test tasks' (``UNSEEN_TASK_SEED 
 eval_episodes + k`` for ``k < validation_tasks``), so they are disjoint from the test (and, as
 every unseen task, from training). The chosen eta solves the most validation tasks (a tie goes
 to the smallest such eta: the least weight on G over the learned values); the run is then
-tested at it on its own test tasks, as its sweep tested it at the trained eta.
+tested at it on its own test tasks, as its sweep tested it at the trained eta, and where the
+sweep tested it through the PIBT shield too
+(:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`), so is it at the chosen eta.
 
 The result goes to the run folder's ``eta_selection.json``
 (:data:`~sb3_agv.experiments.runs.ETA_SELECTION_FILE`), which the unseen-task report reads
@@ -24,7 +26,7 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 from sb3_agv.evaluation import evaluate
-from sb3_agv.experiments.rollout import evaluation_env, evaluation_seed
+from sb3_agv.experiments.rollout import evaluate_through_shield, evaluation_env, evaluation_seed
 from sb3_agv.experiments.runs import (
     ETA_SELECTION_FILE,
     MODEL_FILE,
@@ -81,8 +83,9 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
         The content of ``eta_selection.json``: ``etas`` (the candidates, sorted),
         ``validation_tasks``, ``first_validation_seed``, ``validation_solved`` (per
         candidate, in that order, the validation tasks solved), ``training_eta``, ``eta``
-        (the chosen one) and ``evaluation`` (the harness's metrics of the test at ``eta``, as
-        in ``eval.json``).
+        (the chosen one), ``evaluation`` (the harness's metrics of the test at ``eta``, as
+        in ``eval.json``) and for a run with a shielded test ``pibt_shield_evaluation`` (that
+        test at ``eta``).
 
     Raises:
         ValueError: the run is not complete, not a random-task run or not of a guided method
@@ -120,6 +123,21 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
         "eta": chosen,
         "evaluation": test.to_dict(),
     }
+    if spec.test_pibt_shield:
+        selection["pibt_shield_evaluation"] = evaluate_through_shield(spec, model)  # model.eta is the chosen one
+    write_json(folder / ETA_SELECTION_FILE, selection)
+    return selection
+
+
+def add_shielded_test(folder: Union[str, PathLike], selection: dict) -> dict:
+    """``selection`` (the run's ``eta_selection.json``, made before the run had a shielded test)
+    with ``pibt_shield_evaluation`` added, the shielded test at its chosen eta, written back."""
+    from sb3_agv.qmix import QMIX  # torch: only here, not for the report
+
+    folder = Path(folder)
+    model = QMIX.load(folder / MODEL_FILE)
+    model.eta = selection["eta"]
+    selection = {**selection, "pibt_shield_evaluation": evaluate_through_shield(read_spec(folder), model)}
     write_json(folder / ETA_SELECTION_FILE, selection)
     return selection
 
@@ -134,9 +152,10 @@ def select_eta_below(
     """:func:`select_eta` for every selectable run below the sweep root ``root``.
 
     A run whose ``eta_selection.json`` was made with the same candidates and number of
-    validation tasks is kept (the test is deterministic), unless ``redo``; one made with
-    other settings is made again. A run without its ``model.zip`` (a sweep root may keep only
-    some models) is listed with no selection.
+    validation tasks is kept (the test is deterministic), unless ``redo``, and gets the shielded
+    test at its chosen eta where the run has one and the selection lacks it
+    (:func:`add_shielded_test`); one made with other settings is made again. A run without its
+    ``model.zip`` (a sweep root may keep only some models) is listed with no selection.
 
     Args:
         root: the sweep root.
@@ -145,7 +164,8 @@ def select_eta_below(
         redo: make every selection again.
 
     Returns:
-        Per run, in folder order: ``(folder, selection, made)``, ``made`` False for a kept one;
+        Per run, in folder order: ``(folder, selection, made)``, ``made`` False for a kept one
+        (True where it got its shielded test);
         ``selection`` is None for a run without its model.
 
     Raises:
@@ -161,7 +181,10 @@ def select_eta_below(
     for folder in folders:
         kept = None if redo else read_eta_selection(folder)
         if kept is not None and kept.get("etas") == wanted and kept.get("validation_tasks") == validation_tasks:
-            results.append((folder, kept, False))
+            if read_spec(folder).test_pibt_shield and "pibt_shield_evaluation" not in kept:
+                results.append((folder, add_shielded_test(folder, kept), True))
+            else:
+                results.append((folder, kept, False))
         elif not (folder / MODEL_FILE).is_file():
             results.append((folder, None, False))
         else:
@@ -169,4 +192,4 @@ def select_eta_below(
     return results
 
 
-__all__ = ["VALIDATION_TASKS", "candidate_etas", "has_test_time_eta", "is_selectable", "select_eta", "select_eta_below"]
+__all__ = ["VALIDATION_TASKS", "add_shielded_test", "candidate_etas", "has_test_time_eta", "is_selectable", "select_eta", "select_eta_below"]

@@ -207,7 +207,7 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
     """Grouped bars of :func:`sb3_agv.experiments.unseen.unseen_task_rows`: per layout, the
     success rate on unseen tasks of each method (error bars: standard deviation over seeds); a
     method's tests at its validated test-time eta are a bar of its colour hatched ``//`` beside
-    its own, its tests through the PIBT shield one hatched ``xx``."""
+    its own, its tests through the PIBT shield one hatched ``xx`` (both: ``//xx``)."""
     layouts = list(dict.fromkeys(row["layout"] for row in rows))
     series = list(dict.fromkeys((row["method"], row["validated_eta"], row["pibt_shield"]) for row in rows))
     width = 0.8 / len(series)
@@ -219,7 +219,7 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
         values = [100 * cells[layout]["success"] for layout in layouts if layout in cells]
         spread = [100 * (cells[layout]["success_std"] or 0.0) for layout in layouts if layout in cells]
         label = get_method(method).label + (", validated eta" if validated else "") + (", PIBT shield" if shielded else "")
-        hatch = "//" if validated else "xx" if shielded else None
+        hatch = ("//" if validated else "") + ("xx" if shielded else "") or None
         ax.bar(x, values, width, yerr=spread, capsize=2, color=METHOD_COLORS[method], label=label,
                hatch=hatch, edgecolor="white" if hatch else None)
     ax.set_xticks(range(len(layouts)), [f"{layout} ({next(r['n_agents'] for r in rows if r['layout'] == layout)} AGVs)"

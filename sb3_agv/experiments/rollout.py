@@ -3,7 +3,7 @@
 random tasks, on unseen ones: :data:`UNSEEN_TASK_SEED`), greedy, and write what it
 measured (``eval.json``) and the cells every AGV visited (``rollout.json``), both recorded by
 the harness. A run with :attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield` is tested
-again through the PIBT shield (:func:`evaluate_through_shield_and_record`). A lifelong run
+again through the PIBT shield (:func:`evaluate_through_shield`). A lifelong run
 (``on_target="restart"``) is tested for throughput instead (:func:`evaluate_lifelong_and_record`).
 Importing it does not import torch, so planner runs start fast.
 """
@@ -94,26 +94,30 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
     return values
 
 
-def evaluate_through_shield_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
+def evaluate_through_shield(spec: RunSpec, model: Any = None) -> dict:
     """The shielded test of a one-shot run (:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`):
-    the run's fleet (:func:`fleet_on`) on the same tasks as its first test, through the PIBT
-    shield for AGVs that park (:class:`sb3_agv.evaluation.PIBTShield` with ``stay=True``,
-    seeded with the run's seed, default patience), written to ``pibt_shield_eval.json``.
+    the run's fleet (:func:`fleet_on`; ``model`` at its current eta) on the same tasks as its
+    first test, through the PIBT shield for AGVs that park (:class:`sb3_agv.evaluation.PIBTShield`
+    with ``stay=True``, seeded with the run's seed, default patience).
 
     Args:
         spec: the run.
-        folder: the run folder.
         model: the trained model of a learned run; None for a control.
 
     Returns:
-        the evaluation metrics as a dict (the content of ``pibt_shield_eval.json``).
+        the evaluation metrics as a dict (as in ``eval.json``).
     """
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
     env = evaluation_env(spec)
     shielded, suffix = with_stuck_agv_help(fleet_on(spec, env, model), env.grid, spec.seed, pibt_shield=True, stay=True)
-    values = evaluate(shielded, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
-                      name=spec.label + suffix).to_dict()
+    return evaluate(shielded, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
+                    name=spec.label + suffix).to_dict()
+
+
+def evaluate_through_shield_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
+    """:func:`evaluate_through_shield`, written to ``folder/pibt_shield_eval.json``; returns its content."""
+    values = evaluate_through_shield(spec, model)
     write_json(folder / SHIELD_EVAL_FILE, values)
     return values
 

@@ -21,7 +21,8 @@ A guided method whose runs all have a test-time eta chosen on validation tasks
 (:mod:`~sb3_agv.experiments.eta_selection`) gets a second row, the same measures of its tests
 at that eta; a method whose runs all have a shielded test
 (:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`) a row of that test, "through the
-PIBT shield" (its fleet's moves made conflict-free by PIBT, at the model's own eta).
+PIBT shield" (its fleet's moves made conflict-free by PIBT), at the model's own eta and, where
+the selection made it, at the validated one.
 """
 
 from __future__ import annotations
@@ -83,7 +84,8 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
     (``validated_eta`` True, the chosen etas in its ``label``) for a guided method whose runs
     all have a test-time eta chosen on validation tasks (``sb3-agv select-eta``): their tests
     at that eta, and one more (``pibt_shield`` True) for a method whose runs all have a
-    shielded test: that test; all on the same unseen tasks.
+    shielded test: that test (and where the eta selections have it, that test at the validated
+    eta); all on the same unseen tasks.
 
     Raises:
         ValueError: the runs of one layout were tested on different numbers of tasks (they
@@ -101,13 +103,18 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
         reference_episodes = reference[0].evaluation["episodes"] if reference else None
         label = get_method(method).label
         rows.append(_row(layout, method, label, [run.evaluation for run in runs], reference_episodes))
-        if all(run.eta_selection is not None for run in runs):
-            chosen = ", ".join(f"{run.eta_selection['eta']:g}" for run in runs)
-            rows.append(_row(layout, method, f"{label}, eta {chosen} (validated)",
-                             [run.eta_selection["evaluation"] for run in runs], reference_episodes, validated_eta=True))
         if all(run.shield_evaluation is not None for run in runs):
             rows.append(_row(layout, method, f"{label}, PIBT shield", [run.shield_evaluation for run in runs],
                              reference_episodes, pibt_shield=True))
+        if all(run.eta_selection is not None for run in runs):
+            chosen = ", ".join(f"{run.eta_selection['eta']:g}" for run in runs)
+            validated = f"{label}, eta {chosen} (validated)"
+            rows.append(_row(layout, method, validated, [run.eta_selection["evaluation"] for run in runs],
+                             reference_episodes, validated_eta=True))
+            if all("pibt_shield_evaluation" in run.eta_selection for run in runs):
+                rows.append(_row(layout, method, f"{validated}, PIBT shield",
+                                 [run.eta_selection["pibt_shield_evaluation"] for run in runs], reference_episodes,
+                                 validated_eta=True, pibt_shield=True))
     control = {(row["layout"], row["pibt_shield"]): row["success"] for row in rows if row["method"] == CONTROL}
     for row in rows:
         versus = control.get((row["layout"], row["pibt_shield"]))
