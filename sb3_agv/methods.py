@@ -14,8 +14,9 @@ Kinds:
 * ``"control"``: neither trained nor searching (the A*-greedy fleet the paper lacks, which
   shows what the A*-distances alone achieve); it breaks ties at random, so it runs per seed;
 * ``"step planner"``: searches one fleet step at a time as a fleet policy (lifelong PIBT, the
-  yardstick of lifelong operation), for fleets that all stay on the map (``on_target``
-  ``"nothing"`` or ``"restart"``); it breaks ties at random, so it runs per seed.
+  yardstick of lifelong operation), for fleets that stay on the map (``on_target``
+  ``"nothing"`` or ``"restart"``) or park at their goals (``"stay"``, one-shot tasks); it breaks
+  ties at random, so it runs per seed.
 """
 
 from __future__ import annotations
@@ -94,10 +95,11 @@ LEARNED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items(
 PLANNER_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "planner")
 #: Controls: untrained fleets every learned method must beat (not in the paper).
 CONTROL_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "control")
-#: Step planners: one-step search as a fleet policy, for fleets that stay on the map.
+#: Step planners: one-step search as a fleet policy, for fleets that stay on the map or park.
 STEP_PLANNER_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "step planner")
-#: Methods that run where AGVs park at their goals (``on_target="stay"``, the paper plan's
-#: world): every method but the step planners.
+#: The methods of the paper plan's comparison, where AGVs park at their goals
+#: (``on_target="stay"``): every method but the step planners (which drive that world too, but
+#: the random-task plan is where they are compared).
 PARKING_METHODS: tuple[str, ...] = tuple(name for name in METHOD_NAMES if name not in STEP_PLANNER_METHODS)
 #: Methods run once per seed (learned methods and controls).
 SEEDED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.seeded)

@@ -211,7 +211,7 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
     layouts = list(dict.fromkeys(row["layout"] for row in rows))
     series = list(dict.fromkeys((row["method"], row["validated_eta"], row["pibt_shield"]) for row in rows))
     width = 0.8 / len(series)
-    fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(layouts), 3.6))
+    fig, ax = plt.subplots(figsize=(4.6 + 1.6 * len(layouts), 3.6))
     for k, (method, validated, shielded) in enumerate(series):
         cells = {row["layout"]: row for row in rows
                  if (row["method"], row["validated_eta"], row["pibt_shield"]) == (method, validated, shielded)}
@@ -226,9 +226,9 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
                                         for layout in layouts])
     ax.set_ylabel("unseen tasks solved (%)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=7, loc="lower left")
+    fig.legend(fontsize=7, loc="center right")  # beside the bars: below them it would hide the short ones
     ax.set_title("Trained on random tasks, tested on tasks never seen")
-    return save_figure(fig, path)
+    return save_figure(fig, path, rect=(0, 0, 1 - 2.4 / fig.get_figwidth(), 1))
 
 
 def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:

@@ -103,7 +103,7 @@ class RunSpec:
         ValueError: an unknown layout or method, a negative budget, a learned method with
             no training episodes (or another with some), hyperparameters or env options that
             are not JSON values, an env option not in :data:`ENV_OPTIONS`, a step planner in
-            a world whose AGVs park or leave, a planner in a lifelong world, MAPPO tested at
+            a world whose AGVs leave the map, a planner in a lifelong world, MAPPO tested at
             another fleet size than its own, or test steps, fleets or a progress patience for a
             run that is not lifelong (or below 1), a progress patience for a step planner, or
             a shielded test of a run that is not a learned or control run whose AGVs park.
