@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Optional
 
 from rich.console import Console
 from rich.markup import escape
@@ -209,21 +210,25 @@ def _print_eta_selections(console: Console, root: Path, results, etas: list[floa
 
     etas = candidate_etas(etas, validation_tasks)  # the columns, in the order of validation_solved
     table = Table(title=f"tasks solved: validation ({validation_tasks} per run) at each eta, then the run's "
-                        "test at the trained and at the chosen eta")
+                        "test at the trained and at the chosen eta, and through the PIBT shield at the chosen eta")
     for column in ("run", "trained eta", *(f"validation, eta {eta:g}" for eta in etas), "chosen eta",
-                   "test, trained eta", "test, chosen eta", "made"):
+                   "test, trained eta", "test, chosen eta", "shielded, chosen eta", "made"):
         table.add_column(column, overflow="fold")
+
+    def solved(evaluation: Optional[dict]) -> str:  # "-": no such test
+        if evaluation is None:
+            return "-"
+        return f"{sum(e['success'] for e in evaluation['episodes'])} of {len(evaluation['episodes'])}"
+
     for folder, selection, made in results:
         name = escape(str(folder.relative_to(root)))
         if selection is None:
-            table.add_row(name, *["-"] * (len(etas) + 4), "no model.zip")
+            table.add_row(name, *["-"] * (len(etas) + 5), "no model.zip")
             continue
-        test = load_run(folder).evaluation["episodes"]
         table.add_row(name, f"{selection['training_eta']:g}",
                       *(str(n) for n in selection["validation_solved"]), f"{selection['eta']:g}",
-                      f"{sum(e['success'] for e in test)} of {len(test)}",
-                      f"{sum(e['success'] for e in selection['evaluation']['episodes'])} of {len(test)}",
-                      "now" if made else "kept")
+                      solved(load_run(folder).evaluation), solved(selection["evaluation"]),
+                      solved(selection.get("pibt_shield_evaluation")), "now" if made else "kept")
     console.print(table)
 
 

@@ -102,10 +102,17 @@ def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     Returns:
         The content of ``complete.json``: the run's marker, with ``retested`` (a UTC timestamp)
         and ``retest_seconds`` (wall time of the re-test) added.
+
+    Raises:
+        ValueError: a learned run whose ``model.zip`` was not kept (nothing to re-test with).
     """
     from sb3_agv.evaluation.loading import load_model
 
     folder = Path(folder)
+    if spec.is_trained and not (folder / MODEL_FILE).is_file():
+        raise ValueError(f"{folder} is a complete run that lacks tests asked of it now, and its {MODEL_FILE} was not "
+                         "kept, so it cannot be re-tested: put its model back, or delete the folder to make the run "
+                         "again")
     start = time.perf_counter()
     model = load_model(folder / MODEL_FILE) if spec.is_trained else None
     if spec.lifelong:
