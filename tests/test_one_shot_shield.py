@@ -2,6 +2,7 @@
 
 import json
 import re
+import shutil
 from dataclasses import replace
 
 import numpy as np
@@ -19,6 +20,7 @@ from sb3_agv.experiments.plans import get_plan, run_cpu_seconds
 from sb3_agv.experiments.runs import EVAL_FILE, SHIELD_EVAL_FILE, RunSpec, load_run, read_spec
 from sb3_agv.experiments.sweep import plan_sweep, run_sweep
 from sb3_agv.experiments.unseen import build_unseen_report
+from sb3_agv.experiments.worker import execute_run
 from sb3_agv.planners import LifelongPIBT, make_step_planner
 from sb3_agv.planners.shield import CollisionShield, sealing_goals
 
@@ -215,6 +217,10 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
         "astar-qmix": "retest", "astar-greedy": "retest", "cbs": "complete", "pibt": "complete"}
     retest = planned["astar-qmix"]
     assert run_cpu_seconds(retest.spec, retest_of=read_spec(retest.folder)) < run_cpu_seconds(retest.spec)  # no training
+    modelless = shutil.copytree(retest.folder, tmp_path / "modelless")
+    (modelless / "model.zip").unlink()
+    with pytest.raises(ValueError, match="its model.zip was not kept, so it cannot be re-tested"):
+        execute_run(retest.spec, modelless)
     assert len(run_sweep(one_shot_plan(True), root, workers=2, layouts=["simple"], methods=fleets, seeds=[0]).completed) == 2
     assert len(run_sweep(one_shot_plan(True), fresh, workers=2, layouts=["simple"], methods=fleets, seeds=[0]).completed) == 2
     for method in fleets:
