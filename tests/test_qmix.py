@@ -732,9 +732,19 @@ def test_training_through_the_pibt_shield_never_needs_the_rule_pool(tmp_path):
     assert (loaded.pibt_shield, loaded.shield_patience) == (True, 2)
 
 
-def test_the_pibt_shield_needs_agvs_that_stay_on_the_map():
-    with pytest.raises(ValueError, match="pibt_shield drives fleets that stay on the map.*on_target='stay'"):
-        tiny_model(env=room_env(on_target="stay"), pibt_shield=True)
+@pytest.mark.parametrize("distance_map", ["static", "parked"])
+def test_one_shot_training_through_the_pibt_shield_keeps_parked_agvs_and_never_needs_the_rule_pool(distance_map):
+    # AGVs that park at their goals: the shield keeps them on their cells (read from the env's state)
+    env = make_env(ROOM, task="random", n_agents=8, on_target="stay", max_steps=30, seed=0, distance_map=distance_map)
+    counts = Interventions()
+    tiny_model(env=env, n_envs=2, pibt_shield=True, shield_patience=2).learn(total_episodes=6, callback=counts)
+    assert counts.steps > 0 and counts.intervened == 0
+
+
+def test_the_pibt_shield_needs_agvs_that_stay_on_the_map_or_park():
+    with pytest.raises(ValueError, match="pibt_shield drives fleets that stay on the map .* or park at their goals "
+                                         ".*on_target='finish'"):
+        tiny_model(env=room_env(on_target="finish"), pibt_shield=True)
     with pytest.raises(ValueError, match="patience must be an integer >= 1"):
         tiny_model(pibt_shield=True, shield_patience=0)
 

@@ -96,10 +96,13 @@ class QMIX(FleetOffPolicyAlgorithm):
             step, the epsilon-greedy moves go through a
             :class:`~sb3_agv.planners.shield.CollisionShield` (one per env copy), which makes
             them one conflict-free step of the fleet, each AGV's chosen move first; the buffer
-            holds the executed moves. Only for fleets that stay on the map (``on_target``
-            ``"restart"`` or ``"nothing"``). Test such a model through the same shield
-            (:class:`~sb3_agv.evaluation.PIBTShield`, ``sb3-agv lifelong --pibt-shield``):
-            ``policy_for`` and ``predict`` act without it.
+            holds the executed moves. For fleets that stay on the map (``on_target``
+            ``"restart"`` or ``"nothing"``) and, with the shield for AGVs that park (``stay``:
+            parked AGVs keep their cells, read from the env's state), for one-shot fleets
+            (``"stay"``); not for AGVs that leave (``"finish"``). Test such a model through the
+            same shield (:class:`~sb3_agv.evaluation.PIBTShield`, ``sb3-agv lifelong
+            --pibt-shield``, ``sb3-agv evaluate --pibt-shield``): ``policy_for`` and ``predict``
+            act without it.
         shield_patience: with ``pibt_shield``, steps an AGV off its goal may stand still on
             its chosen move before PIBT's order moves it (an integer >= 1).
         n_envs: env copies stepped in lockstep with one batched forward pass per step.
@@ -227,13 +230,13 @@ class QMIX(FleetOffPolicyAlgorithm):
         """Attach the fleet (see the base class) and drop the controller and runner of the old one.
 
         Raises:
-            ValueError: ``pibt_shield`` with an env whose AGVs leave the map or park.
+            ValueError: ``pibt_shield`` with an env whose AGVs leave the map.
         """
         super()._attach(env)
         on_target = self.env.envs[0].on_target
-        if self.pibt_shield and on_target not in ON_MAP_ON_TARGET:
-            raise ValueError(f"pibt_shield drives fleets that stay on the map (on_target in {ON_MAP_ON_TARGET}); "
-                             f"the env has on_target={on_target!r}")
+        if self.pibt_shield and on_target not in (*ON_MAP_ON_TARGET, "stay"):
+            raise ValueError(f"pibt_shield drives fleets that stay on the map (on_target in {ON_MAP_ON_TARGET}) or park "
+                             f"at their goals ('stay'); the env has on_target={on_target!r}")
         self._controller, self._runner = None, None
 
     def _setup_model(self) -> None:
@@ -349,8 +352,10 @@ class QMIX(FleetOffPolicyAlgorithm):
         if self._runner is None or self._runner.envs is not env:
             shields = None
             if self.pibt_shield:
+                # with parking AGVs the shield reads the distances around them from the env, which measured them
                 shields = [CollisionShield(env_k.grid, seed=None if self.seed is None else self.seed + k,
-                                           patience=self.shield_patience) for k, env_k in enumerate(env.envs)]
+                                           patience=self.shield_patience, stay=env_k.on_target == "stay",
+                                           parked_oracle=env_k.oracle) for k, env_k in enumerate(env.envs)]
             self._runner = EpisodeRunner(env, shields)
         self.policy.set_training_mode(False)
         callback.on_rollout_start()

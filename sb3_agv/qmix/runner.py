@@ -195,7 +195,7 @@ class EpisodeRunner:
             if self.shields is not None:
                 for j, k in enumerate(live):
                     actions[j], shield_priorities[k] = self.shields[k].resolve(
-                        obs[k], actions[j], shield_priorities[k], episode_start)
+                        obs[k], actions[j], shield_priorities[k], episode_start, envs[k].state())
             episode_start = False
             # env steps (the rule pool re-selects blocked moves by the scores) and recording
             dones = np.zeros(n_copies, dtype=bool)
