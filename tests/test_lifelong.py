@@ -290,11 +290,20 @@ def test_lifelong_command_with_the_pibt_shield(tmp_path, capsys):
     assert "a progress patience is the PIBT shield's" in capsys.readouterr().out
 
 
-def test_lifelong_command_notes_a_model_trained_through_the_shield_tested_without_it(tmp_path, capsys):
+def test_the_commands_note_a_model_trained_through_the_shield_tested_without_it(tmp_path, capsys):
     env = make_env("simple", task="random", on_target="restart", max_steps=20)
     model = tmp_path / "shielded.zip"
     QMIX("QMixPolicy", env, seed=0, pibt_shield=True).save(model)
     argv = ["lifelong", str(model), "--layout", "simple", "--steps", "10"]
+    assert main(argv) == 0
+    assert "trained through the PIBT shield; it is tested without it here (add --pibt-shield)" in capsys.readouterr().out
+    assert main([*argv, "--pibt-shield"]) == 0
+    assert "trained through the PIBT shield" not in capsys.readouterr().out
+    # sb3-agv evaluate says the same of a one-shot model
+    one_shot = tmp_path / "one_shot.zip"
+    QMIX("QMixPolicy", make_env("simple", task="random", on_target="stay", max_steps=20), seed=0,
+         pibt_shield=True).save(one_shot)
+    argv = ["evaluate", str(one_shot), "--layout", "simple", "--task", "random", "--on-target", "stay", "--max-steps", "10"]
     assert main(argv) == 0
     assert "trained through the PIBT shield; it is tested without it here (add --pibt-shield)" in capsys.readouterr().out
     assert main([*argv, "--pibt-shield"]) == 0

@@ -222,7 +222,9 @@ def evaluate_command(args: argparse.Namespace) -> int:
     console = Console()
     try:
         env = _env_from_arguments(args)
-        method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta)
+        loaded = None if _names_a_built_in(args.model) else _load_model_file(args.model)
+        _note_training_shield(console, args.model, loaded, args.pibt_shield)
+        method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta, loaded)
         method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience, args.pibt_shield,
                                               args.progress_patience, args.seal_guard)
         title += suffix
@@ -239,6 +241,14 @@ def evaluate_command(args: argparse.Namespace) -> int:
         args.json.write_text(json.dumps({"fleet": title, **result.to_dict()}, indent=2) + "\n")
         console.print(f"results written to {escape(str(args.json))}")
     return 0
+
+
+def _note_training_shield(console: Console, model: str, saved, pibt_shield: bool) -> None:
+    """Say so when the model ``saved`` (None for a built-in method) from the file ``model``
+    trained through the PIBT shield and is tested without it."""
+    if getattr(saved, "pibt_shield", False) and not pibt_shield:
+        console.print(f"[yellow]note:[/yellow] {escape(model)} trained through the PIBT shield; it is "
+                      "tested without it here (add --pibt-shield)", soft_wrap=True)
 
 
 def _acting_fleet(method, what: str):
@@ -287,9 +297,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
     try:
         loaded = {model: _load_model_file(model) for model in model_files}  # once, for every fleet size
         for model, saved in loaded.items():
-            if getattr(saved, "pibt_shield", False) and not args.pibt_shield:
-                console.print(f"[yellow]note:[/yellow] {escape(model)} trained through the PIBT shield; it is "
-                              "tested without it here (add --pibt-shield)", soft_wrap=True)
+            _note_training_shield(console, model, saved, args.pibt_shield)
         for n_agents in args.agents or [None]:
             env = make_env(args.layout, task="random", n_agents=n_agents, on_target="restart", max_steps=args.steps,
                            observation=args.observation or "paper")
