@@ -37,7 +37,12 @@ from sb3_agv.experiments import (
     training_metrics,
     welch_p_value,
 )
-from sb3_agv.experiments.plans import RUN_CPU_SECONDS, estimate_sweep, run_cpu_seconds
+from sb3_agv.experiments.plans import (
+    RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP,
+    RUN_CPU_SECONDS,
+    estimate_sweep,
+    run_cpu_seconds,
+)
 from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, load_run, upgrade_evaluation, write_run_files
 from sb3_agv.methods import get_method
 
@@ -298,6 +303,11 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(RunSpec("simple", "vdn", 0, 1000)) == RUN_CPU_SECONDS[("simple", "qmix")] / 2
     assert run_cpu_seconds(RunSpec("simple", "mappo", 0, 2000)) == RUN_CPU_SECONDS[("simple", "mappo")]
     assert run_cpu_seconds(RunSpec("congested", "cbs", 0, 0)) == run_cpu_seconds(RunSpec("large", "astar-greedy", 3, 0))
+    # on random tasks an untrained run's 100 test tasks cost what its kind costs per AGV-step
+    random_tasks = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
+    assert run_cpu_seconds(random_tasks["cbs"]) == pytest.approx(100 * 100 * 16 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["planner"])
+    assert run_cpu_seconds(random_tasks["cbs"]) > run_cpu_seconds(random_tasks["astar-greedy"]) > run_cpu_seconds(
+        random_tasks["pibt"]) > run_cpu_seconds(RunSpec("congested", "cbs", 0, 0))
     one = RUN_CPU_SECONDS[("simple", "qmix")]
     cpu, wall = estimate_sweep([qmix_simple] * 4, workers=2, cores=2)
     assert cpu == 4 * one and wall == 2 * one

@@ -259,7 +259,8 @@ def _print_estimate(console: Console, planned, workers: int) -> None:
         cpu, wall = estimate_sweep(specs, workers)
         console.print(f"estimate, {what} ({len(specs)}): {format_duration(cpu)} CPU time, "
                       f"{format_duration(wall)} wall time with {workers} workers on {available_cores()} cores")
-    console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS, for shielded tests "
+    console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS, for untrained "
+                  "random-task runs RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP, for shielded tests "
                   "SHIELDED_TEST_SECONDS_PER_AGV_STEP, and for lifelong runs LIFELONG_RUN_CPU_SECONDS and "
                   "LIFELONG_TEST_SECONDS_PER_AGV_STEP, measured)")
 

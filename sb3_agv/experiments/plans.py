@@ -144,6 +144,15 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1
 LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"learned": 45e-6, "control": 25e-6, "step planner": 30e-6}
 )
+#: CPU seconds per AGV-step of the test of an untrained random-task run (one core), per method
+#: kind, over the test's upper bound of AGV-steps (tasks x episode limit x AGVs), from the runs of
+#: docs/results/random_tasks_guided/parked/runs (guided observation, distances around parked AGVs:
+#: the dearest random-task world): for 100 tasks of 100 steps with 16 AGVs CBS took 68 s on
+#: congested and 39 s on large, LaCAM 81 s and 44 s, the control 13 s and 15 s, PIBT 9 s and 8 s;
+#: with 5 AGVs on simple and complex at most 6 s, 13 s, 4 s and 3 s.
+RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
+    {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6}
+)
 #: CPU seconds per AGV-step of a one-shot test through the PIBT shield, env step included, from
 #: ``python benchmarks/bench_shield.py`` (the control, idle machine): 95 us on congested with 16
 #: AGVs, 77 us with 32, 164 us on the MovingAI warehouse with 64.
@@ -316,25 +325,31 @@ def _overridden(base: Hyperparameters, overrides: Mapping[str, Any], layout: str
 
 def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a run: :data:`RUN_CPU_SECONDS` scaled to its training budget
-    (at least :data:`UNTRAINED_RUN_SECONDS`), or :data:`UNTRAINED_RUN_SECONDS` for planners
-    and controls, plus a shielded test's AGV-steps at :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP`
-    (a re-test of the complete run ``retest_of`` costs that alone); a lifelong run's is
-    :func:`lifelong_run_cpu_seconds`. A layout or family missing from the table counts as the
-    dearest known run of its family (a pessimistic guess)."""
+    (at least :data:`UNTRAINED_RUN_SECONDS`), or for planners, controls and step planners
+    :data:`UNTRAINED_RUN_SECONDS` (on random tasks their test's AGV-steps at
+    :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`, if more), plus a shielded test's AGV-steps at
+    :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` (a re-test of the complete run ``retest_of``
+    costs that alone); a lifelong run's is :func:`lifelong_run_cpu_seconds`. A layout or family
+    missing from the table counts as the dearest known run of its family (a pessimistic guess)."""
     if spec.lifelong:
         return lifelong_run_cpu_seconds(spec, retest_of)
-    shielded = 0.0
-    if spec.test_pibt_shield:
-        steps = int(spec.env_kwargs.get("max_steps") or PAPER_ENV["max_steps"])  # the paper plan's where none is set
-        shielded = spec.eval_episodes * steps * spec.training_fleet * SHIELDED_TEST_SECONDS_PER_AGV_STEP
+    shielded = test_agent_steps(spec) * SHIELDED_TEST_SECONDS_PER_AGV_STEP if spec.test_pibt_shield else 0.0
     if retest_of is not None:
         return max(UNTRAINED_RUN_SECONDS, shielded)
     if not spec.is_trained:
-        return UNTRAINED_RUN_SECONDS + shielded
+        per_step = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind] if spec.random_tasks else 0.0
+        return max(UNTRAINED_RUN_SECONDS, test_agent_steps(spec) * per_step) + shielded
     family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
     known = [seconds for (_, name), seconds in RUN_CPU_SECONDS.items() if name == family]
     full = RUN_CPU_SECONDS.get((spec.layout, family), max(known))
     return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES) + shielded
+
+
+def test_agent_steps(spec: RunSpec) -> int:
+    """The most AGV-steps a one-shot run's test can take: its test episodes x their step limit
+    (the paper plan's 100 where the run sets none) x its AGVs."""
+    steps = int(spec.env_kwargs.get("max_steps") or PAPER_ENV["max_steps"])
+    return spec.eval_episodes * steps * spec.training_fleet
 
 
 def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
