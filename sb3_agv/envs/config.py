@@ -18,8 +18,11 @@ ON_TARGET = ("nothing", "finish", "stay", "restart")
 #: The values of :attr:`WarehouseConfig.on_target` of one-shot tasks, which planners solve
 #: and :func:`~sb3_agv.planners.validate_paths` checks (``"restart"`` never ends a task).
 ONE_SHOT_ON_TARGET = ("nothing", "finish", "stay")
-#: The ``on_target`` modes whose AGVs all stay on the map and act every step (what PIBT drives).
+#: The ``on_target`` modes whose AGVs all stay on the map and act every step.
 ON_MAP_ON_TARGET = ("nothing", "restart")
+#: The ``on_target`` modes PIBT drives (as a step planner and as a collision shield): AGVs that
+#: stay on the map, or park at their goals and keep their cells (``"stay"``); not ``"finish"``.
+PIBT_ON_TARGET = (*ON_MAP_ON_TARGET, "stay")
 #: Values of :attr:`WarehouseConfig.render_mode` other than None.
 RENDER_MODES = ("ansi", "rgb_array")
 #: Values of :attr:`WarehouseConfig.oracle_mode`.
@@ -135,6 +138,7 @@ def _check_choice(option: str, value: Any, choices: tuple[str, ...]) -> None:
 
 
 __all__ = [
-    "WarehouseConfig", "OPTION_NAMES", "REWARD_DISTANCES", "ON_TARGET", "ONE_SHOT_ON_TARGET", "ON_MAP_ON_TARGET", "RENDER_MODES",
+    "WarehouseConfig", "OPTION_NAMES", "REWARD_DISTANCES", "ON_TARGET", "ONE_SHOT_ON_TARGET", "ON_MAP_ON_TARGET", "PIBT_ON_TARGET",
+    "RENDER_MODES",
     "ORACLE_MODES", "DISTANCE_MAPS", "OBSERVATIONS",
 ]

@@ -30,7 +30,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from sb3_agv.data import MOVINGAI_NAMES
-from sb3_agv.envs.config import DISTANCE_MAPS, OBSERVATIONS, ON_TARGET
+from sb3_agv.envs.config import DISTANCE_MAPS, OBSERVATIONS, ON_TARGET, PIBT_ON_TARGET
 from sb3_agv.envs.layouts import LAYOUTS, TASKS
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, METHODS, PLANNER_METHODS, STEP_PLANNER_METHODS, get_method
 
@@ -277,7 +277,7 @@ def _with_stuck_agv_help(method, env, seed: int, standoff_patience: Optional[int
 
     if not pibt_shield and standoff_patience is None and progress_patience is None and not seal_guard:
         return method, ""
-    if pibt_shield and env.on_target == "finish":
+    if pibt_shield and env.on_target not in PIBT_ON_TARGET:
         raise ValueError("--pibt-shield drives AGVs that stay on the map or park at their goals; with --on-target "
                          "finish they leave it")
     what = "--pibt-shield makes a fleet's steps conflict-free" if pibt_shield else "--standoff-patience moves stuck AGVs"

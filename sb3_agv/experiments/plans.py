@@ -59,7 +59,7 @@ from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.experiments.runs import RunSpec, fleet_size
+from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, RunSpec, fleet_size
 from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
@@ -298,7 +298,7 @@ class SweepPlan:
             for method in methods:
                 entry = get_method(method)
                 progress = {"test_progress_patience": self.progress_patience} if lifelong and entry.kind != "step planner" else {}
-                shield = {"test_pibt_shield": True} if shielded and entry.kind in ("learned", "control") else {}
+                shield = {"test_pibt_shield": True} if shielded and entry.kind in SHIELDED_TEST_KINDS else {}
                 for seed in seeds if entry.seeded else (PLANNER_SEED,):
                     specs.append(
                         RunSpec(

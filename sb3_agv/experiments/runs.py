@@ -37,7 +37,7 @@ from typing import Any, Iterable, Literal, Mapping, Optional, Union
 
 import numpy as np
 
-from sb3_agv.envs.config import ON_MAP_ON_TARGET, OPTION_NAMES
+from sb3_agv.envs.config import ON_MAP_ON_TARGET, OPTION_NAMES, PIBT_ON_TARGET
 from sb3_agv.envs.layouts import LAYOUTS, load_layout
 from sb3_agv.experiments.metrics import Progress, read_progress
 from sb3_agv.methods import METHOD_NAMES, Method, get_method
@@ -52,6 +52,9 @@ ETA_SELECTION_FILE = "eta_selection.json"
 SHIELD_EVAL_FILE = "pibt_shield_eval.json"
 
 RunStatus = Literal["complete", "interrupted", "missing", "retest"]
+#: The method kinds a one-shot run may test through the PIBT shield (:attr:`RunSpec.test_pibt_shield`):
+#: fleets that choose their own moves; planners and step planners step conflict-free already.
+SHIELDED_TEST_KINDS = ("learned", "control")
 #: A lifelong test: ``(AGVs, through the PIBT shield, the shield's progress patience or None)``.
 LifelongTest = tuple[int, bool, Optional[int]]
 #: Env options a plan may set for all its runs: ``make_env``'s ``task`` and the
@@ -135,10 +138,10 @@ class RunSpec:
             raise ValueError(f"run {self.method} on {self.layout}: unknown env option(s) {', '.join(unknown)}; "
                              f"a plan may set {', '.join(ENV_OPTIONS)}")
         on_target = self.env_kwargs.get("on_target", "nothing")
-        if self.method_entry.kind == "step planner" and on_target not in (*ON_MAP_ON_TARGET, "stay"):
+        if self.method_entry.kind == "step planner" and on_target not in PIBT_ON_TARGET:
             raise ValueError(f"run {self.method} on {self.layout}: a step planner drives fleets that stay on the map "
                              f"(on_target {', '.join(ON_MAP_ON_TARGET)} or stay), not on_target={on_target!r}")
-        if self.test_pibt_shield and (on_target != "stay" or self.method_entry.kind not in ("learned", "control")):
+        if self.test_pibt_shield and (on_target != "stay" or self.method_entry.kind not in SHIELDED_TEST_KINDS):
             raise ValueError(f"run {self.method} on {self.layout}: the shielded test is for learned and control fleets "
                              f"whose AGVs park at their goals (on_target='stay'), not a {self.method_entry.kind} with "
                              f"on_target={on_target!r}")

@@ -13,7 +13,7 @@ fleet's intended moves one conflict-free step by PIBT (at test time through
 ``sb3_agv.evaluation.PIBTShield``, in training through ``QMIX(..., pibt_shield=True)``).
 """
 
-from sb3_agv.envs.config import ON_MAP_ON_TARGET
+from sb3_agv.envs.config import PIBT_ON_TARGET
 from sb3_agv.envs.warehouse import WarehouseEnv
 from sb3_agv.methods import PLANNER_METHODS, STEP_PLANNER_METHODS, get_method
 from sb3_agv.planners.base import Planner, PlanningFailed
@@ -74,10 +74,10 @@ def make_step_planner(name: str, world, seed=0) -> LifelongPIBT:
     """
     if name not in STEP_PLANNER_METHODS:
         raise ValueError(f"unknown step planner {name!r}; expected one of {', '.join(STEP_PLANNER_METHODS)}")
-    stay = isinstance(world, WarehouseEnv) and world.on_target == "stay"
-    if isinstance(world, WarehouseEnv) and world.on_target not in (*ON_MAP_ON_TARGET, "stay"):
+    if isinstance(world, WarehouseEnv) and world.on_target not in PIBT_ON_TARGET:
         raise ValueError(f"{name} drives fleets that stay on the map or park at their goals; this env's AGVs leave "
                          f"it at their goals (on_target={world.on_target!r})")
+    stay = isinstance(world, WarehouseEnv) and world.on_target == "stay"
     return _STEP_PLANNER_CLASSES[get_method(name).algorithm](world, seed=seed, stay=stay)
 
 __all__ = [

@@ -24,7 +24,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import RolloutReturn, Schedule
 
-from sb3_agv.envs.config import ON_MAP_ON_TARGET
+from sb3_agv.envs.config import ON_MAP_ON_TARGET, PIBT_ON_TARGET
 from sb3_agv.envs.distance import DistanceOracle
 from sb3_agv.envs.grid import GridMap
 from sb3_agv.envs.layouts import Layout
@@ -234,7 +234,7 @@ class QMIX(FleetOffPolicyAlgorithm):
         """
         super()._attach(env)
         on_target = self.env.envs[0].on_target
-        if self.pibt_shield and on_target not in (*ON_MAP_ON_TARGET, "stay"):
+        if self.pibt_shield and on_target not in PIBT_ON_TARGET:
             raise ValueError(f"pibt_shield drives fleets that stay on the map (on_target in {ON_MAP_ON_TARGET}) or park "
                              f"at their goals ('stay'); the env has on_target={on_target!r}")
         self._controller, self._runner = None, None

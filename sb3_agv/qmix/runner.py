@@ -162,10 +162,12 @@ class EpisodeRunner:
         obs = np.empty((n_copies, n, envs[0].obs_dim), dtype=np.float32)
         queries_at_start = np.empty(n_copies, dtype=np.int64)
         available = np.ones((n_copies, n, N_ACTIONS), dtype=bool)
+        states: list[Optional[np.ndarray]] = [None] * n_copies  # each copy's global state now (recorded; the shield reads it)
         for k, env_k in enumerate(envs):
             obs[k] = self.envs.reset_copy(k)
             available[k] = acting_available(env_k, mask)
-            recorders[k].start(obs[k], env_k.state(), available[k], env_k.max_steps)
+            states[k] = env_k.state()
+            recorders[k].start(obs[k], states[k], available[k], env_k.max_steps)
             queries_at_start[k] = env_k.oracle.queries
         team_returns = np.zeros(n_copies)
         last_actions = np.full((n_copies, n), NO_ACTION, dtype=np.int64)
@@ -195,7 +197,7 @@ class EpisodeRunner:
             if self.shields is not None:
                 for j, k in enumerate(live):
                     actions[j], shield_priorities[k] = self.shields[k].resolve(
-                        obs[k], actions[j], shield_priorities[k], episode_start, envs[k].state())
+                        obs[k], actions[j], shield_priorities[k], episode_start, states[k])
             episode_start = False
             # env steps (the rule pool re-selects blocked moves by the scores) and recording
             dones = np.zeros(n_copies, dtype=bool)
@@ -207,7 +209,8 @@ class EpisodeRunner:
                 team_reward = float(rewards.sum())
                 team_returns[k] += team_reward
                 available[k] = acting_available(env_k, mask)
-                recorders[k].add(info["actions"], team_reward, new_obs, env_k.state(), available[k])
+                states[k] = env_k.state()
+                recorders[k].add(info["actions"], team_reward, new_obs, states[k], available[k])
                 obs[k], last_actions[k], infos[k] = new_obs, info["actions"], info
                 if not env_k.agents:
                     running[k], dones[k] = False, True
