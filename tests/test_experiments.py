@@ -8,6 +8,7 @@ import io
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,8 @@ from sb3_agv.experiments import (
     welch_p_value,
 )
 from sb3_agv.experiments.plans import (
+    MEASURED_EPISODES,
+    RANDOM_TASK_RUN_CPU_SECONDS,
     RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP,
     RUN_CPU_SECONDS,
     estimate_sweep,
@@ -308,6 +311,14 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(random_tasks["cbs"]) == pytest.approx(100 * 100 * 16 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["planner"])
     assert run_cpu_seconds(random_tasks["cbs"]) > run_cpu_seconds(random_tasks["astar-greedy"]) > run_cpu_seconds(
         random_tasks["pibt"]) > run_cpu_seconds(RunSpec("congested", "cbs", 0, 0))
+    # a learned random-task run costs the random-task table's rate, scaled to its fleet
+    learned = random_tasks["astar-qmix"]
+    assert run_cpu_seconds(learned) == pytest.approx(
+        RANDOM_TASK_RUN_CPU_SECONDS[("congested", "qmix")] * learned.episodes / MEASURED_EPISODES
+        + run_cpu_seconds(learned, retest_of=learned))
+    double = replace(learned, env_kwargs={**learned.env_kwargs, "n_agents": 32})
+    assert run_cpu_seconds(double) - run_cpu_seconds(double, retest_of=double) == pytest.approx(
+        2 * (run_cpu_seconds(learned) - run_cpu_seconds(learned, retest_of=learned)))
     one = RUN_CPU_SECONDS[("simple", "qmix")]
     cpu, wall = estimate_sweep([qmix_simple] * 4, workers=2, cores=2)
     assert cpu == 4 * one and wall == 2 * one

@@ -82,7 +82,29 @@ RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
         ("congested", "mappo"): 300.0,
     }
 )
-#: Training episodes behind :data:`RUN_CPU_SECONDS`; a run's cost scales with its budget.
+#: CPU seconds of a random-task run (``task="random"``) per :data:`MEASURED_EPISODES` training
+#: episodes, per (layout, method family), the layout's own fleet: the median over the 4,000-episode
+#: runs committed in docs/results (random_tasks*, the paper and the guided observation, static
+#: and around-parked distances, through the shield or not), timed in sweeps of two workers on the
+#: 2-core development machine, often beside a third process: the QMIX family 833-1,368 s on
+#: simple (8 runs), 779-1,539 s on complex (7), 2,094-6,596 s on large (7) and 2,430-5,899 s on
+#: congested (9); MAPPO 111-116 s on simple, 297 s on complex, 370 s on large, 640 s on congested.
+#: Random tasks cost more than the paper's fixed one: a fleet that has learned its one task
+#: runs short episodes, one that meets a new task every episode keeps running long ones.
+RANDOM_TASK_RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
+    {
+        ("simple", "qmix"): 610.0,
+        ("complex", "qmix"): 630.0,
+        ("large", "qmix"): 2385.0,
+        ("congested", "qmix"): 1720.0,
+        ("simple", "mappo"): 57.0,
+        ("complex", "mappo"): 150.0,
+        ("large", "mappo"): 185.0,
+        ("congested", "mappo"): 320.0,
+    }
+)
+#: Training episodes behind :data:`RUN_CPU_SECONDS` and :data:`RANDOM_TASK_RUN_CPU_SECONDS`; a
+#: run's cost scales with its budget.
 MEASURED_EPISODES = 2000
 #: CPU seconds of a run that is not trained (a planner or the control on any paper layout:
 #: about 1 s, mostly starting the run's interpreter); also the floor of a trained run's cost.
@@ -324,8 +346,10 @@ def _overridden(base: Hyperparameters, overrides: Mapping[str, Any], layout: str
 
 
 def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
-    """Estimated CPU seconds of a run: :data:`RUN_CPU_SECONDS` scaled to its training budget
-    (at least :data:`UNTRAINED_RUN_SECONDS`), or for planners, controls and step planners
+    """Estimated CPU seconds of a run: :data:`RUN_CPU_SECONDS` (on random tasks
+    :data:`RANDOM_TASK_RUN_CPU_SECONDS`) scaled to its training budget and to its fleet against
+    the layout's own (the networks and the env step grow with the AGVs; at least
+    :data:`UNTRAINED_RUN_SECONDS`), or for planners, controls and step planners
     :data:`UNTRAINED_RUN_SECONDS` (on random tasks their test's AGV-steps at
     :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`, if more), plus a shielded test's AGV-steps at
     :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` (a re-test of the complete run ``retest_of``
@@ -340,9 +364,11 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
         per_step = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind] if spec.random_tasks else 0.0
         return max(UNTRAINED_RUN_SECONDS, test_agent_steps(spec) * per_step) + shielded
     family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
-    known = [seconds for (_, name), seconds in RUN_CPU_SECONDS.items() if name == family]
-    full = RUN_CPU_SECONDS.get((spec.layout, family), max(known))
-    return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES) + shielded
+    table = RANDOM_TASK_RUN_CPU_SECONDS if spec.random_tasks else RUN_CPU_SECONDS
+    known = [seconds for (_, name), seconds in table.items() if name == family]
+    full = table.get((spec.layout, family), max(known))
+    fleets = spec.training_fleet / fleet_size(spec.layout, {})
+    return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES * fleets) + shielded
 
 
 def test_agent_steps(spec: RunSpec) -> int:
@@ -354,13 +380,13 @@ def test_agent_steps(spec: RunSpec) -> int:
 
 def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a lifelong run: training at :data:`LIFELONG_RUN_CPU_SECONDS`
-    (scaled to its budget) for a learned run, plus its tests' AGV-steps at
+    (scaled to its budget and fleet, as :func:`run_cpu_seconds`) for a learned run, plus its tests' AGV-steps at
     :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`. A
     re-test of the complete run ``retest_of`` costs the tests it lacks alone."""
     training = 0.0
     if spec.is_trained and retest_of is None:
         full = LIFELONG_RUN_CPU_SECONDS.get(spec.layout, max(LIFELONG_RUN_CPU_SECONDS.values()))
-        training = full * spec.episodes / MEASURED_EPISODES
+        training = full * spec.episodes / MEASURED_EPISODES * spec.training_fleet / fleet_size(spec.layout, {})
     steps = spec.test_steps or int(spec.env_kwargs["max_steps"])
     recorded = set(retest_of.lifelong_tests) if retest_of is not None else set()
     agent_steps = spec.eval_episodes * steps * sum(test[0] for test in spec.lifelong_tests if test not in recorded)
