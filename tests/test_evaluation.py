@@ -276,6 +276,23 @@ def test_control_on_the_parked_distance_map_goes_round_a_parked_agv():
     assert results == [0.0, 1.0]
 
 
+def test_control_reads_its_envs_oracle_and_acts_as_with_its_own():
+    def world():
+        return make_env("congested", task="random", on_target="stay", max_steps=100, distance_map="parked", seed=0)
+
+    env, other = world(), world()
+    control = AStarGreedyPolicy(env, seed=3)
+    assert control.oracle is env.oracle
+    assert AStarGreedyPolicy(env, oracle_mode="astar").oracle is not env.oracle  # another mode keeps its own
+    # the same seeded control with an oracle of its own takes the same steps
+    alone = AStarGreedyPolicy(other, seed=3)
+    alone.oracle = DistanceOracle(other.grid)
+    shared, own = (evaluate(fleet, e, n_episodes=3, seed=5, record_paths=True) for fleet, e in ((control, env), (alone, other)))
+    assert [e.paths for e in shared.episodes] == [e.paths for e in own.episodes]
+    # the static fields are built once for both, where two oracles built each twice
+    assert shared.oracle_queries == own.oracle_queries and 2 * shared.fields_built == own.fields_built
+
+
 def test_control_is_seeded_and_breaks_ties_at_random():
     env = make_env("simple", seed=0)
     runs = [evaluate(AStarGreedyPolicy(env, seed=seed), env, record_paths=True) for seed in (1, 1, 2, 3, 4)]

@@ -47,7 +47,8 @@ class AStarGreedyPolicy:
             are used) or the map the observations come from (the static distance map).
         seed: seed of the random tie-break among equally good actions.
         oracle_mode: the distance oracle's mode (``"field"``: a cached reverse search per goal,
-            or ``"astar"``: one A* search per lookup); both give the exact A*-distance.
+            or ``"astar"``: one A* search per lookup); both give the exact A*-distance. Given
+            an env whose oracle has this mode, the control reads the env's oracle.
         epsilon: probability that an AGV takes a uniformly random move that stays on the map
             and off shelves instead of its greedy one (default 0: the control). With epsilon
             > 0 it is the best an epsilon-greedy learner could do at that epsilon, which tells
@@ -71,7 +72,10 @@ class AStarGreedyPolicy:
         self.seed = seed
         self.epsilon = float(epsilon)
         self.rng = np.random.default_rng(seed)
-        self.oracle = DistanceOracle(self.grid, mode=oracle_mode)
+        # an env's own oracle answers the same distances, and around parked AGVs it has just
+        # measured this step's for the observations: sharing it builds each field once
+        shared = isinstance(world, WarehouseEnv) and world.oracle.mode == oracle_mode
+        self.oracle = world.oracle if shared else DistanceOracle(self.grid, mode=oracle_mode)
 
     def act(self, observations: np.ndarray, env_state: Any = None, hidden: Any = None, episode_start: bool = False):
         """The greedy A*-distance action of every AGV.
