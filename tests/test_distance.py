@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from sb3_agv.envs import DistanceOracle, GridMap, TaskError, UnreachableGoalError, distance, manhattan, read_scen
 from sb3_agv.envs.actions import STOP
-from sb3_agv.envs.distance import UNREACHABLE, ParkingTrap, manhattan_lure, parking_traps
+from sb3_agv.envs.distance import UNREACHABLE, ParkingTrap, manhattan_lure, move_graph, parking_traps, walled_graph
 
 
 @st.composite
@@ -290,6 +290,8 @@ def test_distances_around_parked_agvs_match_the_walled_map(grid, seed, n_parked,
         return
     walled = grid.obstacles.copy()
     walled.ravel()[parked] = True
+    # the around oracle's graph, cut from the map's, is the walled map's own
+    assert (walled_graph(move_graph(grid), parked) != move_graph(GridMap(walled))).nnz == 0
     around = DistanceOracle(GridMap(walled))
     static = oracle.action_distances(positions, goals)
     result = oracle.action_distances(positions, goals, parked=parked)

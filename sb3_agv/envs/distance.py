@@ -73,14 +73,26 @@ def distance_fields(grid: GridMap, goals: Sequence[Cell], graph=None) -> np.ndar
 
 
 def move_graph(grid: GridMap):
-    """The map's moves as a scipy sparse adjacency matrix over flat cells (obstacles have none)."""
+    """The map's moves as a scipy sparse adjacency matrix over flat cells (obstacles have none),
+    float64: the type scipy's graph search works in, so that no call converts it."""
     from scipy.sparse import csr_matrix
 
     cells = grid.height * grid.width
     sources = np.repeat(np.arange(cells), 4)
     targets = grid.move_table[:, :4].ravel()
     real = targets >= 0
-    return csr_matrix((np.ones(int(real.sum()), dtype=np.int8), (sources[real], targets[real])), shape=(cells, cells))
+    return csr_matrix((np.ones(int(real.sum())), (sources[real], targets[real])), shape=(cells, cells))
+
+
+def walled_graph(graph, cells: np.ndarray):
+    """``graph`` (a :func:`move_graph`) without the moves into or out of the flat ``cells``: the
+    move graph of the map with those cells as obstacles, cheaper than building it again."""
+    keep = np.ones(graph.shape[0], dtype=bool)
+    keep[cells] = False
+    walled = graph.copy()
+    walled.data[~(keep[walled.indices] & np.repeat(keep, np.diff(walled.indptr)))] = 0.0
+    walled.eliminate_zeros()  # scipy's graph search would take a stored zero for an edge
+    return walled
 
 
 def manhattan_lure(grid: GridMap, start: Cell, goal: Cell) -> int:
@@ -391,6 +403,10 @@ class DistanceOracle:
         obstacles = self.grid.obstacles.copy()
         obstacles.ravel()[cells] = True
         oracle = DistanceOracle(GridMap(obstacles), mode=self.mode)
+        if self.mode == "field":
+            if self._graph is None:
+                self._graph = move_graph(self.grid)
+            oracle._graph = walled_graph(self._graph, cells)
         if cache:
             # parked sets of past steps and episodes, the oldest first
             cached_bytes = sum(cached.nbytes for cached in self._around.values())
