@@ -6,10 +6,10 @@ warehouse-10-20-10-2-1:64]``. Each world is ``LAYOUT:AGVS`` (a paper layout or a
 map); every fleet drives the same tasks (reset seeds from ``UNSEEN_TASK_SEED``), with the env's
 ``distance_map="parked"``, the guided observation and its default episode limit. Prints per
 world and fleet the process CPU seconds per task and per AGV-step (the env's step included),
-the tasks solved and the sum of costs over the solved ones. The env first drives the tasks once
-untimed (its own distance fields are then cached for every fleet); each fleet starts with a
-cold oracle, as in any evaluation. The control measures its distances around the parked AGVs
-each step, and the shield reads its own from the control's oracle.
+the tasks solved and the sum of costs over the solved ones. Each fleet drives a fresh env, so
+it starts with cold distance fields, as in any evaluation: the control reads the env's oracle,
+which has measured that step's distances around the parked AGVs for the observations, and the
+shield reads its own from the same oracle.
 """
 
 from __future__ import annotations
@@ -46,10 +46,9 @@ def main() -> None:
         table.add_column(column, justify="left" if column in ("world", "fleet") else "right")
     for world in args.worlds:
         layout, _, agents = world.partition(":")
-        env = make_env(layout, task="random", n_agents=int(agents), on_target="stay", distance_map="parked", observation="guided")
-        # untimed: the env's own distance fields for these tasks, so that no fleet pays for them
-        evaluate(AStarGreedyPolicy(env, seed=0), env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED)
         for name, fleet_of in FLEETS.items():
+            env = make_env(layout, task="random", n_agents=int(agents), on_target="stay", distance_map="parked",
+                           observation="guided")
             fleet = fleet_of(AStarGreedyPolicy(env, seed=0), env.grid)
             cpu = time.process_time()
             result = evaluate(fleet, env, n_episodes=args.tasks, seed=UNSEEN_TASK_SEED, name=name)
