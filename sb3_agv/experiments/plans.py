@@ -176,8 +176,10 @@ RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6}
 )
 #: CPU seconds per AGV-step of a one-shot test through the PIBT shield, env step included, from
-#: ``python benchmarks/bench_shield.py`` (the control, idle machine): 95 us on congested with 16
-#: AGVs, 77 us with 32, 164 us on the MovingAI warehouse with 64.
+#: ``python benchmarks/bench_shield.py`` (the shielded control; 2026-12-24, beside two other
+#: processes on the two cores): 82 us on congested with 16 AGVs, 64 us with 32, 148 us on the
+#: MovingAI warehouse with 64 (an idle machine before the control shared the env's oracle: 95,
+#: 77 and 164 us).
 SHIELDED_TEST_SECONDS_PER_AGV_STEP = 100e-6
 #: The PIBT shield's progress patience of the lifelong plan's third test per fleet size (see
 #: :class:`sb3_agv.planners.CollisionShield`): 8 ended seed 2's jams with 64 AGVs on congested
