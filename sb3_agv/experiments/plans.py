@@ -369,8 +369,13 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
     table = RANDOM_TASK_RUN_CPU_SECONDS if spec.random_tasks else RUN_CPU_SECONDS
     known = [seconds for (_, name), seconds in table.items() if name == family]
     full = table.get((spec.layout, family), max(known))
-    fleets = spec.training_fleet / fleet_size(spec.layout, {})
-    return max(UNTRAINED_RUN_SECONDS, full * spec.episodes / MEASURED_EPISODES * fleets) + shielded
+    return max(UNTRAINED_RUN_SECONDS, full * training_scale(spec)) + shielded
+
+
+def training_scale(spec: RunSpec) -> float:
+    """A learned run's training cost over the measured run's: its episodes over
+    :data:`MEASURED_EPISODES` times its AGVs over the layout's own fleet."""
+    return spec.episodes / MEASURED_EPISODES * spec.training_fleet / fleet_size(spec.layout, {})
 
 
 def test_agent_steps(spec: RunSpec) -> int:
@@ -382,13 +387,13 @@ def test_agent_steps(spec: RunSpec) -> int:
 
 def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a lifelong run: training at :data:`LIFELONG_RUN_CPU_SECONDS`
-    (scaled to its budget and fleet, as :func:`run_cpu_seconds`) for a learned run, plus its tests' AGV-steps at
+    (scaled by :func:`training_scale`) for a learned run, plus its tests' AGV-steps at
     :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`. A
     re-test of the complete run ``retest_of`` costs the tests it lacks alone."""
     training = 0.0
     if spec.is_trained and retest_of is None:
         full = LIFELONG_RUN_CPU_SECONDS.get(spec.layout, max(LIFELONG_RUN_CPU_SECONDS.values()))
-        training = full * spec.episodes / MEASURED_EPISODES * spec.training_fleet / fleet_size(spec.layout, {})
+        training = full * training_scale(spec)
     steps = spec.test_steps or int(spec.env_kwargs["max_steps"])
     recorded = set(retest_of.lifelong_tests) if retest_of is not None else set()
     agent_steps = spec.eval_episodes * steps * sum(test[0] for test in spec.lifelong_tests if test not in recorded)
