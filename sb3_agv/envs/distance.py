@@ -252,9 +252,7 @@ class DistanceOracle:
         missing = [goal for key, goal in missing.items() if key not in self._rows]
         if not missing:
             return
-        if self._graph is None:
-            self._graph = move_graph(self.grid)
-        fields = distance_fields(self.grid, missing, self._graph)
+        fields = distance_fields(self.grid, missing, self._move_graph())
         used = len(self._rows)
         if used + len(missing) > len(self._matrix):  # grow by doubling: amortised one copy per field
             capacity = max(2 * len(self._matrix), used + len(missing))
@@ -404,9 +402,7 @@ class DistanceOracle:
         obstacles.ravel()[cells] = True
         oracle = DistanceOracle(GridMap(obstacles), mode=self.mode)
         if self.mode == "field":
-            if self._graph is None:
-                self._graph = move_graph(self.grid)
-            oracle._graph = walled_graph(self._graph, cells)
+            oracle._graph = walled_graph(self._move_graph(), cells)
         if cache:
             # parked sets of past steps and episodes, the oldest first
             cached_bytes = sum(cached.nbytes for cached in self._around.values())
@@ -416,6 +412,13 @@ class DistanceOracle:
         return oracle
 
     # ----------------------------------------------------------------------------- internal
+    def _move_graph(self):
+        """The map's :func:`move_graph`, built on first use (an oracle round parked AGVs is given
+        its own, cut from its parent's)."""
+        if self._graph is None:
+            self._graph = move_graph(self.grid)
+        return self._graph
+
     def _rows_of(self, goals: np.ndarray) -> np.ndarray:
         """The field matrix's rows of ``goals`` (flat cells), building the missing fields; cached
         per goal tuple because an episode asks for the same goals step after step."""
