@@ -43,7 +43,9 @@ from sb3_agv.experiments.plans import (
     RANDOM_TASK_RUN_CPU_SECONDS,
     RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP,
     RUN_CPU_SECONDS,
+    SHIELDED_TEST_SECONDS_PER_AGV_STEP,
     estimate_sweep,
+    one_shot_test_seconds,
     run_cpu_seconds,
 )
 from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, load_run, upgrade_evaluation, write_run_files
@@ -306,19 +308,25 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(RunSpec("simple", "vdn", 0, 1000)) == RUN_CPU_SECONDS[("simple", "qmix")] / 2
     assert run_cpu_seconds(RunSpec("simple", "mappo", 0, 2000)) == RUN_CPU_SECONDS[("simple", "mappo")]
     assert run_cpu_seconds(RunSpec("congested", "cbs", 0, 0)) == run_cpu_seconds(RunSpec("large", "astar-greedy", 3, 0))
-    # on random tasks an untrained run's 100 test tasks cost what its kind costs per AGV-step
+    # on random tasks an untrained run's 100 test tasks cost what its kind costs per AGV-step, with
+    # 16 AGVs and then with 32
     random_tasks = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
-    assert run_cpu_seconds(random_tasks["cbs"]) == pytest.approx(100 * 100 * 16 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["planner"])
+    assert run_cpu_seconds(random_tasks["cbs"]) == pytest.approx(100 * 100 * (16 + 32) * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["planner"])
     assert run_cpu_seconds(random_tasks["cbs"]) > run_cpu_seconds(random_tasks["astar-greedy"]) > run_cpu_seconds(
         random_tasks["pibt"]) > run_cpu_seconds(RunSpec("congested", "cbs", 0, 0))
-    # a learned random-task run costs the random-task table's rate, scaled to its fleet
+    # a learned random-task run costs the random-task table's rate, scaled to its fleet, and its
+    # further tests (shielded, 32 AGVs as they are and shielded) their AGV-steps
     learned = random_tasks["astar-qmix"]
-    assert run_cpu_seconds(learned) == pytest.approx(
-        RANDOM_TASK_RUN_CPU_SECONDS[("congested", "qmix")] * learned.episodes / MEASURED_EPISODES
-        + run_cpu_seconds(learned, retest_of=learned))
-    double = replace(learned, env_kwargs={**learned.env_kwargs, "n_agents": 32})
-    assert run_cpu_seconds(double) - run_cpu_seconds(double, retest_of=double) == pytest.approx(
-        2 * (run_cpu_seconds(learned) - run_cpu_seconds(learned, retest_of=learned)))
+    tests = one_shot_test_seconds(learned, learned.one_shot_tests[1:])
+    assert tests == pytest.approx(100 * 100 * ((16 + 32) * SHIELDED_TEST_SECONDS_PER_AGV_STEP
+                                               + 32 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["learned"]))
+    training = RANDOM_TASK_RUN_CPU_SECONDS[("congested", "qmix")] * learned.episodes / MEASURED_EPISODES
+    assert run_cpu_seconds(learned) == pytest.approx(training + tests)
+    double = replace(learned, env_kwargs={**learned.env_kwargs, "n_agents": 32}, test_fleets=(64,))
+    assert run_cpu_seconds(double) == pytest.approx(2 * training + 2 * tests)
+    # a re-test costs the tests its run lacks
+    assert run_cpu_seconds(learned, retest_of=replace(learned, test_fleets=())) == pytest.approx(
+        one_shot_test_seconds(learned, [(32, False), (32, True)]))
     one = RUN_CPU_SECONDS[("simple", "qmix")]
     cpu, wall = estimate_sweep([qmix_simple] * 4, workers=2, cores=2)
     assert cpu == 4 * one and wall == 2 * one

@@ -81,14 +81,15 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
         RunSpec("simple", "cbs", 0, 0, env_kwargs=lifelong)
     with pytest.raises(ValueError, match="a step planner drives fleets that stay on the map .* not on_target='finish'"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "finish"})
-    with pytest.raises(ValueError, match="test_steps, test_fleets and test_progress_patience are for lifelong runs"):
-        RunSpec("simple", "astar-greedy", 0, 0, test_fleets=(5,))
+    with pytest.raises(ValueError, match="test_steps and test_progress_patience are for lifelong runs"):
+        RunSpec("simple", "astar-greedy", 0, 0, test_steps=50)
     with pytest.raises(ValueError, match="a step planner is not shielded"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_progress_patience=8)
     with pytest.raises(ValueError, match="must be >= 1"):
         RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=lifelong, test_progress_patience=0)
     with pytest.raises(ValueError, match="MAPPO drives only the fleet it trained with"):
-        get_plan("lifelong").runs(["simple"], ["mappo"], [0])
+        RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5, 10))
+    assert get_plan("lifelong").runs(["simple"], ["mappo"], [0])[0].lifelong_fleets == (5,)  # the plan tests it alone
     assert RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5,)).lifelong_fleets == (5,)
     with pytest.raises(ValueError, match="must be >= 1"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_steps=0)
@@ -106,7 +107,7 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
 def test_any_plan_runs_lifelong_with_on_target_restart(tmp_path, capsys):
     plan = get_plan("random-tasks").with_env_options({"on_target": "restart"})
     run = plan.runs(["large"], ["astar-qmix"], [0])[0]
-    assert run.lifelong and run.test_fleets == () and run.test_steps is None  # tested as trained: 16 AGVs, 100 steps
+    assert run.lifelong and run.test_fleets == (16, 32) and run.test_steps is None  # the plan's fleets, 100 steps
     args = ["sweep", "--preset", "random-tasks", "--env", "on_target=restart", "--out", str(tmp_path), "--dry-run"]
     assert cli_main([*args, "--methods", "astar-qmix", "astar-greedy"]) == 0
     assert cli_main([*args, "--methods", "cbs"]) == 2

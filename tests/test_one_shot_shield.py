@@ -16,8 +16,16 @@ from sb3_agv.envs import GridMap, make_env
 from sb3_agv.envs.actions import DOWN, RIGHT, STOP
 from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
 from sb3_agv.experiments.eta_selection import select_eta_below
-from sb3_agv.experiments.plans import get_plan, run_cpu_seconds
-from sb3_agv.experiments.runs import EVAL_FILE, SHIELD_EVAL_FILE, RunSpec, load_run, read_spec
+from sb3_agv.experiments.plans import get_plan, one_shot_test_seconds, run_cpu_seconds
+from sb3_agv.experiments.runs import (
+    EVAL_FILE,
+    FLEETS_EVAL_FILE,
+    SHIELD_EVAL_FILE,
+    RunSpec,
+    load_run,
+    read_spec,
+    upgrade_evaluation,
+)
 from sb3_agv.experiments.sweep import plan_sweep, run_sweep
 from sb3_agv.experiments.unseen import build_unseen_report
 from sb3_agv.experiments.worker import execute_run
@@ -178,11 +186,12 @@ def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys, tmp_pat
 
 
 # ------------------------------------------------------------------ the shielded test of one-shot sweeps
-def one_shot_plan(pibt_shield_tests: bool):
-    """The random-task plan at smoke budgets: 4 training episodes, 3 unseen test tasks."""
+def one_shot_plan(pibt_shield_tests: bool, fleet_factors: tuple[int, ...] = (1,)):
+    """The random-task plan at smoke budgets: 4 training episodes, 3 unseen test tasks, the
+    training fleet alone unless ``fleet_factors`` says more."""
     plan = get_plan("random-tasks").with_episodes(4).with_hyperparameters(
         {"batch_size": 2, "buffer_size": 16, "target_update_interval": 2})
-    return replace(plan, eval_episodes=3, pibt_shield_tests=pibt_shield_tests)
+    return replace(plan, eval_episodes=3, pibt_shield_tests=pibt_shield_tests).with_fleet_factors(fleet_factors)
 
 
 def measured(values: dict) -> dict:
@@ -248,3 +257,68 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
     assert rows["astar-qmix", True]["beats_control"] == (rows["astar-qmix", True]["success"] > shielded_control)
     assert main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
     assert "A*-greedy (no learning), PIBT shield" in (tmp_path / "report" / "unseen_tasks.md").read_text()
+
+
+# ------------------------------------------------------------------ the tests with other fleets of one-shot sweeps
+def test_the_random_task_plan_tests_every_fleet_but_mappo_with_twice_its_agvs():
+    runs = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
+    assert {method: run.test_fleets for method, run in runs.items()} == {
+        "astar-qmix": (32,), "mappo": (), "cbs": (32,), "lacam": (32,), "pibt": (32,), "astar-greedy": (32,)}
+    assert runs["astar-qmix"].one_shot_tests == ((16, False), (16, True), (32, False), (32, True))
+    assert runs["cbs"].fleet_tests == ((32, False),)  # a planner's plan is never shielded
+    assert RunSpec.from_dict(json.loads(json.dumps(runs["cbs"].to_dict()))) == runs["cbs"]
+    alone = get_plan("random-tasks").with_fleet_factors([1]).runs(["congested"], ["pibt"], [0])[0]
+    assert "test_fleets" not in alone.to_dict()  # so configs written before these tests still match
+    random = {"task": "random", "on_target": "stay"}
+    with pytest.raises(ValueError, match="MAPPO drives only the fleet it trained with"):
+        RunSpec("simple", "mappo", 0, 4, env_kwargs=random, test_fleets=(10,))
+    with pytest.raises(ValueError, match="other fleets than its training fleet"):
+        RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=random, test_fleets=(5, 10))
+    with pytest.raises(ValueError, match="a fixed task has the layout's fleet"):
+        RunSpec("simple", "astar-greedy", 0, 0, test_fleets=(10,))
+    with pytest.raises(ValueError, match="fleet factors must be >= 1"):
+        get_plan("random-tasks").with_fleet_factors([0, 2])
+
+
+def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_to_its_complete_runs_as_if_made_with_them(tmp_path):
+    root, fresh, methods = tmp_path / "root", tmp_path / "fresh", ["astar-qmix", "astar-greedy", "cbs", "pibt"]
+    assert len(run_sweep(one_shot_plan(True), root, workers=2, layouts=["simple"], methods=methods, seeds=[0]).completed) == 4
+    before = {method: (root / "simple" / method / "seed_0" / EVAL_FILE).read_text() for method in methods}
+    [(_, chosen, _)] = select_eta_below(root, [0.1, 1], validation_tasks=2)
+    doubled = one_shot_plan(True, fleet_factors=(1, 2))
+    planned = {run.spec.method: run for run in plan_sweep(doubled, root, ["simple"], methods, [0])}
+    assert {run.status for run in planned.values()} == {"retest"}
+    retest = planned["cbs"]
+    assert run_cpu_seconds(retest.spec, retest_of=read_spec(retest.folder)) == pytest.approx(
+        one_shot_test_seconds(retest.spec, [(10, False)]))
+    assert len(run_sweep(doubled, root, workers=2, layouts=["simple"], methods=methods, seeds=[0]).completed) == 4
+    assert len(run_sweep(doubled, fresh, workers=2, layouts=["simple"], methods=methods, seeds=[0]).completed) == 4
+    for method in methods:
+        folder = root / "simple" / method / "seed_0"
+        assert (folder / EVAL_FILE).read_text() == before[method]  # the first test is kept as it was
+        tests = json.loads((folder / FLEETS_EVAL_FILE).read_text())["tests"]
+        # the re-test equals the tests of the run made with them from the start: 10 AGVs on 3 unseen tasks
+        made = json.loads((fresh / "simple" / method / "seed_0" / FLEETS_EVAL_FILE).read_text())["tests"]
+        assert [measured(test) for test in tests] == [measured(test) for test in made]
+        assert [(test["n_agents"], test["pibt_shield"]) for test in tests] == list(planned[method].spec.fleet_tests)
+        assert all(test["n_episodes"] == 3 and test["executed_collisions"] == 0 for test in tests)
+        assert load_run(folder).fleet_evaluations == tuple(upgrade_evaluation(test) for test in tests)
+    # the eta chosen before the fleet tests existed gets them at it, as a selection made after them has
+    [(_, added, made)] = select_eta_below(root, [0.1, 1], validation_tasks=2)
+    [(_, selected, _)] = select_eta_below(fresh, [0.1, 1], validation_tasks=2)
+    assert made and added["eta"] == chosen["eta"] and added["evaluation"] == chosen["evaluation"]
+    assert [measured(test) for test in added["fleet_evaluations"]] == [measured(test) for test in selected["fleet_evaluations"]]
+    rows = build_unseen_report(root).rows
+    assert [row["n_agents"] for row in rows] == sorted(row["n_agents"] for row in rows)  # the 10-AGV block after the 5
+    doubled_rows = {(row["method"], row["validated_eta"], row["pibt_shield"]): row for row in rows if row["n_agents"] == 10}
+    assert set(doubled_rows) == {("astar-qmix", False, False), ("astar-qmix", False, True), ("astar-qmix", True, False),
+                                 ("astar-qmix", True, True), ("astar-greedy", False, False), ("astar-greedy", False, True),
+                                 ("cbs", False, False), ("pibt", False, False)}
+    learned, control = doubled_rows["astar-qmix", False, False], doubled_rows["astar-greedy", False, False]
+    assert learned["beats_control"] == (learned["success"] > control["success"])  # against the control with 10 AGVs
+    cbs_tests = json.loads((root / "simple" / "cbs" / "seed_0" / FLEETS_EVAL_FILE).read_text())["tests"]
+    assert doubled_rows["cbs", False, False]["tasks_vs_cbs"] == sum(e["success"] for e in cbs_tests[0]["episodes"])
+    assert main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
+    table = (tmp_path / "report" / "unseen_tasks.md").read_text()
+    assert re.search(r"\| simple \| A\*-QMIX \(Full\), PIBT shield \| 10 \|", table)
+    assert (tmp_path / "report" / "figures" / "unseen_tasks.png").is_file()

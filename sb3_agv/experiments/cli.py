@@ -61,6 +61,10 @@ def register(subparsers) -> None:
                             "(values are read as JSON where they parse, else as text)")
     sweep.add_argument("--episodes", type=int, default=None, metavar="N",
                        help="training episodes per learned run instead of the plan's (planners and the control train none)")
+    sweep.add_argument("--fleet-factors", type=int, nargs="+", default=None, metavar="F",
+                       help="test fleet sizes as multiples of the training fleet instead of the plan's (lifelong "
+                            "plans, and random-task plans, whose factor 1 is the training fleet's own test), e.g. 1 "
+                            "for the training fleet alone")
     sweep.add_argument("--select-eta", dest="select_etas", type=float, nargs="+", default=None, metavar="ETA",
                        help="after the runs, choose each guided random-task run's test-time eta among these on "
                             "validation tasks and test it there, as sb3-agv select-eta does (random-task plans only)")
@@ -113,6 +117,8 @@ def sweep_command(args: argparse.Namespace) -> int:
         plan = plan.with_hyperparameters(_key_values(args.settings, "--set"))
         if args.episodes is not None:
             plan = plan.with_episodes(args.episodes)
+        if args.fleet_factors is not None:
+            plan = plan.with_fleet_factors(args.fleet_factors)
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
         if args.select_etas is None and args.validation_tasks is not None:
             raise ValueError("--validation-tasks sets the validation of --select-eta, which is not given")

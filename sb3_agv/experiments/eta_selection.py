@@ -11,7 +11,9 @@ every unseen task, from training). The chosen eta solves the most validation tas
 to the smallest such eta: the least weight on G over the learned values); the run is then
 tested at it on its own test tasks, as its sweep tested it at the trained eta, and where the
 sweep tested it through the PIBT shield too
-(:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`), so is it at the chosen eta.
+(:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`) or with other fleet sizes
+(:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`), so is it at the chosen eta (the eta is
+chosen with the training fleet alone).
 
 The result goes to the run folder's ``eta_selection.json``
 (:data:`~sb3_agv.experiments.runs.ETA_SELECTION_FILE`), which the unseen-task report reads
@@ -26,7 +28,7 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 from sb3_agv.evaluation import evaluate
-from sb3_agv.experiments.rollout import evaluate_through_shield, evaluation_env, evaluation_seed
+from sb3_agv.experiments.rollout import evaluate_fleets, evaluate_one_shot, evaluation_env, evaluation_seed
 from sb3_agv.experiments.runs import (
     ETA_SELECTION_FILE,
     MODEL_FILE,
@@ -84,8 +86,9 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
         ``validation_tasks``, ``first_validation_seed``, ``validation_solved`` (per
         candidate, in that order, the validation tasks solved), ``training_eta``, ``eta``
         (the chosen one), ``evaluation`` (the harness's metrics of the test at ``eta``, as
-        in ``eval.json``) and for a run with a shielded test ``pibt_shield_evaluation`` (that
-        test at ``eta``).
+        in ``eval.json``), for a run with a shielded test ``pibt_shield_evaluation`` (that
+        test at ``eta``) and for a run with test fleets ``fleet_evaluations`` (its
+        ``fleets_eval.json`` tests at ``eta``, :func:`~sb3_agv.experiments.rollout.evaluate_fleets`).
 
     Raises:
         ValueError: the run is not complete, not a random-task run or not of a guided method
@@ -123,21 +126,37 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
         "eta": chosen,
         "evaluation": test.to_dict(),
     }
-    if spec.test_pibt_shield:
-        selection["pibt_shield_evaluation"] = evaluate_through_shield(spec, model)  # model.eta is the chosen one
+    # Written before the other tests at the chosen eta: where they are cut short, the next
+    # select-eta keeps the choice and adds them.
     write_json(folder / ETA_SELECTION_FILE, selection)
-    return selection
+    return add_missing_tests(folder, selection, model)
 
 
-def add_shielded_test(folder: Union[str, PathLike], selection: dict) -> dict:
-    """``selection`` (the run's ``eta_selection.json``, made before the run had a shielded test)
-    with ``pibt_shield_evaluation`` added, the shielded test at its chosen eta, written back."""
-    from sb3_agv.qmix import QMIX  # torch: only here, not for the report
+def lacks_tests(spec: RunSpec, selection: dict) -> bool:
+    """Whether ``selection`` (the run's ``eta_selection.json``) lacks tests at its chosen eta that
+    the run has at its trained eta: the shielded one or some with other fleets (it was made
+    before the run had them)."""
+    fleets = {(test["n_agents"], test["pibt_shield"]) for test in selection.get("fleet_evaluations", ())}
+    return (spec.test_pibt_shield and "pibt_shield_evaluation" not in selection) or not set(spec.fleet_tests) <= fleets
 
+
+def add_missing_tests(folder: Union[str, PathLike], selection: dict, model=None) -> dict:
+    """``selection`` (the run's ``eta_selection.json``) with the tests it lacks (:func:`lacks_tests`)
+    added at its chosen eta, written back; ``model``: the run's model when the caller has it
+    loaded (its eta is set to the chosen one)."""
     folder = Path(folder)
-    model = QMIX.load(folder / MODEL_FILE)
+    spec = read_spec(folder)
+    if model is None:
+        from sb3_agv.qmix import QMIX  # torch: only here, not for the report
+
+        model = QMIX.load(folder / MODEL_FILE)
     model.eta = selection["eta"]
-    selection = {**selection, "pibt_shield_evaluation": evaluate_through_shield(read_spec(folder), model)}
+    added = {}
+    if spec.test_pibt_shield and "pibt_shield_evaluation" not in selection:
+        added["pibt_shield_evaluation"] = evaluate_one_shot(spec, (spec.training_fleet, True), model)
+    if spec.test_fleets:
+        added["fleet_evaluations"] = evaluate_fleets(spec, model, selection.get("fleet_evaluations", ()))
+    selection = {**selection, **added}
     write_json(folder / ETA_SELECTION_FILE, selection)
     return selection
 
@@ -152,9 +171,9 @@ def select_eta_below(
     """:func:`select_eta` for every selectable run below the sweep root ``root``.
 
     A run whose ``eta_selection.json`` was made with the same candidates and number of
-    validation tasks is kept (the test is deterministic), unless ``redo``, and gets the shielded
-    test at its chosen eta where the run has one and the selection lacks it
-    (:func:`add_shielded_test`); one made with other settings is made again. A run without its
+    validation tasks is kept (the test is deterministic), unless ``redo``, and gets the tests at
+    its chosen eta that the run has and the selection lacks (:func:`add_missing_tests`: the
+    shielded one, other fleets); one made with other settings is made again. A run without its
     ``model.zip`` (a sweep root may keep only some models) is listed with no selection.
 
     Args:
@@ -165,7 +184,7 @@ def select_eta_below(
 
     Returns:
         Per run, in folder order: ``(folder, selection, made)``, ``made`` False for a kept one
-        (True where it got its shielded test);
+        (True where it got tests added);
         ``selection`` is None for a run without its model.
 
     Raises:
@@ -181,8 +200,8 @@ def select_eta_below(
     for folder in folders:
         kept = None if redo else read_eta_selection(folder)
         if kept is not None and kept.get("etas") == wanted and kept.get("validation_tasks") == validation_tasks:
-            if read_spec(folder).test_pibt_shield and "pibt_shield_evaluation" not in kept:
-                results.append((folder, add_shielded_test(folder, kept), True))
+            if lacks_tests(read_spec(folder), kept):
+                results.append((folder, add_missing_tests(folder, kept), True))
             else:
                 results.append((folder, kept, False))
         elif not (folder / MODEL_FILE).is_file():
@@ -192,4 +211,5 @@ def select_eta_below(
     return results
 
 
-__all__ = ["VALIDATION_TASKS", "add_shielded_test", "candidate_etas", "has_test_time_eta", "is_selectable", "select_eta", "select_eta_below"]
+__all__ = ["VALIDATION_TASKS", "add_missing_tests", "candidate_etas", "has_test_time_eta", "is_selectable", "lacks_tests", "select_eta",
+           "select_eta_below"]

@@ -9,7 +9,7 @@
   representative run as a 2D route map and as a 3D space-time trajectory.
 * ``layouts.png``: the four layouts with their default tasks.
 * ``unseen_tasks.png`` (random-task sweeps, :mod:`sb3_agv.experiments.unseen`): the share of
-  unseen tasks each method solves, per layout, with the spread over seeds.
+  unseen tasks each method solves, per layout and fleet size, with the spread over seeds.
 * ``lifelong.png`` (lifelong sweeps, :mod:`sb3_agv.experiments.throughput`): goals
   reached per 100 steps against the fleet size, per layout, with the spread over seeds.
 
@@ -204,26 +204,25 @@ def write_figures(records: Iterable[RunRecord], folder: Path) -> list[Path]:
 
 
 def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
-    """Grouped bars of :func:`sb3_agv.experiments.unseen.unseen_task_rows`: per layout, the
-    success rate on unseen tasks of each method (error bars: standard deviation over seeds); a
-    method's tests at its validated test-time eta are a bar of its colour hatched ``//`` beside
-    its own, its tests through the PIBT shield one hatched ``xx`` (both: ``//xx``)."""
-    layouts = list(dict.fromkeys(row["layout"] for row in rows))
+    """Grouped bars of :func:`sb3_agv.experiments.unseen.unseen_task_rows`: per layout and fleet
+    size, the success rate on unseen tasks of each method (error bars: standard deviation over
+    seeds); a method's tests at its validated test-time eta are a bar of its colour hatched ``//``
+    beside its own, its tests through the PIBT shield one hatched ``xx`` (both: ``//xx``)."""
+    groups = list(dict.fromkeys((row["layout"], row["n_agents"]) for row in rows))
     series = list(dict.fromkeys((row["method"], row["validated_eta"], row["pibt_shield"]) for row in rows))
     width = 0.8 / len(series)
-    fig, ax = plt.subplots(figsize=(4.6 + 1.6 * len(layouts), 3.6))
+    fig, ax = plt.subplots(figsize=(4.6 + 1.6 * len(groups), 3.6))
     for k, (method, validated, shielded) in enumerate(series):
-        cells = {row["layout"]: row for row in rows
+        cells = {(row["layout"], row["n_agents"]): row for row in rows
                  if (row["method"], row["validated_eta"], row["pibt_shield"]) == (method, validated, shielded)}
-        x = np.array([i for i, layout in enumerate(layouts) if layout in cells]) + (k - (len(series) - 1) / 2) * width
-        values = [100 * cells[layout]["success"] for layout in layouts if layout in cells]
-        spread = [100 * (cells[layout]["success_std"] or 0.0) for layout in layouts if layout in cells]
+        x = np.array([i for i, group in enumerate(groups) if group in cells]) + (k - (len(series) - 1) / 2) * width
+        values = [100 * cells[group]["success"] for group in groups if group in cells]
+        spread = [100 * (cells[group]["success_std"] or 0.0) for group in groups if group in cells]
         label = get_method(method).label + (", validated eta" if validated else "") + (", PIBT shield" if shielded else "")
         hatch = ("//" if validated else "") + ("xx" if shielded else "") or None
         ax.bar(x, values, width, yerr=spread, capsize=2, color=METHOD_COLORS[method], label=label,
                hatch=hatch, edgecolor="white" if hatch else None)
-    ax.set_xticks(range(len(layouts)), [f"{layout} ({next(r['n_agents'] for r in rows if r['layout'] == layout)} AGVs)"
-                                        for layout in layouts])
+    ax.set_xticks(range(len(groups)), [f"{layout} ({n_agents} AGVs)" for layout, n_agents in groups])
     ax.set_ylabel("unseen tasks solved (%)")
     ax.set_ylim(0, 105)
     fig.legend(fontsize=7, loc="center right")  # beside the bars: below them it would hide the short ones

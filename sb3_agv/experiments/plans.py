@@ -13,9 +13,10 @@ options, and what they cost.
   MAPPO train on a new random task every episode (``task="random"``, otherwise the paper
   plan's world and settings) for :data:`RANDOM_TASK_EPISODES` episodes; then every method,
   CBS (10 s per task), LaCAM, step-by-step PIBT and the control included, is tested on the
-  same 100 unseen tasks (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`), and the
+  same 100 unseen tasks (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`), the
   learned fleets and the control once more through the PIBT shield
-  (:attr:`SweepPlan.pibt_shield_tests`).
+  (:attr:`SweepPlan.pibt_shield_tests`), and every method but MAPPO all over again with twice
+  the training fleet (:data:`RANDOM_TASK_FLEET_FACTORS`).
 * ``"parked-distance"``: beyond the paper, the paper plan's three guided or A*-rewarded arms
   and the control with A*-distances measured around parked AGVs (:data:`PARKED_DISTANCE_ENV`,
   which the control follows too): on congested the static distance of the paper rates an
@@ -59,7 +60,7 @@ from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, RunSpec, fleet_size
+from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, OneShotTest, RunSpec, fleet_size
 from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
@@ -135,6 +136,10 @@ RANDOM_TASK_ENV: Mapping[str, Any] = MappingProxyType({"task": "random", **PAPER
 RANDOM_TASK_EPISODES = 4000
 #: Time limit (seconds) of CBS and LaCAM per unseen task in the random-task plan.
 RANDOM_TASK_PLANNER_SECONDS = 10.0
+#: The random-task plan's fleet sizes, as multiples of the training fleet: its own, then the
+#: same unseen tasks' seeds with twice the AGVs (issue 13: "the same model on 2x its AGVs"; the
+#: observation holds no agent id, so the trained network drives any fleet).
+RANDOM_TASK_FLEET_FACTORS = (1, 2)
 
 #: Env options of the lifelong plan: the random-task plan's world (100-step training episodes),
 #: but every AGV that reaches its goal gets a new one, and the AGVs see the guided observation
@@ -166,14 +171,16 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1
 LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"learned": 45e-6, "control": 25e-6, "step planner": 30e-6}
 )
-#: CPU seconds per AGV-step of the test of an untrained random-task run (one core), per method
-#: kind, over the test's upper bound of AGV-steps (tasks x episode limit x AGVs), from the runs of
+#: CPU seconds per AGV-step of a random-task run's test (one core), per method kind, over the
+#: test's upper bound of AGV-steps (tasks x episode limit x AGVs), from the runs of
 #: docs/results/random_tasks_guided/parked/runs (guided observation, distances around parked AGVs:
 #: the dearest random-task world): for 100 tasks of 100 steps with 16 AGVs CBS took 68 s on
-#: congested and 39 s on large, LaCAM 81 s and 44 s, the control 13 s and 15 s, PIBT 9 s and 8 s;
-#: with 5 AGVs on simple and complex at most 6 s, 13 s, 4 s and 3 s.
+#: congested and 39 s on large, LaCAM 81 s and 44 s, the control 13 s and 15 s, PIBT 9 s and 8 s,
+#: A*-QMIX 25-39 s and 7-31 s (seeds 0-2); with 5 AGVs on simple and complex at most 6 s, 13 s, 4 s,
+#: 3 s and 8 s. A learned run's training dwarfs its first test; its tests with other fleets
+#: (:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`) are costed at the learned rate.
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
-    {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6}
+    {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 250e-6}
 )
 #: CPU seconds per AGV-step of a one-shot test through the PIBT shield, env step included, from
 #: ``python benchmarks/bench_shield.py`` (the shielded control; 2026-12-24, beside two other
@@ -210,7 +217,10 @@ class SweepPlan:
         test_steps: steps per test stream of the plan's lifelong runs (``on_target="restart"``);
             None (default): the training episodes' ``max_steps``.
         fleet_factors: fleet sizes of the lifelong runs' tests, as multiples of the training
-            fleet; empty (default): the training fleet alone.
+            fleet, and of a random-task plan's one-shot runs (each factor other than 1 a test
+            with that many times the training fleet after the training fleet's own,
+            :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`); MAPPO, which drives only its
+            training fleet, is tested with it alone. Empty (default): the training fleet alone.
         progress_patience: the shield's progress patience of a third test per fleet size of
             the lifelong runs that are shielded (not step planners); None (default): none.
         pibt_shield_tests: test the plan's one-shot learned and control runs whose AGVs park
@@ -277,6 +287,18 @@ class SweepPlan:
             raise ValueError(f"episodes must be >= 1, got {episodes}")
         return replace(self, episodes=int(episodes))
 
+    def with_fleet_factors(self, factors: Sequence[int]) -> "SweepPlan":
+        """The plan with ``factors`` as its :attr:`fleet_factors` (``sb3-agv sweep --fleet-factors``),
+        e.g. the random-task plan's unseen tasks with the training fleet alone: ``(1,)``.
+
+        Raises:
+            ValueError: a factor below 1.
+        """
+        factors = tuple(int(f) for f in factors)
+        if any(f < 1 for f in factors):
+            raise ValueError(f"fleet factors must be >= 1, got {list(factors)}")
+        return replace(self, fleet_factors=factors)
+
     def runs(
         self,
         layouts: Optional[Sequence[str]] = None,
@@ -289,8 +311,10 @@ class SweepPlan:
         no training episodes); a planner gets one run per layout (seed :data:`PLANNER_SEED`),
         since the task is fixed and the planners deterministic. Every run gets the plan's
         ``env_kwargs``, a lifelong run the plan's test steps, fleet sizes and (unless a step
-        planner) progress patience, and with :attr:`pibt_shield_tests` a one-shot learned or
-        control run whose AGVs park the shielded test.
+        planner) progress patience, a one-shot random-task run the fleet sizes of
+        :attr:`fleet_factors` other than its training fleet (a method that
+        :attr:`~sb3_agv.methods.Method.drives_any_fleet`), and with :attr:`pibt_shield_tests` a
+        one-shot learned or control run whose AGVs park the shielded test.
 
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).
@@ -315,12 +339,13 @@ class SweepPlan:
         shielded = self.pibt_shield_tests and self.env_kwargs.get("on_target") == "stay"
         specs = []
         for layout in layouts:
-            tests = {}
-            if lifelong:
-                fleet = fleet_size(layout, self.env_kwargs)
-                tests = {"test_steps": self.test_steps, "test_fleets": tuple(f * fleet for f in self.fleet_factors)}
+            fleet = fleet_size(layout, self.env_kwargs)
+            fleets = tuple(f * fleet for f in self.fleet_factors if lifelong or f != 1)
             for method in methods:
                 entry = get_method(method)
+                tests = {"test_fleets": fleets} if entry.drives_any_fleet else {}
+                if lifelong:
+                    tests["test_steps"] = self.test_steps
                 progress = {"test_progress_patience": self.progress_patience} if lifelong and entry.kind != "step planner" else {}
                 shield = {"test_pibt_shield": True} if shielded and entry.kind in SHIELDED_TEST_KINDS else {}
                 for seed in seeds if entry.seeded else (PLANNER_SEED,):
@@ -353,23 +378,34 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
     the layout's own (the networks and the env step grow with the AGVs; at least
     :data:`UNTRAINED_RUN_SECONDS`), or for planners, controls and step planners
     :data:`UNTRAINED_RUN_SECONDS` (on random tasks their test's AGV-steps at
-    :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`, if more), plus a shielded test's AGV-steps at
-    :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` (a re-test of the complete run ``retest_of``
-    costs that alone); a lifelong run's is :func:`lifelong_run_cpu_seconds`. A layout or family
+    :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`, if more), plus its further one-shot tests
+    (:func:`one_shot_test_seconds`; a re-test of the complete run ``retest_of`` costs the tests
+    it lacks alone); a lifelong run's is :func:`lifelong_run_cpu_seconds`. A layout or family
     missing from the table counts as the dearest known run of its family (a pessimistic guess)."""
     if spec.lifelong:
         return lifelong_run_cpu_seconds(spec, retest_of)
-    shielded = test_agent_steps(spec) * SHIELDED_TEST_SECONDS_PER_AGV_STEP if spec.test_pibt_shield else 0.0
     if retest_of is not None:
-        return max(UNTRAINED_RUN_SECONDS, shielded)
+        lacking = [test for test in spec.one_shot_tests if test not in set(retest_of.one_shot_tests)]
+        return max(UNTRAINED_RUN_SECONDS, one_shot_test_seconds(spec, lacking))
+    further = one_shot_test_seconds(spec, spec.one_shot_tests[1:])
     if not spec.is_trained:
         per_step = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind] if spec.random_tasks else 0.0
-        return max(UNTRAINED_RUN_SECONDS, test_agent_steps(spec) * per_step) + shielded
+        return max(UNTRAINED_RUN_SECONDS, test_agent_steps(spec) * per_step) + further
     family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
     table = RANDOM_TASK_RUN_CPU_SECONDS if spec.random_tasks else RUN_CPU_SECONDS
     known = [seconds for (_, name), seconds in table.items() if name == family]
     full = table.get((spec.layout, family), max(known))
-    return max(UNTRAINED_RUN_SECONDS, full * training_scale(spec)) + shielded
+    return max(UNTRAINED_RUN_SECONDS, full * training_scale(spec)) + further
+
+
+def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:
+    """Estimated CPU seconds of one-shot tests of ``spec`` (entries of
+    :attr:`~sb3_agv.experiments.runs.RunSpec.one_shot_tests`): their AGV-steps, at
+    :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` through the shield, else at the method kind's
+    :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
+    kind_rate = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind]
+    return sum(test_agent_steps(spec, n_agents) * (SHIELDED_TEST_SECONDS_PER_AGV_STEP if shielded else kind_rate)
+               for n_agents, shielded in tests)
 
 
 def training_scale(spec: RunSpec) -> float:
@@ -378,11 +414,12 @@ def training_scale(spec: RunSpec) -> float:
     return spec.episodes / MEASURED_EPISODES * spec.training_fleet / fleet_size(spec.layout, {})
 
 
-def test_agent_steps(spec: RunSpec) -> int:
+def test_agent_steps(spec: RunSpec, n_agents: Optional[int] = None) -> int:
     """The most AGV-steps a one-shot run's test can take: its test episodes x their step limit
-    (the paper plan's 100 where the run sets none) x its AGVs."""
+    (the paper plan's 100 where the run sets none) x its AGVs (``n_agents``; default: the
+    training fleet)."""
     steps = int(spec.env_kwargs.get("max_steps") or PAPER_ENV["max_steps"])
-    return spec.eval_episodes * steps * spec.training_fleet
+    return spec.eval_episodes * steps * (n_agents or spec.training_fleet)
 
 
 def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
@@ -488,7 +525,8 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
         "random-tasks": SweepPlan(
             name="random-tasks",
             description=f"train on random tasks ({RANDOM_TASK_EPISODES} episodes), test on 100 unseen tasks beside CBS, "
-            "LaCAM, PIBT and the A*-greedy control, the fleets once more through the PIBT shield",
+            "LaCAM, PIBT and the A*-greedy control, the fleets once more through the PIBT shield, and all of it again "
+            "with twice the AGVs",
             layouts=LAYOUTS,
             methods=("astar-qmix", "mappo", "cbs", "lacam", "pibt", "astar-greedy"),
             seeds=(0, 1, 2),
@@ -496,6 +534,7 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             eval_episodes=100,
             hyperparameters=random_task_hyperparameters,
             env_kwargs=RANDOM_TASK_ENV,
+            fleet_factors=RANDOM_TASK_FLEET_FACTORS,
             pibt_shield_tests=True,
         ),
         "parked-distance": SweepPlan(

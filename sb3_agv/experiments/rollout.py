@@ -3,7 +3,8 @@
 random tasks, on unseen ones: :data:`UNSEEN_TASK_SEED`), greedy, and write what it
 measured (``eval.json``) and the cells every AGV visited (``rollout.json``), both recorded by
 the harness. A run with :attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield` is tested
-again through the PIBT shield (:func:`evaluate_through_shield`). A lifelong run
+again through the PIBT shield, one with :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`
+with those fleet sizes too (:func:`evaluate_one_shot`). A lifelong run
 (``on_target="restart"``) is tested for throughput instead (:func:`evaluate_lifelong_and_record`).
 Importing it does not import torch, so planner runs start fast.
 """
@@ -16,7 +17,16 @@ from typing import Any, Optional, Sequence
 
 from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.evaluation import evaluate
-from sb3_agv.experiments.runs import EVAL_FILE, ROLLOUT_FILE, SHIELD_EVAL_FILE, LifelongTest, RunSpec, write_json
+from sb3_agv.experiments.runs import (
+    EVAL_FILE,
+    FLEETS_EVAL_FILE,
+    ROLLOUT_FILE,
+    SHIELD_EVAL_FILE,
+    LifelongTest,
+    OneShotTest,
+    RunSpec,
+    write_json,
+)
 
 #: The env's reward distance when a method has none (planners, controls): the test metrics
 #: do not depend on it, only the rewards the env hands out do.
@@ -63,8 +73,8 @@ def untrained_fleet(spec: RunSpec, env: Optional[WarehouseEnv] = None):
 
 def fleet_on(spec: RunSpec, env: WarehouseEnv, model: Any = None):
     """The fleet policy that drives ``env`` in a run's test: ``model``'s for ``env``'s fleet
-    (through ``policy_for`` where it has one), or for a run without a model its control or
-    step planner (:func:`untrained_fleet`)."""
+    (through ``policy_for`` where it has one; a planner as it is), or for a run without a model
+    its control or step planner (:func:`untrained_fleet`)."""
     if model is None:
         return untrained_fleet(spec, env)
     return model.policy_for(env) if hasattr(model, "policy_for") else model
@@ -94,31 +104,56 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
     return values
 
 
-def evaluate_through_shield(spec: RunSpec, model: Any = None) -> dict:
-    """The shielded test of a one-shot run (:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`):
-    the run's fleet (:func:`fleet_on`; ``model`` at its current eta) on the same tasks as its
-    first test, through the PIBT shield for AGVs that park (:class:`sb3_agv.evaluation.PIBTShield`
-    with ``stay=True``, seeded with the run's seed, default patience).
+def evaluate_one_shot(spec: RunSpec, test: OneShotTest, method: Any = None) -> dict:
+    """One of a one-shot run's tests after its first
+    (:attr:`~sb3_agv.experiments.runs.RunSpec.one_shot_tests`): the run's fleet (:func:`fleet_on`
+    of ``method``) with ``test``'s AGVs on the run's unseen tasks for that fleet (the first test's
+    reset seeds), through the PIBT shield for AGVs that park where ``test`` says
+    (:class:`sb3_agv.evaluation.PIBTShield` with ``stay=True``, seeded with the run's seed,
+    default patience).
 
     Args:
         spec: the run.
-        model: the trained model of a learned run; None for a control.
+        test: ``(AGVs, through the PIBT shield)``.
+        method: the trained model of a learned run (at its current eta), the planner of a
+            planner run; None for a control or step planner.
 
     Returns:
         the evaluation metrics as a dict (as in ``eval.json``).
     """
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
-    env = evaluation_env(spec)
-    shielded, suffix = with_stuck_agv_help(fleet_on(spec, env, model), env.grid, spec.seed, pibt_shield=True, stay=True)
-    return evaluate(shielded, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
+    n_agents, pibt_shield = test
+    env = evaluation_env(spec, **({} if n_agents == spec.training_fleet else {"n_agents": n_agents}))
+    fleet, suffix = with_stuck_agv_help(fleet_on(spec, env, method), env.grid, spec.seed, pibt_shield=pibt_shield,
+                                        stay=True)
+    return evaluate(fleet, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
                     name=spec.label + suffix).to_dict()
 
 
 def evaluate_through_shield_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
-    """:func:`evaluate_through_shield`, written to ``folder/pibt_shield_eval.json``; returns its content."""
-    values = evaluate_through_shield(spec, model)
+    """The run's shielded test of its training fleet (:func:`evaluate_one_shot`), written to
+    ``folder/pibt_shield_eval.json``; returns its content."""
+    values = evaluate_one_shot(spec, (spec.training_fleet, True), model)
     write_json(folder / SHIELD_EVAL_FILE, values)
+    return values
+
+
+def evaluate_fleets(spec: RunSpec, method: Any = None, recorded: Sequence[dict] = ()) -> list[dict]:
+    """A one-shot run's tests with other fleets
+    (:attr:`~sb3_agv.experiments.runs.RunSpec.fleet_tests`, :func:`evaluate_one_shot` each), in
+    that order, each metrics dict with ``pibt_shield`` added; the tests in ``recorded`` (entries
+    made before, a re-test) are kept as they are and not run again."""
+    done = {(test["n_agents"], test["pibt_shield"]): test for test in recorded}
+    return [done.get(test) or {**evaluate_one_shot(spec, test, method), "pibt_shield": test[1]}
+            for test in spec.fleet_tests]
+
+
+def evaluate_fleets_and_record(spec: RunSpec, folder: Path, method: Any = None, recorded: Sequence[dict] = ()) -> dict:
+    """:func:`evaluate_fleets`, written to ``folder/fleets_eval.json`` as ``{"tests": [...]}``;
+    returns its content."""
+    values = {"tests": evaluate_fleets(spec, method, recorded)}
+    write_json(folder / FLEETS_EVAL_FILE, values)
     return values
 
 

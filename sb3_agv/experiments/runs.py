@@ -17,6 +17,10 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
 * ``pibt_shield_eval.json``: a one-shot run's second test (:attr:`RunSpec.test_pibt_shield`),
   the same metrics on the same tasks with the fleet driven through the PIBT shield
   (:func:`sb3_agv.experiments.rollout.evaluate_through_shield_and_record`);
+* ``fleets_eval.json``: a one-shot random-task run's tests with other fleet sizes than its
+  training fleet (:attr:`RunSpec.test_fleets`), ``{"tests": [metrics, ...]}`` in
+  :attr:`RunSpec.fleet_tests` order, each with ``pibt_shield`` saying whether it went through the
+  shield (:func:`sb3_agv.experiments.rollout.evaluate_fleets_and_record`);
 * ``complete.json``: the completion marker, written last. A folder without it is an
   interrupted run and is redone from scratch by the next sweep. A complete run that a plan
   now asks more tests of (:meth:`RunSpec.extends_tests_of`) is re-tested from its model,
@@ -30,7 +34,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from typing import Any, Iterable, Literal, Mapping, Optional, Union
@@ -50,6 +54,7 @@ ROLLOUT_FILE = "rollout.json"
 COMPLETE_FILE = "complete.json"
 ETA_SELECTION_FILE = "eta_selection.json"
 SHIELD_EVAL_FILE = "pibt_shield_eval.json"
+FLEETS_EVAL_FILE = "fleets_eval.json"
 
 RunStatus = Literal["complete", "interrupted", "missing", "retest"]
 #: The method kinds a one-shot run may test through the PIBT shield (:attr:`RunSpec.test_pibt_shield`):
@@ -57,6 +62,8 @@ RunStatus = Literal["complete", "interrupted", "missing", "retest"]
 SHIELDED_TEST_KINDS = ("learned", "control")
 #: A lifelong test: ``(AGVs, through the PIBT shield, the shield's progress patience or None)``.
 LifelongTest = tuple[int, bool, Optional[int]]
+#: A one-shot test: ``(AGVs, through the PIBT shield)``.
+OneShotTest = tuple[int, bool]
 #: Env options a plan may set for all its runs: ``make_env``'s ``task`` and the
 #: :class:`~sb3_agv.envs.WarehouseConfig` options, except the ones each run sets itself
 #: (``seed``: the run's seed; ``reward_distance``: the method's; ``name``: the layout's) or
@@ -92,7 +99,11 @@ class RunSpec:
         test_steps: a lifelong run's (:attr:`lifelong`) steps per test stream; None (default):
             the env's ``max_steps``, as in training.
         test_fleets: a lifelong run's fleet sizes (AGVs) to test, each on its own
-            ``eval_episodes`` streams; empty (default): the training fleet alone.
+            ``eval_episodes`` streams; a one-shot random-task run's other fleet sizes than its
+            training fleet, each tested after the training fleet's test on its own
+            ``eval_episodes`` unseen tasks (with :attr:`test_pibt_shield` through the shield
+            too; ``fleets_eval.json``); empty (default): the training fleet alone. Not for
+            MAPPO (:attr:`~sb3_agv.methods.Method.drives_any_fleet`).
         test_progress_patience: a shielded lifelong run's third test per fleet size, through
             the PIBT shield with this progress patience (see
             :class:`sb3_agv.planners.CollisionShield`); None (default): no such test. Not for
@@ -107,9 +118,11 @@ class RunSpec:
             no training episodes (or another with some), hyperparameters or env options that
             are not JSON values, an env option not in :data:`ENV_OPTIONS`, a step planner in
             a world whose AGVs leave the map, a planner in a lifelong world, MAPPO tested at
-            another fleet size than its own, or test steps, fleets or a progress patience for a
-            run that is not lifelong (or below 1), a progress patience for a step planner, or
-            a shielded test of a run that is not a learned or control run whose AGVs park.
+            another fleet size than its own, test steps or a progress patience for a run that is
+            not lifelong (or below 1), test fleets for a fixed-task one-shot run (or below 1; of
+            a one-shot run, its training fleet or one twice), a progress patience for a step
+            planner, or a shielded test of a run that is not a learned or control run whose
+            AGVs park.
     """
 
     layout: str
@@ -152,13 +165,20 @@ class RunSpec:
         for name in ("test_steps", "test_progress_patience"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, int(getattr(self, name)))
-        if (self.test_steps is not None or self.test_fleets or self.test_progress_patience is not None) and not self.lifelong:
-            raise ValueError(f"run {self.method} on {self.layout}: test_steps, test_fleets and test_progress_patience "
-                             "are for lifelong runs (on_target='restart')")
+        if (self.test_steps is not None or self.test_progress_patience is not None) and not self.lifelong:
+            raise ValueError(f"run {self.method} on {self.layout}: test_steps and test_progress_patience are for "
+                             "lifelong runs (on_target='restart')")
+        if self.test_fleets and not (self.lifelong or self.random_tasks):
+            raise ValueError(f"run {self.method} on {self.layout}: test_fleets are for lifelong runs and runs on "
+                             "random tasks (task='random'); a fixed task has the layout's fleet")
+        if not self.lifelong and (self.training_fleet in self.test_fleets or len(set(self.test_fleets)) < len(self.test_fleets)):
+            raise ValueError(f"run {self.method} on {self.layout}: a one-shot run's test_fleets are other fleets than "
+                             f"its training fleet ({self.training_fleet} AGVs, tested in {EVAL_FILE}), each once; got "
+                             f"{list(self.test_fleets)}")
         if self.test_progress_patience is not None and self.method_entry.kind == "step planner":
             raise ValueError(f"run {self.method} on {self.layout}: a step planner is not shielded, so it takes no "
                              "test_progress_patience")
-        if self.method_entry.algorithm == "MAPPO" and self.lifelong and set(self.lifelong_fleets) != {self.training_fleet}:
+        if not self.method_entry.drives_any_fleet and set(self.test_fleets) - {self.training_fleet}:
             raise ValueError(f"run {self.method} on {self.layout}: MAPPO drives only the fleet it trained with "
                              f"({self.training_fleet} AGVs: agent ids and the critic's state are in its input), "
                              f"not test fleets {list(self.test_fleets)}")
@@ -223,18 +243,35 @@ class RunSpec:
                 shields.append((True, self.test_progress_patience))
         return tuple((n_agents, *shield) for n_agents in self.lifelong_fleets for shield in shields)
 
+    @property
+    def one_shot_tests(self) -> tuple[OneShotTest, ...]:
+        """The tests of a one-shot run: the training fleet's (``eval.json``), with
+        :attr:`test_pibt_shield` its shielded one (``pibt_shield_eval.json``), then
+        :attr:`fleet_tests`."""
+        own = ((self.training_fleet, False),) + (((self.training_fleet, True),) if self.test_pibt_shield else ())
+        return own + self.fleet_tests
+
+    @property
+    def fleet_tests(self) -> tuple[OneShotTest, ...]:
+        """A one-shot run's tests with other fleets (``fleets_eval.json``'s order): per fleet of
+        :attr:`test_fleets` the fleet as it is, then with :attr:`test_pibt_shield` through the
+        shield."""
+        shields = (False, True) if self.test_pibt_shield else (False,)
+        return tuple((n_agents, shield) for n_agents in self.test_fleets for shield in shields)
+
     def extends_tests_of(self, stored: "RunSpec") -> bool:
         """Whether this run is ``stored`` with more tests and otherwise the same (training, test
         tasks or streams and their length): a lifelong run with a superset of its
         :attr:`lifelong_tests` (from more fleet sizes or a progress patience), or a one-shot run
-        that adds the shielded test (:attr:`test_pibt_shield`). Such a complete run is re-tested
-        from its model instead of made again (status ``"retest"`` of :func:`run_status`)."""
-        if not self.lifelong:
-            return self.test_pibt_shield and not stored.test_pibt_shield and replace(self, test_pibt_shield=False) == stored
-        test_fields = {"test_fleets": None, "test_progress_patience": None}
-        return (stored.lifelong
-                and {**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
-                and set(stored.lifelong_tests) <= set(self.lifelong_tests))
+        with a superset of its :attr:`one_shot_tests` (the shielded test, other fleet sizes).
+        Such a complete run is re-tested from its model instead of made again (status
+        ``"retest"`` of :func:`run_status`)."""
+        if self.lifelong != stored.lifelong:
+            return False
+        tests = (lambda spec: spec.lifelong_tests) if self.lifelong else (lambda spec: spec.one_shot_tests)
+        test_fields = {"test_fleets": None, "test_progress_patience": None, "test_pibt_shield": None}
+        return ({**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
+                and set(tests(stored)) <= set(tests(self)))
 
     @property
     def label(self) -> str:
@@ -258,7 +295,8 @@ class RunSpec:
             "env_kwargs": dict(self.env_kwargs),
             **({"test_steps": self.test_steps, "test_fleets": list(self.test_fleets),
                 "test_progress_patience": self.test_progress_patience} if self.lifelong else {}),
-            # only when set, so that the configs of runs made before the shielded test still match
+            # only when set, so that the configs of runs made before these tests still match
+            **({"test_fleets": list(self.test_fleets)} if self.test_fleets and not self.lifelong else {}),
             **({"test_pibt_shield": True} if self.test_pibt_shield else {}),
         }
 
@@ -399,6 +437,9 @@ class RunRecord:
         shield_evaluation: the ``pibt_shield_eval.json`` metrics (the test through the PIBT
             shield, :attr:`RunSpec.test_pibt_shield`), in the current definitions, or None when
             the run has none.
+        fleet_evaluations: the ``fleets_eval.json`` tests (other fleet sizes,
+            :attr:`RunSpec.fleet_tests`), each the metrics in the current definitions with
+            ``pibt_shield``; empty when the run has none.
     """
 
     folder: Path
@@ -409,6 +450,7 @@ class RunRecord:
     seconds: Optional[float] = None
     eta_selection: Optional[dict] = None
     shield_evaluation: Optional[dict] = None
+    fleet_evaluations: tuple[dict, ...] = ()
 
 
 def load_run(folder: Union[str, PathLike]) -> RunRecord:
@@ -422,7 +464,7 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         raise ValueError(f"{folder} is not a complete run (no {COMPLETE_FILE})")
     spec = read_spec(folder)
     progress = read_progress(folder / PROGRESS_FILE) if spec.is_trained else None
-    rollout_path, shield_path = folder / ROLLOUT_FILE, folder / SHIELD_EVAL_FILE
+    rollout_path, shield_path, fleets_path = folder / ROLLOUT_FILE, folder / SHIELD_EVAL_FILE, folder / FLEETS_EVAL_FILE
     return RunRecord(
         folder=folder,
         spec=spec,
@@ -432,6 +474,8 @@ def load_run(folder: Union[str, PathLike]) -> RunRecord:
         seconds=read_json(folder / COMPLETE_FILE).get("seconds"),
         eta_selection=read_eta_selection(folder),
         shield_evaluation=upgrade_evaluation(read_json(shield_path)) if shield_path.exists() else None,
+        fleet_evaluations=tuple(upgrade_evaluation(test) for test in read_json(fleets_path)["tests"])
+        if fleets_path.exists() else (),
     )
 
 

@@ -15,14 +15,17 @@ its seeds (each seed's test counts once):
 * **ms / step**: wall-clock milliseconds per fleet step of the test, the method's decisions or
   planning included (a planner's search is spread over the steps of its plan);
 * **beats control**: a learned method's mean success above the control's (through the PIBT
-  shield: above the shielded control's).
+  shield: above the shielded control's), with as many AGVs.
 
 A guided method whose runs all have a test-time eta chosen on validation tasks
 (:mod:`~sb3_agv.experiments.eta_selection`) gets a second row, the same measures of its tests
 at that eta; a method whose runs all have a shielded test
 (:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`) a row of that test, "through the
 PIBT shield" (its fleet's moves made conflict-free by PIBT), at the model's own eta and, where
-the selection made it, at the validated one.
+the selection made it, at the validated one. Runs tested with other fleet sizes too
+(:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`; the ``random-tasks`` plan: twice the
+training fleet, on as many unseen tasks of that fleet) get all these rows again per fleet size,
+compared with CBS and the control at that size.
 """
 
 from __future__ import annotations
@@ -85,7 +88,10 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
     all have a test-time eta chosen on validation tasks (``sb3-agv select-eta``): their tests
     at that eta, and one more (``pibt_shield`` True) for a method whose runs all have a
     shielded test: that test (and where the eta selections have it, that test at the validated
-    eta); all on the same unseen tasks.
+    eta); all on the same unseen tasks. The same rows again for each other fleet size that all
+    of a method's runs were tested with (:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`;
+    ``n_agents`` says which), each against CBS's test with that fleet. Rows come per layout, in
+    fleet-size order.
 
     Raises:
         ValueError: the runs of one layout were tested on different numbers of tasks (they
@@ -100,26 +106,46 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
     rows = []
     for (layout, method), runs in groups.items():
         reference = groups.get((layout, REFERENCE))
-        reference_episodes = reference[0].evaluation["episodes"] if reference else None
         label = get_method(method).label
-        rows.append(_row(layout, method, label, [run.evaluation for run in runs], reference_episodes))
-        if all(run.shield_evaluation is not None for run in runs):
-            rows.append(_row(layout, method, f"{label}, PIBT shield", [run.shield_evaluation for run in runs],
-                             reference_episodes, pibt_shield=True))
-        if all(run.eta_selection is not None for run in runs):
-            chosen = ", ".join(f"{run.eta_selection['eta']:g}" for run in runs)
-            validated = f"{label}, eta {chosen} (validated)"
-            rows.append(_row(layout, method, validated, [run.eta_selection["evaluation"] for run in runs],
-                             reference_episodes, validated_eta=True))
-            if all("pibt_shield_evaluation" in run.eta_selection for run in runs):
-                rows.append(_row(layout, method, f"{validated}, PIBT shield",
-                                 [run.eta_selection["pibt_shield_evaluation"] for run in runs], reference_episodes,
-                                 validated_eta=True, pibt_shield=True))
-    control = {(row["layout"], row["pibt_shield"]): row["success"] for row in rows if row["method"] == CONTROL}
+        per_run = [tests_of(run) for run in runs]
+        common = [key for key in per_run[0] if all(key in tests for tests in per_run[1:])]
+        for n_agents, validated_eta, pibt_shield in common:
+            cbs = tests_of(reference[0]).get((n_agents, False, False)) if reference else None
+            name = label
+            if validated_eta:
+                name += f", eta {', '.join(format(run.eta_selection['eta'], 'g') for run in runs)} (validated)"
+            if pibt_shield:
+                name += ", PIBT shield"
+            rows.append(_row(layout, method, name, [tests[(n_agents, validated_eta, pibt_shield)] for tests in per_run],
+                             cbs["episodes"] if cbs else None, validated_eta=validated_eta, pibt_shield=pibt_shield))
+    order = {layout: index for index, layout in enumerate(dict.fromkeys(layout for layout, _ in groups))}
+    rows.sort(key=lambda row: (order[row["layout"]], row["n_agents"]))  # stable: methods keep their order
+    control = {(row["layout"], row["n_agents"], row["pibt_shield"]): row["success"]
+               for row in rows if row["method"] == CONTROL}
     for row in rows:
-        versus = control.get((row["layout"], row["pibt_shield"]))
+        versus = control.get((row["layout"], row["n_agents"], row["pibt_shield"]))
         row["beats_control"] = row["success"] > versus if row["method"] in LEARNED_METHODS and versus is not None else None
     return rows
+
+
+def tests_of(record: RunRecord) -> dict[tuple[int, bool, bool], dict]:
+    """A one-shot run's tests by ``(AGVs, at the validated eta, through the PIBT shield)``, each
+    the harness's metrics: its test, its shielded test, its tests with other fleets, and the same
+    at the eta ``sb3-agv select-eta`` chose where it has one; in that order."""
+    fleet = record.spec.training_fleet
+    tests = {(fleet, False, False): record.evaluation}
+    if record.shield_evaluation is not None:
+        tests[(fleet, False, True)] = record.shield_evaluation
+    for test in record.fleet_evaluations:
+        tests[(test["n_agents"], False, test["pibt_shield"])] = test
+    selection = record.eta_selection
+    if selection is not None:
+        tests[(fleet, True, False)] = selection["evaluation"]
+        if "pibt_shield_evaluation" in selection:
+            tests[(fleet, True, True)] = selection["pibt_shield_evaluation"]
+        for test in selection.get("fleet_evaluations", ()):
+            tests[(test["n_agents"], True, test["pibt_shield"])] = test
+    return tests
 
 
 def _row(layout: str, method: str, label: str, tests: Sequence[dict], reference: Optional[Sequence[dict]],
@@ -200,6 +226,6 @@ def write_unseen_report(report: TableReport, out: Union[str, PathLike, None] = N
 
 
 __all__ = [
-    "REFERENCE", "build_unseen_report", "is_random_task_sweep", "ratios_to_reference", "unseen_task_rows",
+    "REFERENCE", "build_unseen_report", "is_random_task_sweep", "ratios_to_reference", "tests_of", "unseen_task_rows",
     "unseen_task_table", "write_unseen_report",
 ]

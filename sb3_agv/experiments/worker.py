@@ -8,7 +8,7 @@ script, a notebook, a test runner). The Ray backend calls :func:`execute_run_to_
 
 A complete run that the spec asks more tests of (status ``"retest"`` of
 :func:`~sb3_agv.experiments.runs.run_status`: a lifelong run's fleet sizes or progress
-patience, a one-shot run's shielded test) is not made again: its saved model (or its control
+patience, a one-shot run's shielded test or other fleet sizes) is not made again: its saved model (or its control
 or step planner) runs the tests it lacks, and what it recorded stays.
 """
 
@@ -25,6 +25,7 @@ from typing import Optional, Sequence, Union
 
 from sb3_agv.experiments.rollout import (
     evaluate_and_record,
+    evaluate_fleets_and_record,
     evaluate_lifelong_and_record,
     evaluate_through_shield_and_record,
     untrained_fleet,
@@ -33,9 +34,11 @@ from sb3_agv.experiments.runs import (
     COMPLETE_FILE,
     CONFIG_FILE,
     EVAL_FILE,
+    FLEETS_EVAL_FILE,
     MODEL_FILE,
     RunSpec,
     read_json,
+    read_spec,
     run_status,
     write_json,
     write_run_files,
@@ -45,7 +48,7 @@ from sb3_agv.experiments.runs import (
 def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     """Do the run: train (or plan, or build the control or step planner), save, evaluate (a
     lifelong run for throughput; with ``spec.test_pibt_shield`` once more through the PIBT
-    shield), and write the marker last; or re-test a complete run that ``spec`` asks more
+    shield; with ``spec.test_fleets`` with those fleet sizes), and write the marker last; or re-test a complete run that ``spec`` asks more
     tests of (:func:`retest_run`).
 
     Otherwise whatever ``folder`` held before is removed first, so an interrupted run starts
@@ -74,14 +77,13 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         model = train_and_record(spec, folder)
     if spec.lifelong:
         evaluate_lifelong_and_record(spec, folder, model)
-    elif spec.is_planner:
-        from sb3_agv.planners import make_planner
-
-        evaluate_and_record(spec, folder, make_planner(spec.method, **spec.hyperparameters))
     else:
-        evaluate_and_record(spec, folder, model if model is not None else untrained_fleet(spec))
+        method = planner_of(spec) if spec.is_planner else model
+        evaluate_and_record(spec, folder, method if method is not None else untrained_fleet(spec))
         if spec.test_pibt_shield:
             evaluate_through_shield_and_record(spec, folder, model)
+        if spec.test_fleets:
+            evaluate_fleets_and_record(spec, folder, method)
     marker = {"seconds": time.perf_counter() - start, "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     write_json(folder / COMPLETE_FILE, marker)
     return marker
@@ -91,7 +93,8 @@ def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     """Run the tests of ``spec`` that the complete run in ``folder`` lacks (it was made with
     fewer, :meth:`~sb3_agv.experiments.runs.RunSpec.extends_tests_of`), from its saved model
     for a learned run: a lifelong run's are added to ``eval.json`` (its recorded tests kept, in
-    ``spec``'s order), a one-shot run's shielded test goes to ``pibt_shield_eval.json``. Then
+    ``spec``'s order), a one-shot run's shielded test goes to ``pibt_shield_eval.json`` and its
+    tests with other fleets to ``fleets_eval.json`` (its recorded ones kept). Then
     ``config.json`` (``spec``) and the marker are rewritten, the marker last.
 
     A re-test is an addition: the tasks and streams are seeded as in the first test, and the
@@ -118,12 +121,24 @@ def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     if spec.lifelong:
         evaluate_lifelong_and_record(spec, folder, model, recorded=read_json(folder / EVAL_FILE)["lifelong"])
     else:
-        evaluate_through_shield_and_record(spec, folder, model)
+        if spec.test_pibt_shield and not read_spec(folder).test_pibt_shield:
+            evaluate_through_shield_and_record(spec, folder, model)
+        if spec.test_fleets:
+            fleets = folder / FLEETS_EVAL_FILE
+            recorded = read_json(fleets)["tests"] if fleets.is_file() else ()
+            evaluate_fleets_and_record(spec, folder, planner_of(spec) if spec.is_planner else model, recorded)
     write_json(folder / CONFIG_FILE, spec.to_dict())
     marker = {**read_json(folder / COMPLETE_FILE), "retested": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
               "retest_seconds": time.perf_counter() - start}
     write_json(folder / COMPLETE_FILE, marker)
     return marker
+
+
+def planner_of(spec: RunSpec):
+    """The planner of a planner run, with the run's settings."""
+    from sb3_agv.planners import make_planner
+
+    return make_planner(spec.method, **spec.hyperparameters)
 
 
 def execute_run_to_files(spec: RunSpec, recorded: Optional[dict[str, bytes]] = None) -> dict[str, bytes]:
