@@ -385,7 +385,8 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
     if spec.lifelong:
         return lifelong_run_cpu_seconds(spec, retest_of)
     if retest_of is not None:
-        lacking = [test for test in spec.one_shot_tests if test not in set(retest_of.one_shot_tests)]
+        recorded = set(retest_of.one_shot_tests)
+        lacking = [test for test in spec.one_shot_tests if test not in recorded]
         return max(UNTRAINED_RUN_SECONDS, one_shot_test_seconds(spec, lacking))
     further = one_shot_test_seconds(spec, spec.one_shot_tests[1:])
     if not spec.is_trained:

@@ -8,8 +8,9 @@ script, a notebook, a test runner). The Ray backend calls :func:`execute_run_to_
 
 A complete run that the spec asks more tests of (status ``"retest"`` of
 :func:`~sb3_agv.experiments.runs.run_status`: a lifelong run's fleet sizes or progress
-patience, a one-shot run's shielded test or other fleet sizes) is not made again: its saved model (or its control
-or step planner) runs the tests it lacks, and what it recorded stays.
+patience, a one-shot run's shielded test or other fleet sizes) is not made again: its saved
+model (or its control, planner or step planner) runs the tests it lacks, and what it recorded
+stays.
 """
 
 from __future__ import annotations
@@ -48,8 +49,8 @@ from sb3_agv.experiments.runs import (
 def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     """Do the run: train (or plan, or build the control or step planner), save, evaluate (a
     lifelong run for throughput; with ``spec.test_pibt_shield`` once more through the PIBT
-    shield; with ``spec.test_fleets`` with those fleet sizes), and write the marker last; or re-test a complete run that ``spec`` asks more
-    tests of (:func:`retest_run`).
+    shield; with ``spec.test_fleets`` with those fleet sizes), and write the marker last; or
+    re-test a complete run that ``spec`` asks more tests of (:func:`retest_run`).
 
     Otherwise whatever ``folder`` held before is removed first, so an interrupted run starts
     over. Torch is limited to one thread: runs of a sweep run side by side, one per core.
