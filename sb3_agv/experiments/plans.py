@@ -175,12 +175,16 @@ LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
 #: test's upper bound of AGV-steps (tasks x episode limit x AGVs), from the runs of
 #: docs/results/random_tasks_guided/parked/runs (guided observation, distances around parked AGVs:
 #: the dearest random-task world): for 100 tasks of 100 steps with 16 AGVs CBS took 68 s on
-#: congested and 39 s on large, LaCAM 81 s and 44 s, the control 13 s and 15 s, PIBT 9 s and 8 s,
-#: A*-QMIX 25-39 s and 7-31 s (seeds 0-2); with 5 AGVs on simple and complex at most 6 s, 13 s, 4 s,
-#: 3 s and 8 s. A learned run's training dwarfs its first test; its tests with other fleets
-#: (:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`) are costed at the learned rate.
+#: congested and 39 s on large, LaCAM 81 s and 44 s, the control 13 s and 15 s, PIBT 9 s and 8 s;
+#: with 5 AGVs on simple and complex at most 6 s, 13 s, 4 s and 3 s. A learned run's training
+#: dwarfs its first test (not costed); its tests with other fleets
+#: (:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`) cost the learned rate: A*-QMIX with 32
+#: AGVs took 23-25 s for 100 tasks on congested and large (the same root's re-test with twice
+#: each fleet, 2026-12-24, two runs on the two cores). That re-test also shows what one rate per
+#: kind misses: CBS with 32 AGVs took 810 s on congested and 466 s on large (most tasks run into
+#: the 10 s limit), LaCAM 450 s and 117 s, 3-8 times the planner rate's 160 s.
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
-    {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 250e-6}
+    {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
 )
 #: CPU seconds per AGV-step of a one-shot test through the PIBT shield, env step included, from
 #: ``python benchmarks/bench_shield.py`` (the shielded control; 2026-12-24, beside two other
