@@ -211,5 +211,7 @@ def select_eta_below(
     return results
 
 
-__all__ = ["VALIDATION_TASKS", "add_missing_tests", "candidate_etas", "has_test_time_eta", "is_selectable", "lacks_tests", "select_eta",
-           "select_eta_below"]
+__all__ = [
+    "VALIDATION_TASKS", "add_missing_tests", "candidate_etas", "has_test_time_eta", "is_selectable", "lacks_tests",
+    "select_eta", "select_eta_below",
+]
