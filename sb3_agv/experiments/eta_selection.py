@@ -28,7 +28,13 @@ from pathlib import Path
 from typing import Optional, Sequence, Union
 
 from sb3_agv.evaluation import evaluate
-from sb3_agv.experiments.rollout import evaluate_fleets, evaluate_one_shot, evaluation_env, evaluation_seed
+from sb3_agv.experiments.rollout import (
+    evaluate_fleets,
+    evaluate_one_shot,
+    evaluation_env,
+    evaluation_seed,
+    one_shot_test_key,
+)
 from sb3_agv.experiments.runs import (
     ETA_SELECTION_FILE,
     MODEL_FILE,
@@ -136,7 +142,7 @@ def lacks_tests(spec: RunSpec, selection: dict) -> bool:
     """Whether ``selection`` (the run's ``eta_selection.json``) lacks tests at its chosen eta that
     the run has at its trained eta: the shielded one or some with other fleets (it was made
     before the run had them)."""
-    fleets = {(test["n_agents"], test["pibt_shield"]) for test in selection.get("fleet_evaluations", ())}
+    fleets = {one_shot_test_key(test) for test in selection.get("fleet_evaluations", ())}
     return (spec.test_pibt_shield and "pibt_shield_evaluation" not in selection) or not set(spec.fleet_tests) <= fleets
 
 

@@ -388,11 +388,10 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
     missing from the table counts as the dearest known run of its family (a pessimistic guess)."""
     if spec.lifelong:
         return lifelong_run_cpu_seconds(spec, retest_of)
+    recorded = set(retest_of.tests) if retest_of is not None else set(spec.tests[:1])  # the first test: below
+    further = one_shot_test_seconds(spec, [test for test in spec.tests if test not in recorded])
     if retest_of is not None:
-        recorded = set(retest_of.one_shot_tests)
-        lacking = [test for test in spec.one_shot_tests if test not in recorded]
-        return max(UNTRAINED_RUN_SECONDS, one_shot_test_seconds(spec, lacking))
-    further = one_shot_test_seconds(spec, spec.one_shot_tests[1:])
+        return max(UNTRAINED_RUN_SECONDS, further)
     if not spec.is_trained:
         per_step = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind] if spec.random_tasks else 0.0
         return max(UNTRAINED_RUN_SECONDS, test_agent_steps(spec) * per_step) + further
@@ -437,8 +436,8 @@ def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None)
         full = LIFELONG_RUN_CPU_SECONDS.get(spec.layout, max(LIFELONG_RUN_CPU_SECONDS.values()))
         training = full * training_scale(spec)
     steps = spec.test_steps or int(spec.env_kwargs["max_steps"])
-    recorded = set(retest_of.lifelong_tests) if retest_of is not None else set()
-    agent_steps = spec.eval_episodes * steps * sum(test[0] for test in spec.lifelong_tests if test not in recorded)
+    recorded = set(retest_of.tests) if retest_of is not None else set()
+    agent_steps = spec.eval_episodes * steps * sum(test[0] for test in spec.tests if test not in recorded)
     return max(UNTRAINED_RUN_SECONDS, training + agent_steps * LIFELONG_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind])
 
 

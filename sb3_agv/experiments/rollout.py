@@ -124,7 +124,7 @@ def evaluate_one_shot(spec: RunSpec, test: OneShotTest, method: Any = None) -> d
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
     n_agents, pibt_shield = test
-    env = evaluation_env(spec, **({} if n_agents == spec.training_fleet else {"n_agents": n_agents}))
+    env = evaluation_env(spec, n_agents=n_agents)
     fleet, suffix = with_stuck_agv_help(fleet_on(spec, env, method), env.grid, spec.seed, pibt_shield=pibt_shield,
                                         stay=True)
     return evaluate(fleet, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
@@ -144,7 +144,7 @@ def evaluate_fleets(spec: RunSpec, method: Any = None, recorded: Sequence[dict] 
     (:attr:`~sb3_agv.experiments.runs.RunSpec.fleet_tests`, :func:`evaluate_one_shot` each), in
     that order, each metrics dict with ``pibt_shield`` added; the tests in ``recorded`` (entries
     made before, a re-test) are kept as they are and not run again."""
-    done = {(test["n_agents"], test["pibt_shield"]): test for test in recorded}
+    done = {one_shot_test_key(test): test for test in recorded}
     return [done.get(test) or {**evaluate_one_shot(spec, test, method), "pibt_shield": test[1]}
             for test in spec.fleet_tests]
 
@@ -155,6 +155,12 @@ def evaluate_fleets_and_record(spec: RunSpec, folder: Path, method: Any = None, 
     values = {"tests": evaluate_fleets(spec, method, recorded)}
     write_json(folder / FLEETS_EVAL_FILE, values)
     return values
+
+
+def one_shot_test_key(test: dict) -> OneShotTest:
+    """Which of :attr:`~sb3_agv.experiments.runs.RunSpec.fleet_tests` an entry of
+    ``fleets_eval.json`` (or of an eta selection's ``fleet_evaluations``) is."""
+    return test["n_agents"], test["pibt_shield"]
 
 
 def lifelong_test_key(test: dict) -> LifelongTest:

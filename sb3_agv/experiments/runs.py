@@ -259,6 +259,11 @@ class RunSpec:
         shields = (False, True) if self.test_pibt_shield else (False,)
         return tuple((n_agents, shield) for n_agents in self.test_fleets for shield in shields)
 
+    @property
+    def tests(self) -> tuple[Union[LifelongTest, OneShotTest], ...]:
+        """The run's tests: :attr:`lifelong_tests` of a lifelong run, else :attr:`one_shot_tests`."""
+        return self.lifelong_tests if self.lifelong else self.one_shot_tests
+
     def extends_tests_of(self, stored: "RunSpec") -> bool:
         """Whether this run is ``stored`` with more tests and otherwise the same (training, test
         tasks or streams and their length): a lifelong run with a superset of its
@@ -266,12 +271,10 @@ class RunSpec:
         with a superset of its :attr:`one_shot_tests` (the shielded test, other fleet sizes).
         Such a complete run is re-tested from its model instead of made again (status
         ``"retest"`` of :func:`run_status`)."""
-        if self.lifelong != stored.lifelong:
-            return False
-        tests = (lambda spec: spec.lifelong_tests) if self.lifelong else (lambda spec: spec.one_shot_tests)
         test_fields = {"test_fleets": None, "test_progress_patience": None, "test_pibt_shield": None}
-        return ({**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
-                and set(tests(stored)) <= set(tests(self)))
+        return (self.lifelong == stored.lifelong
+                and {**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
+                and set(stored.tests) <= set(self.tests))
 
     @property
     def label(self) -> str:

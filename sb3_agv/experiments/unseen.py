@@ -37,6 +37,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from sb3_agv.experiments.formatting import TextTable, format_percent, format_pm, write_table_report
+from sb3_agv.experiments.rollout import one_shot_test_key
 from sb3_agv.experiments.runs import RunRecord, TableReport, group_runs, load_sweep
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, get_method
 
@@ -137,14 +138,16 @@ def tests_of(record: RunRecord) -> dict[tuple[int, bool, bool], dict]:
     if record.shield_evaluation is not None:
         tests[(fleet, False, True)] = record.shield_evaluation
     for test in record.fleet_evaluations:
-        tests[(test["n_agents"], False, test["pibt_shield"])] = test
+        n_agents, pibt_shield = one_shot_test_key(test)
+        tests[(n_agents, False, pibt_shield)] = test
     selection = record.eta_selection
     if selection is not None:
         tests[(fleet, True, False)] = selection["evaluation"]
         if "pibt_shield_evaluation" in selection:
             tests[(fleet, True, True)] = selection["pibt_shield_evaluation"]
         for test in selection.get("fleet_evaluations", ()):
-            tests[(test["n_agents"], True, test["pibt_shield"])] = test
+            n_agents, pibt_shield = one_shot_test_key(test)
+            tests[(n_agents, True, pibt_shield)] = test
     return tests
 
 
