@@ -326,7 +326,7 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(double) == pytest.approx(2 * training + 2 * tests)
     # a re-test costs the tests its run lacks
     assert run_cpu_seconds(learned, retest_of=replace(learned, test_fleets=())) == pytest.approx(
-        one_shot_test_seconds(learned, [(32, False), (32, True)]))
+        one_shot_test_seconds(learned, [("congested", 32, False), ("congested", 32, True)]))
     one = RUN_CPU_SECONDS[("simple", "qmix")]
     cpu, wall = estimate_sweep([qmix_simple] * 4, workers=2, cores=2)
     assert cpu == 4 * one and wall == 2 * one

@@ -16,7 +16,13 @@ from sb3_agv.envs import GridMap, make_env
 from sb3_agv.envs.actions import DOWN, RIGHT, STOP
 from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
 from sb3_agv.experiments.eta_selection import select_eta_below
-from sb3_agv.experiments.plans import get_plan, one_shot_test_seconds, run_cpu_seconds
+from sb3_agv.experiments.plans import (
+    RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP,
+    get_plan,
+    one_shot_test_seconds,
+    run_cpu_seconds,
+)
+from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED, evaluation_env
 from sb3_agv.experiments.runs import (
     EVAL_FILE,
     FLEETS_EVAL_FILE,
@@ -186,12 +192,13 @@ def test_evaluate_command_with_the_pibt_shield_on_one_shot_tasks(capsys, tmp_pat
 
 
 # ------------------------------------------------------------------ the shielded test of one-shot sweeps
-def one_shot_plan(pibt_shield_tests: bool, fleet_factors: tuple[int, ...] = (1,)):
+def one_shot_plan(pibt_shield_tests: bool, fleet_factors: tuple[int, ...] = (1,), test_maps=()):
     """The random-task plan at smoke budgets: 4 training episodes, 3 unseen test tasks, the
-    training fleet alone unless ``fleet_factors`` says more."""
+    training fleet on its layout alone unless ``fleet_factors`` and ``test_maps`` say more."""
     plan = get_plan("random-tasks").with_episodes(4).with_hyperparameters(
         {"batch_size": 2, "buffer_size": 16, "target_update_interval": 2})
-    return replace(plan, eval_episodes=3, pibt_shield_tests=pibt_shield_tests).with_fleet_factors(fleet_factors)
+    plan = replace(plan, eval_episodes=3, pibt_shield_tests=pibt_shield_tests)
+    return plan.with_fleet_factors(fleet_factors).with_test_maps(test_maps)
 
 
 def measured(values: dict) -> dict:
@@ -264,8 +271,9 @@ def test_the_random_task_plan_tests_every_fleet_but_mappo_with_twice_its_agvs():
     runs = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
     assert {method: run.test_fleets for method, run in runs.items()} == {
         "astar-qmix": (32,), "mappo": (), "cbs": (32,), "lacam": (32,), "pibt": (32,), "astar-greedy": (32,)}
-    assert runs["astar-qmix"].one_shot_tests == ((16, False), (16, True), (32, False), (32, True))
-    assert runs["cbs"].fleet_tests == ((32, False),)  # a planner's plan is never shielded
+    assert runs["astar-qmix"].one_shot_tests == (("congested", 16, False), ("congested", 16, True),
+                                                 ("congested", 32, False), ("congested", 32, True))
+    assert runs["cbs"].fleet_tests == (("congested", 32, False),)  # a planner's plan is never shielded
     assert RunSpec.from_dict(json.loads(json.dumps(runs["cbs"].to_dict()))) == runs["cbs"]
     alone = get_plan("random-tasks").with_fleet_factors([1]).runs(["congested"], ["pibt"], [0])[0]
     assert "test_fleets" not in alone.to_dict()  # so configs written before these tests still match
@@ -280,27 +288,68 @@ def test_the_random_task_plan_tests_every_fleet_but_mappo_with_twice_its_agvs():
         get_plan("random-tasks").with_fleet_factors([0, 2])
 
 
-def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_to_its_complete_runs_as_if_made_with_them(tmp_path):
+def test_test_maps_add_tests_on_other_maps_after_the_test_fleets():
+    warehouse = "warehouse-10-20-10-2-1"
+    plan = get_plan("random-tasks").with_test_maps([(warehouse, 32), ("large", 32)])
+    runs = {(run.layout, run.method): run for run in plan.runs(["congested", "large"], seeds=[0])}
+    assert runs["congested", "astar-greedy"].fleet_tests == (
+        ("congested", 32, False), ("congested", 32, True), (warehouse, 32, False), (warehouse, 32, True),
+        ("large", 32, False), ("large", 32, True))
+    assert runs["large", "cbs"].test_maps == ((warehouse, 32),)  # a run's own layout is its test fleets' business
+    assert runs["large", "mappo"].test_maps == ()  # MAPPO drives only its own map and fleet
+    spec = runs["congested", "astar-qmix"]
+    assert RunSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
+    assert "test_maps" not in get_plan("random-tasks").runs(["simple"], ["pibt"], [0])[0].to_dict()
+    # the cost of a test on another map: its AGVs for up to three times the map's height plus width
+    assert one_shot_test_seconds(spec, [(warehouse, 32, False)]) == pytest.approx(
+        100 * 3 * (63 + 161) * 32 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["learned"])
+    # on another map the episode limit is the env's own, not the one of the run's layout
+    env = evaluation_env(spec, "empty-8-8", n_agents=4)
+    env.reset(seed=UNSEEN_TASK_SEED)
+    longest = max(abs(r - gr) + abs(c - gc) for (r, c), (gr, gc) in zip(env.starts, env.goals))  # an open map
+    assert env.max_steps == 3 * longest < 100
+    random = {"task": "random", "on_target": "stay"}
+    for kwargs, message in (
+        ({"test_maps": (("nowhere", 4),)}, "unknown test map 'nowhere'"),
+        ({"test_maps": (("simple", 10),)}, "is the run's own layout"),
+        ({"test_maps": (("empty-8-8", 0),)}, "must be >= 1 AGV"),
+        ({"test_maps": (("empty-8-8", 4), ("empty-8-8", 4))}, "each test map and fleet once"),
+        ({"test_maps": ("empty-8-8",)}, "are \\(map, AGVs\\) pairs"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=random, **kwargs)
+    with pytest.raises(ValueError, match="for one-shot runs on random tasks"):
+        RunSpec("simple", "astar-greedy", 0, 0, test_maps=(("empty-8-8", 4),))
+    with pytest.raises(ValueError, match="MAPPO drives only the map and fleet it trained with"):
+        RunSpec("simple", "mappo", 0, 4, env_kwargs=random, test_maps=(("empty-8-8", 4),))
+    with pytest.raises(ValueError, match="test maps are for plans of one-shot runs on random tasks"):
+        get_plan("lifelong").with_test_maps([(warehouse, 32)])
+    assert main(["sweep", "--preset", "random-tasks", "--out", "unused", "--test-maps", warehouse, "--dry-run"]) == 2
+
+
+def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_and_on_another_map_to_its_runs_as_if_made_with_them(tmp_path):
     root, fresh, methods = tmp_path / "root", tmp_path / "fresh", ["astar-qmix", "astar-greedy", "cbs", "pibt"]
     assert len(run_sweep(one_shot_plan(True), root, workers=2, layouts=["simple"], methods=methods, seeds=[0]).completed) == 4
     before = {method: (root / "simple" / method / "seed_0" / EVAL_FILE).read_text() for method in methods}
     [(_, chosen, _)] = select_eta_below(root, [0.1, 1], validation_tasks=2)
-    doubled = one_shot_plan(True, fleet_factors=(1, 2))
+    doubled = one_shot_plan(True, fleet_factors=(1, 2), test_maps=[("empty-8-8", 4)])
     planned = {run.spec.method: run for run in plan_sweep(doubled, root, ["simple"], methods, [0])}
     assert {run.status for run in planned.values()} == {"retest"}
     retest = planned["cbs"]
     assert run_cpu_seconds(retest.spec, retest_of=read_spec(retest.folder)) == pytest.approx(
-        one_shot_test_seconds(retest.spec, [(10, False)]))
+        one_shot_test_seconds(retest.spec, [("simple", 10, False), ("empty-8-8", 4, False)]))
     assert len(run_sweep(doubled, root, workers=2, layouts=["simple"], methods=methods, seeds=[0]).completed) == 4
     assert len(run_sweep(doubled, fresh, workers=2, layouts=["simple"], methods=methods, seeds=[0]).completed) == 4
     for method in methods:
         folder = root / "simple" / method / "seed_0"
         assert (folder / EVAL_FILE).read_text() == before[method]  # the first test is kept as it was
         tests = json.loads((folder / FLEETS_EVAL_FILE).read_text())["tests"]
-        # the re-test equals the tests of the run made with them from the start: 10 AGVs on 3 unseen tasks
+        # the re-test equals the tests of the run made with them from the start: 10 AGVs on simple and 4 on
+        # empty-8-8, 3 unseen tasks each
         made = json.loads((fresh / "simple" / method / "seed_0" / FLEETS_EVAL_FILE).read_text())["tests"]
         assert [measured(test) for test in tests] == [measured(test) for test in made]
-        assert [(test["n_agents"], test["pibt_shield"]) for test in tests] == list(planned[method].spec.fleet_tests)
+        assert [(test["layout"], test["n_agents"], test["pibt_shield"]) for test in tests] == list(
+            planned[method].spec.fleet_tests)
         assert all(test["n_episodes"] == 3 and test["executed_collisions"] == 0 for test in tests)
         assert load_run(folder).fleet_evaluations == tuple(upgrade_evaluation(test) for test in tests)
     # the eta chosen before the fleet tests existed gets them at it, as a selection made after them has
@@ -309,16 +358,21 @@ def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_to_its_complete_runs_as
     assert made and added["eta"] == chosen["eta"] and added["evaluation"] == chosen["evaluation"]
     assert [measured(test) for test in added["fleet_evaluations"]] == [measured(test) for test in selected["fleet_evaluations"]]
     rows = build_unseen_report(root).rows
-    assert [row["n_agents"] for row in rows] == sorted(row["n_agents"] for row in rows)  # the 10-AGV block after the 5
-    doubled_rows = {(row["method"], row["validated_eta"], row["pibt_shield"]): row for row in rows if row["n_agents"] == 10}
-    assert set(doubled_rows) == {("astar-qmix", False, False), ("astar-qmix", False, True), ("astar-qmix", True, False),
-                                 ("astar-qmix", True, True), ("astar-greedy", False, False), ("astar-greedy", False, True),
-                                 ("cbs", False, False), ("pibt", False, False)}
-    learned, control = doubled_rows["astar-qmix", False, False], doubled_rows["astar-greedy", False, False]
-    assert learned["beats_control"] == (learned["success"] > control["success"])  # against the control with 10 AGVs
+    # the 10-AGV block after the 5, then the one on the other map
+    assert list(dict.fromkeys((row["map"], row["n_agents"]) for row in rows)) == [
+        ("simple", 5), ("simple", 10), ("empty-8-8", 4)]
     cbs_tests = json.loads((root / "simple" / "cbs" / "seed_0" / FLEETS_EVAL_FILE).read_text())["tests"]
-    assert doubled_rows["cbs", False, False]["tasks_vs_cbs"] == sum(e["success"] for e in cbs_tests[0]["episodes"])
+    for block, cbs_test in ((("simple", 10), cbs_tests[0]), (("empty-8-8", 4), cbs_tests[1])):
+        block_rows = {(row["method"], row["validated_eta"], row["pibt_shield"]): row for row in rows
+                      if (row["map"], row["n_agents"]) == block}
+        assert set(block_rows) == {("astar-qmix", False, False), ("astar-qmix", False, True), ("astar-qmix", True, False),
+                                   ("astar-qmix", True, True), ("astar-greedy", False, False),
+                                   ("astar-greedy", False, True), ("cbs", False, False), ("pibt", False, False)}
+        learned, control = block_rows["astar-qmix", False, False], block_rows["astar-greedy", False, False]
+        assert learned["beats_control"] == (learned["success"] > control["success"])  # against the control there
+        assert block_rows["cbs", False, False]["tasks_vs_cbs"] == sum(e["success"] for e in cbs_test["episodes"])
     assert main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
     table = (tmp_path / "report" / "unseen_tasks.md").read_text()
     assert re.search(r"\| simple \| A\*-QMIX \(Full\), PIBT shield \| 10 \|", table)
+    assert re.search(r"\| simple -> empty-8-8 \| A\*-greedy \(no learning\) \| 4 \|", table)
     assert (tmp_path / "report" / "figures" / "unseen_tasks.png").is_file()

@@ -30,7 +30,7 @@ from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.eta_selection import VALIDATION_TASKS
 from sb3_agv.experiments.formatting import format_duration
 from sb3_agv.experiments.plans import SWEEP_PLANS, available_cores, estimate_sweep, get_plan, run_cpu_seconds
-from sb3_agv.experiments.runs import read_spec
+from sb3_agv.experiments.runs import TEST_MAPS, read_spec
 from sb3_agv.methods import METHOD_NAMES
 
 
@@ -65,6 +65,10 @@ def register(subparsers) -> None:
                        help="test fleet sizes as multiples of the training fleet instead of the plan's (lifelong "
                             "plans, and random-task plans, whose factor 1 is the training fleet's own test), e.g. 1 "
                             "for the training fleet alone")
+    sweep.add_argument("--test-maps", nargs="+", default=None, metavar="MAP:AGVS",
+                       help="test the one-shot random-task runs on other maps too, each with that many AGVs on as "
+                            f"many unseen tasks (maps: {', '.join(TEST_MAPS)}), e.g. warehouse-10-20-10-2-1:32 "
+                            "warehouse-10-20-10-2-1:64")
     sweep.add_argument("--select-eta", dest="select_etas", type=float, nargs="+", default=None, metavar="ETA",
                        help="after the runs, choose each guided random-task run's test-time eta among these on "
                             "validation tasks and test it there, as sb3-agv select-eta does (random-task plans only)")
@@ -119,6 +123,8 @@ def sweep_command(args: argparse.Namespace) -> int:
             plan = plan.with_episodes(args.episodes)
         if args.fleet_factors is not None:
             plan = plan.with_fleet_factors(args.fleet_factors)
+        if args.test_maps is not None:
+            plan = plan.with_test_maps(_map_fleets(args.test_maps))
         planned = plan_sweep(plan, args.out, args.layouts, args.methods, args.seeds)
         if args.select_etas is None and args.validation_tasks is not None:
             raise ValueError("--validation-tasks sets the validation of --select-eta, which is not given")
@@ -255,6 +261,21 @@ def _key_values(pairs: list[str], flag: str) -> dict:
         except json.JSONDecodeError:
             options[key] = text
     return options
+
+
+def _map_fleets(pairs: list[str]) -> list[tuple[str, int]]:
+    """``--test-maps`` arguments ``MAP:AGVS`` as ``(map, AGVs)`` pairs.
+
+    Raises:
+        ValueError: an argument that is not a map, a colon and a whole number.
+    """
+    tests = []
+    for pair in pairs:
+        name, sep, agvs = pair.rpartition(":")
+        if not (sep and name and agvs.isdigit()):
+            raise ValueError(f"--test-maps takes MAP:AGVS pairs, e.g. warehouse-10-20-10-2-1:32, got {pair!r}")
+        tests.append((name, int(agvs)))
+    return tests
 
 
 def _print_estimate(console: Console, planned, workers: int) -> None:

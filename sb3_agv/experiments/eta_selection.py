@@ -11,9 +11,9 @@ every unseen task, from training). The chosen eta solves the most validation tas
 to the smallest such eta: the least weight on G over the learned values); the run is then
 tested at it on its own test tasks, as its sweep tested it at the trained eta, and where the
 sweep tested it through the PIBT shield too
-(:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`) or with other fleet sizes
-(:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`), so is it at the chosen eta (the eta is
-chosen with the training fleet alone).
+(:attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield`) or with other fleet sizes and maps
+(:attr:`~sb3_agv.experiments.runs.RunSpec.fleet_tests`), so is it at the chosen eta (the eta is
+chosen with the training fleet on its layout alone).
 
 The result goes to the run folder's ``eta_selection.json``
 (:data:`~sb3_agv.experiments.runs.ETA_SELECTION_FILE`), which the unseen-task report reads
@@ -93,7 +93,7 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
         candidate, in that order, the validation tasks solved), ``training_eta``, ``eta``
         (the chosen one), ``evaluation`` (the harness's metrics of the test at ``eta``, as
         in ``eval.json``), for a run with a shielded test ``pibt_shield_evaluation`` (that
-        test at ``eta``) and for a run with test fleets ``fleet_evaluations`` (its
+        test at ``eta``) and for a run with test fleets or maps ``fleet_evaluations`` (its
         ``fleets_eval.json`` tests at ``eta``, :func:`~sb3_agv.experiments.rollout.evaluate_fleets`).
 
     Raises:
@@ -140,7 +140,7 @@ def select_eta(folder: Union[str, PathLike], etas: Sequence[float], validation_t
 
 def lacks_tests(spec: RunSpec, selection: dict) -> bool:
     """Whether ``selection`` (the run's ``eta_selection.json``) lacks tests at its chosen eta that
-    the run has at its trained eta: the shielded one or some with other fleets (it was made
+    the run has at its trained eta: the shielded one or some with other fleets or maps (it was made
     before the run had them)."""
     fleets = {one_shot_test_key(test) for test in selection.get("fleet_evaluations", ())}
     return (spec.test_pibt_shield and "pibt_shield_evaluation" not in selection) or not set(spec.fleet_tests) <= fleets
@@ -159,8 +159,8 @@ def add_missing_tests(folder: Union[str, PathLike], selection: dict, model=None)
     model.eta = selection["eta"]
     added = {}
     if spec.test_pibt_shield and "pibt_shield_evaluation" not in selection:
-        added["pibt_shield_evaluation"] = evaluate_one_shot(spec, (spec.training_fleet, True), model)
-    if spec.test_fleets:
+        added["pibt_shield_evaluation"] = evaluate_one_shot(spec, (spec.layout, spec.training_fleet, True), model)
+    if spec.fleet_tests:
         added["fleet_evaluations"] = evaluate_fleets(spec, model, selection.get("fleet_evaluations", ()))
     selection = {**selection, **added}
     write_json(folder / ETA_SELECTION_FILE, selection)
@@ -179,7 +179,7 @@ def select_eta_below(
     A run whose ``eta_selection.json`` was made with the same candidates and number of
     validation tasks is kept (the test is deterministic), unless ``redo``, and gets the tests at
     its chosen eta that the run has and the selection lacks (:func:`add_missing_tests`: the
-    shielded one, other fleets); one made with other settings is made again. A run without its
+    shielded one, other fleets and maps); one made with other settings is made again. A run without its
     ``model.zip`` (a sweep root may keep only some models) is listed with no selection.
 
     Args:

@@ -32,6 +32,7 @@ from sb3_agv.envs.render import agent_colors
 from sb3_agv.evaluation.plots import DPI, draw_map, draw_task, plot_routes  # sets the Agg backend
 from sb3_agv.experiments.metrics import WINDOW, rolling_rate
 from sb3_agv.experiments.runs import RunRecord, group_runs
+from sb3_agv.experiments.unseen import layout_cell
 from sb3_agv.methods import ABLATION_METHODS, COMPARISON_METHODS, METHOD_NAMES, get_method
 
 #: Episodes in the trailing mean of the reward and loss curves.
@@ -204,16 +205,16 @@ def write_figures(records: Iterable[RunRecord], folder: Path) -> list[Path]:
 
 
 def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
-    """Grouped bars of :func:`sb3_agv.experiments.unseen.unseen_task_rows`: per layout and fleet
-    size, the success rate on unseen tasks of each method (error bars: standard deviation over
+    """Grouped bars of :func:`sb3_agv.experiments.unseen.unseen_task_rows`: per layout, test map
+    and fleet size, the success rate on unseen tasks of each method (error bars: standard deviation over
     seeds); a method's tests at its validated test-time eta are a bar of its colour hatched ``//``
     beside its own, its tests through the PIBT shield one hatched ``xx`` (both: ``//xx``)."""
-    groups = list(dict.fromkeys((row["layout"], row["n_agents"]) for row in rows))
+    groups = list(dict.fromkeys((layout_cell(row), row["n_agents"]) for row in rows))
     series = list(dict.fromkeys((row["method"], row["validated_eta"], row["pibt_shield"]) for row in rows))
     width = 0.8 / len(series)
     fig, ax = plt.subplots(figsize=(4.6 + 1.6 * len(groups), 3.6))
     for k, (method, validated, shielded) in enumerate(series):
-        cells = {(row["layout"], row["n_agents"]): row for row in rows
+        cells = {(layout_cell(row), row["n_agents"]): row for row in rows
                  if (row["method"], row["validated_eta"], row["pibt_shield"]) == (method, validated, shielded)}
         x = np.array([i for i, group in enumerate(groups) if group in cells]) + (k - (len(series) - 1) / 2) * width
         values = [100 * cells[group]["success"] for group in groups if group in cells]

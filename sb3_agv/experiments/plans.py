@@ -59,8 +59,9 @@ from functools import partial
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
-from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, OneShotTest, RunSpec, fleet_size
+from sb3_agv.data import load_movingai
+from sb3_agv.envs.layouts import LAYOUTS, load_layout
+from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, TEST_MAPS, OneShotTest, RunSpec, fleet_size
 from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
@@ -225,6 +226,10 @@ class SweepPlan:
             with that many times the training fleet after the training fleet's own,
             :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`); MAPPO, which drives only its
             training fleet, is tested with it alone. Empty (default): the training fleet alone.
+        test_maps: ``(map, AGVs)`` tests of a random-task plan's one-shot runs on other maps
+            than their layout (:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`; a map that
+            is a run's own layout is left out of that run's); MAPPO is tested on its layout
+            alone. Empty (default): none.
         progress_patience: the shield's progress patience of a third test per fleet size of
             the lifelong runs that are shielded (not step planners); None (default): none.
         pibt_shield_tests: test the plan's one-shot learned and control runs whose AGVs park
@@ -243,6 +248,7 @@ class SweepPlan:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     test_steps: Optional[int] = None
     fleet_factors: tuple[int, ...] = ()
+    test_maps: tuple[tuple[str, int], ...] = ()
     progress_patience: Optional[int] = None
     pibt_shield_tests: bool = False
 
@@ -303,6 +309,26 @@ class SweepPlan:
             raise ValueError(f"fleet factors must be >= 1, got {list(factors)}")
         return replace(self, fleet_factors=factors)
 
+    def with_test_maps(self, tests: Sequence[tuple[str, int]]) -> "SweepPlan":
+        """The plan with ``tests`` (``(map, AGVs)`` pairs) as its :attr:`test_maps`
+        (``sb3-agv sweep --test-maps MAP:AGVS ...``), e.g. the random-task plan's fleets on the
+        MovingAI warehouse: ``[("warehouse-10-20-10-2-1", 32), ("warehouse-10-20-10-2-1", 64)]``.
+
+        Raises:
+            ValueError: a plan whose runs are not one-shot runs on random tasks, an unknown map
+                (the known ones are listed), a fleet below 1 or a test given twice.
+        """
+        tests = tuple((str(name), int(n_agents)) for name, n_agents in tests)
+        if tests and (self.env_kwargs.get("task") != "random" or self.env_kwargs.get("on_target") == "restart"):
+            raise ValueError(f"test maps are for plans of one-shot runs on random tasks; plan {self.name} has "
+                             f"task={self.env_kwargs.get('task')!r}, on_target={self.env_kwargs.get('on_target')!r}")
+        unknown = sorted({name for name, _ in tests} - set(TEST_MAPS))
+        if unknown:
+            raise ValueError(f"unknown test map(s) {', '.join(unknown)}; expected one of {', '.join(TEST_MAPS)}")
+        if any(n_agents < 1 for _, n_agents in tests) or len(set(tests)) < len(tests):
+            raise ValueError(f"test maps need fleets >= 1 AGV, each (map, AGVs) once; got {[list(t) for t in tests]}")
+        return replace(self, test_maps=tests)
+
     def runs(
         self,
         layouts: Optional[Sequence[str]] = None,
@@ -316,8 +342,9 @@ class SweepPlan:
         since the task is fixed and the planners deterministic. Every run gets the plan's
         ``env_kwargs``, a lifelong run the plan's test steps, fleet sizes and (unless a step
         planner) progress patience, a one-shot random-task run the fleet sizes of
-        :attr:`fleet_factors` other than its training fleet (a method that
-        :attr:`~sb3_agv.methods.Method.drives_any_fleet`), and with :attr:`pibt_shield_tests` a
+        :attr:`fleet_factors` other than its training fleet and the :attr:`test_maps` other than
+        its layout (a method that :attr:`~sb3_agv.methods.Method.drives_any_fleet`), and with
+        :attr:`pibt_shield_tests` a
         one-shot learned or control run whose AGVs park the shielded test.
 
         Args:
@@ -345,9 +372,10 @@ class SweepPlan:
         for layout in layouts:
             fleet = fleet_size(layout, self.env_kwargs)
             fleets = tuple(f * fleet for f in self.fleet_factors if lifelong or f != 1)
+            maps = tuple(test for test in self.test_maps if test[0] != layout)
             for method in methods:
                 entry = get_method(method)
-                tests = {"test_fleets": fleets} if entry.drives_any_fleet else {}
+                tests = {"test_fleets": fleets, "test_maps": maps} if entry.drives_any_fleet else {}
                 if lifelong:
                     tests["test_steps"] = self.test_steps
                 progress = {"test_progress_patience": self.progress_patience} if lifelong and entry.kind != "step planner" else {}
@@ -408,8 +436,8 @@ def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:
     :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` through the shield, else at the method kind's
     :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
     kind_rate = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind]
-    return sum(test_agent_steps(spec, n_agents) * (SHIELDED_TEST_SECONDS_PER_AGV_STEP if shielded else kind_rate)
-               for n_agents, shielded in tests)
+    return sum(test_agent_steps(spec, n_agents, test_map) * (SHIELDED_TEST_SECONDS_PER_AGV_STEP if shielded else kind_rate)
+               for test_map, n_agents, shielded in tests)
 
 
 def training_scale(spec: RunSpec) -> float:
@@ -418,11 +446,18 @@ def training_scale(spec: RunSpec) -> float:
     return spec.episodes / MEASURED_EPISODES * spec.training_fleet / fleet_size(spec.layout, {})
 
 
-def test_agent_steps(spec: RunSpec, n_agents: Optional[int] = None) -> int:
+def test_agent_steps(spec: RunSpec, n_agents: Optional[int] = None, test_map: Optional[str] = None) -> int:
     """The most AGV-steps a one-shot run's test can take: its test episodes x their step limit
-    (the paper plan's 100 where the run sets none) x its AGVs (``n_agents``; default: the
-    training fleet)."""
-    steps = int(spec.env_kwargs.get("max_steps") or PAPER_ENV["max_steps"])
+    x its AGVs (``n_agents``; default: the training fleet). The step limit on the run's layout is
+    its ``max_steps`` (the paper plan's 100 where the run sets none); on another map
+    (``test_map``, :attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`) three times the map's
+    height plus width, a bound of the env's own limit (three times the task's longest start-goal
+    distance) on warehouse maps, whose distances are close to the Manhattan ones."""
+    if test_map is None or test_map == spec.layout:
+        steps = int(spec.env_kwargs.get("max_steps") or PAPER_ENV["max_steps"])
+    else:
+        grid = load_layout(test_map).grid if test_map in LAYOUTS else load_movingai(test_map).grid
+        steps = 3 * (grid.height + grid.width)
     return spec.eval_episodes * steps * (n_agents or spec.training_fleet)
 
 

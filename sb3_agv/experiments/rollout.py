@@ -4,7 +4,8 @@ random tasks, on unseen ones: :data:`UNSEEN_TASK_SEED`), greedy, and write what 
 measured (``eval.json``) and the cells every AGV visited (``rollout.json``), both recorded by
 the harness. A run with :attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shield` is tested
 again through the PIBT shield, one with :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`
-with those fleet sizes too (:func:`evaluate_one_shot`). A lifelong run
+with those fleet sizes too, one with :attr:`~sb3_agv.experiments.runs.RunSpec.test_maps` on those
+maps (:func:`evaluate_one_shot`). A lifelong run
 (``on_target="restart"``) is tested for throughput instead (:func:`evaluate_lifelong_and_record`).
 Importing it does not import torch, so planner runs start fast.
 """
@@ -47,13 +48,19 @@ def evaluation_seed(spec: RunSpec) -> int:
     return UNSEEN_TASK_SEED if spec.random_tasks else spec.seed
 
 
-def evaluation_env(spec: RunSpec, **overrides: Any) -> WarehouseEnv:
+def evaluation_env(spec: RunSpec, layout: Optional[str] = None, **overrides: Any) -> WarehouseEnv:
     """The env a run is tested on: the layout's default task, seeded with the run's seed, with
     the reward distance the method trained with (:data:`DEFAULT_REWARD_DISTANCE` for planners
     and controls) and the plan's env options (``spec.env_kwargs``, as in training), with
-    ``overrides`` on top (a lifelong test's fleet size and stream length)."""
+    ``overrides`` on top (a lifelong test's fleet size and stream length); on the map ``layout``
+    (default: the run's layout), with the env's own episode limit unless ``overrides`` set one
+    (the run's ``max_steps`` is for its layout's size)."""
     reward_distance = spec.method_entry.reward_distance or DEFAULT_REWARD_DISTANCE
-    return make_env(spec.layout, reward_distance=reward_distance, seed=spec.seed, **{**spec.env_kwargs, **overrides})
+    options = dict(spec.env_kwargs)
+    if layout is not None and layout != spec.layout:
+        options["max_steps"] = None
+    options.update(overrides)
+    return make_env(layout or spec.layout, reward_distance=reward_distance, seed=spec.seed, **options)
 
 
 def untrained_fleet(spec: RunSpec, env: Optional[WarehouseEnv] = None):
@@ -107,14 +114,14 @@ def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
 def evaluate_one_shot(spec: RunSpec, test: OneShotTest, method: Any = None) -> dict:
     """One of a one-shot run's tests after its first
     (:attr:`~sb3_agv.experiments.runs.RunSpec.one_shot_tests`): the run's fleet (:func:`fleet_on`
-    of ``method``) with ``test``'s AGVs on the run's unseen tasks for that fleet (the first test's
-    reset seeds), through the PIBT shield for AGVs that park where ``test`` says
-    (:class:`sb3_agv.evaluation.PIBTShield` with ``stay=True``, seeded with the run's seed,
-    default patience).
+    of ``method``) with ``test``'s AGVs on ``test``'s map (:func:`evaluation_env`), on the run's
+    unseen tasks for that map and fleet (the first test's reset seeds), through the PIBT shield
+    for AGVs that park where ``test`` says (:class:`sb3_agv.evaluation.PIBTShield` with
+    ``stay=True``, seeded with the run's seed, default patience).
 
     Args:
         spec: the run.
-        test: ``(AGVs, through the PIBT shield)``.
+        test: ``(map, AGVs, through the PIBT shield)``.
         method: the trained model of a learned run (at its current eta), the planner of a
             planner run; None for a control or step planner.
 
@@ -123,8 +130,8 @@ def evaluate_one_shot(spec: RunSpec, test: OneShotTest, method: Any = None) -> d
     """
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
-    n_agents, pibt_shield = test
-    env = evaluation_env(spec, n_agents=n_agents)
+    layout, n_agents, pibt_shield = test
+    env = evaluation_env(spec, layout, n_agents=n_agents)
     fleet, suffix = with_stuck_agv_help(fleet_on(spec, env, method), env.grid, spec.seed, pibt_shield=pibt_shield,
                                         stay=True)
     return evaluate(fleet, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
@@ -134,18 +141,18 @@ def evaluate_one_shot(spec: RunSpec, test: OneShotTest, method: Any = None) -> d
 def evaluate_through_shield_and_record(spec: RunSpec, folder: Path, model: Any = None) -> dict:
     """The run's shielded test of its training fleet (:func:`evaluate_one_shot`), written to
     ``folder/pibt_shield_eval.json``; returns its content."""
-    values = evaluate_one_shot(spec, (spec.training_fleet, True), model)
+    values = evaluate_one_shot(spec, (spec.layout, spec.training_fleet, True), model)
     write_json(folder / SHIELD_EVAL_FILE, values)
     return values
 
 
 def evaluate_fleets(spec: RunSpec, method: Any = None, recorded: Sequence[dict] = ()) -> list[dict]:
-    """A one-shot run's tests with other fleets
+    """A one-shot run's tests with other fleets or on other maps
     (:attr:`~sb3_agv.experiments.runs.RunSpec.fleet_tests`, :func:`evaluate_one_shot` each), in
     that order, each metrics dict with ``pibt_shield`` added; the tests in ``recorded`` (entries
     made before, a re-test) are kept as they are and not run again."""
     done = {one_shot_test_key(test): test for test in recorded}
-    return [done.get(test) or {**evaluate_one_shot(spec, test, method), "pibt_shield": test[1]}
+    return [done.get(test) or {**evaluate_one_shot(spec, test, method), "pibt_shield": test[2]}
             for test in spec.fleet_tests]
 
 
@@ -159,8 +166,9 @@ def evaluate_fleets_and_record(spec: RunSpec, folder: Path, method: Any = None, 
 
 def one_shot_test_key(test: dict) -> OneShotTest:
     """Which of :attr:`~sb3_agv.experiments.runs.RunSpec.fleet_tests` an entry of
-    ``fleets_eval.json`` (or of an eta selection's ``fleet_evaluations``) is."""
-    return test["n_agents"], test["pibt_shield"]
+    ``fleets_eval.json`` (or of an eta selection's ``fleet_evaluations``) is: its map (the env's
+    name, ``layout``), AGVs and whether it went through the shield."""
+    return test["layout"], test["n_agents"], test["pibt_shield"]
 
 
 def lifelong_test_key(test: dict) -> LifelongTest:

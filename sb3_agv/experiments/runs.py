@@ -18,9 +18,10 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
   the same metrics on the same tasks with the fleet driven through the PIBT shield
   (:func:`sb3_agv.experiments.rollout.evaluate_through_shield_and_record`);
 * ``fleets_eval.json``: a one-shot random-task run's tests with other fleet sizes than its
-  training fleet (:attr:`RunSpec.test_fleets`), ``{"tests": [metrics, ...]}`` in
-  :attr:`RunSpec.fleet_tests` order, each with ``pibt_shield`` saying whether it went through the
-  shield (:func:`sb3_agv.experiments.rollout.evaluate_fleets_and_record`);
+  training fleet (:attr:`RunSpec.test_fleets`) and on other maps (:attr:`RunSpec.test_maps`),
+  ``{"tests": [metrics, ...]}`` in :attr:`RunSpec.fleet_tests` order, each with ``layout`` (the
+  map) and ``pibt_shield`` saying whether it went through the shield
+  (:func:`sb3_agv.experiments.rollout.evaluate_fleets_and_record`);
 * ``complete.json``: the completion marker, written last. A folder without it is an
   interrupted run and is redone from scratch by the next sweep. A complete run that a plan
   now asks more tests of (:meth:`RunSpec.extends_tests_of`) is re-tested from its model,
@@ -41,6 +42,7 @@ from typing import Any, Iterable, Literal, Mapping, Optional, Union
 
 import numpy as np
 
+from sb3_agv.data import MOVINGAI_NAMES
 from sb3_agv.envs.config import ON_MAP_ON_TARGET, OPTION_NAMES, PIBT_ON_TARGET
 from sb3_agv.envs.layouts import LAYOUTS, load_layout
 from sb3_agv.experiments.metrics import Progress, read_progress
@@ -62,8 +64,12 @@ RunStatus = Literal["complete", "interrupted", "missing", "retest"]
 SHIELDED_TEST_KINDS = ("learned", "control")
 #: A lifelong test: ``(AGVs, through the PIBT shield, the shield's progress patience or None)``.
 LifelongTest = tuple[int, bool, Optional[int]]
-#: A one-shot test: ``(AGVs, through the PIBT shield)``.
-OneShotTest = tuple[int, bool]
+#: A one-shot test: ``(map, AGVs, through the PIBT shield)``; the map is the run's layout but for
+#: the tests of :attr:`RunSpec.test_maps`.
+OneShotTest = tuple[str, int, bool]
+#: The maps a one-shot random-task run may be tested on besides its layout
+#: (:attr:`RunSpec.test_maps`): the other paper layouts and the bundled MovingAI maps.
+TEST_MAPS: tuple[str, ...] = (*LAYOUTS, *MOVINGAI_NAMES)
 #: Env options a plan may set for all its runs: ``make_env``'s ``task`` and the
 #: :class:`~sb3_agv.envs.WarehouseConfig` options, except the ones each run sets itself
 #: (``seed``: the run's seed; ``reward_distance``: the method's; ``name``: the layout's) or
@@ -104,6 +110,13 @@ class RunSpec:
             ``eval_episodes`` unseen tasks (with :attr:`test_pibt_shield` through the shield
             too; ``fleets_eval.json``); empty (default): the training fleet alone. Not for
             MAPPO (:attr:`~sb3_agv.methods.Method.drives_any_fleet`).
+        test_maps: a one-shot random-task run's ``(map, AGVs)`` tests on other maps than its
+            layout (names in :data:`TEST_MAPS`, e.g. ``("warehouse-10-20-10-2-1", 32)``), each
+            after :attr:`test_fleets` on ``eval_episodes`` unseen tasks of that map and fleet
+            (the same reset seeds), as it is and with :attr:`test_pibt_shield` through the
+            shield, into ``fleets_eval.json``. The episode limit there is the env's own (three
+            times the task's longest start-goal distance): the run's ``max_steps`` is for its
+            layout. Empty (default): no other map. Not for MAPPO.
         test_progress_patience: a shielded lifelong run's third test per fleet size, through
             the PIBT shield with this progress patience (see
             :class:`sb3_agv.planners.CollisionShield`); None (default): no such test. Not for
@@ -120,9 +133,10 @@ class RunSpec:
             a world whose AGVs leave the map, a planner in a lifelong world, MAPPO tested at
             another fleet size than its own, test steps or a progress patience for a run that is
             not lifelong (or below 1), test fleets for a fixed-task one-shot run (or below 1; of
-            a one-shot run, its training fleet or one twice), a progress patience for a step
-            planner, or a shielded test of a run that is not a learned or control run whose
-            AGVs park.
+            a one-shot run, its training fleet or one twice), test maps for a run that is not a
+            one-shot random-task run (or an unknown map, the run's layout, a fleet below 1, one
+            twice; for MAPPO any), a progress patience for a step planner, or a shielded test
+            of a run that is not a learned or control run whose AGVs park.
     """
 
     layout: str
@@ -134,6 +148,7 @@ class RunSpec:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     test_steps: Optional[int] = None
     test_fleets: tuple[int, ...] = ()
+    test_maps: tuple[tuple[str, int], ...] = ()
     test_progress_patience: Optional[int] = None
     test_pibt_shield: bool = False
 
@@ -185,6 +200,7 @@ class RunSpec:
         if any(n is not None and n < 1 for n in (self.test_steps, self.test_progress_patience, *self.test_fleets)):
             raise ValueError(f"run {self.method} on {self.layout}: test steps, fleet sizes and progress patience must "
                              f"be >= 1, got {self.test_steps}, {list(self.test_fleets)} and {self.test_progress_patience}")
+        self._check_test_maps()
         for name in ("hyperparameters", "env_kwargs"):
             try:
                 # Stored as its JSON form, so a spec read back from config.json compares equal.
@@ -192,6 +208,34 @@ class RunSpec:
             except TypeError as exc:
                 raise ValueError(f"run {self.method} on {self.layout}: {name} must be JSON values: {exc}") from None
             object.__setattr__(self, name, normalised)
+
+    def _check_test_maps(self) -> None:
+        """Normalise :attr:`test_maps` to ``(str, int)`` pairs and refuse bad ones (see the class)."""
+        try:
+            maps = tuple((str(name), int(n_agents)) for name, n_agents in self.test_maps)
+        except (TypeError, ValueError):
+            raise ValueError(f"run {self.method} on {self.layout}: test_maps are (map, AGVs) pairs, got "
+                             f"{list(self.test_maps)}") from None
+        object.__setattr__(self, "test_maps", maps)
+        if not maps:
+            return
+        where = f"run {self.method} on {self.layout}"
+        if self.lifelong or not self.random_tasks:
+            raise ValueError(f"{where}: test_maps are for one-shot runs on random tasks (task='random', not "
+                             "on_target='restart')")
+        if not self.method_entry.drives_any_fleet:
+            raise ValueError(f"{where}: MAPPO drives only the map and fleet it trained with (agent ids and the "
+                             f"critic's state are in its input), not test maps {[list(m) for m in maps]}")
+        for name, n_agents in maps:
+            if name not in TEST_MAPS:
+                raise ValueError(f"{where}: unknown test map {name!r}; expected one of {', '.join(TEST_MAPS)}")
+            if name == self.layout:
+                raise ValueError(f"{where}: the test map {name!r} is the run's own layout; its other fleets are "
+                                 "test_fleets")
+            if n_agents < 1:
+                raise ValueError(f"{where}: a test map's fleet must be >= 1 AGV, got {n_agents} on {name}")
+        if len(set(maps)) < len(maps):
+            raise ValueError(f"{where}: each test map and fleet once, got {[list(m) for m in maps]}")
 
     @property
     def method_entry(self) -> Method:
@@ -248,16 +292,19 @@ class RunSpec:
         """The tests of a one-shot run: the training fleet's (``eval.json``), with
         :attr:`test_pibt_shield` its shielded one (``pibt_shield_eval.json``), then
         :attr:`fleet_tests`."""
-        own = ((self.training_fleet, False),) + (((self.training_fleet, True),) if self.test_pibt_shield else ())
+        own = ((self.layout, self.training_fleet, False),)
+        if self.test_pibt_shield:
+            own += ((self.layout, self.training_fleet, True),)
         return own + self.fleet_tests
 
     @property
     def fleet_tests(self) -> tuple[OneShotTest, ...]:
         """A one-shot run's tests with other fleets (``fleets_eval.json``'s order): per fleet of
-        :attr:`test_fleets` the fleet as it is, then with :attr:`test_pibt_shield` through the
-        shield."""
+        :attr:`test_fleets` on its layout, then per ``(map, AGVs)`` of :attr:`test_maps`, the fleet
+        as it is, then with :attr:`test_pibt_shield` through the shield."""
         shields = (False, True) if self.test_pibt_shield else (False,)
-        return tuple((n_agents, shield) for n_agents in self.test_fleets for shield in shields)
+        worlds = [(self.layout, n_agents) for n_agents in self.test_fleets] + list(self.test_maps)
+        return tuple((name, n_agents, shield) for name, n_agents in worlds for shield in shields)
 
     @property
     def tests(self) -> tuple[Union[LifelongTest, OneShotTest], ...]:
@@ -268,10 +315,10 @@ class RunSpec:
         """Whether this run is ``stored`` with more tests and otherwise the same (training, test
         tasks or streams and their length): a lifelong run with a superset of its
         :attr:`lifelong_tests` (from more fleet sizes or a progress patience), or a one-shot run
-        with a superset of its :attr:`one_shot_tests` (the shielded test, other fleet sizes).
+        with a superset of its :attr:`one_shot_tests` (the shielded test, other fleet sizes or maps).
         Such a complete run is re-tested from its model instead of made again (status
         ``"retest"`` of :func:`run_status`)."""
-        test_fields = {"test_fleets": None, "test_progress_patience": None, "test_pibt_shield": None}
+        test_fields = {"test_fleets": None, "test_maps": None, "test_progress_patience": None, "test_pibt_shield": None}
         return (self.lifelong == stored.lifelong
                 and {**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
                 and set(stored.tests) <= set(self.tests))
@@ -300,6 +347,7 @@ class RunSpec:
                 "test_progress_patience": self.test_progress_patience} if self.lifelong else {}),
             # only when set, so that the configs of runs made before these tests still match
             **({"test_fleets": list(self.test_fleets)} if self.test_fleets and not self.lifelong else {}),
+            **({"test_maps": [list(test) for test in self.test_maps]} if self.test_maps else {}),
             **({"test_pibt_shield": True} if self.test_pibt_shield else {}),
         }
 
@@ -324,6 +372,7 @@ class RunSpec:
             env_kwargs=data.get("env_kwargs", {}),
             test_steps=data.get("test_steps"),
             test_fleets=tuple(data.get("test_fleets", ())),
+            test_maps=tuple(data.get("test_maps", ())),
             test_progress_patience=data.get("test_progress_patience"),
             test_pibt_shield=bool(data.get("test_pibt_shield", False)),
         )
@@ -440,7 +489,7 @@ class RunRecord:
         shield_evaluation: the ``pibt_shield_eval.json`` metrics (the test through the PIBT
             shield, :attr:`RunSpec.test_pibt_shield`), in the current definitions, or None when
             the run has none.
-        fleet_evaluations: the ``fleets_eval.json`` tests (other fleet sizes,
+        fleet_evaluations: the ``fleets_eval.json`` tests (other fleet sizes and maps,
             :attr:`RunSpec.fleet_tests`), each the metrics in the current definitions with
             ``pibt_shield``; empty when the run has none.
     """

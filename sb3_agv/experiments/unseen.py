@@ -25,7 +25,9 @@ PIBT shield" (its fleet's moves made conflict-free by PIBT), at the model's own 
 the selection made it, at the validated one. Runs tested with other fleet sizes too
 (:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`; the ``random-tasks`` plan: twice the
 training fleet, on as many unseen tasks of that fleet) get all these rows again per fleet size,
-compared with CBS and the control at that size.
+compared with CBS and the control at that size; runs tested on other maps
+(:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`, e.g. the MovingAI warehouse) per map and
+fleet size, their layout cell ``trained on -> tested on``.
 """
 
 from __future__ import annotations
@@ -89,9 +91,10 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
     all have a test-time eta chosen on validation tasks (``sb3-agv select-eta``): their tests
     at that eta, and one more (``pibt_shield`` True) for a method whose runs all have a
     shielded test: that test (and where the eta selections have it, that test at the validated
-    eta); all on the same unseen tasks. The same rows again for each other fleet size that all
-    of a method's runs were tested with (:attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`;
-    ``n_agents`` says which), each against CBS's test with that fleet. Rows come per layout, in
+    eta); all on the same unseen tasks. The same rows again for each other fleet size and map
+    that all of a method's runs were tested with
+    (:attr:`~sb3_agv.experiments.runs.RunSpec.fleet_tests`; ``n_agents`` and ``map`` say which),
+    each against CBS's and the control's test there. Rows come per layout, its own map first, in
     fleet-size order.
 
     Raises:
@@ -110,44 +113,47 @@ def unseen_task_rows(records: Sequence[RunRecord]) -> list[dict]:
         label = get_method(method).label
         per_run = [tests_of(run) for run in runs]
         common = [key for key in per_run[0] if all(key in tests for tests in per_run[1:])]
-        for n_agents, validated_eta, pibt_shield in common:
-            cbs = tests_of(reference[0]).get((n_agents, False, False)) if reference else None
+        for key in common:
+            test_map, n_agents, validated_eta, pibt_shield = key
+            cbs = tests_of(reference[0]).get((test_map, n_agents, False, False)) if reference else None
             name = label
             if validated_eta:
                 name += f", eta {', '.join(format(run.eta_selection['eta'], 'g') for run in runs)} (validated)"
             if pibt_shield:
                 name += ", PIBT shield"
-            rows.append(_row(layout, method, name, [tests[(n_agents, validated_eta, pibt_shield)] for tests in per_run],
-                             cbs["episodes"] if cbs else None, validated_eta=validated_eta, pibt_shield=pibt_shield))
+            rows.append(_row(layout, method, name, [tests[key] for tests in per_run], cbs["episodes"] if cbs else None,
+                             validated_eta=validated_eta, pibt_shield=pibt_shield))
     order = {layout: index for index, layout in enumerate(dict.fromkeys(layout for layout, _ in groups))}
-    rows.sort(key=lambda row: (order[row["layout"]], row["n_agents"]))  # stable: methods keep their order
-    control = {(row["layout"], row["n_agents"], row["pibt_shield"]): row["success"]
+    # stable: methods keep their order
+    rows.sort(key=lambda row: (order[row["layout"]], row["map"] != row["layout"], row["map"], row["n_agents"]))
+    control = {(row["layout"], row["map"], row["n_agents"], row["pibt_shield"]): row["success"]
                for row in rows if row["method"] == CONTROL}
     for row in rows:
-        versus = control.get((row["layout"], row["n_agents"], row["pibt_shield"]))
+        versus = control.get((row["layout"], row["map"], row["n_agents"], row["pibt_shield"]))
         row["beats_control"] = row["success"] > versus if row["method"] in LEARNED_METHODS and versus is not None else None
     return rows
 
 
-def tests_of(record: RunRecord) -> dict[tuple[int, bool, bool], dict]:
-    """A one-shot run's tests by ``(AGVs, at the validated eta, through the PIBT shield)``, each
-    the harness's metrics: its test, its shielded test, its tests with other fleets, and the same
-    at the eta ``sb3-agv select-eta`` chose where it has one; in that order."""
-    fleet = record.spec.training_fleet
-    tests = {(fleet, False, False): record.evaluation}
+def tests_of(record: RunRecord) -> dict[tuple[str, int, bool, bool], dict]:
+    """A one-shot run's tests by ``(map, AGVs, at the validated eta, through the PIBT shield)``,
+    each the harness's metrics: its test, its shielded test, its tests with other fleets and on
+    other maps, and the same at the eta ``sb3-agv select-eta`` chose where it has one; in that
+    order."""
+    own = (record.spec.layout, record.spec.training_fleet)
+    tests = {(*own, False, False): record.evaluation}
     if record.shield_evaluation is not None:
-        tests[(fleet, False, True)] = record.shield_evaluation
+        tests[(*own, False, True)] = record.shield_evaluation
     for test in record.fleet_evaluations:
-        n_agents, pibt_shield = one_shot_test_key(test)
-        tests[(n_agents, False, pibt_shield)] = test
+        test_map, n_agents, pibt_shield = one_shot_test_key(test)
+        tests[(test_map, n_agents, False, pibt_shield)] = test
     selection = record.eta_selection
     if selection is not None:
-        tests[(fleet, True, False)] = selection["evaluation"]
+        tests[(*own, True, False)] = selection["evaluation"]
         if "pibt_shield_evaluation" in selection:
-            tests[(fleet, True, True)] = selection["pibt_shield_evaluation"]
+            tests[(*own, True, True)] = selection["pibt_shield_evaluation"]
         for test in selection.get("fleet_evaluations", ()):
-            n_agents, pibt_shield = one_shot_test_key(test)
-            tests[(n_agents, True, pibt_shield)] = test
+            test_map, n_agents, pibt_shield = one_shot_test_key(test)
+            tests[(test_map, n_agents, True, pibt_shield)] = test
     return tests
 
 
@@ -167,6 +173,7 @@ def _row(layout: str, method: str, label: str, tests: Sequence[dict], reference:
         "label": label,
         "validated_eta": validated_eta,
         "pibt_shield": pibt_shield,
+        "map": tests[0]["layout"],
         "n_agents": tests[0]["n_agents"],
         "seeds": len(tests),
         "tasks": len(tests[0]["episodes"]),
@@ -193,7 +200,7 @@ def unseen_task_table(rows: Sequence[dict]) -> TextTable:
         headers=("Layout", "Method", "AGVs", "Seeds", "Success", "Makespan / CBS", "SoC / CBS", "Tasks vs CBS",
                  "ms / step", "Beats control"),
         rows=tuple(
-            (row["layout"], row["label"], str(row["n_agents"]), str(row["seeds"]),
+            (layout_cell(row), row["label"], str(row["n_agents"]), str(row["seeds"]),
              format_percent(row["success"]) if row["success_std"] is None
              else format_pm(100 * row["success"], 100 * row["success_std"], 1) + "%",
              ratio(row["makespan_ratio"]), ratio(row["soc_ratio"]), str(row["tasks_vs_cbs"]),
@@ -203,6 +210,12 @@ def unseen_task_table(rows: Sequence[dict]) -> TextTable:
         note="Success: unseen tasks solved (mean ± std over seeds). Makespan / CBS, SoC / CBS: summed over the tasks "
              "both the method and CBS solved. ms / step: wall time per fleet step of the test, planning included.",
     )
+
+
+def layout_cell(row: dict) -> str:
+    """A row's layout for the table and figure: the layout, or ``layout -> map`` for a test on
+    another map than the one the fleet trained on."""
+    return row["layout"] if row["map"] == row["layout"] else f"{row['layout']} -> {row['map']}"
 
 
 def build_unseen_report(root: Union[str, PathLike]) -> TableReport:
@@ -229,6 +242,6 @@ def write_unseen_report(report: TableReport, out: Union[str, PathLike, None] = N
 
 
 __all__ = [
-    "REFERENCE", "build_unseen_report", "is_random_task_sweep", "ratios_to_reference", "tests_of", "unseen_task_rows",
-    "unseen_task_table", "write_unseen_report",
+    "REFERENCE", "build_unseen_report", "is_random_task_sweep", "layout_cell", "ratios_to_reference", "tests_of",
+    "unseen_task_rows", "unseen_task_table", "write_unseen_report",
 ]

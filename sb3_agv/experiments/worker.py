@@ -49,7 +49,8 @@ from sb3_agv.experiments.runs import (
 def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     """Do the run: train (or plan, or build the control or step planner), save, evaluate (a
     lifelong run for throughput; with ``spec.test_pibt_shield`` once more through the PIBT
-    shield; with ``spec.test_fleets`` with those fleet sizes), and write the marker last; or
+    shield; with ``spec.test_fleets`` and ``spec.test_maps`` with those fleet sizes and on those
+    maps), and write the marker last; or
     re-test a complete run that ``spec`` asks more tests of (:func:`retest_run`).
 
     Otherwise whatever ``folder`` held before is removed first, so an interrupted run starts
@@ -83,7 +84,7 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
         evaluate_and_record(spec, folder, method if method is not None else untrained_fleet(spec))
         if spec.test_pibt_shield:
             evaluate_through_shield_and_record(spec, folder, model)
-        if spec.test_fleets:
+        if spec.fleet_tests:
             evaluate_fleets_and_record(spec, folder, method)
     marker = {"seconds": time.perf_counter() - start, "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     write_json(folder / COMPLETE_FILE, marker)
@@ -95,7 +96,7 @@ def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     fewer, :meth:`~sb3_agv.experiments.runs.RunSpec.extends_tests_of`), from its saved model
     for a learned run: a lifelong run's are added to ``eval.json`` (its recorded tests kept, in
     ``spec``'s order), a one-shot run's shielded test goes to ``pibt_shield_eval.json`` and its
-    tests with other fleets to ``fleets_eval.json`` (its recorded ones kept). Then
+    tests with other fleets and maps to ``fleets_eval.json`` (its recorded ones kept). Then
     ``config.json`` (``spec``) and the marker are rewritten, the marker last.
 
     A re-test is an addition: the tasks and streams are seeded as in the first test, and the
@@ -124,7 +125,7 @@ def retest_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     else:
         if spec.test_pibt_shield and not read_spec(folder).test_pibt_shield:
             evaluate_through_shield_and_record(spec, folder, model)
-        if spec.test_fleets:
+        if spec.fleet_tests:
             fleets = folder / FLEETS_EVAL_FILE
             recorded = read_json(fleets)["tests"] if fleets.is_file() else ()
             evaluate_fleets_and_record(spec, folder, planner_of(spec) if spec.is_planner else model, recorded)
