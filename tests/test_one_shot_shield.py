@@ -288,7 +288,7 @@ def test_the_random_task_plan_tests_every_fleet_but_mappo_with_twice_its_agvs():
         get_plan("random-tasks").with_fleet_factors([0, 2])
 
 
-def test_test_maps_add_tests_on_other_maps_after_the_test_fleets():
+def test_test_maps_add_tests_on_other_maps_after_the_test_fleets(tmp_path, capsys):
     warehouse = "warehouse-10-20-10-2-1"
     plan = get_plan("random-tasks").with_test_maps([(warehouse, 32), ("large", 32)])
     runs = {(run.layout, run.method): run for run in plan.runs(["congested", "large"], seeds=[0])}
@@ -325,6 +325,13 @@ def test_test_maps_add_tests_on_other_maps_after_the_test_fleets():
     with pytest.raises(ValueError, match="test maps are for plans of one-shot runs on random tasks"):
         get_plan("lifelong").with_test_maps([(warehouse, 32)])
     assert main(["sweep", "--preset", "random-tasks", "--out", "unused", "--test-maps", warehouse, "--dry-run"]) == 2
+    assert "--test-maps takes MAP:AGVS pairs" in " ".join(capsys.readouterr().out.split())
+    dry_run = ["sweep", "--preset", "random-tasks", "--out", str(tmp_path), "--layouts", "large", "--methods", "astar-qmix",
+               "mappo", "--seeds", "0", "--test-maps", f"{warehouse}:32", "--dry-run"]
+    assert main(dry_run) == 0
+    out = " ".join(capsys.readouterr().out.split())  # rich wraps the tests cell of astar-qmix
+    assert "astar-qmix │ 0 │ 4000 │ missing │ 16, 32," in out and f"{warehouse}:32," in out
+    assert "mappo │ 0 │ 4000 │ missing │ 16, shielded too" in out  # MAPPO: its own map and fleet alone
 
 
 def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_and_on_another_map_to_its_runs_as_if_made_with_them(tmp_path):

@@ -30,7 +30,7 @@ from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.experiments.eta_selection import VALIDATION_TASKS
 from sb3_agv.experiments.formatting import format_duration
 from sb3_agv.experiments.plans import SWEEP_PLANS, available_cores, estimate_sweep, get_plan, run_cpu_seconds
-from sb3_agv.experiments.runs import TEST_MAPS, read_spec
+from sb3_agv.experiments.runs import TEST_MAPS, RunSpec, read_spec
 from sb3_agv.methods import METHOD_NAMES
 
 
@@ -137,10 +137,11 @@ def sweep_command(args: argparse.Namespace) -> int:
     workers = available_cores() if args.workers is None else args.workers
     if args.dry_run:
         table = Table(title=f"plan {plan.name}: {len(planned)} runs in {args.out}")
-        for column in ("layout", "method", "seed", "episodes", "status"):
+        for column in ("layout", "method", "seed", "episodes", "status", "tests (AGVs)"):
             table.add_column(column)
         for run in planned:
-            table.add_row(run.spec.layout, run.spec.method, str(run.spec.seed), str(run.spec.episodes), run.status)
+            table.add_row(run.spec.layout, run.spec.method, str(run.spec.seed), str(run.spec.episodes), run.status,
+                          _tests_cell(run.spec))
         console.print(table)
         if plan.env_kwargs:
             console.print(f"env options of every run: {plan.env_kwargs}")
@@ -261,6 +262,17 @@ def _key_values(pairs: list[str], flag: str) -> dict:
         except json.JSONDecodeError:
             options[key] = text
     return options
+
+
+def _tests_cell(spec: RunSpec) -> str:
+    """The dry run's summary of a run's tests: the AGVs of each (``MAP:AGVS`` on another map than
+    the run's layout), and whether the fleet is tested through the PIBT shield too."""
+    if spec.lifelong:
+        fleets, shielded = [str(n) for n, _, _ in spec.tests], any(test[1] for test in spec.tests)
+    else:
+        fleets = [str(n) if name == spec.layout else f"{name}:{n}" for name, n, _ in spec.tests]
+        shielded = spec.test_pibt_shield
+    return ", ".join(dict.fromkeys(fleets)) + (", shielded too" if shielded else "")
 
 
 def _map_fleets(pairs: list[str]) -> list[tuple[str, int]]:
