@@ -61,7 +61,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 from sb3_agv.data import load_movingai
 from sb3_agv.envs.layouts import LAYOUTS, load_layout
-from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, TEST_MAPS, OneShotTest, RunSpec, fleet_size
+from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, OneShotTest, RunSpec, fleet_size
 from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
@@ -313,21 +313,9 @@ class SweepPlan:
         """The plan with ``tests`` (``(map, AGVs)`` pairs) as its :attr:`test_maps`
         (``sb3-agv sweep --test-maps MAP:AGVS ...``), e.g. the random-task plan's fleets on the
         MovingAI warehouse: ``[("warehouse-10-20-10-2-1", 32), ("warehouse-10-20-10-2-1", 64)]``.
-
-        Raises:
-            ValueError: a plan whose runs are not one-shot runs on random tasks, an unknown map
-                (the known ones are listed), a fleet below 1 or a test given twice.
-        """
-        tests = tuple((str(name), int(n_agents)) for name, n_agents in tests)
-        if tests and (self.env_kwargs.get("task") != "random" or self.env_kwargs.get("on_target") == "restart"):
-            raise ValueError(f"test maps are for plans of one-shot runs on random tasks; plan {self.name} has "
-                             f"task={self.env_kwargs.get('task')!r}, on_target={self.env_kwargs.get('on_target')!r}")
-        unknown = sorted({name for name, _ in tests} - set(TEST_MAPS))
-        if unknown:
-            raise ValueError(f"unknown test map(s) {', '.join(unknown)}; expected one of {', '.join(TEST_MAPS)}")
-        if any(n_agents < 1 for _, n_agents in tests) or len(set(tests)) < len(tests):
-            raise ValueError(f"test maps need fleets >= 1 AGV, each (map, AGVs) once; got {[list(t) for t in tests]}")
-        return replace(self, test_maps=tests)
+        Each run's :class:`~sb3_agv.experiments.runs.RunSpec` checks them (:meth:`runs` raises
+        ValueError for a plan that is not of one-shot random-task runs, an unknown map, ...)."""
+        return replace(self, test_maps=tuple((str(name), int(n_agents)) for name, n_agents in tests))
 
     def runs(
         self,
@@ -344,8 +332,8 @@ class SweepPlan:
         planner) progress patience, a one-shot random-task run the fleet sizes of
         :attr:`fleet_factors` other than its training fleet and the :attr:`test_maps` other than
         its layout (a method that :attr:`~sb3_agv.methods.Method.drives_any_fleet`), and with
-        :attr:`pibt_shield_tests` a
-        one-shot learned or control run whose AGVs park the shielded test.
+        :attr:`pibt_shield_tests` a one-shot learned or control run whose AGVs park the shielded
+        test.
 
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).
