@@ -29,6 +29,11 @@ its goal for K steps ranks stop last), in every world; the planners and PIBT are
 (:class:`~sb3_agv.evaluation.PIBTShield`, seeded 0; on one-shot tasks the parked AGVs keep their
 cells; ``--standoff-patience K`` is then its patience), ``--seal-guard`` with its seal guard on the
 one-shot tasks.
+
+The sweep makes the one-shot tests itself (``sb3-agv sweep --preset random-tasks
+--test-maps warehouse-10-20-10-2-1:32 ...``, every seed and method of a root, into the report);
+with the model's own world options (observation, ``--distance-map``) its seed-0 runs give this
+script's successes task for task (measured on the guided around-parked large model).
 """
 
 from __future__ import annotations
