@@ -223,7 +223,9 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
         hatch = ("//" if validated else "") + ("xx" if shielded else "") or None
         ax.bar(x, values, width, yerr=spread, capsize=2, color=METHOD_COLORS[method], label=label,
                hatch=hatch, edgecolor="white" if hatch else None)
-    ax.set_xticks(range(len(groups)), [f"{layout} ({n_agents} AGVs)" for layout, n_agents in groups])
+    # a test on another map names both maps: one per line, so that the long names do not overlap
+    labels = [layout.replace(" -> ", " ->\n") + f"\n({n_agents} AGVs)" for layout, n_agents in groups]
+    ax.set_xticks(range(len(groups)), labels, fontsize=8)
     ax.set_ylabel("unseen tasks solved (%)")
     ax.set_ylim(0, 105)
     fig.legend(fontsize=7, loc="center right")  # beside the bars: below them it would hide the short ones
