@@ -183,7 +183,12 @@ LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
 #: AGVs took 23-25 s for 100 tasks on congested and large (the same root's re-test with twice
 #: each fleet, 2026-12-24, two runs on the two cores). That re-test also shows what one rate per
 #: kind misses: CBS with 32 AGVs took 810 s on congested and 466 s on large (most tasks run into
-#: the 10 s limit), LaCAM 450 s and 117 s, 3-8 times the planner rate's 160 s.
+#: the 10 s limit), LaCAM 450 s and 117 s, 3-8 times the planner rate's 160 s. On another map
+#: (:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`, whose bound is :func:`test_agent_steps`')
+#: the rates run about 2x high: on the MovingAI warehouse (100 tasks, the same root, 2026-12-24)
+#: A*-QMIX took 99-103 s with 32 AGVs and 269-278 s with 64 (46-65 us per AGV-step of the bound,
+#: through the shield too), the control 55-63 s and 151-169 s, PIBT 77-82 s and 234-262 s, LaCAM
+#: 111 s and 438 s, CBS 410 s with 32.
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
 )
