@@ -50,8 +50,8 @@ def execute_run(spec: RunSpec, folder: Union[str, PathLike]) -> dict:
     """Do the run: train (or plan, or build the control or step planner), save, evaluate (a
     lifelong run for throughput; with ``spec.test_pibt_shield`` once more through the PIBT
     shield; with ``spec.test_fleets`` and ``spec.test_maps`` with those fleet sizes and on those
-    maps), and write the marker last; or
-    re-test a complete run that ``spec`` asks more tests of (:func:`retest_run`).
+    maps), and write the marker last; or re-test a complete run that ``spec`` asks more tests of
+    (:func:`retest_run`).
 
     Otherwise whatever ``folder`` held before is removed first, so an interrupted run starts
     over. Torch is limited to one thread: runs of a sweep run side by side, one per core.
