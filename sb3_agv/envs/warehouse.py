@@ -853,6 +853,42 @@ def _check_action(agent: str, action) -> int:
     return value
 
 
+def load_map(layout_or_grid: Union[str, PathLike, GridMap, Layout]) -> tuple[str, GridMap, Optional[Scenario]]:
+    """The map :func:`make_env` builds its env on: ``(name, grid, default task)``.
+
+    Args:
+        layout_or_grid: as in :func:`make_env`: a layout name (its ``"paper"`` task), a bundled
+            MovingAI map's name (its ``-random-1.scen`` scenario), a path to a ``.map`` (or
+            ASCII) file (the ``.scen`` file of the same name beside it, if any; named by its
+            stem), a :class:`GridMap` (``"custom"``, no task) or a :class:`Layout`.
+
+    Returns:
+        the map's name, its grid and its default task (None where it has none).
+
+    Raises:
+        ValueError: a name that is neither a layout, a bundled MovingAI map nor an existing
+            file, or a bad map or scenario file (named).
+    """
+    from sb3_agv.data import MOVINGAI_NAMES, load_movingai  # here: sb3_agv.data imports sb3_agv.envs
+
+    if isinstance(layout_or_grid, Layout):
+        return layout_or_grid.name, layout_or_grid.grid, layout_or_grid.task
+    if isinstance(layout_or_grid, GridMap):
+        return "custom", layout_or_grid, None
+    if isinstance(layout_or_grid, str) and layout_or_grid in LAYOUTS:
+        layout = load_layout(layout_or_grid)
+        return layout.name, layout.grid, layout.task
+    if isinstance(layout_or_grid, str) and layout_or_grid in MOVINGAI_NAMES:
+        grid, task = load_movingai(layout_or_grid)
+        return layout_or_grid, grid, task
+    path = Path(layout_or_grid)
+    if not path.exists():
+        raise ValueError(f"{layout_or_grid!r} is neither a layout ({', '.join(LAYOUTS)}), a bundled MovingAI map "
+                         f"({', '.join(MOVINGAI_NAMES)}) nor an existing map file")
+    scen = path.with_suffix(".scen")
+    return path.stem, GridMap.load(path), read_scen(scen) if scen.exists() else None
+
+
 def make_env(
     layout_or_grid: Union[str, PathLike, GridMap, Layout],
     *,
@@ -885,29 +921,9 @@ def make_env(
             name with a map that is not a layout, a bad option value, or any bad map or task
             (the offending cell or agent is named).
     """
-    from sb3_agv.data import MOVINGAI_NAMES, load_movingai  # here: sb3_agv.data imports sb3_agv.envs
-
     config = WarehouseConfig.build(config, **options)
     n_agents = config.n_agents
-    name, default_task = "custom", None
-    if isinstance(layout_or_grid, Layout):
-        name, grid, default_task = layout_or_grid.name, layout_or_grid.grid, layout_or_grid.task
-    elif isinstance(layout_or_grid, GridMap):
-        grid = layout_or_grid
-    elif isinstance(layout_or_grid, str) and layout_or_grid in LAYOUTS:
-        layout = load_layout(layout_or_grid)
-        name, grid, default_task = layout.name, layout.grid, layout.task
-    elif isinstance(layout_or_grid, str) and layout_or_grid in MOVINGAI_NAMES:
-        name, (grid, default_task) = layout_or_grid, load_movingai(layout_or_grid)
-    else:
-        path = Path(layout_or_grid)
-        if not path.exists():
-            raise ValueError(f"{layout_or_grid!r} is neither a layout ({', '.join(LAYOUTS)}), a bundled MovingAI map "
-                             f"({', '.join(MOVINGAI_NAMES)}) nor an existing map file")
-        grid, name = GridMap.load(path), path.stem
-        if path.with_suffix(".scen").exists():
-            default_task = read_scen(path.with_suffix(".scen"))
-
+    name, grid, default_task = load_map(layout_or_grid)
     if isinstance(task, str) and task in TASKS:
         if not (isinstance(layout_or_grid, Layout) or (isinstance(layout_or_grid, str) and layout_or_grid in LAYOUTS)) \
                 or name not in LAYOUTS:

@@ -59,8 +59,8 @@ from functools import partial
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
-from sb3_agv.data import load_movingai
-from sb3_agv.envs.layouts import LAYOUTS, load_layout
+from sb3_agv.envs.layouts import LAYOUTS
+from sb3_agv.envs.warehouse import load_map
 from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, OneShotTest, RunSpec, fleet_size
 from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
@@ -449,7 +449,7 @@ def test_agent_steps(spec: RunSpec, n_agents: Optional[int] = None, test_map: Op
     if test_map is None or test_map == spec.layout:
         steps = int(spec.env_kwargs.get("max_steps") or PAPER_ENV["max_steps"])
     else:
-        grid = load_layout(test_map).grid if test_map in LAYOUTS else load_movingai(test_map).grid
+        _, grid, _ = load_map(test_map)
         steps = 3 * (grid.height + grid.width)
     return spec.eval_episodes * steps * (n_agents or spec.training_fleet)
 
