@@ -70,8 +70,10 @@ def test_the_lifelong_plan_tests_one_two_and_four_times_the_training_fleet():
         assert RunSpec.from_dict(json.loads(json.dumps(run.to_dict()))) == run  # config.json reads back equal
     # the shielded fleets' third test: the shield with the plan's progress patience; PIBT is never shielded
     assert [run.test_progress_patience for run in runs] == [LIFELONG_PROGRESS_PATIENCE] * 2 + [None]
-    assert runs[0].lifelong_tests[:3] == ((16, False, None), (16, True, None), (16, True, LIFELONG_PROGRESS_PATIENCE))
-    assert runs[2].lifelong_tests == ((16, False, None), (32, False, None), (64, False, None))
+    assert runs[0].lifelong_tests[:3] == (("congested", 16, False, None), ("congested", 16, True, None),
+                                          ("congested", 16, True, LIFELONG_PROGRESS_PATIENCE))
+    assert runs[2].lifelong_tests == (("congested", 16, False, None), ("congested", 32, False, None),
+                                      ("congested", 64, False, None))
     assert get_plan("lifelong").runs(["simple"], ["pibt"], [0])[0].test_fleets == (5, 10, 20)
 
 
@@ -132,7 +134,7 @@ def test_every_lifelong_run_is_tested_at_each_fleet_size_without_and_with_the_sh
             assert run_status(folder, RunSpec.from_dict(json.loads((folder / CONFIG_FILE).read_text()))) == "complete"
             assert not (folder / ROLLOUT_FILE).exists()  # no one-shot episode to draw
             tests = json.loads((folder / EVAL_FILE).read_text())["lifelong"]
-            assert [lifelong_test_key(t) for t in tests] == [(n, *s) for n in (5, 10, 20) for s in shields]
+            assert [lifelong_test_key(t) for t in tests] == [("simple", n, *s) for n in (5, 10, 20) for s in shields]
             for test in tests:
                 assert test["steps"] == 20 and test["n_episodes"] == 2 and len(test["deliveries"]) == 2
                 assert test["executed_collisions"] == 0
@@ -201,6 +203,55 @@ def test_a_retest_on_a_worker_without_the_run_folder_gets_its_files(lifelong_swe
     assert RunSpec.from_dict(json.loads(files[CONFIG_FILE])) == spec
 
 
+def test_a_lifelong_sweep_tests_its_runs_on_another_map_as_on_their_layout(lifelong_sweep, tmp_path, capsys):
+    # seed 0's runs of the smoke sweep, asked for 4 AGVs on the open 8x8 map too
+    root, methods = tmp_path / "root", ["astar-qmix", "astar-greedy", "pibt"]
+    for method in methods:
+        shutil.copytree(lifelong_sweep / "simple" / method / "seed_0", root / "simple" / method / "seed_0")
+    plan = smoke_lifelong_plan().with_test_maps([("empty-8-8", 4), ("simple", 10)])
+    planned = {run.spec.method: run for run in plan_sweep(plan, root, ["simple"], methods, [0])}
+    assert {run.status for run in planned.values()} == {"retest"}
+    spec = planned["astar-qmix"].spec
+    assert spec.test_maps == (("empty-8-8", 4),)  # the run's own layout is its test fleets' business
+    assert spec.lifelong_tests[-3:] == (("empty-8-8", 4, False, None), ("empty-8-8", 4, True, None),
+                                        ("empty-8-8", 4, True, LIFELONG_PROGRESS_PATIENCE))
+    assert planned["pibt"].spec.lifelong_tests[-1:] == (("empty-8-8", 4, False, None),)
+    # a re-test costs the new map's AGV-steps alone: three tests of 4 AGVs on 1,000 streams of 20 steps
+    stored = read_spec(planned["astar-qmix"].folder)
+    assert run_cpu_seconds(replace(spec, eval_episodes=1000), retest_of=replace(stored, eval_episodes=1000)) == (
+        pytest.approx(1000 * 20 * 4 * 3 * LIFELONG_TEST_SECONDS_PER_AGV_STEP["learned"]))
+    before = {m: json.loads((root / "simple" / m / "seed_0" / EVAL_FILE).read_text())["lifelong"] for m in methods}
+    assert len(run_sweep(plan, root, workers=1, layouts=["simple"], methods=methods, seeds=[0]).completed) == 3
+    for method in methods:
+        tests = load_run(root / "simple" / method / "seed_0").evaluation["lifelong"]
+        assert tests[:len(before[method])] == before[method]  # the layout's tests kept as they were
+        added = tests[len(before[method]):]
+        assert [lifelong_test_key(t)[:2] for t in added] == [("empty-8-8", 4)] * (1 if method == "pibt" else 3)
+        for test in added:  # the run's streams: as many, as long
+            assert test["n_episodes"] == 2 and test["steps"] == 20 and test["executed_collisions"] == 0
+    # one evaluation path: PIBT's test there is the lifelong evaluation of that map's streams
+    env = make_env("empty-8-8", **{**LIFELONG_ENV, "max_steps": 20}, n_agents=4, seed=0)
+    direct = evaluate_lifelong(LifelongPIBT(env, seed=0), env, n_episodes=2, seed=UNSEEN_TASK_SEED)
+    assert load_run(root / "simple" / "pibt" / "seed_0").evaluation["lifelong"][-1]["deliveries"] == direct.deliveries
+    # the report: the map's rows after the layout's, each compared with PIBT on that map
+    report = build_throughput_report(root)
+    assert [row["map"] for row in report.rows] == ["simple"] * 21 + ["empty-8-8"] * 7
+    rows = {(row["map"], row["method"], row["pibt_shield"], row["progress_patience"]): row for row in report.rows}
+    tests = {m: load_run(root / "simple" / m / "seed_0").evaluation["lifelong"] for m in methods}
+    learned = next(t for t in tests["astar-qmix"] if lifelong_test_key(t) == ("empty-8-8", 4, True, None))
+    assert rows["empty-8-8", "astar-qmix", True, None]["vs_reference"] == pytest.approx(
+        np.mean(stream_throughputs(learned)) / np.mean(stream_throughputs(tests["pibt"][-1])))
+    assert cli_main(["report", str(root), "--out", str(tmp_path / "report")]) == 0
+    assert "| simple -> empty-8-8 | 4 | PIBT | - | 1 |" in (tmp_path / "report" / "lifelong.md").read_text()
+    # a fixed task has no other map; the dry run names the map's test
+    with pytest.raises(ValueError, match="test_maps are for runs on random tasks"):
+        RunSpec("simple", "pibt", 0, 0, env_kwargs={"on_target": "restart", "max_steps": 50}, test_maps=(("empty-8-8", 4),))
+    capsys.readouterr()
+    assert cli_main(["sweep", "--preset", "lifelong", "--layouts", "large", "--methods", "pibt", "--seeds", "0",
+                     "--test-maps", "empty-8-8:4", "--out", str(tmp_path / "planned"), "--dry-run"]) == 0
+    assert "pibt │ 0 │ 0 │ missing │ 16, 32, 64, empty-8-8:4" in " ".join(capsys.readouterr().out.split())
+
+
 def test_a_lifelong_run_with_other_streams_is_not_retested_but_refused(lifelong_sweep):
     planned = replace(smoke_lifelong_plan(), test_steps=40).runs(["simple"], ["astar-greedy"], [0])[0]
     with pytest.raises(RunConflictError, match="test_steps"):
@@ -218,7 +269,7 @@ def test_the_throughput_report_compares_every_fleet_with_pibt(lifelong_sweep):
              for m in ("astar-qmix", "astar-greedy", "pibt") for s in (0, 1)}
 
     def streams(method, shield, progress, n):
-        return [v for s in (0, 1) for t in tests[(method, s)] if lifelong_test_key(t) == (n, shield, progress)
+        return [v for s in (0, 1) for t in tests[(method, s)] if lifelong_test_key(t) == ("simple", n, shield, progress)
                 for v in stream_throughputs(t)]
 
     progress = LIFELONG_PROGRESS_PATIENCE
@@ -250,7 +301,7 @@ def test_sb3_agv_report_writes_the_lifelong_table_and_figure(lifelong_sweep, tmp
     markdown = (tmp_path / "lifelong.md").read_text()
     assert "| simple | 20 | PIBT | - | 2 |" in markdown
     assert f"| simple | 20 | A*-QMIX (Full) | yes, progress {LIFELONG_PROGRESS_PATIENCE} | 2 |" in markdown
-    assert (tmp_path / "lifelong.csv").read_text().startswith("layout,method,label,pibt_shield,progress_patience,n_agents")
+    assert (tmp_path / "lifelong.csv").read_text().startswith("layout,map,method,label,pibt_shield,progress_patience,n_agents")
     assert (tmp_path / "figures" / "lifelong.png").stat().st_size > 10_000
 
 

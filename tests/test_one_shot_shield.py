@@ -318,12 +318,10 @@ def test_test_maps_add_tests_on_other_maps_after_the_test_fleets(tmp_path, capsy
     ):
         with pytest.raises(ValueError, match=message):
             RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=random, **kwargs)
-    with pytest.raises(ValueError, match="for one-shot runs on random tasks"):
+    with pytest.raises(ValueError, match="test_maps are for runs on random tasks"):
         RunSpec("simple", "astar-greedy", 0, 0, test_maps=(("empty-8-8", 4),))
     with pytest.raises(ValueError, match="MAPPO drives only the map and fleet it trained with"):
         RunSpec("simple", "mappo", 0, 4, env_kwargs=random, test_maps=(("empty-8-8", 4),))
-    with pytest.raises(ValueError, match="test_maps are for one-shot runs on random tasks"):
-        get_plan("lifelong").with_test_maps([(warehouse, 32)]).runs(["large"], ["pibt"], [0])
     assert main(["sweep", "--preset", "random-tasks", "--out", "unused", "--test-maps", warehouse, "--dry-run"]) == 2
     assert "--test-maps takes MAP:AGVS pairs" in " ".join(capsys.readouterr().out.split())
     dry_run = ["sweep", "--preset", "random-tasks", "--out", str(tmp_path), "--layouts", "large", "--methods", "astar-qmix",

@@ -33,7 +33,10 @@ one-shot tasks.
 The sweep makes the one-shot tests itself (``sb3-agv sweep --preset random-tasks
 --test-maps warehouse-10-20-10-2-1:32 ...``, every seed and method of a root, into the report);
 with the model's own world options (observation, ``--distance-map``) its seed-0 runs give this
-script's successes task for task (measured on the guided around-parked large model).
+script's successes task for task (measured on the guided around-parked large model). The
+lifelong plan's models, trained lifelong, are tested on other maps by the sweep too
+(``sb3-agv sweep --preset lifelong --test-maps warehouse-10-20-10-2-1:32 ...``); this script's
+lifelong rows are for a model trained on one-shot tasks.
 """
 
 from __future__ import annotations

@@ -66,9 +66,9 @@ def register(subparsers) -> None:
                             "plans, and random-task plans, whose factor 1 is the training fleet's own test), e.g. 1 "
                             "for the training fleet alone")
     sweep.add_argument("--test-maps", nargs="+", default=None, metavar="MAP:AGVS",
-                       help="test the one-shot random-task runs on other maps too, each with that many AGVs on as "
-                            f"many unseen tasks (maps: {', '.join(TEST_MAPS)}), e.g. warehouse-10-20-10-2-1:32 "
-                            "warehouse-10-20-10-2-1:64")
+                       help="test the random-task runs on other maps too, each with that many AGVs on as many "
+                            "unseen tasks (lifelong runs: task streams, with their shield settings) (maps: "
+                            f"{', '.join(TEST_MAPS)}), e.g. warehouse-10-20-10-2-1:32 warehouse-10-20-10-2-1:64")
     sweep.add_argument("--select-eta", dest="select_etas", type=float, nargs="+", default=None, metavar="ETA",
                        help="after the runs, choose each guided random-task run's test-time eta among these on "
                             "validation tasks and test it there, as sb3-agv select-eta does (random-task plans only)")
@@ -267,11 +267,8 @@ def _key_values(pairs: list[str], flag: str) -> dict:
 def _tests_cell(spec: RunSpec) -> str:
     """The dry run's summary of a run's tests: the AGVs of each (``MAP:AGVS`` on another map than
     the run's layout), and whether the fleet is tested through the PIBT shield too."""
-    if spec.lifelong:
-        fleets, shielded = [str(n) for n, _, _ in spec.tests], any(test[1] for test in spec.tests)
-    else:
-        fleets = [str(n) if name == spec.layout else f"{name}:{n}" for name, n, _ in spec.tests]
-        shielded = spec.test_pibt_shield
+    fleets = [str(n) if name == spec.layout else f"{name}:{n}" for name, n, *_ in spec.tests]
+    shielded = any(test[2] for test in spec.tests)  # a test is (map, AGVs, shield, ...), one-shot or lifelong
     return ", ".join(dict.fromkeys(fleets)) + (", shielded too" if shielded else "")
 
 

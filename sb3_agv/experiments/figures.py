@@ -30,9 +30,9 @@ from matplotlib.ticker import MaxNLocator
 from sb3_agv.envs.layouts import LAYOUTS, load_layout
 from sb3_agv.envs.render import agent_colors
 from sb3_agv.evaluation.plots import DPI, draw_map, draw_task, plot_routes  # sets the Agg backend
+from sb3_agv.experiments.formatting import layout_cell
 from sb3_agv.experiments.metrics import WINDOW, rolling_rate
 from sb3_agv.experiments.runs import RunRecord, group_runs
-from sb3_agv.experiments.unseen import layout_cell
 from sb3_agv.methods import ABLATION_METHODS, COMPARISON_METHODS, METHOD_NAMES, get_method
 
 #: Episodes in the trailing mean of the reward and loss curves.
@@ -234,17 +234,17 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
 
 
 def plot_lifelong_throughput(rows: Sequence[dict], path: Path) -> Path:
-    """One column per layout of :func:`sb3_agv.experiments.throughput.throughput_rows`: above,
-    each method's throughput against the fleet size (error bars: standard deviation over
-    seeds); below, the same over PIBT's (``vs_reference``), where the shield settings' few
-    percent show. A fleet through the PIBT shield is dashed in its method's colour, with its
-    progress patience dotted."""
-    layouts = list(dict.fromkeys(row["layout"] for row in rows))
+    """One column per layout (and per test map, ``layout -> map``) of
+    :func:`sb3_agv.experiments.throughput.throughput_rows`: above, each method's throughput
+    against the fleet size (error bars: standard deviation over seeds); below, the same over
+    PIBT's (``vs_reference``), where the shield settings' few percent show. A fleet through the
+    PIBT shield is dashed in its method's colour, with its progress patience dotted."""
+    layouts = list(dict.fromkeys(layout_cell(row) for row in rows))
     fig, axes = plt.subplots(2, len(layouts), figsize=(4.6 * len(layouts), 6.4), squeeze=False, sharex="col",
                              gridspec_kw={"height_ratios": (3, 2)})
     for column, layout in enumerate(layouts):
         above, below = axes[0][column], axes[1][column]
-        mine = [row for row in rows if row["layout"] == layout]
+        mine = [row for row in rows if layout_cell(row) == layout]
         lines: dict[tuple, list[dict]] = {}  # one line per method and shield setting, in fleet-size order
         for row in sorted(mine, key=lambda row: row["n_agents"]):
             lines.setdefault((row["method"], row["pibt_shield"], row["progress_patience"]), []).append(row)

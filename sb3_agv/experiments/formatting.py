@@ -44,6 +44,12 @@ def format_p(p: Optional[float]) -> str:
     return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
 
 
+def layout_cell(row: dict) -> str:
+    """A report row's layout for its table and figure: the layout, or ``layout -> map`` for a test on
+    another map than the one the fleet trained on."""
+    return row["layout"] if row["map"] == row["layout"] else f"{row['layout']} -> {row['map']}"
+
+
 def csv_text(rows: list[dict]) -> str:
     """Rows of dicts (the keys of the first are the columns) as CSV text; None and NaN as empty cells."""
     if not rows:

@@ -231,10 +231,10 @@ class SweepPlan:
             with that many times the training fleet after the training fleet's own,
             :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`); MAPPO, which drives only its
             training fleet, is tested with it alone. Empty (default): the training fleet alone.
-        test_maps: ``(map, AGVs)`` tests of a random-task plan's one-shot runs on other maps
-            than their layout (:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`; a map that
-            is a run's own layout is left out of that run's); MAPPO is tested on its layout
-            alone. Empty (default): none.
+        test_maps: ``(map, AGVs)`` tests of a random-task plan's runs (one-shot or lifelong) on
+            other maps than their layout (:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`; a
+            map that is a run's own layout is left out of that run's); MAPPO is tested on its
+            layout alone. Empty (default): none.
         progress_patience: the shield's progress patience of a third test per fleet size of
             the lifelong runs that are shielded (not step planners); None (default): none.
         pibt_shield_tests: test the plan's one-shot learned and control runs whose AGVs park
@@ -319,7 +319,7 @@ class SweepPlan:
         (``sb3-agv sweep --test-maps MAP:AGVS ...``), e.g. the random-task plan's fleets on the
         MovingAI warehouse: ``[("warehouse-10-20-10-2-1", 32), ("warehouse-10-20-10-2-1", 64)]``.
         Each run's :class:`~sb3_agv.experiments.runs.RunSpec` checks them (:meth:`runs` raises
-        ValueError for a plan that is not of one-shot random-task runs, an unknown map, ...)."""
+        ValueError for a plan that is not on random tasks, an unknown map, ...)."""
         return replace(self, test_maps=tuple((str(name), int(n_agents)) for name, n_agents in tests))
 
     def runs(
@@ -463,9 +463,9 @@ def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None)
     if spec.is_trained and retest_of is None:
         full = LIFELONG_RUN_CPU_SECONDS.get(spec.layout, max(LIFELONG_RUN_CPU_SECONDS.values()))
         training = full * training_scale(spec)
-    steps = spec.test_steps or int(spec.env_kwargs["max_steps"])
     recorded = set(retest_of.tests) if retest_of is not None else set()
-    agent_steps = spec.eval_episodes * steps * sum(test[0] for test in spec.tests if test not in recorded)
+    # a test is (map, AGVs, shield, progress patience); a stream costs about the same per AGV-step on any map
+    agent_steps = spec.eval_episodes * spec.lifelong_steps * sum(test[1] for test in spec.tests if test not in recorded)
     return max(UNTRAINED_RUN_SECONDS, training + agent_steps * LIFELONG_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind])
 
 

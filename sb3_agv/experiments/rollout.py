@@ -6,7 +6,8 @@ the harness. A run with :attr:`~sb3_agv.experiments.runs.RunSpec.test_pibt_shiel
 again through the PIBT shield, one with :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`
 with those fleet sizes too, one with :attr:`~sb3_agv.experiments.runs.RunSpec.test_maps` on those
 maps (:func:`evaluate_one_shot`). A lifelong run
-(``on_target="restart"``) is tested for throughput instead (:func:`evaluate_lifelong_and_record`).
+(``on_target="restart"``) is tested for throughput instead (:func:`evaluate_lifelong_and_record`),
+on its layout and its test maps.
 Importing it does not import torch, so planner runs start fast.
 """
 
@@ -173,8 +174,9 @@ def one_shot_test_key(test: dict) -> OneShotTest:
 
 def lifelong_test_key(test: dict) -> LifelongTest:
     """Which of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests` an entry of a lifelong
-    ``eval.json`` is (an entry written before the progress patience existed had none)."""
-    return test["n_agents"], test["pibt_shield"], test.get("progress_patience")
+    ``eval.json`` is: its map (the env's name, ``layout``), AGVs, shield and progress patience (an
+    entry written before the progress patience existed had none)."""
+    return test["layout"], test["n_agents"], test["pibt_shield"], test.get("progress_patience")
 
 
 def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None, recorded: Sequence[dict] = ()) -> dict:
@@ -182,9 +184,11 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None,
 
     Each test of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests` runs the run's fleet
     (``model`` driving a fleet of that size through ``policy_for`` where it has one, or the
-    run's control or step planner, :func:`untrained_fleet`) on ``spec.eval_episodes`` unseen
-    task streams of ``spec.test_steps`` steps (reset seeds from :data:`UNSEEN_TASK_SEED`, the
-    same streams for every method) with :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`:
+    run's control or step planner, :func:`untrained_fleet`) on the test's map (the run's layout
+    or one of its test maps, :func:`evaluation_env`) on ``spec.eval_episodes`` unseen task
+    streams of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_steps` steps (reset seeds from
+    :data:`UNSEEN_TASK_SEED`, the same streams for every method) with
+    :func:`sb3_agv.evaluation.lifelong.evaluate_lifelong`:
     as it is, through the PIBT shield (:class:`sb3_agv.evaluation.PIBTShield`, seeded with the
     run's seed, default patience), which made the learned fleets' best lifelong steps
     (docs/results/README.md), and with ``spec.test_progress_patience`` through the shield with
@@ -206,16 +210,16 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None,
     from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
     done = {lifelong_test_key(test): test for test in recorded}
-    steps = {} if spec.test_steps is None else {"max_steps": spec.test_steps}
     tests = []
-    for n_agents in spec.lifelong_fleets:
-        fleet_tests = [test for test in spec.lifelong_tests if test[0] == n_agents]
-        if any(test not in done for test in fleet_tests):
-            env = evaluation_env(spec, n_agents=n_agents, **steps)
+    for world in dict.fromkeys(test[:2] for test in spec.lifelong_tests):
+        world_tests = [test for test in spec.lifelong_tests if test[:2] == world]
+        if any(test not in done for test in world_tests):
+            layout, n_agents = world
+            env = evaluation_env(spec, layout, n_agents=n_agents, max_steps=spec.lifelong_steps)
             fleet = fleet_on(spec, env, model)
-        for test in fleet_tests:
+        for test in world_tests:
             if test not in done:
-                _, pibt_shield, progress_patience = test
+                *_, pibt_shield, progress_patience = test
                 helped, suffix = with_stuck_agv_help(fleet, env.grid, spec.seed, None, pibt_shield, progress_patience)
                 result = evaluate_lifelong(helped, env, n_episodes=spec.eval_episodes, seed=UNSEEN_TASK_SEED,
                                            name=spec.label + suffix)

@@ -62,13 +62,14 @@ RunStatus = Literal["complete", "interrupted", "missing", "retest"]
 #: The method kinds a one-shot run may test through the PIBT shield (:attr:`RunSpec.test_pibt_shield`):
 #: fleets that choose their own moves; planners and step planners step conflict-free already.
 SHIELDED_TEST_KINDS = ("learned", "control")
-#: A lifelong test: ``(AGVs, through the PIBT shield, the shield's progress patience or None)``.
-LifelongTest = tuple[int, bool, Optional[int]]
+#: A lifelong test: ``(map, AGVs, through the PIBT shield, the shield's progress patience or
+#: None)``; the map is the run's layout but for the tests of :attr:`RunSpec.test_maps`.
+LifelongTest = tuple[str, int, bool, Optional[int]]
 #: A one-shot test: ``(map, AGVs, through the PIBT shield)``; the map is the run's layout but for
 #: the tests of :attr:`RunSpec.test_maps`.
 OneShotTest = tuple[str, int, bool]
-#: The maps a one-shot random-task run may be tested on besides its layout
-#: (:attr:`RunSpec.test_maps`): the other paper layouts and the bundled MovingAI maps.
+#: The maps a random-task run may be tested on besides its layout (:attr:`RunSpec.test_maps`):
+#: the other paper layouts and the bundled MovingAI maps.
 TEST_MAPS: tuple[str, ...] = (*LAYOUTS, *MOVINGAI_NAMES)
 #: Env options a plan may set for all its runs: ``make_env``'s ``task`` and the
 #: :class:`~sb3_agv.envs.WarehouseConfig` options, except the ones each run sets itself
@@ -110,13 +111,15 @@ class RunSpec:
             ``eval_episodes`` unseen tasks (with :attr:`test_pibt_shield` through the shield
             too; ``fleets_eval.json``); empty (default): the training fleet alone. Not for
             MAPPO (:attr:`~sb3_agv.methods.Method.drives_any_fleet`).
-        test_maps: a one-shot random-task run's ``(map, AGVs)`` tests on other maps than its
-            layout (names in :data:`TEST_MAPS`, e.g. ``("warehouse-10-20-10-2-1", 32)``), each
-            after :attr:`test_fleets` on ``eval_episodes`` unseen tasks of that map and fleet
-            (the same reset seeds), as it is and with :attr:`test_pibt_shield` through the
-            shield, into ``fleets_eval.json``. The episode limit there is the env's own (three
-            times the task's longest start-goal distance): the run's ``max_steps`` is for its
-            layout. Empty (default): no other map. Not for MAPPO.
+        test_maps: a random-task run's ``(map, AGVs)`` tests on other maps than its layout
+            (names in :data:`TEST_MAPS`, e.g. ``("warehouse-10-20-10-2-1", 32)``), each after
+            the tests on its layout. A one-shot run's on ``eval_episodes`` unseen tasks of that
+            map and fleet (the same reset seeds), as it is and with :attr:`test_pibt_shield`
+            through the shield, into ``fleets_eval.json``; the episode limit there is the env's
+            own (three times the task's longest start-goal distance): the run's ``max_steps`` is
+            for its layout. A lifelong run's on its ``eval_episodes`` unseen streams of
+            :attr:`lifelong_steps` steps, with the shield settings of its other tests, into
+            ``eval.json``. Empty (default): no other map. Not for MAPPO.
         test_progress_patience: a shielded lifelong run's third test per fleet size, through
             the PIBT shield with this progress patience (see
             :class:`sb3_agv.planners.CollisionShield`); None (default): no such test. Not for
@@ -133,9 +136,9 @@ class RunSpec:
             a world whose AGVs leave the map, a planner in a lifelong world, MAPPO tested at
             another fleet size than its own, test steps or a progress patience for a run that is
             not lifelong (or below 1), test fleets for a fixed-task one-shot run (or below 1; of
-            a one-shot run, its training fleet or one twice), test maps for a run that is not a
-            one-shot random-task run (or an unknown map, the run's layout, a fleet below 1, one
-            twice; for MAPPO any), a progress patience for a step planner, or a shielded test
+            a one-shot run, its training fleet or one twice), test maps for a run that is not on
+            random tasks (or an unknown map, the run's layout, a fleet below 1, one twice; for
+            MAPPO any), a progress patience for a step planner, or a shielded test
             of a run that is not a learned or control run whose AGVs park.
     """
 
@@ -220,9 +223,9 @@ class RunSpec:
         if not maps:
             return
         where = f"run {self.method} on {self.layout}"
-        if self.lifelong or not self.random_tasks:
-            raise ValueError(f"{where}: test_maps are for one-shot runs on random tasks (task='random', not "
-                             "on_target='restart')")
+        if not self.random_tasks:
+            raise ValueError(f"{where}: test_maps are for runs on random tasks (task='random'); a fixed task "
+                             "belongs to its layout")
         if not self.method_entry.drives_any_fleet:
             raise ValueError(f"{where}: MAPPO drives only the map and fleet it trained with (agent ids and the "
                              f"critic's state are in its input), not test maps {[list(m) for m in maps]}")
@@ -275,17 +278,24 @@ class RunSpec:
         return self.test_fleets or (self.training_fleet,)
 
     @property
+    def lifelong_steps(self) -> int:
+        """Steps of each of a lifelong run's test streams, on every map: :attr:`test_steps`, or
+        the training episodes' ``max_steps``."""
+        return self.test_steps or int(self.env_kwargs["max_steps"])
+
+    @property
     def lifelong_tests(self) -> tuple[LifelongTest, ...]:
         """The tests of a lifelong run, in ``eval.json``'s order: per fleet size of
-        :attr:`lifelong_fleets` the fleet as it is, then (unless a step planner) through the PIBT
-        shield, then with :attr:`test_progress_patience` through the shield with that progress
-        patience."""
+        :attr:`lifelong_fleets` on its layout, then per ``(map, AGVs)`` of :attr:`test_maps`, the
+        fleet as it is, then (unless a step planner) through the PIBT shield, then with
+        :attr:`test_progress_patience` through the shield with that progress patience."""
         shields: list[tuple[bool, Optional[int]]] = [(False, None)]
         if self.method_entry.kind != "step planner":
             shields.append((True, None))
             if self.test_progress_patience is not None:
                 shields.append((True, self.test_progress_patience))
-        return tuple((n_agents, *shield) for n_agents in self.lifelong_fleets for shield in shields)
+        worlds = [(self.layout, n_agents) for n_agents in self.lifelong_fleets] + list(self.test_maps)
+        return tuple((name, n_agents, *shield) for name, n_agents in worlds for shield in shields)
 
     @property
     def one_shot_tests(self) -> tuple[OneShotTest, ...]:
@@ -314,7 +324,7 @@ class RunSpec:
     def extends_tests_of(self, stored: "RunSpec") -> bool:
         """Whether this run is ``stored`` with more tests and otherwise the same (training, test
         tasks or streams and their length): a lifelong run with a superset of its
-        :attr:`lifelong_tests` (from more fleet sizes or a progress patience), or a one-shot run
+        :attr:`lifelong_tests` (from more fleet sizes, maps or a progress patience), or a one-shot run
         with a superset of its :attr:`one_shot_tests` (the shielded test, other fleet sizes or maps).
         Such a complete run is re-tested from its model instead of made again (status
         ``"retest"`` of :func:`run_status`)."""

@@ -4,12 +4,12 @@ that reaches its goal gets a new one, beside step-by-step PIBT.
 Every run of such a sweep is tested on the same unseen task streams (reset seeds from
 :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`) at each of its fleet sizes, a fleet
 without and with the PIBT shield, and through the shield with its progress patience where the
-plan asks (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`). Per (layout,
-method, shield setting, fleet size), over its seeds:
+plan asks (:func:`sb3_agv.experiments.rollout.evaluate_lifelong_and_record`), on its layout and
+on the plan's test maps. Per (layout, map, method, shield setting, fleet size), over its seeds:
 
 * **throughput**: deliveries per 100 steps, each seed's mean over its streams, then mean and
   standard deviation over seeds;
-* **vs PIBT**: that mean over PIBT's on the same layout and fleet size, and Welch's p-value
+* **vs PIBT**: that mean over PIBT's on the same layout, map and fleet size, and Welch's p-value
   between the two methods' per-stream throughputs, every seed's streams pooled (so it speaks
   of these trained models, not of training seeds in general);
 * **vs control**: a learned fleet's the same way over the no-learning control's with the same
@@ -27,7 +27,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from sb3_agv.envs.layouts import LAYOUTS
-from sb3_agv.experiments.formatting import TextTable, format_p, format_pm, write_table_report
+from sb3_agv.experiments.formatting import TextTable, format_p, format_pm, layout_cell, write_table_report
 from sb3_agv.experiments.metrics import welch_p_value
 from sb3_agv.experiments.rollout import lifelong_test_key
 from sb3_agv.experiments.runs import RunRecord, TableReport, group_runs, load_sweep
@@ -58,8 +58,9 @@ def shield_setting(row: dict) -> str:
 
 
 def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
-    """One dict per (layout, method, shield setting, fleet size) with the measures of the module
-    docstring; ``pibt_shield`` and ``progress_patience`` (None without) name the shield setting.
+    """One dict per (layout, map, method, shield setting, fleet size) with the measures of the
+    module docstring; ``map`` is where the fleet was tested (the layout it trained on, or a test
+    map), ``pibt_shield`` and ``progress_patience`` (None without) name the shield setting.
 
     Raises:
         ValueError: the runs of one layout were tested on different streams (numbers or
@@ -75,8 +76,8 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
     for (layout, method), runs in group_runs(records).items():
         for run in runs:
             for test in run.evaluation["lifelong"]:
-                n_agents, *shield = lifelong_test_key(test)
-                cells.setdefault((layout, method, tuple(shield), n_agents), []).append(test)
+                test_map, n_agents, *shield = lifelong_test_key(test)
+                cells.setdefault((layout, test_map, method, tuple(shield), n_agents), []).append(test)
 
     def comparison(streams: list[float], other: Optional[list[dict]]) -> tuple[Optional[float], Optional[float]]:
         """Mean throughput over ``other``'s (its tests pooled) and Welch's p; Nones without ``other``
@@ -87,15 +88,16 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
         return float(np.mean(streams) / np.mean(theirs)), welch_p_value(streams, theirs)
 
     rows = []
-    for (layout, method, shield, n_agents), tests in cells.items():
+    for (layout, test_map, method, shield, n_agents), tests in cells.items():
         per_seed = [float(np.mean(stream_throughputs(test))) for test in tests]
         streams = [value for test in tests for value in stream_throughputs(test)]
-        vs_reference, p_vs_reference = comparison(streams, cells.get((layout, REFERENCE, (False, None), n_agents))
-                                                  if method != REFERENCE else None)
-        vs_control, p_vs_control = comparison(streams, cells.get((layout, CONTROL, shield, n_agents))
+        vs_reference, p_vs_reference = comparison(
+            streams, cells.get((layout, test_map, REFERENCE, (False, None), n_agents)) if method != REFERENCE else None)
+        vs_control, p_vs_control = comparison(streams, cells.get((layout, test_map, CONTROL, shield, n_agents))
                                               if get_method(method).learned else None)
         rows.append({
             "layout": layout,
+            "map": test_map,
             "method": method,
             "label": get_method(method).label,
             "pibt_shield": shield[0],
@@ -114,7 +116,9 @@ def throughput_rows(records: Sequence[RunRecord]) -> list[dict]:
             "decision_ms": float(np.mean([test["decision_ms"] for test in tests])),
             "executed_collisions": int(sum(test["executed_collisions"] for test in tests)),
         })
-    return sorted(rows, key=lambda row: (LAYOUTS.index(row["layout"]), row["n_agents"]))
+    # each layout's own map first, then its test maps, each by fleet size
+    return sorted(rows, key=lambda row: (LAYOUTS.index(row["layout"]), row["map"] != row["layout"], row["map"],
+                                         row["n_agents"]))
 
 
 def throughput_table(rows: Sequence[dict]) -> TextTable:
@@ -132,7 +136,7 @@ def throughput_table(rows: Sequence[dict]) -> TextTable:
         headers=("Layout", "AGVs", "Method", "PIBT shield", "Seeds", "Throughput / 100 steps", "vs PIBT", "Welch p",
                  "vs control", "Welch p", "Interv. / step", "Decision ms / step", "Exec. coll."),
         rows=tuple(
-            (row["layout"], str(row["n_agents"]), row["label"], shield_setting(row), str(row["seeds"]),
+            (layout_cell(row), str(row["n_agents"]), row["label"], shield_setting(row), str(row["seeds"]),
              format_pm(row["throughput"], row["throughput_std"], 1), ratio(row["vs_reference"]), p(row, "reference"),
              ratio(row["vs_control"]), p(row, "control"),
              f"{row['intervention_rate']:.3f}", f"{row['decision_ms']:.2f}", str(row["executed_collisions"]))
@@ -141,7 +145,9 @@ def throughput_table(rows: Sequence[dict]) -> TextTable:
         note=f"PIBT shield: the fleet's moves made one conflict-free step by PIBT (patience {DEFAULT_SHIELD_PATIENCE}); "
              "progress K: and an AGV that has gone K steps without getting closer to its goal follows PIBT's order. "
              "Throughput: goals reached per 100 steps (mean ± std over seeds of each seed's mean over its streams). "
-             "vs PIBT: mean throughput over PIBT's on the same layout and fleet size; vs control: a learned "
+             + ("Layout: the one the fleet trained on (-> the map it was tested on, where another). "
+                if any(row["map"] != row["layout"] for row in rows) else "")
+             + "vs PIBT: mean throughput over PIBT's on the same layout, map and fleet size; vs control: a learned "
              "fleet's over the control's with the same shield setting; Welch p: between the two methods' per-stream "
              "throughputs, every seed's streams pooled.",
     )

@@ -38,7 +38,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from sb3_agv.experiments.formatting import TextTable, format_percent, format_pm, write_table_report
+from sb3_agv.experiments.formatting import TextTable, format_percent, format_pm, layout_cell, write_table_report
 from sb3_agv.experiments.rollout import one_shot_test_key
 from sb3_agv.experiments.runs import RunRecord, TableReport, group_runs, load_sweep
 from sb3_agv.methods import CONTROL_METHODS, LEARNED_METHODS, get_method
@@ -212,12 +212,6 @@ def unseen_task_table(rows: Sequence[dict]) -> TextTable:
     )
 
 
-def layout_cell(row: dict) -> str:
-    """A row's layout for the table and figure: the layout, or ``layout -> map`` for a test on
-    another map than the one the fleet trained on."""
-    return row["layout"] if row["map"] == row["layout"] else f"{row['layout']} -> {row['map']}"
-
-
 def build_unseen_report(root: Union[str, PathLike]) -> TableReport:
     """Load every complete run below ``root`` and compute the unseen-task table.
 
@@ -242,6 +236,6 @@ def write_unseen_report(report: TableReport, out: Union[str, PathLike, None] = N
 
 
 __all__ = [
-    "REFERENCE", "build_unseen_report", "is_random_task_sweep", "layout_cell", "ratios_to_reference", "tests_of",
+    "REFERENCE", "build_unseen_report", "is_random_task_sweep", "ratios_to_reference", "tests_of",
     "unseen_task_rows", "unseen_task_table", "write_unseen_report",
 ]
