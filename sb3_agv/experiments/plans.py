@@ -168,7 +168,11 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1
 #: whose mean this is): on congested A*-QMIX 39-53 us, the control 24-29 us and PIBT 32-38 us
 #: (before the faster PIBT actions and distance lookups), on large the control 19-24 us and
 #: PIBT 19-20 us (after them); the shield with its progress patience, tested alone (a re-test),
-#: A*-QMIX 39-43 us and the control 21-24 us on both layouts.
+#: A*-QMIX 39-43 us and the control 21-24 us on both layouts. On the MovingAI warehouse
+#: (:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`, 32 and 64 AGVs, 2026-12-24, two runs on
+#: the two cores) the rates run about 1.5x high: the re-tests took 391-469 s per A*-QMIX run,
+#: 223-238 s per control run and 78-87 s per PIBT run (17-52 us, 8-26 us and 14-24 us per
+#: AGV-step, less with 64 AGVs than with 32), 4,491 s in all against the dry run's 6,912 s.
 LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"learned": 45e-6, "control": 25e-6, "step planner": 30e-6}
 )
