@@ -209,12 +209,13 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
     and fleet size, the success rate on unseen tasks of each method (error bars: standard deviation over
     seeds); a method's tests at its validated test-time eta are a bar of its colour hatched ``//``
     beside its own, its tests through the PIBT shield one hatched ``xx`` (both: ``//xx``)."""
-    groups = list(dict.fromkeys((layout_cell(row), row["n_agents"]) for row in rows))
+    # a test on another map names both maps: one per line, so that the long names do not overlap
+    groups = list(dict.fromkeys((layout_cell(row, " ->\n"), row["n_agents"]) for row in rows))
     series = list(dict.fromkeys((row["method"], row["validated_eta"], row["pibt_shield"]) for row in rows))
     width = 0.8 / len(series)
     fig, ax = plt.subplots(figsize=(4.6 + 1.6 * len(groups), 3.6))
     for k, (method, validated, shielded) in enumerate(series):
-        cells = {(layout_cell(row), row["n_agents"]): row for row in rows
+        cells = {(layout_cell(row, " ->\n"), row["n_agents"]): row for row in rows
                  if (row["method"], row["validated_eta"], row["pibt_shield"]) == (method, validated, shielded)}
         x = np.array([i for i, group in enumerate(groups) if group in cells]) + (k - (len(series) - 1) / 2) * width
         values = [100 * cells[group]["success"] for group in groups if group in cells]
@@ -223,9 +224,7 @@ def plot_unseen_success(rows: Sequence[dict], path: Path) -> Path:
         hatch = ("//" if validated else "") + ("xx" if shielded else "") or None
         ax.bar(x, values, width, yerr=spread, capsize=2, color=METHOD_COLORS[method], label=label,
                hatch=hatch, edgecolor="white" if hatch else None)
-    # a test on another map names both maps: one per line, so that the long names do not overlap
-    labels = [layout.replace(" -> ", " ->\n") + f"\n({n_agents} AGVs)" for layout, n_agents in groups]
-    ax.set_xticks(range(len(groups)), labels, fontsize=8)
+    ax.set_xticks(range(len(groups)), [f"{layout}\n({n_agents} AGVs)" for layout, n_agents in groups], fontsize=8)
     ax.set_ylabel("unseen tasks solved (%)")
     ax.set_ylim(0, 105)
     fig.legend(fontsize=7, loc="center right")  # beside the bars: below them it would hide the short ones

@@ -44,10 +44,11 @@ def format_p(p: Optional[float]) -> str:
     return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
 
 
-def layout_cell(row: dict) -> str:
+def layout_cell(row: dict, arrow: str = " -> ") -> str:
     """A report row's layout for its table and figure: the layout, or ``layout -> map`` for a test on
-    another map than the one the fleet trained on."""
-    return row["layout"] if row["map"] == row["layout"] else f"{row['layout']} -> {row['map']}"
+    another map than the one the fleet trained on (``arrow`` between them; a figure's tick label
+    breaks the line there)."""
+    return row["layout"] if row["map"] == row["layout"] else f"{row['layout']}{arrow}{row['map']}"
 
 
 def csv_text(rows: list[dict]) -> str:
