@@ -188,6 +188,9 @@ def test_a_lifelong_run_asked_more_tests_is_retested_from_its_model_as_if_made_w
         marker = json.loads((folder / COMPLETE_FILE).read_text())
         assert marker["retest_seconds"] > 0 and "retested" in marker and "seconds" in marker
     assert not run_sweep(smoke_lifelong_plan(), root, workers=1, layouts=["simple"], methods=methods, seeds=[0]).completed
+    # resumed with the tests it began with, the run keeps every test it has
+    resumed = plan_sweep(fewer, root, ["simple"], methods, [0])
+    assert [(run.status, run.spec) for run in resumed] == [("complete", run.spec) for run in planned]
 
 
 def test_a_retest_on_a_worker_without_the_run_folder_gets_its_files(lifelong_sweep, tmp_path):
@@ -256,9 +259,16 @@ def test_a_lifelong_run_with_other_streams_is_not_retested_but_refused(lifelong_
     planned = replace(smoke_lifelong_plan(), test_steps=40).runs(["simple"], ["astar-greedy"], [0])[0]
     with pytest.raises(RunConflictError, match="test_steps"):
         run_status(lifelong_sweep / "simple" / "astar-greedy" / "seed_0", planned)
-    fewer = replace(smoke_lifelong_plan(), fleet_factors=(1,)).runs(["simple"], ["astar-greedy"], [0])[0]
-    with pytest.raises(RunConflictError, match="test_fleets"):  # fewer tests than recorded: nothing to add
-        run_status(lifelong_sweep / "simple" / "astar-greedy" / "seed_0", fewer)
+    # fewer tests than recorded: complete as it is, unless the streams differ too
+    fewer = replace(smoke_lifelong_plan(), fleet_factors=(1,))
+    folder = lifelong_sweep / "simple" / "astar-greedy" / "seed_0"
+    assert run_status(folder, fewer.runs(["simple"], ["astar-greedy"], [0])[0]) == "complete"
+    with pytest.raises(RunConflictError, match="test_steps"):
+        plan_sweep(replace(fewer, test_steps=40), lifelong_sweep, ["simple"], ["astar-greedy"], [0])
+    # another progress patience: no run holds both
+    other_patience = replace(smoke_lifelong_plan(), progress_patience=LIFELONG_PROGRESS_PATIENCE + 1)
+    with pytest.raises(RunConflictError, match="test_progress_patience"):
+        plan_sweep(other_patience, lifelong_sweep, ["simple"], ["astar-greedy"], [0])
 
 
 def test_the_throughput_report_compares_every_fleet_with_pibt(lifelong_sweep):

@@ -24,12 +24,14 @@ from sb3_agv.experiments.plans import (
 )
 from sb3_agv.experiments.rollout import UNSEEN_TASK_SEED, evaluation_env
 from sb3_agv.experiments.runs import (
+    CONFIG_FILE,
     EVAL_FILE,
     FLEETS_EVAL_FILE,
     SHIELD_EVAL_FILE,
     RunSpec,
     load_run,
     read_spec,
+    run_status,
     upgrade_evaluation,
 )
 from sb3_agv.experiments.sweep import plan_sweep, run_sweep
@@ -381,3 +383,24 @@ def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_and_on_another_map_to_i
     assert re.search(r"\| simple \| A\*-QMIX \(Full\), PIBT shield \| 10 \|", table)
     assert re.search(r"\| simple -> empty-8-8 \| A\*-greedy \(no learning\) \| 4 \|", table)
     assert (tmp_path / "report" / "figures" / "unseen_tasks.png").is_file()
+    # Resumed with fewer tests (the command that began the root), the runs keep all theirs and are complete ...
+    configs = {method: (root / "simple" / method / "seed_0" / CONFIG_FILE).read_text() for method in methods}
+    resumed = run_sweep(one_shot_plan(False), root, workers=2, layouts=["simple"], methods=methods, seeds=[0])
+    assert len(resumed.skipped) == 4 and not resumed.completed
+    assert {m: (root / "simple" / m / "seed_0" / CONFIG_FILE).read_text() for m in methods} == configs
+    # ... asked fewer and others, they get the others after what they recorded
+    other = one_shot_plan(False, test_maps=[("complex", 5)])
+    planned = {run.spec.method: run for run in plan_sweep(other, root, ["simple"], ["astar-greedy", "cbs"], [0])}
+    assert {run.status for run in planned.values()} == {"retest"}
+    assert planned["astar-greedy"].spec == replace(
+        read_spec(root / "simple" / "astar-greedy" / "seed_0"), test_maps=(("empty-8-8", 4), ("complex", 5)))
+    recorded = {m: json.loads((root / "simple" / m / "seed_0" / FLEETS_EVAL_FILE).read_text())["tests"]
+                for m in planned}
+    assert len(run_sweep(other, root, workers=2, layouts=["simple"], methods=list(planned), seeds=[0]).completed) == 2
+    for method, run in planned.items():
+        tests = json.loads((run.folder / FLEETS_EVAL_FILE).read_text())["tests"]
+        assert tests[:len(recorded[method])] == recorded[method]
+        assert [(t["layout"], t["n_agents"], t["pibt_shield"]) for t in tests[len(recorded[method]):]] == (
+            [("complex", 5, False), ("complex", 5, True)] if method == "astar-greedy" else [("complex", 5, False)])
+        assert read_spec(run.folder) == run.spec and run_status(run.folder, one_shot_plan(False).runs(
+            ["simple"], [method], [0])[0]) == "complete"

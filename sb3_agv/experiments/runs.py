@@ -25,7 +25,8 @@ A run's folder, ``<root>/<layout>/<method>/seed_<seed>/``, holds:
 * ``complete.json``: the completion marker, written last. A folder without it is an
   interrupted run and is redone from scratch by the next sweep. A complete run that a plan
   now asks more tests of (:meth:`RunSpec.extends_tests_of`) is re-tested from its model,
-  keeping what it recorded (:func:`sb3_agv.experiments.worker.execute_run`);
+  keeping what it recorded (:func:`sb3_agv.experiments.worker.execute_run`); one asked fewer
+  keeps them all (:func:`resumed_spec`);
 * ``eta_selection.json``: a guided random-task run's test-time eta chosen on validation tasks
   and its test at that eta, written after the run by ``sb3-agv select-eta``
   (:mod:`~sb3_agv.experiments.eta_selection`); most runs have none.
@@ -35,7 +36,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
 from typing import Any, Iterable, Literal, Mapping, Optional, Union
@@ -328,10 +329,36 @@ class RunSpec:
         with a superset of its :attr:`one_shot_tests` (the shielded test, other fleet sizes or maps).
         Such a complete run is re-tested from its model instead of made again (status
         ``"retest"`` of :func:`run_status`)."""
+        return self._same_but_tests(stored) and set(stored.tests) <= set(self.tests)
+
+    def with_tests_of(self, stored: "RunSpec") -> Optional["RunSpec"]:
+        """This run asking every test ``stored`` recorded as well: ``stored``'s fleets and maps
+        first (in its order, so that its files keep theirs), then this run's others, the shielded
+        test if either has it, the progress patience of whichever has one; ``stored`` itself when
+        that adds no test to it. None when the two differ in more than their tests (training,
+        test tasks or streams and their length) or in their progress patience (both set,
+        unequal): no run holds both."""
+        patience = {self.test_progress_patience, stored.test_progress_patience} - {None}
+        if not self._same_but_tests(stored) or len(patience) > 1:
+            return None
+
+        def union(recorded: Iterable, asked: Iterable) -> tuple:
+            recorded = tuple(recorded)
+            return recorded + tuple(item for item in asked if item not in recorded)
+
+        fleets = union(stored.lifelong_fleets, self.lifelong_fleets) if self.lifelong else union(stored.test_fleets,
+                                                                                                  self.test_fleets)
+        merged = replace(stored, test_fleets=fleets if self.test_fleets or stored.test_fleets else (),
+                         test_maps=union(stored.test_maps, self.test_maps),
+                         test_progress_patience=next(iter(patience), None),
+                         test_pibt_shield=self.test_pibt_shield or stored.test_pibt_shield)
+        return stored if set(merged.tests) == set(stored.tests) else merged
+
+    def _same_but_tests(self, other: "RunSpec") -> bool:
+        """Whether the two runs differ in their tests alone (which fleets, maps, shield and
+        progress patience), not in training, test tasks or streams."""
         test_fields = {"test_fleets": None, "test_maps": None, "test_progress_patience": None, "test_pibt_shield": None}
-        return (self.lifelong == stored.lifelong
-                and {**self.to_dict(), **test_fields} == {**stored.to_dict(), **test_fields}
-                and set(stored.tests) <= set(self.tests))
+        return self.lifelong == other.lifelong and {**self.to_dict(), **test_fields} == {**other.to_dict(), **test_fields}
 
     @property
     def label(self) -> str:
@@ -401,6 +428,19 @@ def read_spec(folder: Union[str, PathLike]) -> RunSpec:
         raise ValueError(f"{path} is not a readable run config: {exc}") from exc
 
 
+def resumed_spec(folder: Union[str, PathLike], spec: RunSpec) -> RunSpec:
+    """The spec a sweep gives the run ``spec`` in ``folder``: for a complete run made with
+    other tests and otherwise the same, every test it recorded and ``spec``'s others
+    (:meth:`RunSpec.with_tests_of`), so that a sweep never drops a recorded test: resumed with
+    fewer tests than a run has (the command that began the root, say) it skips the run, asked
+    others it adds them. Else ``spec`` (which :func:`run_status` then refuses if the folder's run
+    was made with other training settings)."""
+    folder = Path(folder)
+    if not (folder / COMPLETE_FILE).exists():
+        return spec
+    return spec.with_tests_of(read_spec(folder)) or spec
+
+
 def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> RunStatus:
     """Whether the run in ``folder`` is ``"complete"`` (its marker exists), ``"interrupted"``
     (the folder exists without a marker), ``"missing"``, or ``"retest"``: a complete run that
@@ -408,10 +448,10 @@ def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> 
 
     Args:
         folder: the run folder.
-        spec: when given, a complete run must have been made with exactly this spec (or be
-            one to retest), and on the task its env gets today (the starts and goals its
-            ``rollout.json`` recorded), so that a change of a layout's default task is not
-            mistaken for the same run.
+        spec: when given, a complete run must have been made with this spec, or with more tests
+            and otherwise the same (complete too), or be one to retest, and on the task its env
+            gets today (the starts and goals its ``rollout.json`` recorded), so that a change
+            of a layout's default task is not mistaken for the same run.
 
     Raises:
         RunConflictError: a complete run in ``folder`` was made with another spec or on
@@ -427,13 +467,14 @@ def run_status(folder: Union[str, PathLike], spec: Optional[RunSpec] = None) -> 
     if stored is not None and stored != spec:
         if spec.extends_tests_of(stored):
             return "retest"
-        # Name the fields that differ (hyperparameters, env options, budgets) before the configs.
-        old, new = stored.to_dict(), spec.to_dict()
-        differ = ", ".join(key for key in new if old.get(key) != new[key])
-        raise RunConflictError(
-            f"{folder} holds a complete run made with other {differ}: config {old}, "
-            f"not the requested {new}; use another output folder or delete this run"
-        )
+        if not stored.extends_tests_of(spec):
+            # Name the fields that differ (hyperparameters, env options, budgets) before the configs.
+            old, new = stored.to_dict(), spec.to_dict()
+            differ = ", ".join(key for key in new if old.get(key) != new[key])
+            raise RunConflictError(
+                f"{folder} holds a complete run made with other {differ}: config {old}, "
+                f"not the requested {new}; use another output folder or delete this run"
+            )
     if spec is not None:
         _check_task(folder, spec)
     return "complete"

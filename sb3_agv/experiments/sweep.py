@@ -41,7 +41,7 @@ from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, T
 import sb3_agv
 from sb3_agv.experiments.formatting import format_duration
 from sb3_agv.experiments.plans import SweepPlan, available_cores, get_plan
-from sb3_agv.experiments.runs import COMPLETE_FILE, RunSpec, run_status, write_run_files
+from sb3_agv.experiments.runs import COMPLETE_FILE, RunSpec, resumed_spec, run_status, write_run_files
 from sb3_agv.experiments.worker import execute_run_to_files
 
 BACKENDS = ("local", "ray")
@@ -63,7 +63,8 @@ class PlannedRun:
     """A run of a sweep and where it stands.
 
     Attributes:
-        spec: the run.
+        spec: the run, with every test its complete folder recorded
+            (:func:`~sb3_agv.experiments.runs.resumed_spec`).
         folder: its folder below the sweep root.
         status: ``"complete"``, ``"interrupted"``, ``"missing"`` or ``"retest"`` before the
             sweep (see :func:`~sb3_agv.experiments.runs.run_status`).
@@ -100,7 +101,8 @@ def plan_sweep(
     seeds: Optional[Sequence[int]] = None,
 ) -> list[PlannedRun]:
     """The runs of ``plan`` (restricted to ``layouts`` / ``methods`` / ``seeds``) with their
-    folder below ``out`` and their current status.
+    folder below ``out`` and their current status. A complete run keeps every test it recorded:
+    asked fewer it is complete, asked others it is re-tested with them added.
 
     Args:
         plan: a plan name (``"paper"``, ``"smoke"``) or a :class:`SweepPlan`.
@@ -124,6 +126,7 @@ def plan_sweep(
     planned = []
     for spec in specs:
         folder = root / spec.relative_path
+        spec = resumed_spec(folder, spec)
         planned.append(PlannedRun(spec, folder, run_status(folder, spec)))
     return planned
 
