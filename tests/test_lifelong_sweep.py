@@ -155,6 +155,24 @@ def test_a_sweep_runs_pibt_as_sb3_agv_lifelong_does(lifelong_sweep):
     assert next(t for t in recorded if t["n_agents"] == 10)["deliveries"] == direct.deliveries
 
 
+def test_sb3_agv_lifelong_repeats_a_sweep_runs_tests_with_its_seeds(lifelong_sweep, tmp_path):
+    # The run's streams (--seed) and its seed for the control's tie-breaks and the shield (--method-seed): each
+    # test has a fresh fleet, so the shell repeats the tests after the run's first one too.
+    recorded = {lifelong_test_key(test): test
+                for test in load_run(lifelong_sweep / "simple" / "astar-greedy" / "seed_1").evaluation["lifelong"]}
+    argv = ["lifelong", "astar-greedy", "--layout", "simple", "--agents", "10", "--steps", "20", "--episodes", "2",
+            "--observation", "guided", "--seed", str(UNSEEN_TASK_SEED), "--json", str(tmp_path / "lifelong.json")]
+    shields = {(True, None): ["--pibt-shield"], (True, LIFELONG_PROGRESS_PATIENCE): [
+        "--pibt-shield", "--progress-patience", str(LIFELONG_PROGRESS_PATIENCE)]}
+    for (shield, progress), options in shields.items():
+        assert cli_main(argv + options + ["--method-seed", "1"]) == 0
+        [result] = json.loads((tmp_path / "lifelong.json").read_text())
+        assert result["deliveries"] == recorded["simple", 10, shield, progress]["deliveries"]
+    assert cli_main(argv + ["--pibt-shield"]) == 0  # the tie-breaks seeded with --seed: other deliveries
+    assert json.loads((tmp_path / "lifelong.json").read_text())[0]["deliveries"] != recorded["simple", 10, True, None][
+        "deliveries"]
+
+
 def test_a_resumed_lifelong_sweep_skips_its_complete_runs(lifelong_sweep):
     result = run_sweep(smoke_lifelong_plan(), lifelong_sweep, workers=1, layouts=["simple"], seeds=[0, 1])
     assert len(result.skipped) == 6 and not result.completed and not result.failed

@@ -251,6 +251,12 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
         assert shielded["n_episodes"] == 3 and shielded["intervention_rate"] == 0.0 and shielded["executed_collisions"] == 0
         assert ", PIBT shield, patience" in shielded["method"]
         assert load_run(folder).spec == planned[method].spec
+    # the shell repeats the control's shielded test: the run's tasks (--seed) and its seed (--method-seed)
+    assert main(["evaluate", "astar-greedy", "--layout", "simple", "--task", "random", "--on-target", "stay",
+                 "--max-steps", "100", "--episodes", "3", "--seed", str(UNSEEN_TASK_SEED), "--method-seed", "0", "--pibt-shield",
+                 "--json", str(tmp_path / "control.json")]) == 0
+    shielded = json.loads((root / "simple" / "astar-greedy" / "seed_0" / SHIELD_EVAL_FILE).read_text())
+    assert measured(json.loads((tmp_path / "control.json").read_text()))["episodes"] == measured(shielded)["episodes"]
     # the eta chosen before the shielded test existed gets that test at it, as a selection made after it has
     [(_, added, made)] = select_eta_below(root, [0.1, 1], validation_tasks=2)
     [(_, selected, _)] = select_eta_below(fresh, [0.1, 1], validation_tasks=2)

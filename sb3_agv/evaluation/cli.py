@@ -60,17 +60,20 @@ def register(subparsers) -> None:
         "model",
         metavar="MODEL_OR_METHOD",
         help="a saved model's .zip file (from model.save), or the name of a method that needs no training: "
-        f"the control {', '.join(CONTROL_METHODS)} (seeded with --seed), a planner ({', '.join(PLANNER_METHODS)}) or "
+        f"the control {', '.join(CONTROL_METHODS)} (seeded with --method-seed), a planner ({', '.join(PLANNER_METHODS)}) or "
         f"the step planner {', '.join(STEP_PLANNER_METHODS)} (not with --on-target finish)",
     )
     _add_layout_arguments(evaluate, random_tasks=True)
     evaluate.add_argument("--episodes", type=int, default=1, help="evaluation episodes (default 1)")
     evaluate.add_argument("--seed", type=int, default=0,
-                          help="seed of the first episode and of the control's tie-break (default 0)")
+                          help="seed of the first episode's task (default 0), and of the methods' own randomness "
+                               "unless --method-seed is given")
+    _add_method_seed_argument(evaluate, "--seed 1000000 --method-seed S with the run's env options and --episodes "
+                                        "repeats a random-task sweep run's test (seed S)")
     _add_eta_argument(evaluate)
     evaluate.add_argument("--epsilon", type=float, default=0.0,
                           help="a fleet's share of random moves per AGV and step, in [0, 1] (default 0: the greedy "
-                               "test; seeded with --seed); not for planners")
+                               "test; seeded with --method-seed); not for planners")
     evaluate.add_argument("--standoff-patience", type=int, default=None, metavar="K",
                           help="move every AGV that has stood still off its goal for K steps: it ranks stop last "
                                "(sb3_agv.evaluation.StandoffBreaker; with --pibt-shield: the shield's patience, "
@@ -78,7 +81,7 @@ def register(subparsers) -> None:
     evaluate.add_argument("--pibt-shield", action="store_true",
                           help="make a fleet's steps conflict-free with PIBT, each AGV trying its fleet's move first "
                                "unless it has stood still off its goal for K steps (sb3_agv.evaluation.PIBTShield, "
-                               "seeded with --seed; with --on-target stay the parked AGVs keep their cells); not for "
+                               "seeded with --method-seed; with --on-target stay the parked AGVs keep their cells); not for "
                                "planners")
     evaluate.add_argument("--progress-patience", type=int, default=None, metavar="K",
                           help="with --pibt-shield: also hand to PIBT's order every AGV that has gone K steps without "
@@ -107,7 +110,10 @@ def register(subparsers) -> None:
     lifelong.add_argument("--steps", type=int, default=500, help="steps per episode (default 500)")
     lifelong.add_argument("--episodes", type=int, default=1, help="episodes per fleet size (default 1)")
     lifelong.add_argument("--seed", type=int, default=0,
-                          help="seed of the first episode's task stream and of the methods' tie-breaks (default 0)")
+                          help="seed of the first episode's task stream (default 0), and of the methods' own "
+                               "randomness unless --method-seed is given")
+    _add_method_seed_argument(lifelong, "--seed 1000000 --method-seed S with the run's --steps, --episodes and "
+                                        "--observation repeats a lifelong sweep run's test (seed S)")
     lifelong.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
     _add_observation_argument(lifelong)
     _add_eta_argument(lifelong)
@@ -118,12 +124,24 @@ def register(subparsers) -> None:
     lifelong.add_argument("--pibt-shield", action="store_true",
                           help="make the control's and the models' steps conflict-free with PIBT, each AGV trying "
                                "its fleet's move first unless it has stood still off its goal for K steps "
-                               "(sb3_agv.evaluation.PIBTShield, seeded with --seed)")
+                               "(sb3_agv.evaluation.PIBTShield, seeded with --method-seed)")
     lifelong.add_argument("--progress-patience", type=int, default=None, metavar="K",
                           help="with --pibt-shield: also hand to PIBT's order every AGV that has gone K steps without "
                                "getting closer to its goal than before (AGVs that shuttle back and forth); default: "
                                "no such limit")
     lifelong.set_defaults(func=lifelong_command)
+
+
+def _add_method_seed_argument(parser: argparse.ArgumentParser, sweep_note: str) -> None:
+    """``--method-seed``: the seed of the methods' own randomness, apart from the tasks' seed."""
+    parser.add_argument("--method-seed", type=int, default=None, metavar="S",
+                        help="seed of the methods' own randomness: the control's and PIBT's tie-breaks, the PIBT "
+                             f"shield's and --epsilon's moves (default: --seed); {sweep_note}")
+
+
+def _method_seed(args: argparse.Namespace) -> int:
+    """The seed of the methods' own randomness: ``--method-seed``, or ``--seed``."""
+    return args.seed if args.method_seed is None else args.method_seed
 
 
 def _add_layout_arguments(parser: argparse.ArgumentParser, random_tasks: bool = False) -> None:
@@ -224,13 +242,14 @@ def evaluate_command(args: argparse.Namespace) -> int:
         env = _env_from_arguments(args)
         loaded = None if _names_a_built_in(args.model) else _load_model_file(args.model)
         _note_training_shield(console, args.model, loaded, args.pibt_shield)
-        method, name, title = _method_to_evaluate(args.model, env, args.seed, args.eta, loaded)
-        method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience, args.pibt_shield,
+        method_seed = _method_seed(args)
+        method, name, title = _method_to_evaluate(args.model, env, method_seed, args.eta, loaded)
+        method, suffix = _with_stuck_agv_help(method, env, method_seed, args.standoff_patience, args.pibt_shield,
                                               args.progress_patience, args.seal_guard)
         title += suffix
         if args.epsilon:
             method = _acting_fleet(method, "--epsilon mixes random moves into a fleet's actions")
-            method, title = EpsilonGreedyFleet(method, env.grid, args.epsilon, seed=args.seed), f"{title}, epsilon {args.epsilon:g}"
+            method, title = EpsilonGreedyFleet(method, env.grid, args.epsilon, seed=method_seed), f"{title}, epsilon {args.epsilon:g}"
         result = evaluate(method, env, n_episodes=args.episodes, seed=args.seed, name=name)
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -292,7 +311,7 @@ def lifelong_command(args: argparse.Namespace) -> int:
     from sb3_agv.planners import make_step_planner
 
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
-    results = []
+    results, method_seed = [], _method_seed(args)
     model_files = [model for model in args.methods if model not in STEP_PLANNER_METHODS and not _names_a_built_in(model)]
     try:
         loaded = {model: _load_model_file(model) for model in model_files}  # once, for every fleet size
@@ -303,12 +322,12 @@ def lifelong_command(args: argparse.Namespace) -> int:
                            observation=args.observation or "paper")
             for model in args.methods:
                 if model in STEP_PLANNER_METHODS:
-                    method, name = make_step_planner(model, env, seed=args.seed), METHODS[model].label
+                    method, name = make_step_planner(model, env, seed=method_seed), METHODS[model].label
                 else:
-                    method, name, _ = _method_to_evaluate(model, env, args.seed, args.eta, loaded.get(model))
+                    method, name, _ = _method_to_evaluate(model, env, method_seed, args.eta, loaded.get(model))
                     if model in model_files and len(model_files) > 1:  # two QMIX rows: say which file is which
                         name = f"{name} ({model})"
-                    method, suffix = _with_stuck_agv_help(method, env, args.seed, args.standoff_patience,
+                    method, suffix = _with_stuck_agv_help(method, env, method_seed, args.standoff_patience,
                                                           args.pibt_shield, args.progress_patience)
                     name += suffix
                 results.append(evaluate_lifelong(method, env, n_episodes=args.episodes, seed=args.seed, name=name))

@@ -182,9 +182,10 @@ def lifelong_test_key(test: dict) -> LifelongTest:
 def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None, recorded: Sequence[dict] = ()) -> dict:
     """Test a lifelong run (:attr:`~sb3_agv.experiments.runs.RunSpec.lifelong`) and write ``eval.json``.
 
-    Each test of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests` runs the run's fleet
-    (``model`` driving a fleet of that size through ``policy_for`` where it has one, or the
-    run's control or step planner, :func:`untrained_fleet`) on the test's map (the run's layout
+    Each test of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests` runs a fresh fleet of
+    the run (``model`` driving a fleet of that size through ``policy_for`` where it has one, or the
+    run's control or step planner, :func:`untrained_fleet`, seeded with the run's seed; so
+    ``sb3-agv lifelong --seed 1000000 --method-seed SEED`` repeats a test) on the test's map (the run's layout
     or one of its test maps, :func:`evaluation_env`) on ``spec.eval_episodes`` unseen task
     streams of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_steps` steps (reset seeds from
     :data:`UNSEEN_TASK_SEED`, the same streams for every method) with
@@ -216,11 +217,13 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None,
         if any(test not in done for test in world_tests):
             layout, n_agents = world
             env = evaluation_env(spec, layout, n_agents=n_agents, max_steps=spec.lifelong_steps)
-            fleet = fleet_on(spec, env, model)
         for test in world_tests:
             if test not in done:
                 *_, pibt_shield, progress_patience = test
-                helped, suffix = with_stuck_agv_help(fleet, env.grid, spec.seed, None, pibt_shield, progress_patience)
+                # a fresh fleet per test (a control's tie-breaks drawn anew from the run's seed): no test
+                # depends on the ones before it, so a re-test adds what a run made with it would hold
+                helped, suffix = with_stuck_agv_help(fleet_on(spec, env, model), env.grid, spec.seed, None, pibt_shield,
+                                                     progress_patience)
                 result = evaluate_lifelong(helped, env, n_episodes=spec.eval_episodes, seed=UNSEEN_TASK_SEED,
                                            name=spec.label + suffix)
                 done[test] = {**result.to_dict(), "pibt_shield": pibt_shield, "progress_patience": progress_patience}
