@@ -60,8 +60,9 @@ def register(subparsers) -> None:
         "model",
         metavar="MODEL_OR_METHOD",
         help="a saved model's .zip file (from model.save), or the name of a method that needs no training: "
-        f"the control {', '.join(CONTROL_METHODS)} (seeded with --method-seed), a planner ({', '.join(PLANNER_METHODS)}) or "
-        f"the step planner {', '.join(STEP_PLANNER_METHODS)} (not with --on-target finish)",
+        f"the control {', '.join(CONTROL_METHODS)} (seeded with --method-seed), a planner "
+        f"({', '.join(PLANNER_METHODS)}) or the step planner {', '.join(STEP_PLANNER_METHODS)} (not with --on-target "
+        "finish)",
     )
     _add_layout_arguments(evaluate, random_tasks=True)
     evaluate.add_argument("--episodes", type=int, default=1, help="evaluation episodes (default 1)")
@@ -81,8 +82,8 @@ def register(subparsers) -> None:
     evaluate.add_argument("--pibt-shield", action="store_true",
                           help="make a fleet's steps conflict-free with PIBT, each AGV trying its fleet's move first "
                                "unless it has stood still off its goal for K steps (sb3_agv.evaluation.PIBTShield, "
-                               "seeded with --method-seed; with --on-target stay the parked AGVs keep their cells); not for "
-                               "planners")
+                               "seeded with --method-seed; with --on-target stay the parked AGVs keep their cells); "
+                               "not for planners")
     evaluate.add_argument("--progress-patience", type=int, default=None, metavar="K",
                           help="with --pibt-shield: also hand to PIBT's order every AGV that has gone K steps without "
                                "getting closer to its goal than before; default: no such limit")

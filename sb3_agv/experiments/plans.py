@@ -192,9 +192,9 @@ LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
 #: the rates run about 2x high: on the MovingAI warehouse (100 tasks, the same root, 2026-12-24)
 #: A*-QMIX took 99-103 s with 32 AGVs and 269-278 s with 64 (46-65 us per AGV-step of the bound,
 #: through the shield too), the control 55-63 s and 151-169 s, PIBT 77-82 s and 234-262 s, LaCAM
-#: 111 s and 438 s, CBS 410 s with 32 and 921 s with 64 (estimated at 2,150 s); the congested models there 126-152 s with 32 and
-#: 252-320 s with 64, through the shield too (2,553 s for the three runs' four tests each,
-#: estimated at 3,871 s).
+#: 111 s and 438 s, CBS 410 s with 32 and 921 s with 64 (estimated at 2,150 s); the congested
+#: models there 126-152 s with 32 and 252-320 s with 64, through the shield too (2,553 s for the
+#: three runs' four tests each, estimated at 3,871 s).
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
 )

@@ -346,9 +346,10 @@ class RunSpec:
             recorded = tuple(recorded)
             return recorded + tuple(item for item in asked if item not in recorded)
 
-        fleets = union(stored.lifelong_fleets, self.lifelong_fleets) if self.lifelong else union(stored.test_fleets,
-                                                                                                  self.test_fleets)
-        merged = replace(stored, test_fleets=fleets if self.test_fleets or stored.test_fleets else (),
+        recorded_fleets, asked_fleets = ((stored.lifelong_fleets, self.lifelong_fleets) if self.lifelong
+                                         else (stored.test_fleets, self.test_fleets))
+        fleets = union(recorded_fleets, asked_fleets) if self.test_fleets or stored.test_fleets else ()
+        merged = replace(stored, test_fleets=fleets,
                          test_maps=union(stored.test_maps, self.test_maps),
                          test_progress_patience=next(iter(patience), None),
                          test_pibt_shield=self.test_pibt_shield or stored.test_pibt_shield)
