@@ -253,8 +253,8 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
         assert load_run(folder).spec == planned[method].spec
     # the shell repeats the control's shielded test: the run's tasks (--seed) and its seed (--method-seed)
     assert main(["evaluate", "astar-greedy", "--layout", "simple", "--task", "random", "--on-target", "stay",
-                 "--max-steps", "100", "--episodes", "3", "--seed", str(UNSEEN_TASK_SEED), "--method-seed", "0", "--pibt-shield",
-                 "--json", str(tmp_path / "control.json")]) == 0
+                 "--max-steps", "100", "--episodes", "3", "--seed", str(UNSEEN_TASK_SEED), "--method-seed", "0",
+                 "--pibt-shield", "--json", str(tmp_path / "control.json")]) == 0
     shielded = json.loads((root / "simple" / "astar-greedy" / "seed_0" / SHIELD_EVAL_FILE).read_text())
     assert measured(json.loads((tmp_path / "control.json").read_text()))["episodes"] == measured(shielded)["episodes"]
     # the eta chosen before the shielded test existed gets that test at it, as a selection made after it has
