@@ -194,7 +194,9 @@ LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
 #: through the shield too), the control 55-63 s and 151-169 s, PIBT 77-82 s and 234-262 s, LaCAM
 #: 111 s and 438 s, CBS 410 s with 32 and 921 s with 64 (estimated at 2,150 s); the congested
 #: models there 126-152 s with 32 and 252-320 s with 64, through the shield too (2,553 s for the
-#: three runs' four tests each, estimated at 3,871 s).
+#: three runs' four tests each, estimated at 3,871 s); the congested root's PIBT, CBS and LaCAM
+#: there with 32 and 64 AGVs 334-364 s a PIBT seed, 1,286 s and 582 s (about 2,900 s in all,
+#: estimated at 7,516 s).
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
 )
