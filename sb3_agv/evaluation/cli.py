@@ -312,7 +312,8 @@ def lifelong_command(args: argparse.Namespace) -> int:
     from sb3_agv.planners import make_step_planner
 
     console = Console(width=160)  # the table is wide; do not let a narrow or piped terminal truncate it
-    results, method_seed = [], _method_seed(args)
+    results = []
+    method_seed = _method_seed(args)
     model_files = [model for model in args.methods if model not in STEP_PLANNER_METHODS and not _names_a_built_in(model)]
     try:
         loaded = {model: _load_model_file(model) for model in model_files}  # once, for every fleet size

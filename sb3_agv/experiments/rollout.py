@@ -88,6 +88,21 @@ def fleet_on(spec: RunSpec, env: WarehouseEnv, model: Any = None):
     return model.policy_for(env) if hasattr(model, "policy_for") else model
 
 
+def fleet_for_test(spec: RunSpec, env: WarehouseEnv, model: Any, pibt_shield: bool,
+                   progress_patience: Optional[int] = None) -> tuple[Any, str]:
+    """The fleet of one of a run's tests on ``env`` and the suffix of its name: :func:`fleet_on`,
+    as it is or through the PIBT shield (:func:`~sb3_agv.evaluation.pibt_shield.with_stuck_agv_help`:
+    seeded with the run's seed, default patience, ``progress_patience``, its AGVs parking where
+    ``env``'s ``on_target`` says). Built anew for every test, so that a control's tie-breaks are
+    drawn afresh from the run's seed: no test depends on the ones before it, a re-test adds what
+    a run made with it would hold, and ``sb3-agv evaluate`` or ``sb3-agv lifelong`` with ``--seed
+    1000000 --method-seed SEED`` repeats it."""
+    from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
+
+    return with_stuck_agv_help(fleet_on(spec, env, model), env.grid, spec.seed, None, pibt_shield, progress_patience,
+                               stay=env.on_target == "stay")
+
+
 def evaluate_and_record(spec: RunSpec, folder: Path, method: Any) -> dict:
     """Test ``method`` (the trained model, the run's planner or control) for ``spec.eval_episodes``
     episodes and write ``eval.json`` and ``rollout.json`` (the AGVs' cells in the last test
@@ -129,12 +144,9 @@ def evaluate_one_shot(spec: RunSpec, test: OneShotTest, method: Any = None) -> d
     Returns:
         the evaluation metrics as a dict (as in ``eval.json``).
     """
-    from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
-
     layout, n_agents, pibt_shield = test
     env = evaluation_env(spec, layout, n_agents=n_agents)
-    fleet, suffix = with_stuck_agv_help(fleet_on(spec, env, method), env.grid, spec.seed, pibt_shield=pibt_shield,
-                                        stay=True)
+    fleet, suffix = fleet_for_test(spec, env, method, pibt_shield)
     return evaluate(fleet, env, n_episodes=spec.eval_episodes, seed=evaluation_seed(spec),
                     name=spec.label + suffix).to_dict()
 
@@ -183,9 +195,8 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None,
     """Test a lifelong run (:attr:`~sb3_agv.experiments.runs.RunSpec.lifelong`) and write ``eval.json``.
 
     Each test of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests` runs a fresh fleet of
-    the run (``model`` driving a fleet of that size through ``policy_for`` where it has one, or the
-    run's control or step planner, :func:`untrained_fleet`, seeded with the run's seed; so
-    ``sb3-agv lifelong --seed 1000000 --method-seed SEED`` repeats a test) on the test's map (the run's layout
+    the run (:func:`fleet_for_test`: ``model`` driving a fleet of that size through ``policy_for``
+    where it has one, or the run's control or step planner, :func:`untrained_fleet`) on the test's map (the run's layout
     or one of its test maps, :func:`evaluation_env`) on ``spec.eval_episodes`` unseen task
     streams of :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_steps` steps (reset seeds from
     :data:`UNSEEN_TASK_SEED`, the same streams for every method) with
@@ -208,7 +219,6 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None,
         ``pibt_shield`` and ``progress_patience`` saying which.
     """
     from sb3_agv.evaluation.lifelong import evaluate_lifelong
-    from sb3_agv.evaluation.pibt_shield import with_stuck_agv_help
 
     done = {lifelong_test_key(test): test for test in recorded}
     tests = []
@@ -220,10 +230,7 @@ def evaluate_lifelong_and_record(spec: RunSpec, folder: Path, model: Any = None,
         for test in world_tests:
             if test not in done:
                 *_, pibt_shield, progress_patience = test
-                # a fresh fleet per test (a control's tie-breaks drawn anew from the run's seed): no test
-                # depends on the ones before it, so a re-test adds what a run made with it would hold
-                helped, suffix = with_stuck_agv_help(fleet_on(spec, env, model), env.grid, spec.seed, None, pibt_shield,
-                                                     progress_patience)
+                helped, suffix = fleet_for_test(spec, env, model, pibt_shield, progress_patience)
                 result = evaluate_lifelong(helped, env, n_episodes=spec.eval_episodes, seed=UNSEEN_TASK_SEED,
                                            name=spec.label + suffix)
                 done[test] = {**result.to_dict(), "pibt_shield": pibt_shield, "progress_patience": progress_patience}
