@@ -420,22 +420,78 @@ def test_cbs_and_lacam_star_are_optimal_under_stay_against_exhaustive_search():
     for grid, starts, goals in cases:
         optimum = brute_force_sum_of_loss(grid, starts, goals, stay=True)
         if optimum is None:
-            with pytest.raises(PlanningFailed) as info:
-                LaCAM(time_limit=30, on_target="stay").solve(grid, starts, goals)
-            assert info.value.reason == "unsolvable"
+            for distance_map in ("static", "parked"):  # dropping sealing configurations keeps it complete
+                with pytest.raises(PlanningFailed) as info:
+                    LaCAM(time_limit=30, on_target="stay", distance_map=distance_map).solve(grid, starts, goals)
+                assert info.value.reason == "unsolvable"
             unsolvable += 1
             continue
         # This checks optimality, not speed: CBS runs on its node budget alone, not the clock. One
         # 3-AGV waiting puzzle takes it ~2,500 nodes, 5-20 s, under stay (its constraint tree must
-        # prove every sum of costs up to 19 infeasible), and past 120 s on a loaded machine.
-        for planner in (CBS(time_limit=None, on_target="stay"), LaCAM(time_limit=30, anytime=True, on_target="stay")):
+        # prove every sum of costs up to 19 infeasible), and past 120 s on a loaded machine. LaCAM*
+        # around parked AGVs prunes with distances round them: still a lower bound, so still optimal.
+        for planner in (CBS(time_limit=None, on_target="stay"), LaCAM(time_limit=30, anytime=True, on_target="stay"),
+                        LaCAM(time_limit=30, anytime=True, on_target="stay", distance_map="parked")):
             plan = planner.solve(grid, starts, goals)
             cost = validate_paths(grid, starts, goals, plan, on_target="stay")
             assert cost.sum_of_costs == optimum, (type(planner).__name__, grid.to_ascii(), starts, goals)
-        plan = LaCAM(time_limit=30, on_target="stay").solve(grid, starts, goals)
-        validate_paths(grid, starts, goals, plan, on_target="stay")
+        for distance_map in ("static", "parked"):
+            plan = LaCAM(time_limit=30, on_target="stay", distance_map=distance_map).solve(grid, starts, goals)
+            validate_paths(grid, starts, goals, plan, on_target="stay")
         solved += 1
     assert solved >= 40 and unsolvable >= 1
+
+
+def test_lacam_around_parked_agvs_plans_an_unseen_congested_task_within_its_episode():
+    # On the static map an AGV parked in a one-cell aisle lengthens no distance, so PIBT keeps
+    # leading AGVs into closed aisles: the first plan of LaCAM on this task (16 AGVs) is longer
+    # than the 100-step episode. Around the parked AGVs it fits.
+    makespans = {}
+    for distance_map in ("static", "parked"):
+        env = make_env("congested", task="random", on_target="stay", distance_map=distance_map, max_steps=100)
+        env.reset(seed=1000000)
+        planner = LaCAM(time_limit=None)  # follows the env's distance map
+        plan = planner.solve(env)
+        makespans[distance_map] = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay").makespan
+        env.reset(seed=1000000)
+        info = replay(env, plan)
+        assert info["success"] == (makespans[distance_map] <= 100)
+        if distance_map == "static":
+            assert planner.last_info["sealing_configs"] == 0  # on the static map it cannot tell
+    assert makespans["parked"] <= 100 < makespans["static"]
+    # the planner's own distance map overrides the env's
+    explicit = LaCAM(time_limit=None, distance_map="static").solve(env)
+    assert validate_paths(env.grid, env.starts, env.goals, explicit, on_target="stay").makespan == makespans["static"]
+
+
+def test_lacam_around_parked_agvs_drops_configurations_that_seal_an_agv_in():
+    # 32 AGVs on congested: PIBT's next configurations park AGVs in aisles that others still
+    # need; the search drops them (a sealed AGV can never arrive) and its plan replays unchanged.
+    env = make_env("congested", n_agents=32, task="random", on_target="stay", distance_map="parked", max_steps=100)
+    env.reset(seed=1000006)
+    planner = LaCAM(time_limit=None)
+    plan = planner.solve(env)
+    cost = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay")
+    assert planner.last_info["sealing_configs"] > 0
+    env.reset(seed=1000006)
+    info = replay(env, plan)
+    assert info["success"] and info["makespan"] == cost.makespan <= 100
+
+
+def test_lacam_around_parked_agvs_proves_a_task_sealed_from_the_start_unsolvable():
+    # AGV 0 starts parked on its goal in a one-cell corridor that AGV 1 must pass.
+    grid = GridMap.from_ascii("....")
+    planner = LaCAM(on_target="stay", distance_map="parked")
+    with pytest.raises(PlanningFailed, match="no plan exists") as info:
+        planner.solve(grid, [(0, 1), (0, 0)], [(0, 1), (0, 3)])
+    assert info.value.reason == "unsolvable" and planner.last_info["nodes_generated"] == 1
+
+
+def test_lacam_rejects_a_distance_map_it_cannot_read():
+    with pytest.raises(ValueError, match="distance_map must be None or 'static' or 'parked', got 'round'"):
+        LaCAM(distance_map="round")
+    with pytest.raises(ValueError, match="needs on_target='stay'"):
+        LaCAM(distance_map="parked").solve(OPEN_2x3, [(0, 0)], [(1, 2)])
 
 
 def replay(env, plan):

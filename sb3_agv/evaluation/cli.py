@@ -168,7 +168,7 @@ def _add_layout_arguments(parser: argparse.ArgumentParser, random_tasks: bool = 
                         help="what happens to an AGV that arrives (default: the env's default, 'nothing')")
     parser.add_argument("--distance-map", choices=DISTANCE_MAPS, default=None,
                         help="the map the A*-distances are measured on: 'static' (the default, the paper's) or "
-                             "'parked' (round the parked AGVs; needs --on-target stay)")
+                             "'parked' (round the parked AGVs, for LaCAM's search too; needs --on-target stay)")
     _add_observation_argument(parser)
 
 

@@ -44,6 +44,9 @@ class Problem:
             wait (``v`` itself) first, then the moves in action order.
         stay: plan under ``on_target="stay"``: an AGV parks at its goal the first time it
             gets there, so it may be there only from its final arrival on.
+        distance_map: the distances the env's methods read (its
+            :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`; ``"static"`` for a task given
+            as a grid), which :class:`~sb3_agv.planners.LaCAM` follows unless told otherwise.
     """
 
     grid: GridMap
@@ -52,6 +55,7 @@ class Problem:
     goals: tuple[int, ...]
     successors: list[list[int]]
     stay: bool = False
+    distance_map: str = "static"
 
     @property
     def n_agents(self) -> int:
@@ -153,12 +157,12 @@ class Planner(ABC):
         """
 
     def _problem(self, grid_or_env, starts, goals) -> Problem:
-        on_target = self.on_target or "nothing"
+        on_target, distance_map = self.on_target or "nothing", "static"
         if isinstance(grid_or_env, WarehouseEnv):
             if starts is not None or goals is not None:
                 raise ValueError("pass either an env or a grid with starts and goals, not both")
             grid, task, oracle = grid_or_env.grid, grid_or_env.task, grid_or_env.oracle
-            on_target = self.on_target or grid_or_env.on_target
+            on_target, distance_map = self.on_target or grid_or_env.on_target, grid_or_env.config.distance_map
             if on_target not in ONE_SHOT_ON_TARGET:
                 raise ValueError(f"planners solve one-shot tasks; this env runs on_target={on_target!r} (lifelong): "
                                  "drive it step by step with sb3_agv.planners.LifelongPIBT")
@@ -180,6 +184,7 @@ class Planner(ABC):
             goals=tuple(grid.index(c) for c in task.goals),
             successors=successors,
             stay=on_target == "stay",
+            distance_map=distance_map,
         )
 
 

@@ -19,7 +19,14 @@ PIBT itself (priority inheritance with backtracking, and LaCAM2's swap operation
 
 With ``on_target="stay"`` an AGV that reached its goal is fixed there from then on (it parked):
 its only successor is its own cell and PIBT never asks it to move, so the configurations
-searched are exactly those the env allows under that semantics.
+searched are exactly those the env allows under that semantics. With ``distance_map="parked"``
+as well (the env's, or :class:`LaCAM`'s own) the search reads, in each configuration, the
+distances around the AGVs parked in it, for PIBT's choices and LaCAM*'s bound (still a lower
+bound: parked AGVs never move), and drops a configuration in which the parked AGVs have closed
+every way of a driving AGV to its goal: no plan goes through it. On the static distances
+PIBT leads AGVs into aisles that parked ones have closed, and the plans wander: on 100 unseen
+congested tasks with 16 AGVs, first plans of 37-238 steps (94 on average) on the static
+distances, of 28-87 (48) around the parked AGVs.
 """
 
 from __future__ import annotations
@@ -27,9 +34,13 @@ from __future__ import annotations
 import random
 import sys
 from array import array
-from collections import deque
+from collections import OrderedDict, deque
 from typing import Optional
 
+import numpy as np
+
+from sb3_agv.envs.config import DISTANCE_MAPS
+from sb3_agv.envs.distance import UNREACHABLE
 from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
 from sb3_agv.planners.pibt import FREE as _FREE
 from sb3_agv.planners.pibt import PIBT
@@ -79,23 +90,42 @@ class LaCAM(Planner):
         seed: seed of the tie-breaking and successor-order randomness.
         on_target: ``"stay"`` fixes an AGV at its goal once it gets there; see
             :class:`~sb3_agv.planners.base.Planner`.
+        distance_map: with ``on_target="stay"``, ``"parked"`` reads each configuration's
+            distances around the AGVs parked in it and drops configurations that seal an AGV
+            off its goal (see the module docstring); ``"static"`` the shelves-only map's. None
+            (default): the env's :attr:`~sb3_agv.envs.WarehouseConfig.distance_map` when
+            :meth:`solve` gets an env, else ``"static"``.
 
     :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``,
-    ``nodes_generated`` (configurations), ``low_level_nodes``, ``optimal`` (LaCAM* proved
-    its plan optimal in sum of loss), ``first_solution_time``.
+    ``nodes_generated`` (configurations), ``low_level_nodes``, ``sealing_configs``
+    (configurations dropped because they seal an AGV off; 0 on static distances), ``optimal``
+    (LaCAM* proved its plan optimal in sum of loss), ``first_solution_time``.
+
+    Raises:
+        ValueError: a ``distance_map`` other than None, ``"static"`` and ``"parked"``; at
+            :meth:`solve`, ``distance_map="parked"`` for AGVs that do not park
+            (``on_target`` other than ``"stay"``).
     """
 
     def __init__(self, time_limit: Optional[float] = 60.0, anytime: bool = False, seed: int = 0,
-                 on_target: Optional[str] = None):
+                 on_target: Optional[str] = None, distance_map: Optional[str] = None):
         super().__init__(time_limit, on_target)
+        if distance_map is not None and distance_map not in DISTANCE_MAPS:
+            raise ValueError(f"distance_map must be None or {' or '.join(map(repr, DISTANCE_MAPS))}, "
+                             f"got {distance_map!r}")
         self.anytime = anytime
         self.seed = seed
+        self.distance_map = distance_map
 
     def _search(self, problem: Problem, deadline: Deadline) -> list[list[int]]:
         # PIBT's priority inheritance recurses once per pushed AGV, up to one frame per AGV.
         if sys.getrecursionlimit() < problem.n_agents + 1000:
             sys.setrecursionlimit(problem.n_agents + 1000)
-        search = _LaCAMSearch(problem, random.Random(self.seed))
+        if self.distance_map == "parked" and not problem.stay:
+            raise ValueError("distance_map='parked' measures distances around AGVs parked on their goals: it needs "
+                             "on_target='stay'")
+        around_parked = problem.stay and (self.distance_map or problem.distance_map) == "parked"
+        search = _LaCAMSearch(problem, random.Random(self.seed), around_parked)
         goal_node = search.run(deadline, self.anytime)
         self.last_info.update(search.info)
         if goal_node is None:
@@ -112,15 +142,67 @@ class LaCAM(Planner):
         return [list(path) for path in zip(*configs)]
 
 
-class _LaCAMSearch(PIBT):
-    """The state of one LaCAM search (PIBT is its configuration generator)."""
+#: Bytes of the distance fields round parked AGVs that one search keeps (the fields of
+#: parked sets it left are measured again if it comes back to them).
+PARKED_FIELDS_BYTES = 64 << 20
 
-    def __init__(self, problem: Problem, rng: random.Random):
+
+class _ParkedFields:
+    """Each AGV's distance field around the AGVs parked in a configuration, per parked set.
+
+    A driving AGV's field is measured with the parked AGVs' cells as walls (cells with no way
+    to its goal at the map's size, farther than any cell with one); a parked AGV keeps its
+    static field, which is 0 on its cell as PIBT's priorities expect.
+    """
+
+    def __init__(self, problem: Problem, static: list):
+        self.problem = problem
+        self.static = static
+        self.unreached = problem.grid.height * problem.grid.width
+        self._cache: OrderedDict = OrderedDict()  # parked cells -> (fields, driving AGVs), the least used first
+        self._bytes = 0
+
+    def of(self, config: tuple[int, ...]) -> tuple[list, list[int]]:
+        """``(fields, driving)``: every AGV's field in ``config`` and the AGVs not parked in it."""
+        goals = self.problem.goals
+        parked = tuple(sorted(cell for cell, goal in zip(config, goals) if cell == goal))
+        cached = self._cache.get(parked)
+        if cached is not None:
+            self._cache.move_to_end(parked)
+            return cached
+        driving = [agent for agent, (cell, goal) in enumerate(zip(config, goals)) if cell != goal]
+        fields = list(self.static)
+        if parked:
+            grid = self.problem.grid
+            around = self.problem.oracle.around(np.array(parked), cache=False)
+            around.build_fields([grid.cell(goals[agent]) for agent in driving])
+            for agent in driving:
+                field = around.field(grid.cell(goals[agent]))
+                fields[agent] = array("q", np.where(field == UNREACHABLE, self.unreached, field).tobytes())
+        self._cache[parked] = cached = (fields, driving)
+        self._bytes += 8 * self.unreached * len(driving) if parked else 0
+        while self._bytes > PARKED_FIELDS_BYTES and len(self._cache) > 1:
+            old_parked, (_, old_driving) = self._cache.popitem(last=False)
+            self._bytes -= 8 * self.unreached * len(old_driving) if old_parked else 0
+        return cached
+
+    def seals(self, config: tuple[int, ...]) -> bool:
+        """Whether the AGVs parked in ``config`` have closed every way of a driving one to its goal."""
+        fields, driving = self.of(config)
+        return any(fields[agent][config[agent]] == self.unreached for agent in driving)
+
+
+class _LaCAMSearch(PIBT):
+    """The state of one LaCAM search (PIBT is its configuration generator); with
+    ``around_parked``, on the distances around each configuration's parked AGVs."""
+
+    def __init__(self, problem: Problem, rng: random.Random, around_parked: bool = False):
         dist = [array("q", row.tobytes()) for row in problem.distance_fields()]
         super().__init__(problem.successors, dist, list(problem.goals), problem.stay, rng)
         self.n = problem.n_agents
         self.starts = problem.starts
         self.goals = problem.goals
+        self.parked_fields = _ParkedFields(problem, dist) if around_parked else None
         self.exhausted = False
         self.info: dict = {}
 
@@ -129,11 +211,12 @@ class _LaCAMSearch(PIBT):
         """Search until the first plan (or, anytime, until optimal or out of time); returns
         the goal node or None."""
         starts = self.starts
+        self.use_fields_of(starts)
         root = _Node(starts, self.initial_priorities(starts), None, 0, self.heuristic(starts))
         explored = {starts: root}
-        open_stack = [root]
+        open_stack = [] if self.seals(starts) else [root]
         goal_node: Optional[_Node] = None
-        low_level_nodes = 0
+        low_level_nodes = sealing_configs = 0
         first_solution_time = None
         while open_stack and not deadline.expired:
             node = open_stack[-1]
@@ -166,6 +249,10 @@ class _LaCAMSearch(PIBT):
             # the constraints conflict or PIBT cannot complete them: try the next set
             if config is None:
                 continue
+            # around parked AGVs: a configuration that seals a driving AGV off is a dead end
+            if self.seals(config):
+                sealing_configs += 1
+                continue
             # known configuration: revisiting it helps escape dead ends; LaCAM* also
             # records the edge and passes on a cheaper cost if this way is cheaper
             known = explored.get(config)
@@ -185,6 +272,7 @@ class _LaCAMSearch(PIBT):
         self.info = {
             "nodes_generated": len(explored),
             "low_level_nodes": low_level_nodes,
+            "sealing_configs": sealing_configs,
             "optimal": anytime and goal_node is not None and not open_stack,
             "first_solution_time": first_solution_time,
         }
@@ -210,14 +298,26 @@ class _LaCAMSearch(PIBT):
         return sum(1 for a, b, g in zip(config_from, config_to, goals) if not a == b == g)
 
     def heuristic(self, config: tuple[int, ...]) -> int:
-        """Sum of the AGVs' distances to their goals."""
-        return sum(dist[v] for dist, v in zip(self.dist, config))
+        """Sum of the AGVs' distances to their goals (around its parked AGVs, with
+        ``around_parked``)."""
+        fields = self.dist if self.parked_fields is None else self.parked_fields.of(config)[0]
+        return sum(dist[v] for dist, v in zip(fields, config))
+
+    def use_fields_of(self, config: tuple[int, ...]) -> None:
+        """Make PIBT read the distances of ``config`` (around its parked AGVs, with ``around_parked``)."""
+        if self.parked_fields is not None:
+            self.dist = self.parked_fields.of(config)[0]
+
+    def seals(self, config: tuple[int, ...]) -> bool:
+        """Whether ``config``'s parked AGVs have closed a driving AGV's every way (with ``around_parked``)."""
+        return self.parked_fields is not None and self.parked_fields.seals(config)
 
     # ------------------------------------------------------------------------ low level
     def next_config(self, node: _Node, constraint: _Constraint) -> Optional[tuple[int, ...]]:
         """The configuration that follows ``node`` under ``constraint`` (completed by PIBT),
         or None when the constraints conflict or PIBT cannot complete them."""
         config_from = node.config
+        self.use_fields_of(config_from)
         config_to = [_FREE] * self.n
         occupied_now, occupied_next = self.occupied_now, self.occupied_next
         for agent, cell in enumerate(config_from):
