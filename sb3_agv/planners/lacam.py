@@ -40,10 +40,9 @@ from typing import Optional
 import numpy as np
 
 from sb3_agv.envs.config import DISTANCE_MAPS
-from sb3_agv.envs.distance import UNREACHABLE
 from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
 from sb3_agv.planners.pibt import FREE as _FREE
-from sb3_agv.planners.pibt import PIBT
+from sb3_agv.planners.pibt import PIBT, pibt_field
 
 
 class _Constraint:
@@ -177,8 +176,7 @@ class _ParkedFields:
             around = self.problem.oracle.around(np.array(parked), cache=False)
             around.build_fields([grid.cell(goals[agent]) for agent in driving])
             for agent in driving:
-                field = around.field(grid.cell(goals[agent]))
-                fields[agent] = array("q", np.where(field == UNREACHABLE, self.unreached, field).tobytes())
+                fields[agent] = pibt_field(around.field(grid.cell(goals[agent])), self.unreached)
         self._cache[parked] = cached = (fields, driving)
         self._bytes += 8 * self.unreached * len(driving) if parked else 0
         while self._bytes > PARKED_FIELDS_BYTES and len(self._cache) > 1:

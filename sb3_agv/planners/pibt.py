@@ -371,14 +371,12 @@ class LifelongPIBT:
             self._around_walls, self._around_fields = walls, {}
             self._around.build_fields([self.grid.cell(goal) for goal in goals[~parked].tolist()])
         around = self._around
-        unreached = self.grid.height * self.grid.width  # farther than any cell with a way
+        unreached = self.grid.height * self.grid.width
         fields = []
         for agent, (cell, goal) in enumerate(zip(cells.tolist(), goals.tolist())):
             field = self._around_fields.get(goal)
             if field is None and not parked[agent]:
-                measured = around.field(self.grid.cell(goal))
-                field = self._around_fields[goal] = array(
-                    "q", np.where(measured == UNREACHABLE, unreached, measured).tobytes())
+                field = self._around_fields[goal] = pibt_field(around.field(self.grid.cell(goal)), unreached)
             fields.append(static[agent] if parked[agent] or field[cell] == unreached else field)
         return fields
 
@@ -387,6 +385,14 @@ class LifelongPIBT:
         if field is None:
             field = self._static[goal] = array("q", self.oracle.field(self.grid.cell(goal)).tobytes())  # int64
         return field
+
+
+def pibt_field(field: np.ndarray, unreached: int) -> array:
+    """A distance field (int64 ``(cells,)``, :data:`~sb3_agv.envs.distance.UNREACHABLE` where no
+    way leads to the goal) as PIBT reads it: indexable from Python at list speed, the cells with
+    no way at ``unreached`` (the map's cell count: farther than any cell with one), so that PIBT
+    ranks them last."""
+    return array("q", np.where(field == UNREACHABLE, unreached, field).tobytes())
 
 
 def parked_fleet_cells(observations: np.ndarray, grid: GridMap,
@@ -431,4 +437,4 @@ def fleet_cells(observations: np.ndarray, grid: GridMap) -> tuple[np.ndarray, np
     return observation_cells(observations, grid)
 
 
-__all__ = ["FREE", "PIBT", "LifelongPIBT", "fleet_cells", "parked_fleet_cells"]
+__all__ = ["FREE", "PIBT", "LifelongPIBT", "fleet_cells", "parked_fleet_cells", "pibt_field"]
