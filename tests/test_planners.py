@@ -466,14 +466,17 @@ def test_lacam_around_parked_agvs_plans_an_unseen_congested_task_within_its_epis
 
 def test_lacam_around_parked_agvs_drops_configurations_that_seal_an_agv_in():
     # 32 AGVs on congested: PIBT's next configurations park AGVs in aisles that others still
-    # need; the search drops them (a sealed AGV can never arrive) and its plan replays unchanged.
+    # need; the search drops them (a sealed AGV can never arrive), PIBT keeps those AGVs off
+    # their goals from there on, and the plan replays unchanged. Dropping alone stalled on this
+    # task: the constraint tree branches on the AGVs farthest from their goals first and did not
+    # reach the parking ones within 10 s.
     env = make_env("congested", n_agents=32, task="random", on_target="stay", distance_map="parked", max_steps=100)
-    env.reset(seed=1000006)
-    planner = LaCAM(time_limit=None)
+    env.reset(seed=1000028)
+    planner = LaCAM(time_limit=30)
     plan = planner.solve(env)
     cost = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay")
     assert planner.last_info["sealing_configs"] > 0
-    env.reset(seed=1000006)
+    env.reset(seed=1000028)
     info = replay(env, plan)
     assert info["success"] and info["makespan"] == cost.makespan <= 100
 

@@ -23,7 +23,11 @@ searched are exactly those the env allows under that semantics. With ``distance_
 as well (the env's, or :class:`LaCAM`'s own) the search reads, in each configuration, the
 distances around the AGVs parked in it, for PIBT's choices and LaCAM*'s bound (still a lower
 bound: parked AGVs never move), and drops a configuration in which the parked AGVs have closed
-every way of a driving AGV to its goal: no plan goes through it. On the static distances
+every way of a driving AGV to its goal: no plan goes through it, and PIBT then keeps the AGVs
+that parked in it off their goals in the configurations it completes from the same one (the
+low-level constraints still enumerate every successor, so LaCAM stays complete; without this its
+constraint tree, which branches on the AGVs in priority order, would rarely reach an AGV next
+to its goal, which has the lowest priorities). On the static distances
 PIBT leads AGVs into aisles that parked ones have closed, and the plans wander: on 100 unseen
 congested tasks with 16 AGVs, first plans of 37-238 steps (94 on average) on the static
 distances, of 28-87 (48) around the parked AGVs.
@@ -60,7 +64,7 @@ class _Constraint:
 class _Node:
     """A high-level node: a configuration with its lazily expanded constraint tree."""
 
-    __slots__ = ("config", "priorities", "order", "tree", "parent", "neighbors", "g", "h")
+    __slots__ = ("config", "priorities", "order", "tree", "parent", "neighbors", "g", "h", "kept_off_goals")
 
     def __init__(self, config, priorities, parent, g, h):
         self.config: tuple[int, ...] = config
@@ -71,6 +75,8 @@ class _Node:
         self.neighbors: dict[tuple[int, ...], _Node] = {}
         self.g = g
         self.h = h
+        # around parked AGVs: per AGV the goal PIBT may not take from here (parking there sealed another), or FREE
+        self.kept_off_goals: Optional[list[int]] = None
 
     @property
     def f(self) -> int:
@@ -247,9 +253,11 @@ class _LaCAMSearch(PIBT):
             # the constraints conflict or PIBT cannot complete them: try the next set
             if config is None:
                 continue
-            # around parked AGVs: a configuration that seals a driving AGV off is a dead end
+            # around parked AGVs: a configuration that seals a driving AGV off is a dead end, and
+            # PIBT keeps the AGVs that parked in it off their goals in this node's next ones
             if self.seals(config):
                 sealing_configs += 1
+                self.keep_off_goals(node, config)
                 continue
             # known configuration: revisiting it helps escape dead ends; LaCAM* also
             # records the edge and passes on a cheaper cost if this way is cheaper
@@ -310,12 +318,23 @@ class _LaCAMSearch(PIBT):
         """Whether ``config``'s parked AGVs have closed a driving AGV's every way (with ``around_parked``)."""
         return self.parked_fields is not None and self.parked_fields.seals(config)
 
+    def keep_off_goals(self, node: _Node, sealing: tuple[int, ...]) -> None:
+        """Keep PIBT, in the configurations it completes from ``node``, from parking the AGVs that
+        parked in the step to ``sealing`` (the constraints may still park them, so every
+        successor is still generated)."""
+        if node.kept_off_goals is None:
+            node.kept_off_goals = [_FREE] * self.n
+        for agent, (before, after, goal) in enumerate(zip(node.config, sealing, self.goals)):
+            if after == goal != before:
+                node.kept_off_goals[agent] = goal
+
     # ------------------------------------------------------------------------ low level
     def next_config(self, node: _Node, constraint: _Constraint) -> Optional[tuple[int, ...]]:
         """The configuration that follows ``node`` under ``constraint`` (completed by PIBT),
         or None when the constraints conflict or PIBT cannot complete them."""
         config_from = node.config
         self.use_fields_of(config_from)
+        self.forbidden = node.kept_off_goals
         config_to = [_FREE] * self.n
         occupied_now, occupied_next = self.occupied_now, self.occupied_next
         for agent, cell in enumerate(config_from):
