@@ -197,9 +197,9 @@ LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
 #: three runs' four tests each, estimated at 3,871 s); the congested root's PIBT, CBS and LaCAM
 #: there with 32 and 64 AGVs 334-364 s a PIBT seed, 1,286 s and 582 s (about 2,900 s in all,
 #: estimated at 7,516 s). LaCAM around the parked AGVs (2026-12-24, its runs of that root made
-#: again, one per core) is cheaper still: 637 s for large's six tests (16 and 32 AGVs, the
-#: warehouse with 32 and 64, congested with 16 and 32) against the dry run's 3,912 s, 541 s for
-#: congested's four against 3,466 s; 17 s for 100 tasks with 16 AGVs, 142 s with 32 on congested.
+#: again, one per core) is cheaper still: 499 s for large's six tests (16 and 32 AGVs, the
+#: warehouse with 32 and 64, congested with 16 and 32) against the dry run's 3,912 s, 465 s for
+#: congested's four against 3,466 s; 7 s for 100 tasks with 16 AGVs, 79 s with 32 on congested.
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
 )

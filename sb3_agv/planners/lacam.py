@@ -30,7 +30,7 @@ constraint tree, which branches on the AGVs in priority order, would rarely reac
 to its goal, which has the lowest priorities). On the static distances
 PIBT leads AGVs into aisles that parked ones have closed, and the plans wander: on 100 unseen
 congested tasks with 16 AGVs, first plans of 37-238 steps (94 on average) on the static
-distances, of 28-87 (48) around the parked AGVs.
+distances, of 28-78 (47) around the parked AGVs.
 """
 
 from __future__ import annotations
