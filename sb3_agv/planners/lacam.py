@@ -22,12 +22,12 @@ its only successor is its own cell and PIBT never asks it to move, so the config
 searched are exactly those the env allows under that semantics. With ``distance_map="parked"``
 as well (the env's, or :class:`LaCAM`'s own) the search reads, in each configuration, the
 distances around the AGVs parked in it, for PIBT's choices and LaCAM*'s bound (still a lower
-bound: parked AGVs never move), and drops a configuration in which the parked AGVs have closed
-every way of a driving AGV to its goal: no plan goes through it, and PIBT then keeps the AGVs
-that parked in it off their goals in the configurations it completes from the same one (the
-low-level constraints still enumerate every successor, so LaCAM stays complete; without this its
-constraint tree, which branches on the AGVs in priority order, would rarely reach an AGV next
-to its goal, which has the lowest priorities). On the static distances
+bound: parked AGVs never move). It drops a configuration in which the parked AGVs have closed
+every way of a driving AGV to its goal (no plan goes through it), and from then on PIBT keeps
+the AGVs that parked in that step off their goals when it completes the other successors of
+the same configuration; the low-level constraints still enumerate every successor, so LaCAM
+stays complete. Without this the constraint tree, which branches on the AGVs in priority order,
+seldom reaches an AGV next to its goal, whose priority is the lowest. On the static distances
 PIBT leads AGVs into aisles that parked ones have closed, and the plans wander: on 100 unseen
 congested tasks with 16 AGVs, first plans of 37-238 steps (94 on average) on the static
 distances, of 28-78 (47) around the parked AGVs.
@@ -96,8 +96,9 @@ class LaCAM(Planner):
         on_target: ``"stay"`` fixes an AGV at its goal once it gets there; see
             :class:`~sb3_agv.planners.base.Planner`.
         distance_map: with ``on_target="stay"``, ``"parked"`` reads each configuration's
-            distances around the AGVs parked in it and drops configurations that seal an AGV
-            off its goal (see the module docstring); ``"static"`` the shelves-only map's. None
+            distances around the AGVs parked in it, drops configurations that seal an AGV off
+            its goal and keeps the AGVs that sealed one off their goals from there (see the
+            module docstring); ``"static"`` the shelves-only map's. None
             (default): the env's :attr:`~sb3_agv.envs.WarehouseConfig.distance_map` when
             :meth:`solve` gets an env, else ``"static"``.
 
