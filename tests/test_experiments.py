@@ -39,6 +39,7 @@ from sb3_agv.experiments import (
     welch_p_value,
 )
 from sb3_agv.experiments.plans import (
+    LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP,
     MEASURED_EPISODES,
     RANDOM_TASK_RUN_CPU_SECONDS,
     RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP,
@@ -314,6 +315,12 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(random_tasks["cbs"]) == pytest.approx(100 * 100 * (16 + 32) * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["planner"])
     assert run_cpu_seconds(random_tasks["cbs"]) > run_cpu_seconds(random_tasks["astar-greedy"]) > run_cpu_seconds(
         random_tasks["pibt"]) > run_cpu_seconds(RunSpec("congested", "cbs", 0, 0))
+    # LaCAM costs the planner rate on the static distances, its own around the parked AGVs
+    assert run_cpu_seconds(random_tasks["lacam"]) == run_cpu_seconds(random_tasks["cbs"])
+    around = {method: replace(run, env_kwargs={**run.env_kwargs, "distance_map": "parked"})
+              for method, run in random_tasks.items()}
+    assert run_cpu_seconds(around["lacam"]) == pytest.approx(100 * 100 * (16 + 32) * LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP)
+    assert run_cpu_seconds(around["cbs"]) == run_cpu_seconds(random_tasks["cbs"])
     # a learned random-task run costs the random-task table's rate, scaled to its fleet, and its
     # further tests (shielded, 32 AGVs as they are and shielded) their AGV-steps
     learned = random_tasks["astar-qmix"]

@@ -196,13 +196,18 @@ LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
 #: models there 126-152 s with 32 and 252-320 s with 64, through the shield too (2,553 s for the
 #: three runs' four tests each, estimated at 3,871 s); the congested root's PIBT, CBS and LaCAM
 #: there with 32 and 64 AGVs 334-364 s a PIBT seed, 1,286 s and 582 s (about 2,900 s in all,
-#: estimated at 7,516 s). LaCAM around the parked AGVs (2026-12-24, its runs of that root made
-#: again, one per core) is cheaper still: 499 s for large's six tests (16 and 32 AGVs, the
-#: warehouse with 32 and 64, congested with 16 and 32) against the dry run's 3,912 s, 465 s for
-#: congested's four against 3,466 s; 7 s for 100 tasks with 16 AGVs, 79 s with 32 on congested.
+#: estimated at 7,516 s). LaCAM around the parked AGVs has a rate of its own (below).
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
 )
+#: CPU seconds per AGV-step of LaCAM's random-task tests around the parked AGVs
+#: (``distance_map="parked"``, whose search reads the distances round them and seldom runs into
+#: its limit), over the same bound: the runs of docs/results/random_tasks_guided/parked/runs made
+#: again (2026-12-24, one per core) took 499 s for large's six tests (16 and 32 AGVs, the
+#: warehouse with 32 and 64, congested with 16 and 32) and 465 s for congested's four, 64 and 67
+#: us per AGV-step (the planner rate estimated 3,912 s and 3,466 s); 7 s for 100 congested tasks
+#: with 16 AGVs, 79 s with 32.
+LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP = 70e-6
 #: CPU seconds per AGV-step of a one-shot test through the PIBT shield, env step included, from
 #: ``python benchmarks/bench_shield.py`` (the shielded control; 2026-12-24, beside two other
 #: processes on the two cores): 82 us on congested with 16 AGVs, 64 us with 32, 148 us on the
@@ -425,7 +430,7 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
     if retest_of is not None:
         return max(UNTRAINED_RUN_SECONDS, further)
     if not spec.is_trained:
-        per_step = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind] if spec.random_tasks else 0.0
+        per_step = test_seconds_per_agent_step(spec) if spec.random_tasks else 0.0
         return max(UNTRAINED_RUN_SECONDS, test_agent_steps(spec) * per_step) + further
     family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
     table = RANDOM_TASK_RUN_CPU_SECONDS if spec.random_tasks else RUN_CPU_SECONDS
@@ -437,11 +442,20 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
 def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:
     """Estimated CPU seconds of one-shot tests of ``spec`` (entries of
     :attr:`~sb3_agv.experiments.runs.RunSpec.one_shot_tests`): their AGV-steps, at
-    :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` through the shield, else at the method kind's
-    :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
-    kind_rate = RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind]
-    return sum(test_agent_steps(spec, n_agents, test_map) * (SHIELDED_TEST_SECONDS_PER_AGV_STEP if shielded else kind_rate)
+    :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` through the shield, else at
+    :func:`test_seconds_per_agent_step`."""
+    rate = test_seconds_per_agent_step(spec)
+    return sum(test_agent_steps(spec, n_agents, test_map) * (SHIELDED_TEST_SECONDS_PER_AGV_STEP if shielded else rate)
                for test_map, n_agents, shielded in tests)
+
+
+def test_seconds_per_agent_step(spec: RunSpec) -> float:
+    """CPU seconds per AGV-step of a random-task run's tests as its method makes them (not through
+    the shield): :data:`LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP` for LaCAM around the parked
+    AGVs, else its method kind's :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
+    if spec.method == "lacam" and spec.env_kwargs.get("distance_map") == "parked":
+        return LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP
+    return RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind]
 
 
 def training_scale(spec: RunSpec) -> float:
