@@ -105,8 +105,7 @@ class Planner(ABC):
 
     def __init__(self, time_limit: Optional[float] = 60.0, on_target: Optional[str] = None):
         Deadline(time_limit)  # validates the value now rather than at the first solve
-        if on_target is not None and on_target not in ONE_SHOT_ON_TARGET:
-            raise ValueError(f"on_target must be None or {' or '.join(repr(c) for c in ONE_SHOT_ON_TARGET)}, got {on_target!r}")
+        check_optional_choice("on_target", on_target, ONE_SHOT_ON_TARGET)
         self.time_limit = time_limit
         self.on_target = on_target
         self.last_info: dict[str, Any] = {}
@@ -186,6 +185,12 @@ class Planner(ABC):
             stay=on_target == "stay",
             distance_map=distance_map,
         )
+
+
+def check_optional_choice(option: str, value: Optional[str], choices: Sequence[str]) -> None:
+    """Raise ValueError naming ``option`` unless ``value`` is None or one of ``choices``."""
+    if value is not None and value not in choices:
+        raise ValueError(f"{option} must be None or {' or '.join(repr(c) for c in choices)}, got {value!r}")
 
 
 def successor_lists(grid: GridMap) -> list[list[int]]:

@@ -44,7 +44,7 @@ from typing import Optional
 import numpy as np
 
 from sb3_agv.envs.config import DISTANCE_MAPS
-from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem
+from sb3_agv.planners.base import Deadline, Planner, PlanningFailed, Problem, check_optional_choice
 from sb3_agv.planners.pibt import FREE as _FREE
 from sb3_agv.planners.pibt import PIBT, pibt_field
 
@@ -116,9 +116,7 @@ class LaCAM(Planner):
     def __init__(self, time_limit: Optional[float] = 60.0, anytime: bool = False, seed: int = 0,
                  on_target: Optional[str] = None, distance_map: Optional[str] = None):
         super().__init__(time_limit, on_target)
-        if distance_map is not None and distance_map not in DISTANCE_MAPS:
-            raise ValueError(f"distance_map must be None or {' or '.join(map(repr, DISTANCE_MAPS))}, "
-                             f"got {distance_map!r}")
+        check_optional_choice("distance_map", distance_map, DISTANCE_MAPS)
         self.anytime = anytime
         self.seed = seed
         self.distance_map = distance_map
@@ -166,6 +164,7 @@ class _ParkedFields:
         self.static = static
         self.unreached = problem.grid.height * problem.grid.width
         self._cache: OrderedDict = OrderedDict()  # parked cells -> (fields, driving AGVs), the least used first
+        self._sizes: dict[tuple[int, ...], int] = {}  # parked cells -> bytes of the fields measured for them
         self._bytes = 0
 
     def of(self, config: tuple[int, ...]) -> tuple[list, list[int]]:
@@ -185,14 +184,17 @@ class _ParkedFields:
             for agent in driving:
                 fields[agent] = pibt_field(around.field(grid.cell(goals[agent])), self.unreached)
         self._cache[parked] = cached = (fields, driving)
-        self._bytes += 8 * self.unreached * len(driving) if parked else 0
+        self._sizes[parked] = 8 * self.unreached * len(driving) if parked else 0  # the empty set's are the static ones
+        self._bytes += self._sizes[parked]
         while self._bytes > PARKED_FIELDS_BYTES and len(self._cache) > 1:
-            old_parked, (_, old_driving) = self._cache.popitem(last=False)
-            self._bytes -= 8 * self.unreached * len(old_driving) if old_parked else 0
+            old_parked, _ = self._cache.popitem(last=False)
+            self._bytes -= self._sizes.pop(old_parked)
         return cached
 
     def seals(self, config: tuple[int, ...]) -> bool:
-        """Whether the AGVs parked in ``config`` have closed every way of a driving one to its goal."""
+        """Whether the AGVs parked in ``config`` have closed every way of a driving one to its goal
+        (:func:`~sb3_agv.envs.sealed_agvs`' question, read from the fields the search measures
+        anyway instead of labelling the map again)."""
         fields, driving = self.of(config)
         return any(fields[agent][config[agent]] == self.unreached for agent in driving)
 
@@ -254,12 +256,6 @@ class _LaCAMSearch(PIBT):
             # the constraints conflict or PIBT cannot complete them: try the next set
             if config is None:
                 continue
-            # around parked AGVs: a configuration that seals a driving AGV off is a dead end, and
-            # PIBT keeps the AGVs that parked in it off their goals in this node's next ones
-            if self.seals(config):
-                sealing_configs += 1
-                self.keep_off_goals(node, config)
-                continue
             # known configuration: revisiting it helps escape dead ends; LaCAM* also
             # records the edge and passes on a cheaper cost if this way is cheaper
             known = explored.get(config)
@@ -268,6 +264,13 @@ class _LaCAMSearch(PIBT):
                 open_stack.append(known)
                 if anytime:
                     self.rewire(node, goal_node, open_stack)
+                continue
+            # around parked AGVs: a new configuration that seals a driving AGV off is a dead end,
+            # never searched, and PIBT keeps the AGVs that parked in it off their goals in this
+            # node's next ones
+            if self.seals(config):
+                sealing_configs += 1
+                self.keep_off_goals(node, config)
                 continue
             # new configuration: searched next (depth-first), with PIBT priorities updated
             child = _Node(config, self.next_priorities(node.priorities, config), node,
