@@ -64,9 +64,9 @@ class _Constraint:
 class _Node:
     """A high-level node: a configuration with its lazily expanded constraint tree."""
 
-    __slots__ = ("config", "priorities", "order", "tree", "parent", "neighbors", "g", "h", "kept_off_goals")
+    __slots__ = ("config", "priorities", "order", "tree", "parent", "neighbors", "g", "h", "fields", "kept_off_goals")
 
-    def __init__(self, config, priorities, parent, g, h):
+    def __init__(self, config, priorities, parent, g, h, fields):
         self.config: tuple[int, ...] = config
         self.priorities: list[float] = priorities
         self.order = sorted(range(len(config)), key=priorities.__getitem__, reverse=True)
@@ -75,6 +75,7 @@ class _Node:
         self.neighbors: dict[tuple[int, ...], _Node] = {}
         self.g = g
         self.h = h
+        self.fields: list = fields  # each AGV's distance field in this configuration, as PIBT reads it
         # around parked AGVs: per AGV the goal PIBT may not take from here (parking there sealed another), or FREE
         self.kept_off_goals: Optional[list[int]] = None
 
@@ -191,12 +192,12 @@ class _ParkedFields:
             self._bytes -= self._sizes.pop(old_parked)
         return cached
 
-    def seals(self, config: tuple[int, ...]) -> bool:
-        """Whether the AGVs parked in ``config`` have closed every way of a driving one to its goal
-        (:func:`~sb3_agv.envs.sealed_agvs`' question, read from the fields the search measures
-        anyway instead of labelling the map again)."""
+    def measure(self, config: tuple[int, ...]) -> tuple[list, bool]:
+        """``(fields, seals)``: every AGV's field in ``config`` and whether its parked AGVs have
+        closed every way of a driving one to its goal (:func:`~sb3_agv.envs.sealed_agvs`'
+        question, read from those fields instead of labelling the map again)."""
         fields, driving = self.of(config)
-        return any(fields[agent][config[agent]] == self.unreached for agent in driving)
+        return fields, any(fields[agent][config[agent]] == self.unreached for agent in driving)
 
 
 class _LaCAMSearch(PIBT):
@@ -209,6 +210,7 @@ class _LaCAMSearch(PIBT):
         self.n = problem.n_agents
         self.starts = problem.starts
         self.goals = problem.goals
+        self.static = dist
         self.parked_fields = _ParkedFields(problem, dist) if around_parked else None
         self.exhausted = False
         self.info: dict = {}
@@ -218,10 +220,11 @@ class _LaCAMSearch(PIBT):
         """Search until the first plan (or, anytime, until optimal or out of time); returns
         the goal node or None."""
         starts = self.starts
-        self.use_fields_of(starts)
-        root = _Node(starts, self.initial_priorities(starts), None, 0, self.heuristic(starts))
+        fields, sealed = self.measure(starts)
+        self.dist = fields  # the starts' priorities are read from them
+        root = _Node(starts, self.initial_priorities(starts), None, 0, self.heuristic(starts, fields), fields)
         explored = {starts: root}
-        open_stack = [] if self.seals(starts) else [root]
+        open_stack = [] if sealed else [root]
         goal_node: Optional[_Node] = None
         low_level_nodes = sealing_configs = 0
         first_solution_time = None
@@ -268,13 +271,14 @@ class _LaCAMSearch(PIBT):
             # around parked AGVs: a new configuration that seals a driving AGV off is a dead end,
             # never searched, and PIBT keeps the AGVs that parked in it off their goals in this
             # node's next ones
-            if self.seals(config):
+            fields, sealed = self.measure(config)
+            if sealed:
                 sealing_configs += 1
                 self.keep_off_goals(node, config)
                 continue
             # new configuration: searched next (depth-first), with PIBT priorities updated
             child = _Node(config, self.next_priorities(node.priorities, config), node,
-                          node.g + self.edge_cost(node.config, config), self.heuristic(config))
+                          node.g + self.edge_cost(node.config, config), self.heuristic(config, fields), fields)
             node.neighbors[config] = child
             explored[config] = child
             open_stack.append(child)
@@ -307,20 +311,18 @@ class _LaCAMSearch(PIBT):
         goals = self.goals
         return sum(1 for a, b, g in zip(config_from, config_to, goals) if not a == b == g)
 
-    def heuristic(self, config: tuple[int, ...]) -> int:
-        """Sum of the AGVs' distances to their goals (around its parked AGVs, with
-        ``around_parked``)."""
-        fields = self.dist if self.parked_fields is None else self.parked_fields.of(config)[0]
+    @staticmethod
+    def heuristic(config: tuple[int, ...], fields: list) -> int:
+        """Sum of the AGVs' distances to their goals on ``fields`` (:meth:`measure`'s)."""
         return sum(dist[v] for dist, v in zip(fields, config))
 
-    def use_fields_of(self, config: tuple[int, ...]) -> None:
-        """Make PIBT read the distances of ``config`` (around its parked AGVs, with ``around_parked``)."""
-        if self.parked_fields is not None:
-            self.dist = self.parked_fields.of(config)[0]
-
-    def seals(self, config: tuple[int, ...]) -> bool:
-        """Whether ``config``'s parked AGVs have closed a driving AGV's every way (with ``around_parked``)."""
-        return self.parked_fields is not None and self.parked_fields.seals(config)
+    def measure(self, config: tuple[int, ...]) -> tuple[list, bool]:
+        """``(fields, seals)``: the AGVs' distance fields in ``config`` (around its parked AGVs with
+        ``around_parked``, else the static ones) and whether its parked AGVs have closed a driving
+        AGV's every way (never on the static ones)."""
+        if self.parked_fields is None:
+            return self.static, False
+        return self.parked_fields.measure(config)
 
     def keep_off_goals(self, node: _Node, sealing: tuple[int, ...]) -> None:
         """Keep PIBT, in the configurations it completes from ``node``, from parking the AGVs that
@@ -337,8 +339,7 @@ class _LaCAMSearch(PIBT):
         """The configuration that follows ``node`` under ``constraint`` (completed by PIBT),
         or None when the constraints conflict or PIBT cannot complete them."""
         config_from = node.config
-        self.use_fields_of(config_from)
-        self.forbidden = node.kept_off_goals
+        self.dist, self.forbidden = node.fields, node.kept_off_goals
         config_to = [_FREE] * self.n
         occupied_now, occupied_next = self.occupied_now, self.occupied_next
         for agent, cell in enumerate(config_from):
