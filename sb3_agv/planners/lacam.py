@@ -168,7 +168,7 @@ class _ParkedFields:
         self._sizes: dict[tuple[int, ...], int] = {}  # parked cells -> bytes of the fields measured for them
         self._bytes = 0
 
-    def of(self, config: tuple[int, ...]) -> tuple[list, list[int]]:
+    def _of(self, config: tuple[int, ...]) -> tuple[list, list[int]]:
         """``(fields, driving)``: every AGV's field in ``config`` and the AGVs not parked in it."""
         goals = self.problem.goals
         parked = tuple(sorted(cell for cell, goal in zip(config, goals) if cell == goal))
@@ -196,7 +196,7 @@ class _ParkedFields:
         """``(fields, seals)``: every AGV's field in ``config`` and whether its parked AGVs have
         closed every way of a driving one to its goal (:func:`~sb3_agv.envs.sealed_agvs`'
         question, read from those fields instead of labelling the map again)."""
-        fields, driving = self.of(config)
+        fields, driving = self._of(config)
         return fields, any(fields[agent][config[agent]] == self.unreached for agent in driving)
 
 
