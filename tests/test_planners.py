@@ -10,6 +10,7 @@ from sb3_agv.envs import GridMap, TaskError, load_layout, make_env, read_scen, s
 from sb3_agv.envs.actions import STOP
 from sb3_agv.envs.distance import manhattan_lure, parking_traps
 from sb3_agv.planners import CBS, LaCAM, PlanningFailed, validate_paths
+from sb3_agv.planners.base import Deadline
 from sb3_agv.planners.validation import (
     EarlyArrivalError,
     EndpointError,
@@ -446,11 +447,12 @@ def test_lacam_around_parked_agvs_plans_an_unseen_congested_task_within_its_epis
     # On the static map an AGV parked in a one-cell aisle lengthens no distance, so PIBT keeps
     # leading AGVs into closed aisles: the first plan of LaCAM on this task (16 AGVs) is longer
     # than the 100-step episode. Around the parked AGVs it fits.
+    # One search each (no restarts), so that the distances alone make the difference.
     makespans = {}
     for distance_map in ("static", "parked"):
         env = make_env("congested", task="random", on_target="stay", distance_map=distance_map, max_steps=100)
         env.reset(seed=1000000)
-        planner = LaCAM(time_limit=None)  # follows the env's distance map
+        planner = LaCAM(time_limit=None, restart_after=None)  # follows the env's distance map
         plan = planner.solve(env)
         makespans[distance_map] = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay").makespan
         env.reset(seed=1000000)
@@ -460,7 +462,7 @@ def test_lacam_around_parked_agvs_plans_an_unseen_congested_task_within_its_epis
             assert planner.last_info["sealing_configs"] == 0  # on the static map it cannot tell
     assert makespans["parked"] <= 100 < makespans["static"]
     # the planner's own distance map overrides the env's
-    explicit = LaCAM(time_limit=None, distance_map="static").solve(env)
+    explicit = LaCAM(time_limit=None, distance_map="static", restart_after=None).solve(env)
     assert validate_paths(env.grid, env.starts, env.goals, explicit, on_target="stay").makespan == makespans["static"]
 
 
@@ -469,16 +471,76 @@ def test_lacam_around_parked_agvs_drops_configurations_that_seal_an_agv_in():
     # need; the search drops them (a sealed AGV can never arrive), PIBT keeps those AGVs off
     # their goals from there on, and the plan replays unchanged. Dropping alone stalled on this
     # task: the constraint tree branches on the AGVs farthest from their goals first and did not
-    # reach the parking ones within 10 s.
+    # reach the parking ones within 10 s (one search: restarts could hide that).
     env = make_env("congested", n_agents=32, task="random", on_target="stay", distance_map="parked", max_steps=100)
     env.reset(seed=1000028)
-    planner = LaCAM(time_limit=30)
+    planner = LaCAM(time_limit=30, restart_after=None)
     plan = planner.solve(env)
     cost = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay")
     assert planner.last_info["sealing_configs"] > 0
     env.reset(seed=1000028)
     info = replay(env, plan)
     assert info["success"] and info["makespan"] == cost.makespan <= 100
+
+
+def congested_32_agvs(task_seed):
+    """An unseen congested task with 32 AGVs, around parked AGVs, in a 100-step episode."""
+    env = make_env("congested", n_agents=32, task="random", on_target="stay", distance_map="parked", max_steps=100)
+    env.reset(seed=task_seed)
+    return env
+
+
+def test_lacam_restarts_until_its_plan_fits_the_episode():
+    # One search's first plan of this task takes 113 steps, past the env's 100-step episode;
+    # restarted with new tie-breaks, LaCAM finds a plan that fits.
+    env = congested_32_agvs(1000000)
+    once = LaCAM(time_limit=30, restart_after=None)
+    long_plan = once.solve(env)
+    assert validate_paths(env.grid, env.starts, env.goals, long_plan, on_target="stay").makespan > 100
+    assert once.last_info["attempts"] == 1
+    restarted = LaCAM(time_limit=30)
+    plan = restarted.solve(env)
+    cost = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay")
+    assert restarted.last_info["attempts"] >= 2 and cost.makespan <= 100
+    assert restarted.last_info["nodes_generated"] > len(plan[0])  # counted over every attempt
+    env.reset(seed=1000000)
+    info = replay(env, plan)
+    assert info["success"] and info["makespan"] == cost.makespan
+    # a bound of one's own: the first attempt's plan (the one search's) fits it
+    relaxed = LaCAM(time_limit=30, max_makespan=200)
+    assert relaxed.solve(env) == long_plan and relaxed.last_info["attempts"] == 1
+
+
+def test_lacam_restarts_a_search_that_stalls():
+    # On this task one search of 3 s finds no plan (nor of 10 s); attempts restarted after
+    # 0.5 s, 1 s, ... find one within the episode.
+    env = congested_32_agvs(1000076)
+    once = LaCAM(time_limit=3, restart_after=None)
+    with pytest.raises(PlanningFailed, match="no plan within 3 s") as failure:
+        once.solve(env)
+    assert failure.value.reason == "time_limit" and once.last_info["attempts"] == 1
+    restarted = LaCAM(time_limit=10)
+    plan = restarted.solve(env)
+    assert restarted.last_info["attempts"] >= 2
+    assert validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay").makespan <= 100
+    assert restarted.last_info["first_solution_time"] <= restarted.last_info["time"] < 10
+
+
+def test_lacam_rejects_restart_settings_it_cannot_use():
+    for restart_after in (0, -1.0, "1"):
+        with pytest.raises(ValueError, match="restart_after must be a positive number of seconds or None"):
+            LaCAM(restart_after=restart_after)
+    for max_makespan in (0, 1.5):
+        with pytest.raises(ValueError, match="max_makespan must be a positive integer or None"):
+            LaCAM(max_makespan=max_makespan)
+
+
+def test_a_deadline_split_in_parts_ends_at_the_first_of_the_two_ends():
+    whole = Deadline(100.0)
+    part = whole.within(0.01)
+    assert part.start == whole.start and part.end < whole.end
+    assert whole.within(1000.0).end == whole.end
+    assert Deadline(None).within(5.0).end is not None
 
 
 def test_lacam_around_parked_agvs_proves_a_task_sealed_from_the_start_unsolvable():

@@ -47,6 +47,9 @@ class Problem:
         distance_map: the distances the env's methods read (its
             :attr:`~sb3_agv.envs.WarehouseConfig.distance_map`; ``"static"`` for a task given
             as a grid), which :class:`~sb3_agv.planners.LaCAM` follows unless told otherwise.
+        max_steps: the env's episode length (a plan with a longer makespan fails the episode),
+            which :class:`~sb3_agv.planners.LaCAM` tries to keep its plans within; None for a task
+            given as a grid.
     """
 
     grid: GridMap
@@ -56,6 +59,7 @@ class Problem:
     successors: list[list[int]]
     stay: bool = False
     distance_map: str = "static"
+    max_steps: Optional[int] = None
 
     @property
     def n_agents(self) -> int:
@@ -85,6 +89,15 @@ class Deadline:
     def elapsed(self) -> float:
         """Seconds since the search started."""
         return time.perf_counter() - self.start
+
+    def within(self, seconds: float) -> "Deadline":
+        """A deadline ``seconds`` from now, or this one's end if that comes first; its
+        :attr:`elapsed` counts from this one's start (one part of a search split in attempts)."""
+        part = Deadline(None)
+        part.start = self.start
+        end = time.perf_counter() + seconds
+        part.end = end if self.end is None else min(end, self.end)
+        return part
 
 
 class Planner(ABC):
@@ -156,12 +169,13 @@ class Planner(ABC):
         """
 
     def _problem(self, grid_or_env, starts, goals) -> Problem:
-        on_target, distance_map = self.on_target or "nothing", "static"
+        on_target, distance_map, max_steps = self.on_target or "nothing", "static", None
         if isinstance(grid_or_env, WarehouseEnv):
             if starts is not None or goals is not None:
                 raise ValueError("pass either an env or a grid with starts and goals, not both")
             grid, task, oracle = grid_or_env.grid, grid_or_env.task, grid_or_env.oracle
             on_target, distance_map = self.on_target or grid_or_env.on_target, grid_or_env.config.distance_map
+            max_steps = grid_or_env.max_steps
             if on_target not in ONE_SHOT_ON_TARGET:
                 raise ValueError(f"planners solve one-shot tasks; this env runs on_target={on_target!r} (lifelong): "
                                  "drive it step by step with sb3_agv.planners.LifelongPIBT")
@@ -184,6 +198,7 @@ class Planner(ABC):
             successors=successors,
             stay=on_target == "stay",
             distance_map=distance_map,
+            max_steps=max_steps,
         )
 
 

@@ -31,6 +31,16 @@ seldom reaches an AGV next to its goal, whose priority is the lowest. On the sta
 PIBT leads AGVs into aisles that parked ones have closed, and the plans wander: on 100 unseen
 congested tasks with 16 AGVs, first plans of 37-238 steps (94 on average) on the static
 distances, of 28-78 (47) around the parked AGVs.
+
+LaCAM (not LaCAM*) searches in attempts, restarting with new tie-breaking randomness (Gomes et
+al., AAAI 1998: restarts cut the heavy tail of a randomised search's run time): the first
+attempt gets ``restart_after`` seconds, each next one twice the last, until one finds a
+plan within the makespan bound (an env's ``max_steps``: a longer plan fails the episode) or the
+time limit runs out, and the shortest plan found is returned. The time to a first plan and its
+length vary that much with the tie-breaks: on 100 unseen congested tasks with 32 AGVs around
+parked AGVs one search of 10 s ran out of time on 6 and planned past the 100 steps on 5;
+attempts restarted after 0.5 s, 1 s, ... solve 9 of those 11 within the episode and the
+other 89 as well.
 """
 
 from __future__ import annotations
@@ -84,6 +94,20 @@ class _Node:
         """Lower bound on the cost of a plan through this configuration."""
         return self.g + self.h
 
+    def configurations(self) -> list[tuple[int, ...]]:
+        """The configurations from the start to this one, along the parents."""
+        configs = []
+        node: Optional[_Node] = self
+        while node is not None:
+            configs.append(node.config)
+            node = node.parent
+        configs.reverse()
+        return configs
+
+
+#: Seconds of LaCAM's first attempt before it restarts (:class:`LaCAM`'s ``restart_after``).
+DEFAULT_RESTART_AFTER = 0.5
+
 
 class LaCAM(Planner):
     """LaCAM with PIBT; with ``anytime=True``, LaCAM* (see the module docstring).
@@ -102,25 +126,44 @@ class LaCAM(Planner):
             module docstring); ``"static"`` the shelves-only map's. None
             (default): the env's :attr:`~sb3_agv.envs.WarehouseConfig.distance_map` when
             :meth:`solve` gets an env, else ``"static"``.
+        restart_after: seconds of LaCAM's first attempt (default 0.5); each next attempt, with
+            tie-breaking of its own (seeded from ``seed`` and its number), gets twice the last, until one finds a plan within
+            ``max_makespan`` or the time limit runs out (see the module docstring); without a
+            time limit the first plan found is kept, whatever its length. None: one search
+            until the time limit, whose first plan is kept. LaCAM* searches once (a restart
+            would drop the graph it improves).
+        max_makespan: the longest plan LaCAM's attempts accept (steps) before they restart; the
+            shortest plan found is returned when none fits in the time limit. None (default):
+            the env's ``max_steps`` when :meth:`solve` gets an env, else any length.
 
-    :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``,
-    ``nodes_generated`` (configurations), ``low_level_nodes``, ``sealing_configs``
-    (configurations dropped because they seal an AGV off; 0 on static distances), ``optimal``
-    (LaCAM* proved its plan optimal in sum of loss), ``first_solution_time``.
+    :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``, ``attempts``
+    (searches run), over all attempts ``nodes_generated`` (configurations),
+    ``low_level_nodes`` and ``sealing_configs`` (configurations dropped because they seal an
+    AGV off; 0 on static distances), ``optimal`` (LaCAM* proved its plan optimal in sum of
+    loss), ``first_solution_time`` (seconds into the solve when the returned plan, LaCAM*'s
+    first one, was found).
 
     Raises:
-        ValueError: a ``distance_map`` other than None, ``"static"`` and ``"parked"``; at
-            :meth:`solve`, ``distance_map="parked"`` for AGVs that do not park
-            (``on_target`` other than ``"stay"``).
+        ValueError: a ``distance_map`` other than None, ``"static"`` and ``"parked"``, a
+            ``restart_after`` that is not a positive number or None, a ``max_makespan`` that
+            is not a positive integer or None; at :meth:`solve`, ``distance_map="parked"`` for
+            AGVs that do not park (``on_target`` other than ``"stay"``).
     """
 
     def __init__(self, time_limit: Optional[float] = 60.0, anytime: bool = False, seed: int = 0,
-                 on_target: Optional[str] = None, distance_map: Optional[str] = None):
+                 on_target: Optional[str] = None, distance_map: Optional[str] = None,
+                 restart_after: Optional[float] = DEFAULT_RESTART_AFTER, max_makespan: Optional[int] = None):
         super().__init__(time_limit, on_target)
         check_optional_choice("distance_map", distance_map, DISTANCE_MAPS)
+        if restart_after is not None and not (isinstance(restart_after, (int, float)) and restart_after > 0):
+            raise ValueError(f"restart_after must be a positive number of seconds or None, got {restart_after!r}")
+        if max_makespan is not None and not (isinstance(max_makespan, int) and max_makespan >= 1):
+            raise ValueError(f"max_makespan must be a positive integer or None, got {max_makespan!r}")
         self.anytime = anytime
         self.seed = seed
         self.distance_map = distance_map
+        self.restart_after = restart_after
+        self.max_makespan = max_makespan
 
     def _search(self, problem: Problem, deadline: Deadline) -> list[list[int]]:
         # PIBT's priority inheritance recurses once per pushed AGV, up to one frame per AGV.
@@ -130,21 +173,50 @@ class LaCAM(Planner):
             raise ValueError("distance_map='parked' measures distances around AGVs parked on their goals: it needs "
                              "on_target='stay'")
         around_parked = problem.stay and (self.distance_map or problem.distance_map) == "parked"
-        search = _LaCAMSearch(problem, random.Random(self.seed), around_parked)
-        goal_node = search.run(deadline, self.anytime)
-        self.last_info.update(search.info)
-        if goal_node is None:
-            if search.exhausted:
+        static = [array("q", row.tobytes()) for row in problem.distance_fields()]
+        parked_fields = _ParkedFields(problem, static) if around_parked else None  # shared by the attempts
+        restarting = not self.anytime and self.restart_after is not None
+        bound = self.max_makespan if self.max_makespan is not None else problem.max_steps
+        best: Optional[list[tuple[int, ...]]] = None
+        info = {"attempts": 0, "nodes_generated": 0, "low_level_nodes": 0, "sealing_configs": 0, "optimal": False,
+                "first_solution_time": None}
+        budget = self.restart_after
+        while True:
+            # one attempt: a search within its budget (the whole time limit without restarts)
+            search = _LaCAMSearch(problem, attempt_rng(self.seed, info["attempts"]), static, parked_fields)
+            goal_node = search.run(deadline.within(budget) if restarting else deadline, self.anytime)
+            info["attempts"] += 1
+            for counter in ("nodes_generated", "low_level_nodes", "sealing_configs"):
+                info[counter] += search.info[counter]
+            if goal_node is None and search.exhausted:
+                self.last_info.update(info)
                 raise PlanningFailed("unsolvable", "LaCAM explored every reachable configuration: no plan exists")
+            if goal_node is not None:
+                configs = goal_node.configurations()
+                if best is None or len(configs) < len(best):
+                    best = configs
+                    info.update(optimal=search.info["optimal"], first_solution_time=search.info["first_solution_time"])
+                # a plan within the bound, or restarting is over: keep the shortest
+                if not restarting or bound is None or len(configs) - 1 <= bound or deadline.end is None:
+                    break
+            if deadline.expired:
+                break
+            budget *= 2
+        self.last_info.update(info)
+        if best is None:
             raise PlanningFailed("time_limit", f"LaCAM found no plan within {self.time_limit} s "
-                                               f"({search.info['nodes_generated']} configurations)")
-        configs = []
-        node = goal_node
-        while node is not None:
-            configs.append(node.config)
-            node = node.parent
-        configs.reverse()
-        return [list(path) for path in zip(*configs)]
+                                               f"({info['nodes_generated']} configurations, {info['attempts']} "
+                                               f"attempt{'s' if info['attempts'] > 1 else ''})")
+        return [list(path) for path in zip(*best)]
+
+
+def attempt_rng(seed: int, attempt: int) -> random.Random:
+    """The tie-breaking randomness of LaCAM's attempt ``attempt`` (0, 1, ...): ``seed``'s own for
+    the first, for the others a seed spawned from ``(seed, attempt)``, so that what an attempt
+    does depends on its number alone and not on how far the ones before it got in their time."""
+    if attempt == 0:
+        return random.Random(seed)
+    return random.Random(int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0]))
 
 
 #: Bytes of the distance fields round parked AGVs that one search keeps (the fields of
@@ -201,17 +273,18 @@ class _ParkedFields:
 
 
 class _LaCAMSearch(PIBT):
-    """The state of one LaCAM search (PIBT is its configuration generator); with
-    ``around_parked``, on the distances around each configuration's parked AGVs."""
+    """The state of one LaCAM search (PIBT is its configuration generator): on the ``static``
+    distance fields (PIBT's form, per AGV), or with ``parked_fields`` on the distances around
+    each configuration's parked AGVs."""
 
-    def __init__(self, problem: Problem, rng: random.Random, around_parked: bool = False):
-        dist = [array("q", row.tobytes()) for row in problem.distance_fields()]
-        super().__init__(problem.successors, dist, list(problem.goals), problem.stay, rng)
+    def __init__(self, problem: Problem, rng: random.Random, static: list,
+                 parked_fields: Optional[_ParkedFields] = None):
+        super().__init__(problem.successors, static, list(problem.goals), problem.stay, rng)
         self.n = problem.n_agents
         self.starts = problem.starts
         self.goals = problem.goals
-        self.static = dist
-        self.parked_fields = _ParkedFields(problem, dist) if around_parked else None
+        self.static = static
+        self.parked_fields = parked_fields
         self.exhausted = False
         self.info: dict = {}
 
