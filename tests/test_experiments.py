@@ -40,6 +40,7 @@ from sb3_agv.experiments import (
 )
 from sb3_agv.experiments.plans import (
     LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP,
+    LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP,
     MEASURED_EPISODES,
     RANDOM_TASK_RUN_CPU_SECONDS,
     RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP,
@@ -315,8 +316,8 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(random_tasks["cbs"]) == pytest.approx(100 * 100 * (16 + 32) * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["planner"])
     assert run_cpu_seconds(random_tasks["cbs"]) > run_cpu_seconds(random_tasks["astar-greedy"]) > run_cpu_seconds(
         random_tasks["pibt"]) > run_cpu_seconds(RunSpec("congested", "cbs", 0, 0))
-    # LaCAM costs the planner rate on the static distances, its own around the parked AGVs
-    assert run_cpu_seconds(random_tasks["lacam"]) == run_cpu_seconds(random_tasks["cbs"])
+    # LaCAM costs rates of its own on the static distances and around the parked AGVs
+    assert run_cpu_seconds(random_tasks["lacam"]) == pytest.approx(100 * 100 * (16 + 32) * LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP)
     around = {method: replace(run, env_kwargs={**run.env_kwargs, "distance_map": "parked"})
               for method, run in random_tasks.items()}
     assert run_cpu_seconds(around["lacam"]) == pytest.approx(100 * 100 * (16 + 32) * LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP)

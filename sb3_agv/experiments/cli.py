@@ -297,8 +297,8 @@ def _print_estimate(console: Console, planned, workers: int) -> None:
                       f"{format_duration(wall)} wall time with {workers} workers on {available_cores()} cores")
     console.print("(H:MM:SS, from the per-run costs in sb3_agv.experiments.plans.RUN_CPU_SECONDS (trained on random "
                   "tasks RANDOM_TASK_RUN_CPU_SECONDS; both scaled to the fleet), for untrained random-task runs "
-                  "RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP (LaCAM around parked AGVs "
-                  "LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP), for shielded tests SHIELDED_TEST_SECONDS_PER_AGV_STEP, "
+                  "RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP (LaCAM LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP, around parked "
+                  "AGVs LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP), for shielded tests SHIELDED_TEST_SECONDS_PER_AGV_STEP, "
                   "and for lifelong runs LIFELONG_RUN_CPU_SECONDS and LIFELONG_TEST_SECONDS_PER_AGV_STEP, measured)")
 
 

@@ -196,18 +196,25 @@ LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
 #: models there 126-152 s with 32 and 252-320 s with 64, through the shield too (2,553 s for the
 #: three runs' four tests each, estimated at 3,871 s); the congested root's PIBT, CBS and LaCAM
 #: there with 32 and 64 AGVs 334-364 s a PIBT seed, 1,286 s and 582 s (about 2,900 s in all,
-#: estimated at 7,516 s). LaCAM around the parked AGVs has a rate of its own (below).
+#: estimated at 7,516 s). LaCAM has rates of its own (below).
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
     {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
 )
 #: CPU seconds per AGV-step of LaCAM's random-task tests around the parked AGVs
 #: (``distance_map="parked"``, whose search reads the distances round them and seldom runs into
 #: its limit), over the same bound: the runs of docs/results/random_tasks_guided/parked/runs made
-#: again (2026-12-24, one per core) took 499 s for large's six tests (16 and 32 AGVs, the
-#: warehouse with 32 and 64, congested with 16 and 32) and 465 s for congested's four, 64 and 67
-#: us per AGV-step (the planner rate estimated 3,912 s and 3,466 s); 7 s for 100 congested tasks
-#: with 16 AGVs, 79 s with 32.
-LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP = 70e-6
+#: again with the restarts (2026-12-24, one per core) took 566 s for large's six tests (16 and 32
+#: AGVs, the warehouse with 32 and 64, congested with 16 and 32) and 553 s for congested's four,
+#: 72 and 78 us per AGV-step (before the restarts 499 s and 465 s); 7 s for 100 congested tasks
+#: with 16 AGVs, 53 s with 32.
+LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP = 75e-6
+#: CPU seconds per AGV-step of LaCAM's random-task tests on the static distances, over the same
+#: bound: its plans there often run past the episode, and a task no attempt plans within it takes
+#: the whole time limit (:class:`~sb3_agv.planners.LaCAM` restarts until one fits). The LaCAM runs
+#: of docs/results/random_tasks/runs made again with the restarts (2026-12-24, one per core):
+#: simple 5 s, complex 25 s, large 475 s, congested 1,030 s for 150,000, 150,000, 480,000 and
+#: 480,000 AGV-steps, 1.2 ms per AGV-step over the four (the planner rate estimated 630 s).
+LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP = 1.2e-3
 #: CPU seconds per AGV-step of a one-shot test through the PIBT shield, env step included, from
 #: ``python benchmarks/bench_shield.py`` (the shielded control; 2026-12-24, beside two other
 #: processes on the two cores): 82 us on congested with 16 AGVs, 64 us with 32, 148 us on the
@@ -451,10 +458,13 @@ def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:
 
 def test_seconds_per_agent_step(spec: RunSpec) -> float:
     """CPU seconds per AGV-step of a random-task run's tests as its method makes them (not through
-    the shield): :data:`LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP` for LaCAM around the parked
-    AGVs, else its method kind's :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
-    if spec.method == "lacam" and spec.env_kwargs.get("distance_map") == "parked":
-        return LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP
+    the shield): LaCAM's own, :data:`LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP` around the
+    parked AGVs and :data:`LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP` on the static distances, else
+    its method kind's :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
+    if spec.method == "lacam":
+        if spec.env_kwargs.get("distance_map") == "parked":
+            return LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP
+        return LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP
     return RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind]
 
 

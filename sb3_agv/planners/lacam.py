@@ -39,8 +39,8 @@ plan within the makespan bound (an env's ``max_steps``: a longer plan fails the 
 time limit runs out, and the shortest plan found is returned. The time to a first plan and its
 length vary that much with the tie-breaks: on 100 unseen congested tasks with 32 AGVs around
 parked AGVs one search of 10 s ran out of time on 6 and planned past the 100 steps on 5;
-attempts restarted after 0.5 s, 1 s, ... solve 9 of those 11 within the episode and the
-other 89 as well.
+attempts restarted after 0.5 s, 1 s, ... plan 99 of the 100 within the episode, in 53 s of
+wall for the 100 instead of 77 s.
 """
 
 from __future__ import annotations
