@@ -526,6 +526,29 @@ def test_lacam_restarts_a_search_that_stalls():
     assert restarted.last_info["first_solution_time"] <= restarted.last_info["time"] < 10
 
 
+def test_lacam_restarts_for_a_shorter_plan_when_asked_one():
+    # The paper's congested task: the first plan takes 29 steps; asked for CBS's optimal makespan
+    # (13, also the longest distance of an AGV to its goal), the restarts find such a plan.
+    env = make_env("congested", on_target="stay", max_steps=100)
+    env.reset()
+    first = LaCAM(restart_after=None).solve(env)
+    assert validate_paths(env.grid, env.starts, env.goals, first, on_target="stay").makespan == 29
+    planner = LaCAM(time_limit=30, max_makespan=13)
+    plan = planner.solve(env)
+    assert validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay").makespan == 13
+    assert planner.last_info["attempts"] >= 2
+
+
+def test_lacam_keeps_its_first_plan_when_no_plan_can_fit_the_episode():
+    # simple's AGVs need up to 22 steps: a 5-step episode can hold no plan, so nothing restarts
+    env = make_env("simple", on_target="stay", max_steps=5)
+    env.reset()
+    planner = LaCAM(time_limit=30)
+    plan = planner.solve(env)
+    assert validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay").makespan == 22
+    assert planner.last_info["attempts"] == 1 and planner.last_info["time"] < 5
+
+
 def test_lacam_rejects_restart_settings_it_cannot_use():
     for restart_after in (0, -1.0, "1"):
         with pytest.raises(ValueError, match="restart_after must be a positive number of seconds or None"):

@@ -134,7 +134,8 @@ class LaCAM(Planner):
             would drop the graph it improves).
         max_makespan: the longest plan LaCAM's attempts accept (steps) before they restart; the
             shortest plan found is returned when none fits in the time limit. None (default):
-            the env's ``max_steps`` when :meth:`solve` gets an env, else any length.
+            the env's ``max_steps`` when :meth:`solve` gets an env, else any length. A bound
+            below an AGV's distance to its goal, which no plan meets, restarts nothing.
 
     :attr:`last_info` after a solve: ``time``, ``makespan``, ``sum_of_costs``, ``attempts``
     (searches run), over all attempts ``nodes_generated`` (configurations),
@@ -177,6 +178,8 @@ class LaCAM(Planner):
         parked_fields = _ParkedFields(problem, static) if around_parked else None  # shared by the attempts
         restarting = not self.anytime and self.restart_after is not None
         bound = self.max_makespan if self.max_makespan is not None else problem.max_steps
+        if bound is not None and max(dist[v] for dist, v in zip(static, problem.starts)) > bound:
+            bound = None  # shorter than the longest way of an AGV to its goal: no plan meets it
         best: Optional[list[tuple[int, ...]]] = None
         info = {"attempts": 0, "nodes_generated": 0, "low_level_nodes": 0, "sealing_configs": 0, "optimal": False,
                 "first_solution_time": None}
