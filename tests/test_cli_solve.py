@@ -33,6 +33,19 @@ def test_solve_with_lacam_star_writes_the_routes_picture(tmp_path, capsys):
     assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_solve_with_lacam_restarts_for_a_makespan_or_searches_once(capsys):
+    def makespan(argv):
+        assert main(["solve", "--layout", "congested", "--planner", "lacam", *argv]) == 0
+        row = next(line for line in capsys.readouterr().out.splitlines() if "│ LaCAM" in line)
+        return int(row.split("│")[4])
+
+    assert makespan([]) == 24  # within the env's 39 steps: the first plan
+    assert makespan(["--max-makespan", "13"]) == 13  # restarted until it fits
+    assert makespan(["--max-makespan", "13", "--no-restarts"]) == 24
+    assert main(["solve", "--layout", "congested", "--planner", "lacam", "--max-makespan", "0"]) == 2
+    assert "max_makespan must be a positive integer" in capsys.readouterr().out
+
+
 def test_solve_a_subset_of_the_agvs(capsys):
     assert main(["solve", "--layout", "large", "--agents", "3", "--planner", "cbs"]) == 0
     assert "(3 AGVs)" in capsys.readouterr().out

@@ -4,6 +4,7 @@ Examples::
 
     sb3-agv solve --layout congested --planner cbs
     sb3-agv solve --layout large --planner lacam --anytime --time-limit 5 --plot routes.png
+    sb3-agv solve --layout congested --planner lacam --max-makespan 13
     sb3-agv evaluate astar_qmix_large.zip --layout large --episodes 5
     sb3-agv evaluate astar-greedy --layout simple --episodes 5 --on-target finish
     sb3-agv evaluate astar_qmix_congested.zip --layout congested --on-target stay --distance-map parked --eta 10
@@ -47,6 +48,10 @@ def register(subparsers) -> None:
     solve.add_argument("--planner", choices=PLANNER_METHODS, default="cbs", help="CBS (optimal) or LaCAM (default: cbs)")
     solve.add_argument("--time-limit", type=float, default=60.0, help="seconds the planner may search (default 60)")
     solve.add_argument("--anytime", action="store_true", help="LaCAM*: improve the plan until the time limit")
+    solve.add_argument("--max-makespan", type=int, default=None, metavar="STEPS",
+                       help="LaCAM: restart until a plan takes at most this many steps (default: the env's max steps)")
+    solve.add_argument("--no-restarts", action="store_true",
+                       help="LaCAM: one search until the time limit, whose first plan is kept")
     solve.add_argument("--plot", type=Path, default=None, metavar="PNG", help="write the routes as a picture")
     solve.set_defaults(func=solve_command)
 
@@ -198,10 +203,16 @@ def _env_from_arguments(args: argparse.Namespace):
 def solve_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv solve``; exit status 1 when the planner fails, 2 on bad input."""
     from sb3_agv.planners import PlanningFailed, make_planner, validate_paths
+    from sb3_agv.planners.lacam import DEFAULT_RESTART_AFTER
 
     console = Console()
-    anytime = args.anytime and args.planner == "lacam"  # LaCAM*; CBS has no anytime mode and ignores the flag
-    options = {"time_limit": args.time_limit, **({"anytime": True} if anytime else {})}
+    # LaCAM's own options; CBS has no anytime mode nor restarts and ignores those flags
+    lacam = args.planner == "lacam"
+    anytime = args.anytime and lacam
+    options = {"time_limit": args.time_limit}
+    if lacam:
+        options.update(anytime=args.anytime, max_makespan=args.max_makespan,
+                       restart_after=None if args.no_restarts else DEFAULT_RESTART_AFTER)
     try:
         env = _env_from_arguments(args)
         planner = make_planner(args.planner, **options)
