@@ -127,11 +127,11 @@ class LaCAM(Planner):
             (default): the env's :attr:`~sb3_agv.envs.WarehouseConfig.distance_map` when
             :meth:`solve` gets an env, else ``"static"``.
         restart_after: seconds of LaCAM's first attempt (default 0.5); each next attempt, with
-            tie-breaking of its own (seeded from ``seed`` and its number), gets twice the last, until one finds a plan within
-            ``max_makespan`` or the time limit runs out (see the module docstring); without a
-            time limit the first plan found is kept, whatever its length. None: one search
-            until the time limit, whose first plan is kept. LaCAM* searches once (a restart
-            would drop the graph it improves).
+            tie-breaking of its own (seeded from ``seed`` and its number), gets twice the last,
+            until one finds a plan within ``max_makespan`` or the time limit runs out (see the
+            module docstring); without a time limit the first plan found is kept, whatever its
+            length. None: one search until the time limit, whose first plan is kept. LaCAM*
+            searches once (a restart would drop the graph it improves).
         max_makespan: the longest plan LaCAM's attempts accept (steps) before they restart; the
             shortest plan found is returned when none fits in the time limit. None (default):
             the env's ``max_steps`` when :meth:`solve` gets an env, else any length. A bound
@@ -186,7 +186,7 @@ class LaCAM(Planner):
         budget = self.restart_after
         while True:
             # one attempt: a search within its budget (the whole time limit without restarts)
-            search = _LaCAMSearch(problem, attempt_rng(self.seed, info["attempts"]), static, parked_fields)
+            search = _LaCAMSearch(problem, _attempt_rng(self.seed, info["attempts"]), static, parked_fields)
             goal_node = search.run(deadline.within(budget) if restarting else deadline, self.anytime)
             info["attempts"] += 1
             for counter in ("nodes_generated", "low_level_nodes", "sealing_configs"):
@@ -213,7 +213,7 @@ class LaCAM(Planner):
         return [list(path) for path in zip(*best)]
 
 
-def attempt_rng(seed: int, attempt: int) -> random.Random:
+def _attempt_rng(seed: int, attempt: int) -> random.Random:
     """The tie-breaking randomness of LaCAM's attempt ``attempt`` (0, 1, ...): ``seed``'s own for
     the first, for the others a seed spawned from ``(seed, attempt)``, so that what an attempt
     does depends on its number alone and not on how far the ones before it got in their time."""
