@@ -466,14 +466,20 @@ def test_lacam_around_parked_agvs_plans_an_unseen_congested_task_within_its_epis
     assert validate_paths(env.grid, env.starts, env.goals, explicit, on_target="stay").makespan == makespans["static"]
 
 
+def congested_32_agvs(task_seed):
+    """An unseen congested task with 32 AGVs, around parked AGVs, in a 100-step episode."""
+    env = make_env("congested", n_agents=32, task="random", on_target="stay", distance_map="parked", max_steps=100)
+    env.reset(seed=task_seed)
+    return env
+
+
 def test_lacam_around_parked_agvs_drops_configurations_that_seal_an_agv_in():
     # 32 AGVs on congested: PIBT's next configurations park AGVs in aisles that others still
     # need; the search drops them (a sealed AGV can never arrive), PIBT keeps those AGVs off
     # their goals from there on, and the plan replays unchanged. Dropping alone stalled on this
     # task: the constraint tree branches on the AGVs farthest from their goals first and did not
     # reach the parking ones within 10 s (one search: restarts could hide that).
-    env = make_env("congested", n_agents=32, task="random", on_target="stay", distance_map="parked", max_steps=100)
-    env.reset(seed=1000028)
+    env = congested_32_agvs(1000028)
     planner = LaCAM(time_limit=30, restart_after=None)
     plan = planner.solve(env)
     cost = validate_paths(env.grid, env.starts, env.goals, plan, on_target="stay")
@@ -481,13 +487,6 @@ def test_lacam_around_parked_agvs_drops_configurations_that_seal_an_agv_in():
     env.reset(seed=1000028)
     info = replay(env, plan)
     assert info["success"] and info["makespan"] == cost.makespan <= 100
-
-
-def congested_32_agvs(task_seed):
-    """An unseen congested task with 32 AGVs, around parked AGVs, in a 100-step episode."""
-    env = make_env("congested", n_agents=32, task="random", on_target="stay", distance_map="parked", max_steps=100)
-    env.reset(seed=task_seed)
-    return env
 
 
 def test_lacam_restarts_until_its_plan_fits_the_episode():

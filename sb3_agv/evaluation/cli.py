@@ -203,7 +203,6 @@ def _env_from_arguments(args: argparse.Namespace):
 def solve_command(args: argparse.Namespace) -> int:
     """Run ``sb3-agv solve``; exit status 1 when the planner fails, 2 on bad input."""
     from sb3_agv.planners import PlanningFailed, make_planner, validate_paths
-    from sb3_agv.planners.lacam import DEFAULT_RESTART_AFTER
 
     console = Console()
     # LaCAM's own options; CBS has no anytime mode nor restarts and ignores those flags
@@ -211,8 +210,8 @@ def solve_command(args: argparse.Namespace) -> int:
     anytime = args.anytime and lacam
     options = {"time_limit": args.time_limit}
     if lacam:
-        options.update(anytime=args.anytime, max_makespan=args.max_makespan,
-                       restart_after=None if args.no_restarts else DEFAULT_RESTART_AFTER)
+        options.update(anytime=anytime, max_makespan=args.max_makespan,
+                       **({"restart_after": None} if args.no_restarts else {}))
     try:
         env = _env_from_arguments(args)
         planner = make_planner(args.planner, **options)

@@ -177,9 +177,13 @@ class LaCAM(Planner):
         static = [array("q", row.tobytes()) for row in problem.distance_fields()]
         parked_fields = _ParkedFields(problem, static) if around_parked else None  # shared by the attempts
         restarting = not self.anytime and self.restart_after is not None
+        # the longest plan an attempt keeps; None: the first plan ends the search (no restarts, no
+        # time limit to restart within, or a bound below an AGV's distance to its goal, which no
+        # plan meets)
         bound = self.max_makespan if self.max_makespan is not None else problem.max_steps
-        if bound is not None and max(dist[v] for dist, v in zip(static, problem.starts)) > bound:
-            bound = None  # shorter than the longest way of an AGV to its goal: no plan meets it
+        if (not restarting or deadline.end is None
+                or (bound is not None and max(dist[v] for dist, v in zip(static, problem.starts)) > bound)):
+            bound = None
         best: Optional[list[tuple[int, ...]]] = None
         info = {"attempts": 0, "nodes_generated": 0, "low_level_nodes": 0, "sealing_configs": 0, "optimal": False,
                 "first_solution_time": None}
@@ -199,8 +203,7 @@ class LaCAM(Planner):
                 if best is None or len(configs) < len(best):
                     best = configs
                     info.update(optimal=search.info["optimal"], first_solution_time=search.info["first_solution_time"])
-                # a plan within the bound, or restarting is over: keep the shortest
-                if not restarting or bound is None or len(configs) - 1 <= bound or deadline.end is None:
+                if bound is None or len(configs) - 1 <= bound:
                     break
             if deadline.expired:
                 break
