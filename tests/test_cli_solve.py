@@ -96,6 +96,19 @@ def test_evaluate_the_no_learning_control_by_name(capsys):
     assert "LaCAM" in capsys.readouterr().out
 
 
+def test_evaluate_builds_the_planner_from_the_planner_options(capsys):
+    def path_length(argv):
+        assert main(["evaluate", "lacam", "--layout", "congested", *argv]) == 0
+        return next(line for line in capsys.readouterr().out.splitlines() if "Path length" in line)
+
+    # as sb3-agv solve: 24 steps within the env's 39, 13 when asked for, 24 again with one search
+    assert "24.0 ± 0.0" in path_length([])
+    assert "13.0 ± 0.0" in path_length(["--max-makespan", "13", "--time-limit", "30"])
+    assert "24.0 ± 0.0" in path_length(["--max-makespan", "13", "--no-restarts"])
+    assert main(["evaluate", "astar-greedy", "--layout", "simple", "--time-limit", "5"]) == 2
+    assert "astar-greedy is not one" in capsys.readouterr().out
+
+
 def test_evaluate_on_the_parked_distance_map(capsys):
     # The control fails large with seed 2 on the static map (an AGV waits behind a parked one).
     argv = ["evaluate", "astar-greedy", "--layout", "large", "--on-target", "stay", "--seed", "2"]

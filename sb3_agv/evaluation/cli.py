@@ -12,6 +12,7 @@ Examples::
     sb3-agv evaluate astar_qmix_random.zip --layout congested --task random --on-target stay --distance-map parked --eta 10 --epsilon 0.05
     sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --standoff-patience 6
     sb3-agv evaluate astar-greedy --layout congested --task random --on-target stay --distance-map parked --max-steps 100 --pibt-shield
+    sb3-agv evaluate lacam --layout congested --agents 32 --task random --on-target stay --distance-map parked --max-steps 100 --episodes 100 --seed 1000000 --time-limit 10
     sb3-agv evaluate pibt --layout warehouse-10-20-10-2-1 --agents 64 --task random --on-target stay --distance-map parked --max-steps 500
     sb3-agv lifelong pibt astar-greedy --layout warehouse-10-20-10-2-1 --agents 16 32 64 --steps 500
     sb3-agv lifelong pibt astar-greedy --layout large --agents 32 --steps 300 --standoff-patience 6
@@ -46,12 +47,7 @@ def register(subparsers) -> None:
     )
     _add_layout_arguments(solve)
     solve.add_argument("--planner", choices=PLANNER_METHODS, default="cbs", help="CBS (optimal) or LaCAM (default: cbs)")
-    solve.add_argument("--time-limit", type=float, default=60.0, help="seconds the planner may search (default 60)")
-    solve.add_argument("--anytime", action="store_true", help="LaCAM*: improve the plan until the time limit")
-    solve.add_argument("--max-makespan", type=int, default=None, metavar="STEPS",
-                       help="LaCAM: restart until a plan takes at most this many steps (default: the env's max steps)")
-    solve.add_argument("--no-restarts", action="store_true",
-                       help="LaCAM: one search until the time limit, whose first plan is kept")
+    _add_planner_arguments(solve)
     solve.add_argument("--plot", type=Path, default=None, metavar="PNG", help="write the routes as a picture")
     solve.set_defaults(func=solve_command)
 
@@ -95,6 +91,7 @@ def register(subparsers) -> None:
     evaluate.add_argument("--seal-guard", action="store_true",
                           help="with --pibt-shield and --on-target stay: keep an AGV off its goal while parking there "
                                "would close the last way of another AGV to its goal (default: off)")
+    _add_planner_arguments(evaluate, "for a planner: ")
     evaluate.add_argument("--json", type=Path, default=None,
                           help="also write the results, every episode's included, to this JSON file")
     evaluate.set_defaults(func=evaluate_command)
@@ -136,6 +133,35 @@ def register(subparsers) -> None:
                                "getting closer to its goal than before (AGVs that shuttle back and forth); default: "
                                "no such limit")
     lifelong.set_defaults(func=lifelong_command)
+
+
+def _add_planner_arguments(parser: argparse.ArgumentParser, scope: str = "") -> None:
+    """The planners' options: ``--time-limit`` (CBS and LaCAM) and LaCAM's ``--anytime``,
+    ``--max-makespan`` and ``--no-restarts``; ``scope`` starts each help text."""
+    parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                        help=f"{scope}seconds the planner may search per task (default: the planner's, 60; the "
+                             "random-task sweep gives 10)")
+    parser.add_argument("--anytime", action="store_true", help=f"{scope}LaCAM*: improve the plan until the time limit")
+    parser.add_argument("--max-makespan", type=int, default=None, metavar="STEPS",
+                        help=f"{scope}LaCAM: restart until a plan takes at most this many steps (default: the env's "
+                             "max steps)")
+    parser.add_argument("--no-restarts", action="store_true",
+                        help=f"{scope}LaCAM: one search until the time limit, whose first plan is kept")
+
+
+def _planner_options(args: argparse.Namespace, planner: str) -> dict:
+    """The constructor arguments of ``planner`` that the planner options give (the planner's own
+    defaults for the rest); CBS has no anytime mode nor restarts and ignores LaCAM's options."""
+    options = {} if args.time_limit is None else {"time_limit": args.time_limit}
+    if planner == "lacam":
+        options.update(anytime=args.anytime, max_makespan=args.max_makespan,
+                       **({"restart_after": None} if args.no_restarts else {}))
+    return options
+
+
+def _planner_options_given(args: argparse.Namespace) -> bool:
+    """Whether any planner option was given on the command line."""
+    return args.time_limit is not None or args.anytime or args.max_makespan is not None or args.no_restarts
 
 
 def _add_method_seed_argument(parser: argparse.ArgumentParser, sweep_note: str) -> None:
@@ -205,16 +231,10 @@ def solve_command(args: argparse.Namespace) -> int:
     from sb3_agv.planners import PlanningFailed, make_planner, validate_paths
 
     console = Console()
-    # LaCAM's own options; CBS has no anytime mode nor restarts and ignores those flags
-    lacam = args.planner == "lacam"
-    anytime = args.anytime and lacam
-    options = {"time_limit": args.time_limit}
-    if lacam:
-        options.update(anytime=anytime, max_makespan=args.max_makespan,
-                       **({"restart_after": None} if args.no_restarts else {}))
+    anytime = args.anytime and args.planner == "lacam"
     try:
         env = _env_from_arguments(args)
-        planner = make_planner(args.planner, **options)
+        planner = make_planner(args.planner, **_planner_options(args, args.planner))
     except ValueError as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
         return 2
@@ -254,7 +274,11 @@ def evaluate_command(args: argparse.Namespace) -> int:
         loaded = None if _names_a_built_in(args.model) else _load_model_file(args.model)
         _note_training_shield(console, args.model, loaded, args.pibt_shield)
         method_seed = _method_seed(args)
-        method, name, title = _method_to_evaluate(args.model, env, method_seed, args.eta, loaded)
+        if _planner_options_given(args) and args.model not in PLANNER_METHODS:
+            raise ValueError(f"--time-limit, --anytime, --max-makespan and --no-restarts set a planner "
+                             f"({', '.join(PLANNER_METHODS)}); {args.model} is not one")
+        method, name, title = _method_to_evaluate(args.model, env, method_seed, args.eta, loaded,
+                                                  _planner_options(args, args.model))
         method, suffix = _with_stuck_agv_help(method, env, method_seed, args.standoff_patience, args.pibt_shield,
                                               args.progress_patience, args.seal_guard)
         title += suffix
@@ -373,12 +397,14 @@ def _load_model_file(model: str):
     return load_model(model)
 
 
-def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None, loaded=None):
+def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None, loaded=None,
+                        planner_options: Optional[dict] = None):
     """``(method, name in the table, title)`` for ``sb3-agv evaluate MODEL_OR_METHOD``: a
-    registered control or planner by name, otherwise a saved model file (a QMIX / VDN model
-    acts through :meth:`~sb3_agv.QMIX.policy_for` on ``env``'s map and fleet; ``eta``, when
-    given, replaces a guided model's weight of G). ``loaded``: the file's model, when the caller
-    has loaded it already (:func:`_load_model_file`).
+    registered control or planner by name (the planner built with ``planner_options``, default
+    its own defaults), otherwise a saved model file (a QMIX / VDN model acts through
+    :meth:`~sb3_agv.QMIX.policy_for` on ``env``'s map and fleet; ``eta``, when given, replaces a
+    guided model's weight of G). ``loaded``: the file's model, when the caller has loaded it
+    already (:func:`_load_model_file`).
 
     Raises:
         ValueError: a learned method's name (it needs its trained model file), a file that is
@@ -396,7 +422,7 @@ def _method_to_evaluate(model: str, env, seed: int, eta: Optional[float] = None,
         elif model in STEP_PLANNER_METHODS:
             method = make_step_planner(model, env, seed=seed)
         else:
-            method = make_planner(model)
+            method = make_planner(model, **(planner_options or {}))
         return method, METHODS[model].label, model
     loaded = _load_model_file(model) if loaded is None else loaded
     if eta is not None:
