@@ -59,13 +59,6 @@ class Method:
         return self.kind == "learned"
 
     @property
-    def drives_any_fleet(self) -> bool:
-        """True for a method that can drive another fleet size than the one it trained with (or
-        never trained with): every method but MAPPO, whose input holds agent ids and whose
-        critic the whole fleet's state."""
-        return self.algorithm != "MAPPO"
-
-    @property
     def seeded(self) -> bool:
         """True for a method whose result depends on its seed, so a sweep runs it per seed
         (learned methods and controls; planners are deterministic on a fixed task)."""

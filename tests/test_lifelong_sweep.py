@@ -89,10 +89,7 @@ def test_lifelong_runs_refuse_what_cannot_run_there():
         RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_progress_patience=8)
     with pytest.raises(ValueError, match="must be >= 1"):
         RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=lifelong, test_progress_patience=0)
-    with pytest.raises(ValueError, match="MAPPO drives only the fleet it trained with"):
-        RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5, 10))
-    assert get_plan("lifelong").runs(["simple"], ["mappo"], [0])[0].lifelong_fleets == (5,)  # the plan tests it alone
-    assert RunSpec("simple", "mappo", 0, 4, env_kwargs=lifelong, test_fleets=(5,)).lifelong_fleets == (5,)
+    assert get_plan("lifelong").runs(["simple"], ["mappo"], [0])[0].lifelong_fleets == (5, 10, 20)  # any fleet
     with pytest.raises(ValueError, match="must be >= 1"):
         RunSpec("simple", "pibt", 0, 0, env_kwargs=lifelong, test_steps=0)
     with pytest.raises(ValueError, match="a step planner drives fleets that stay on the map"):

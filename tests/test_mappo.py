@@ -326,10 +326,30 @@ def test_act_follows_the_fleet_policy_protocol():
     assert actions.dtype == np.int64 and actions.shape == (2,)
     assert scores is None and hidden is None
     np.testing.assert_array_equal(model.act(observations, env.state())[0], actions)  # deterministic
-    with pytest.raises(ValueError, match="observations"):
+    with pytest.raises(ValueError, match="observations must have shape"):
         model.act(observations[:1], env.state())
-    with pytest.raises(ValueError, match="env_state"):
-        model.act(observations, env.state()[:-1])
+
+
+def test_policy_for_drives_another_fleet_on_another_map():
+    from sb3_agv.evaluation import evaluate
+
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    model.learn(total_timesteps=256)
+    env = room_env()
+    observations, _ = env.reset()
+    stacked = np.stack([observations[agent] for agent in env.possible_agents])
+    np.testing.assert_array_equal(model.policy_for(env).act(stacked)[0], model.act(stacked, env.state())[0])
+    # Five AGVs on simple: each one's action is the one its observation gets in the trained fleet.
+    bigger = make_env("simple", n_agents=5)
+    observations, _ = bigger.reset()
+    rows = np.stack([observations[agent] for agent in bigger.possible_agents])
+    actions, scores, hidden = model.policy_for(bigger).act(rows, bigger.state())
+    assert actions.shape == (5,) and scores is None and hidden is None
+    assert actions.tolist() == [int(model.act(np.stack([row, row]))[0][0]) for row in rows]
+    result = evaluate(model.policy_for(bigger), bigger, n_episodes=1)
+    assert result.n_agents == 5 and result.executed_collisions == 0
+    with pytest.raises(ValueError, match="observation='guided'"):
+        model.policy_for(room_env(observation="guided"))
 
 
 @pytest.mark.parametrize("on_target", ["nothing", "finish", "stay"])

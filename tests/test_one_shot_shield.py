@@ -14,7 +14,7 @@ from random_worlds import random_grid
 from sb3_agv.cli import main
 from sb3_agv.envs import GridMap, make_env
 from sb3_agv.envs.actions import DOWN, RIGHT, STOP
-from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate
+from sb3_agv.evaluation import AStarGreedyPolicy, PIBTShield, RandomPolicy, evaluate, load_model
 from sb3_agv.experiments.eta_selection import select_eta_below
 from sb3_agv.experiments.plans import (
     RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP,
@@ -275,10 +275,10 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
 
 
 # ------------------------------------------------------------------ the tests with other fleets of one-shot sweeps
-def test_the_random_task_plan_tests_every_fleet_but_mappo_with_twice_its_agvs():
+def test_the_random_task_plan_tests_every_fleet_with_twice_its_agvs():
     runs = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
     assert {method: run.test_fleets for method, run in runs.items()} == {
-        "astar-qmix": (32,), "mappo": (), "cbs": (32,), "lacam": (32,), "pibt": (32,), "astar-greedy": (32,)}
+        "astar-qmix": (32,), "mappo": (32,), "cbs": (32,), "lacam": (32,), "pibt": (32,), "astar-greedy": (32,)}
     assert runs["astar-qmix"].one_shot_tests == (("congested", 16, False), ("congested", 16, True),
                                                  ("congested", 32, False), ("congested", 32, True))
     assert runs["cbs"].fleet_tests == (("congested", 32, False),)  # a planner's plan is never shielded
@@ -286,8 +286,6 @@ def test_the_random_task_plan_tests_every_fleet_but_mappo_with_twice_its_agvs():
     alone = get_plan("random-tasks").with_fleet_factors([1]).runs(["congested"], ["pibt"], [0])[0]
     assert "test_fleets" not in alone.to_dict()  # so configs written before these tests still match
     random = {"task": "random", "on_target": "stay"}
-    with pytest.raises(ValueError, match="MAPPO drives only the fleet it trained with"):
-        RunSpec("simple", "mappo", 0, 4, env_kwargs=random, test_fleets=(10,))
     with pytest.raises(ValueError, match="other fleets than its training fleet"):
         RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=random, test_fleets=(5, 10))
     with pytest.raises(ValueError, match="a fixed task has the layout's fleet"):
@@ -304,7 +302,7 @@ def test_test_maps_add_tests_on_other_maps_after_the_test_fleets(tmp_path, capsy
         ("congested", 32, False), ("congested", 32, True), (warehouse, 32, False), (warehouse, 32, True),
         ("large", 32, False), ("large", 32, True))
     assert runs["large", "cbs"].test_maps == ((warehouse, 32),)  # a run's own layout is its test fleets' business
-    assert runs["large", "mappo"].test_maps == ()  # MAPPO drives only its own map and fleet
+    assert runs["large", "mappo"].test_maps == ((warehouse, 32),)  # MAPPO's actor too drives any map and fleet
     spec = runs["congested", "astar-qmix"]
     assert RunSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
     assert "test_maps" not in get_plan("random-tasks").runs(["simple"], ["pibt"], [0])[0].to_dict()
@@ -328,8 +326,6 @@ def test_test_maps_add_tests_on_other_maps_after_the_test_fleets(tmp_path, capsy
             RunSpec("simple", "astar-greedy", 0, 0, env_kwargs=random, **kwargs)
     with pytest.raises(ValueError, match="test_maps are for runs on random tasks"):
         RunSpec("simple", "astar-greedy", 0, 0, test_maps=(("empty-8-8", 4),))
-    with pytest.raises(ValueError, match="MAPPO drives only the map and fleet it trained with"):
-        RunSpec("simple", "mappo", 0, 4, env_kwargs=random, test_maps=(("empty-8-8", 4),))
     assert main(["sweep", "--preset", "random-tasks", "--out", "unused", "--test-maps", warehouse, "--dry-run"]) == 2
     assert "--test-maps takes MAP:AGVS pairs" in " ".join(capsys.readouterr().out.split())
     dry_run = ["sweep", "--preset", "random-tasks", "--out", str(tmp_path), "--layouts", "large", "--methods", "astar-qmix",
@@ -337,7 +333,7 @@ def test_test_maps_add_tests_on_other_maps_after_the_test_fleets(tmp_path, capsy
     assert main(dry_run) == 0
     out = " ".join(capsys.readouterr().out.split())  # rich wraps the tests cell of astar-qmix
     assert "astar-qmix │ 0 │ 4000 │ missing │ 16, 32," in out and f"{warehouse}:32," in out
-    assert "mappo │ 0 │ 4000 │ missing │ 16, shielded too" in out  # MAPPO: its own map and fleet alone
+    assert "mappo │ 0 │ 4000 │ missing │ 16, 32," in out
 
 
 def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_and_on_another_map_to_its_runs_as_if_made_with_them(tmp_path):
@@ -410,3 +406,20 @@ def test_a_one_shot_sweep_adds_tests_with_twice_the_agvs_and_on_another_map_to_i
             [("complex", 5, False), ("complex", 5, True)] if method == "astar-greedy" else [("complex", 5, False)])
         assert read_spec(run.folder) == run.spec and run_status(run.folder, one_shot_plan(False).runs(
             ["simple"], [method], [0])[0]) == "complete"
+
+
+def test_a_random_task_mappo_run_is_tested_with_twice_its_agvs_and_on_another_map(tmp_path):
+    plan = get_plan("random-tasks").with_episodes(4).with_test_maps([("empty-8-8", 4)])
+    spec = replace(plan.runs(["simple"], ["mappo"], [0])[0], eval_episodes=2)
+    assert spec.fleet_tests == (("simple", 10, False), ("simple", 10, True), ("empty-8-8", 4, False),
+                                ("empty-8-8", 4, True))
+    folder = tmp_path / "run"
+    execute_run(spec, folder)
+    tests = json.loads((folder / FLEETS_EVAL_FILE).read_text())["tests"]
+    assert [(test["layout"], test["n_agents"], test["pibt_shield"]) for test in tests] == list(spec.fleet_tests)
+    assert all(test["n_episodes"] == 2 and test["executed_collisions"] == 0 for test in tests)
+    # the 10-AGV test is the saved model's actor driving 10 AGVs on the run's unseen tasks
+    env = evaluation_env(spec, n_agents=10)
+    again = evaluate(load_model(folder / "model.zip").policy_for(env), env, n_episodes=2, seed=UNSEEN_TASK_SEED,
+                     name="MAPPO")
+    assert measured(tests[0]) == measured({**again.to_dict(), "pibt_shield": False})

@@ -15,8 +15,8 @@ options, and what they cost.
   CBS (10 s per task), LaCAM, step-by-step PIBT and the control included, is tested on the
   same 100 unseen tasks (see :data:`sb3_agv.experiments.rollout.UNSEEN_TASK_SEED`), the
   learned fleets and the control once more through the PIBT shield
-  (:attr:`SweepPlan.pibt_shield_tests`), and every method but MAPPO all over again with twice
-  the training fleet (:data:`RANDOM_TASK_FLEET_FACTORS`).
+  (:attr:`SweepPlan.pibt_shield_tests`), and every method all over again with twice the
+  training fleet (:data:`RANDOM_TASK_FLEET_FACTORS`).
 * ``"parked-distance"``: beyond the paper, the paper plan's three guided or A*-rewarded arms
   and the control with A*-distances measured around parked AGVs (:data:`PARKED_DISTANCE_ENV`,
   which the control follows too): on congested the static distance of the paper rates an
@@ -252,12 +252,11 @@ class SweepPlan:
         fleet_factors: fleet sizes of the lifelong runs' tests, as multiples of the training
             fleet, and of a random-task plan's one-shot runs (each factor other than 1 a test
             with that many times the training fleet after the training fleet's own,
-            :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`); MAPPO, which drives only its
-            training fleet, is tested with it alone. Empty (default): the training fleet alone.
+            :attr:`~sb3_agv.experiments.runs.RunSpec.test_fleets`). Empty (default): the
+            training fleet alone.
         test_maps: ``(map, AGVs)`` tests of a random-task plan's runs (one-shot or lifelong) on
             other maps than their layout (:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`; a
-            map that is a run's own layout is left out of that run's); MAPPO is tested on its
-            layout alone. Empty (default): none.
+            map that is a run's own layout is left out of that run's). Empty (default): none.
         progress_patience: the shield's progress patience of a third test per fleet size of
             the lifelong runs that are shielded (not step planners); None (default): none.
         pibt_shield_tests: test the plan's one-shot learned and control runs whose AGVs park
@@ -359,7 +358,7 @@ class SweepPlan:
         ``env_kwargs``, a lifelong run the plan's test steps, fleet sizes and (unless a step
         planner) progress patience, a one-shot random-task run the fleet sizes of
         :attr:`fleet_factors` other than its training fleet and the :attr:`test_maps` other than
-        its layout (a method that :attr:`~sb3_agv.methods.Method.drives_any_fleet`), and with
+        its layout, and with
         :attr:`pibt_shield_tests` a one-shot learned or control run whose AGVs park the shielded
         test.
 
@@ -391,7 +390,7 @@ class SweepPlan:
             maps = tuple(test for test in self.test_maps if test[0] != layout)
             for method in methods:
                 entry = get_method(method)
-                tests = {"test_fleets": fleets, "test_maps": maps} if entry.drives_any_fleet else {}
+                tests = {"test_fleets": fleets, "test_maps": maps}
                 if lifelong:
                     tests["test_steps"] = self.test_steps
                 progress = {"test_progress_patience": self.progress_patience} if lifelong and entry.kind != "step planner" else {}

@@ -110,8 +110,7 @@ class RunSpec:
             ``eval_episodes`` streams; a one-shot random-task run's other fleet sizes than its
             training fleet, each tested after the training fleet's test on its own
             ``eval_episodes`` unseen tasks (with :attr:`test_pibt_shield` through the shield
-            too; ``fleets_eval.json``); empty (default): the training fleet alone. Not for
-            MAPPO (:attr:`~sb3_agv.methods.Method.drives_any_fleet`).
+            too; ``fleets_eval.json``); empty (default): the training fleet alone.
         test_maps: a random-task run's ``(map, AGVs)`` tests on other maps than its layout
             (names in :data:`TEST_MAPS`, e.g. ``("warehouse-10-20-10-2-1", 32)``), each after
             the tests on its layout. A one-shot run's on ``eval_episodes`` unseen tasks of that
@@ -120,7 +119,7 @@ class RunSpec:
             own (three times the task's longest start-goal distance): the run's ``max_steps`` is
             for its layout. A lifelong run's on its ``eval_episodes`` unseen streams of
             :attr:`lifelong_steps` steps, with the shield settings of its other tests, into
-            ``eval.json``. Empty (default): no other map. Not for MAPPO.
+            ``eval.json``. Empty (default): no other map.
         test_progress_patience: a shielded lifelong run's third test per fleet size, through
             the PIBT shield with this progress patience (see
             :class:`sb3_agv.planners.CollisionShield`); None (default): no such test. Not for
@@ -134,12 +133,11 @@ class RunSpec:
         ValueError: an unknown layout or method, a negative budget, a learned method with
             no training episodes (or another with some), hyperparameters or env options that
             are not JSON values, an env option not in :data:`ENV_OPTIONS`, a step planner in
-            a world whose AGVs leave the map, a planner in a lifelong world, MAPPO tested at
-            another fleet size than its own, test steps or a progress patience for a run that is
-            not lifelong (or below 1), test fleets for a fixed-task one-shot run (or below 1; of
-            a one-shot run, its training fleet or one twice), test maps for a run that is not on
-            random tasks (or an unknown map, the run's layout, a fleet below 1, one twice; for
-            MAPPO any), a progress patience for a step planner, or a shielded test
+            a world whose AGVs leave the map, a planner in a lifelong world, test steps or a
+            progress patience for a run that is not lifelong (or below 1), test fleets for a
+            fixed-task one-shot run (or below 1; of a one-shot run, its training fleet or one
+            twice), test maps for a run that is not on random tasks (or an unknown map, the run's
+            layout, a fleet below 1, one twice), a progress patience for a step planner, or a shielded test
             of a run that is not a learned or control run whose AGVs park.
     """
 
@@ -197,10 +195,6 @@ class RunSpec:
         if self.test_progress_patience is not None and self.method_entry.kind == "step planner":
             raise ValueError(f"run {self.method} on {self.layout}: a step planner is not shielded, so it takes no "
                              "test_progress_patience")
-        if not self.method_entry.drives_any_fleet and set(self.test_fleets) - {self.training_fleet}:
-            raise ValueError(f"run {self.method} on {self.layout}: MAPPO drives only the fleet it trained with "
-                             f"({self.training_fleet} AGVs: agent ids and the critic's state are in its input), "
-                             f"not test fleets {list(self.test_fleets)}")
         if any(n is not None and n < 1 for n in (self.test_steps, self.test_progress_patience, *self.test_fleets)):
             raise ValueError(f"run {self.method} on {self.layout}: test steps, fleet sizes and progress patience must "
                              f"be >= 1, got {self.test_steps}, {list(self.test_fleets)} and {self.test_progress_patience}")
@@ -227,9 +221,6 @@ class RunSpec:
         if not self.random_tasks:
             raise ValueError(f"{where}: test_maps are for runs on random tasks (task='random'); a fixed task "
                              "belongs to its layout")
-        if not self.method_entry.drives_any_fleet:
-            raise ValueError(f"{where}: MAPPO drives only the map and fleet it trained with (agent ids and the "
-                             f"critic's state are in its input), not test maps {[list(m) for m in maps]}")
         for name, n_agents in maps:
             if name not in TEST_MAPS:
                 raise ValueError(f"{where}: unknown test map {name!r}; expected one of {', '.join(TEST_MAPS)}")

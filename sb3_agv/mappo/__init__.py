@@ -2,7 +2,7 @@
 with a centralised critic (``critic="central"``) or a local one (``critic="local"``, IPPO)."""
 
 from sb3_agv.mappo.mappo import MAPPO, MAPPO_SETTINGS, PAPER_EPISODES, MAPPOSettings, StopAfterEpisodes
-from sb3_agv.mappo.policies import LocalActorCentralCritic, MAPPOPolicy
+from sb3_agv.mappo.policies import ActorFleetPolicy, LocalActorCentralCritic, MAPPOPolicy
 from sb3_agv.mappo.vec_env import (
     CentralisedObservations,
     EpisodeEndInfos,
@@ -17,6 +17,7 @@ from sb3_agv.mappo.vec_env import (
 
 __all__ = [
     "MAPPO",
+    "ActorFleetPolicy",
     "MAPPO_SETTINGS",
     "MAPPOPolicy",
     "MAPPOSettings",

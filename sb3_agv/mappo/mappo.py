@@ -21,13 +21,18 @@ from stable_baselines3.common.type_aliases import MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm.auto import tqdm
 
-from sb3_agv.envs.warehouse import agent_names, live_actions, observation_rows
-from sb3_agv.mappo.policies import CRITICS, MAPPOPolicy
+from sb3_agv.envs.warehouse import (
+    WarehouseEnv,
+    agent_names,
+    live_actions,
+    observation_length_mismatch,
+    observation_rows,
+)
+from sb3_agv.mappo.policies import CRITICS, ActorFleetPolicy, MAPPOPolicy
 from sb3_agv.mappo.vec_env import (
     REWARDS,
     EnvSource,
     as_warehouse_env,
-    centralised_observations,
     fleet_copies,
     make_vec_env,
 )
@@ -350,20 +355,20 @@ class MAPPO(PPO):
     def act(
         self,
         observations: np.ndarray,
-        env_state: np.ndarray,
+        env_state: Optional[np.ndarray] = None,
         hidden: None = None,
         episode_start: bool = False,
     ) -> tuple[np.ndarray, None, None]:
-        """Greedy actions of the whole fleet (the fleet-policy protocol used by ``evaluate``).
+        """Greedy actions of the model's own fleet (the fleet-policy protocol used by
+        ``evaluate``), as :meth:`policy_for` drives another env's.
 
-        Each AGV's action comes from its local observation alone; ``env_state`` only fills
-        the critic's part of the input, which the actor never reads.
+        Each AGV's action comes from its local observation alone.
 
         Args:
             observations: float array ``(n_agents, obs_dim)``, the env's observations; the
                 all-zero rows of AGVs that parked or left (``on_target="stay"`` /
                 ``"finish"``) get an action too, which the env ignores.
-            env_state: float array ``(state_dim,)``, ``env.state()``.
+            env_state: unused: it would fill only the critic's part of the input.
             hidden: recurrent state; the policy is feed-forward, so None in and out.
             episode_start: unused (no recurrent state to reset).
 
@@ -372,19 +377,23 @@ class MAPPO(PPO):
             uses its fallback order.
 
         Raises:
-            ValueError: arrays whose shapes do not fit this model's fleet.
+            ValueError: observations whose shape does not fit this model's fleet.
         """
-        observations = np.asarray(observations, dtype=np.float32)
-        env_state = np.asarray(env_state, dtype=np.float32)
-        local_dim = self.policy.local_obs_dim
-        if observations.shape != (self.n_agents, local_dim):
-            raise ValueError(f"observations must have shape ({self.n_agents}, {local_dim}), got {observations.shape}")
-        full = centralised_observations(observations, env_state)
-        if full.shape[1] != self.observation_space.shape[0]:
-            expected = self.observation_space.shape[0] - local_dim - self.n_agents
-            raise ValueError(f"env_state must have {expected} entries, got {env_state.size}")
-        actions, _ = self.predict(full, deterministic=True)
-        return np.asarray(actions, dtype=np.int64), None, None
+        return ActorFleetPolicy(self.policy, self.n_agents).act(observations)
+
+    def policy_for(self, env: WarehouseEnv) -> ActorFleetPolicy:
+        """This model's actor driving ``env``'s fleet greedily, as :meth:`act` drives the
+        model's own: ``env`` may have another map and another number of AGVs, since the actor
+        reads each AGV's local observation alone (agent ids and the fleet's state are the
+        critic's input, used only in training).
+
+        Raises:
+            ValueError: an observation length other than the model's (another view size or
+                observation kind).
+        """
+        if env.obs_dim != self.policy.local_obs_dim:
+            raise ValueError(observation_length_mismatch(env.obs_dim, self.policy.local_obs_dim))
+        return ActorFleetPolicy(self.policy, env.n_agents)
 
     def predict(
         self,

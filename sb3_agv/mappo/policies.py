@@ -10,8 +10,9 @@ independent PPO).
 
 from __future__ import annotations
 
-from typing import Any, Literal, Union
+from typing import Any, Literal, Optional, Union
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
@@ -114,6 +115,15 @@ class MAPPOPolicy(ActorCriticPolicy):
             **kwargs,
         )
 
+    def greedy_actions(self, local_observations: np.ndarray) -> np.ndarray:
+        """The actor's most likely action ``int64 (n,)`` for each of ``n`` AGVs' local
+        observations ``(n, local_obs_dim)``: SB3's deterministic ``predict``, which reads no more
+        of an observation than its local part."""
+        with th.no_grad():
+            observations = th.as_tensor(local_observations, dtype=th.float32, device=self.device)
+            actions = self.get_distribution(observations).get_actions(deterministic=True)
+        return actions.cpu().numpy().astype(np.int64)
+
     def _build_mlp_extractor(self) -> None:
         self.mlp_extractor = LocalActorCentralCritic(self.local_obs_dim, self.critic_obs_dim, self.net_arch, self.activation_fn)
 
@@ -121,3 +131,45 @@ class MAPPOPolicy(ActorCriticPolicy):
         data = super()._get_constructor_parameters()
         data.update(local_obs_dim=self.local_obs_dim, critic=self.critic)
         return data
+
+
+class ActorFleetPolicy:
+    """A trained MAPPO's actor driving a fleet greedily (the fleet-policy protocol of
+    :func:`sb3_agv.evaluation.evaluate`). The actor reads each AGV's local observation alone,
+    so the fleet may be of any size and on any map whose observations have the trained length;
+    the critic, which reads the training fleet's state, is not needed to act.
+
+    Built by :meth:`sb3_agv.MAPPO.policy_for` (and behind :meth:`sb3_agv.MAPPO.act`).
+
+    Args:
+        policy: the trained actor-critic.
+        n_agents: AGVs of the fleet driven.
+    """
+
+    def __init__(self, policy: MAPPOPolicy, n_agents: int):
+        self.policy, self.n_agents = policy, int(n_agents)
+
+    def act(self, observations: np.ndarray, env_state: Optional[np.ndarray] = None, hidden: None = None,
+            episode_start: bool = False) -> tuple[np.ndarray, None, None]:
+        """Greedy actions of the fleet.
+
+        Args:
+            observations: float array ``(n_agents, local_obs_dim)``, the env's observations; the
+                all-zero rows of AGVs that parked or left (``on_target="stay"`` / ``"finish"``)
+                get an action too, which the env ignores.
+            env_state: unused (the actor reads no state).
+            hidden: recurrent state; the actor is feed-forward, so None in and out.
+            episode_start: unused (no recurrent state to reset).
+
+        Returns:
+            ``(actions int64 (n_agents,), None, None)``: no scores, so the env's rule pool uses
+            its fallback order.
+
+        Raises:
+            ValueError: observations of another shape.
+        """
+        observations = np.asarray(observations, dtype=np.float32)
+        expected = (self.n_agents, self.policy.local_obs_dim)
+        if observations.shape != expected:
+            raise ValueError(f"observations must have shape {expected}, got {observations.shape}")
+        return self.policy.greedy_actions(observations), None, None
