@@ -358,9 +358,8 @@ class SweepPlan:
         ``env_kwargs``, a lifelong run the plan's test steps, fleet sizes and (unless a step
         planner) progress patience, a one-shot random-task run the fleet sizes of
         :attr:`fleet_factors` other than its training fleet and the :attr:`test_maps` other than
-        its layout, and with
-        :attr:`pibt_shield_tests` a one-shot learned or control run whose AGVs park the shielded
-        test.
+        its layout, and with :attr:`pibt_shield_tests` a one-shot learned or control run whose
+        AGVs park the shielded test.
 
         Args:
             layouts: subset of layouts (any known layout, also outside the plan's own).

@@ -137,8 +137,8 @@ class RunSpec:
             progress patience for a run that is not lifelong (or below 1), test fleets for a
             fixed-task one-shot run (or below 1; of a one-shot run, its training fleet or one
             twice), test maps for a run that is not on random tasks (or an unknown map, the run's
-            layout, a fleet below 1, one twice), a progress patience for a step planner, or a shielded test
-            of a run that is not a learned or control run whose AGVs park.
+            layout, a fleet below 1, one twice), a progress patience for a step planner, or a
+            shielded test of a run that is not a learned or control run whose AGVs park.
     """
 
     layout: str

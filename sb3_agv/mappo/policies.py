@@ -119,6 +119,7 @@ class MAPPOPolicy(ActorCriticPolicy):
         """The actor's most likely action ``int64 (n,)`` for each of ``n`` AGVs' local
         observations ``(n, local_obs_dim)``: SB3's deterministic ``predict``, which reads no more
         of an observation than its local part."""
+        self.set_training_mode(False)
         with th.no_grad():
             observations = th.as_tensor(local_observations, dtype=th.float32, device=self.device)
             actions = self.get_distribution(observations).get_actions(deterministic=True)
