@@ -16,6 +16,7 @@ from sb3_agv.experiments.eta_selection import has_test_time_eta
 from sb3_agv.experiments.plans import (
     LIFELONG_ENV,
     LIFELONG_PROGRESS_PATIENCE,
+    LIFELONG_RUN_CPU_SECONDS,
     LIFELONG_TEST_SECONDS_PER_AGV_STEP,
     estimate_sweep,
     get_plan,
@@ -40,6 +41,8 @@ from sb3_agv.planners import LifelongPIBT, make_step_planner
 
 #: The lifelong plan at smoke budgets: 4 training episodes, 2 test streams of 20 steps.
 SMOKE_SETTINGS = {"batch_size": 2, "buffer_size": 16, "target_update_interval": 2}
+#: The plan's methods that the smoke sweep runs: the settings above are QMIX's, which MAPPO does not take.
+SMOKE_METHODS = ["astar-qmix", "astar-greedy", "pibt"]
 
 
 def measured(tests):
@@ -55,24 +58,24 @@ def smoke_lifelong_plan():
 @pytest.fixture(scope="module")
 def lifelong_sweep(tmp_path_factory):
     root = tmp_path_factory.mktemp("lifelong_sweep")
-    result = run_sweep(smoke_lifelong_plan(), root, workers=2, layouts=["simple"], seeds=[0, 1])
+    result = run_sweep(smoke_lifelong_plan(), root, workers=2, layouts=["simple"], methods=SMOKE_METHODS, seeds=[0, 1])
     assert not result.failed and len(result.completed) == 6
     return root
 
 
 def test_the_lifelong_plan_tests_one_two_and_four_times_the_training_fleet():
     runs = get_plan("lifelong").runs(["congested"], seeds=[0])
-    assert [run.method for run in runs] == ["astar-qmix", "astar-greedy", "pibt"]
-    assert [run.episodes for run in runs] == [3000, 0, 0]
+    assert [run.method for run in runs] == ["astar-qmix", "mappo", "astar-greedy", "pibt"]
+    assert [run.episodes for run in runs] == [3000, 3000, 0, 0]
     for run in runs:
         assert run.lifelong and run.test_steps == 500 and run.test_fleets == (16, 32, 64) and run.eval_episodes == 100
         assert dict(run.env_kwargs) == dict(LIFELONG_ENV)
         assert RunSpec.from_dict(json.loads(json.dumps(run.to_dict()))) == run  # config.json reads back equal
     # the shielded fleets' third test: the shield with the plan's progress patience; PIBT is never shielded
-    assert [run.test_progress_patience for run in runs] == [LIFELONG_PROGRESS_PATIENCE] * 2 + [None]
+    assert [run.test_progress_patience for run in runs] == [LIFELONG_PROGRESS_PATIENCE] * 3 + [None]
     assert runs[0].lifelong_tests[:3] == (("congested", 16, False, None), ("congested", 16, True, None),
                                           ("congested", 16, True, LIFELONG_PROGRESS_PATIENCE))
-    assert runs[2].lifelong_tests == (("congested", 16, False, None), ("congested", 32, False, None),
+    assert runs[3].lifelong_tests == (("congested", 16, False, None), ("congested", 32, False, None),
                                       ("congested", 64, False, None))
     assert get_plan("lifelong").runs(["simple"], ["pibt"], [0])[0].test_fleets == (5, 10, 20)
 
@@ -115,10 +118,13 @@ def test_any_plan_runs_lifelong_with_on_target_restart(tmp_path, capsys):
 
 def test_a_lifelong_run_costs_its_training_and_its_test_agv_steps():
     plan = get_plan("lifelong")
-    learned, control, pibt = plan.runs(["congested"], seeds=[0])
+    learned, mappo, control, pibt = plan.runs(["congested"], seeds=[0])
     assert run_cpu_seconds(learned) > run_cpu_seconds(control) > 1.0 and run_cpu_seconds(pibt) > 1.0
     longer = replace(control, eval_episodes=200)
     assert run_cpu_seconds(longer) == pytest.approx(2 * run_cpu_seconds(control))
+    # MAPPO's training costs its own family's rate; its tests are the learned fleet's
+    cheaper = 1.5 * (LIFELONG_RUN_CPU_SECONDS["congested", "qmix"] - LIFELONG_RUN_CPU_SECONDS["congested", "mappo"])
+    assert mappo.tests == learned.tests and run_cpu_seconds(mappo) == pytest.approx(run_cpu_seconds(learned) - cheaper)
     cpu, wall = estimate_sweep(plan.runs(["congested"]), workers=2, cores=2)
     assert cpu == pytest.approx(sum(run_cpu_seconds(run) for run in plan.runs(["congested"]))) and wall < cpu
 
@@ -171,7 +177,8 @@ def test_sb3_agv_lifelong_repeats_a_sweep_runs_tests_with_its_seeds(lifelong_swe
 
 
 def test_a_resumed_lifelong_sweep_skips_its_complete_runs(lifelong_sweep):
-    result = run_sweep(smoke_lifelong_plan(), lifelong_sweep, workers=1, layouts=["simple"], seeds=[0, 1])
+    result = run_sweep(smoke_lifelong_plan(), lifelong_sweep, workers=1, layouts=["simple"], methods=SMOKE_METHODS,
+                       seeds=[0, 1])
     assert len(result.skipped) == 6 and not result.completed and not result.failed
 
 

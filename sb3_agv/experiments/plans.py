@@ -156,12 +156,19 @@ LIFELONG_TEST_STEPS = 500
 #: A lifelong test's fleet sizes, as multiples of the training fleet (16, 32 and 64 AGVs on
 #: large and congested): the observation is local, so one network drives any fleet size.
 LIFELONG_FLEET_FACTORS = (1, 2, 4)
-#: CPU seconds of training a lifelong QMIX run per :data:`MEASURED_EPISODES` episodes, per
-#: layout (every episode runs its 100 steps): congested from the lifelong sweep in
-#: docs/results/lifelong (2,497-2,507 s for 3,000 episodes with 16 AGVs, two runs on the two
-#: cores), large from ``examples/train_lifelong.py`` (1,935 s for 3,000, beside one other run).
-#: A layout missing here counts as the dearest.
-LIFELONG_RUN_CPU_SECONDS: Mapping[str, float] = MappingProxyType({"congested": 1670.0, "large": 1290.0})
+#: CPU seconds of training a lifelong run per :data:`MEASURED_EPISODES` episodes, per (layout,
+#: method family) (every episode runs its 100 steps), from the lifelong sweep in
+#: docs/results/lifelong (3,000 episodes with 16 AGVs, two runs on the two cores): A*-QMIX
+#: 2,013-2,507 s on congested and 1,993-2,481 s on large; MAPPO 502-547 s on congested and
+#: 485-540 s on large. A layout or family missing here counts as the family's dearest.
+LIFELONG_RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
+    {
+        ("congested", "qmix"): 1670.0,
+        ("large", "qmix"): 1645.0,
+        ("congested", "mappo"): 365.0,
+        ("large", "mappo"): 335.0,
+    }
+)
 #: CPU seconds per AGV-step of one lifelong test (one entry of
 #: :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests`), per method kind, from that sweep's
 #: tests (100 streams of 500 steps with 16, 32 and 64 AGVs, a fleet without and with the shield,
@@ -437,11 +444,17 @@ def run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float
     if not spec.is_trained:
         per_step = test_seconds_per_agent_step(spec) if spec.random_tasks else 0.0
         return max(UNTRAINED_RUN_SECONDS, test_agent_steps(spec) * per_step) + further
-    family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
     table = RANDOM_TASK_RUN_CPU_SECONDS if spec.random_tasks else RUN_CPU_SECONDS
+    return max(UNTRAINED_RUN_SECONDS, training_cpu_seconds(table, spec)) + further
+
+
+def training_cpu_seconds(table: Mapping[tuple[str, str], float], spec: RunSpec) -> float:
+    """Estimated CPU seconds of training ``spec``: ``table``'s cost of :data:`MEASURED_EPISODES`
+    episodes for its (layout, method family) (``"mappo"`` or ``"qmix"``; a pair missing from the
+    table counts as the family's dearest), scaled by :func:`training_scale`."""
+    family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
     known = [seconds for (_, name), seconds in table.items() if name == family]
-    full = table.get((spec.layout, family), max(known))
-    return max(UNTRAINED_RUN_SECONDS, full * training_scale(spec)) + further
+    return table.get((spec.layout, family), max(known)) * training_scale(spec)
 
 
 def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:
@@ -489,13 +502,10 @@ def test_agent_steps(spec: RunSpec, n_agents: Optional[int] = None, test_map: Op
 
 def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a lifelong run: training at :data:`LIFELONG_RUN_CPU_SECONDS`
-    (scaled by :func:`training_scale`) for a learned run, plus its tests' AGV-steps at
+    (:func:`training_cpu_seconds`) for a learned run, plus its tests' AGV-steps at
     :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`. A
     re-test of the complete run ``retest_of`` costs the tests it lacks alone."""
-    training = 0.0
-    if spec.is_trained and retest_of is None:
-        full = LIFELONG_RUN_CPU_SECONDS.get(spec.layout, max(LIFELONG_RUN_CPU_SECONDS.values()))
-        training = full * training_scale(spec)
+    training = training_cpu_seconds(LIFELONG_RUN_CPU_SECONDS, spec) if spec.is_trained and retest_of is None else 0.0
     recorded = set(retest_of.tests) if retest_of is not None else set()
     # a test is (map, AGVs, shield, progress patience); a stream costs about the same per AGV-step on any map
     agent_steps = spec.eval_episodes * spec.lifelong_steps * sum(test[1] for test in spec.tests if test not in recorded)
@@ -616,12 +626,12 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
         ),
         "lifelong": SweepPlan(
             name="lifelong",
-            description=f"lifelong operation: A*-QMIX trained {LIFELONG_EPISODES} episodes with a new goal at every "
-            f"arrival, then A*-QMIX, the A*-greedy control and PIBT on 100 unseen {LIFELONG_TEST_STEPS}-step task "
+            description=f"lifelong operation: A*-QMIX and MAPPO trained {LIFELONG_EPISODES} episodes with a new goal "
+            f"at every arrival, then both, the A*-greedy control and PIBT on 100 unseen {LIFELONG_TEST_STEPS}-step task "
             "streams with 1, 2 and 4 times the fleet, without and with the PIBT shield (and its progress patience "
             f"{LIFELONG_PROGRESS_PATIENCE})",
             layouts=("congested", "large"),
-            methods=("astar-qmix", "astar-greedy", "pibt"),
+            methods=("astar-qmix", "mappo", "astar-greedy", "pibt"),
             seeds=(0, 1, 2),
             episodes=LIFELONG_EPISODES,
             eval_episodes=100,
