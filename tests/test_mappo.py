@@ -25,13 +25,26 @@ def room_env(**kwargs):
     return make_env(ROOM, task=CROSSING, **kwargs)
 
 
+def reset_rows(env):
+    """``env``'s reset observations stacked ``(n_agents, obs_dim)``, as the fleet-policy protocol takes them."""
+    observations, _ = env.reset()
+    return np.stack([observations[agent] for agent in env.possible_agents])
+
+
+@pytest.fixture(scope="module")
+def room_model():
+    """MAPPO after 256 steps on the room (seed 0), for the tests that only act with it."""
+    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
+    model.learn(total_timesteps=256)
+    return model
+
+
 def team_return(policy, episodes=1):
     """Mean team reward per episode of ``policy(observations, state) -> actions`` on the room."""
     env = room_env()
     totals = []
     for _ in range(episodes):
-        observations, _ = env.reset()
-        observations = np.stack([observations[agent] for agent in env.possible_agents])
+        observations = reset_rows(env)
         total = 0.0
         while env.agents:
             observations, rewards, *_ = env.step_arrays(policy(observations, env.state()))
@@ -320,8 +333,7 @@ def test_short_training_beats_the_random_policy():
 def test_act_follows_the_fleet_policy_protocol():
     model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
     env = room_env()
-    observations, _ = env.reset()
-    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    observations = reset_rows(env)
     actions, scores, hidden = model.act(observations, env.state(), None, True)
     assert actions.dtype == np.int64 and actions.shape == (2,)
     assert scores is None and hidden is None
@@ -330,19 +342,16 @@ def test_act_follows_the_fleet_policy_protocol():
         model.act(observations[:1], env.state())
 
 
-def test_policy_for_drives_another_fleet_on_another_map():
+def test_policy_for_drives_another_fleet_on_another_map(room_model):
     from sb3_agv.evaluation import evaluate
 
-    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
-    model.learn(total_timesteps=256)
+    model = room_model
     env = room_env()
-    observations, _ = env.reset()
-    stacked = np.stack([observations[agent] for agent in env.possible_agents])
+    stacked = reset_rows(env)
     np.testing.assert_array_equal(model.policy_for(env).act(stacked)[0], model.act(stacked, env.state())[0])
     # Five AGVs on simple: each one's action is the one its observation gets in the trained fleet.
     bigger = make_env("simple", n_agents=5)
-    observations, _ = bigger.reset()
-    rows = np.stack([observations[agent] for agent in bigger.possible_agents])
+    rows = reset_rows(bigger)
     actions, scores, hidden = model.policy_for(bigger).act(rows, bigger.state())
     assert actions.shape == (5,) and scores is None and hidden is None
     assert actions.tolist() == [int(model.act(np.stack([row, row]))[0][0]) for row in rows]
@@ -353,9 +362,8 @@ def test_policy_for_drives_another_fleet_on_another_map():
 
 
 @pytest.mark.parametrize("on_target", ["nothing", "finish", "stay"])
-def test_predict_runs_the_plain_pettingzoo_loop(on_target):
-    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
-    model.learn(total_timesteps=256)
+def test_predict_runs_the_plain_pettingzoo_loop(on_target, room_model):
+    model = room_model
     env = make_env(ROOM, task=STAGGERED, on_target=on_target, max_steps=100)
     observations, infos = env.reset(seed=0)
     fleet_sizes = []
@@ -370,9 +378,8 @@ def test_predict_runs_the_plain_pettingzoo_loop(on_target):
         assert 1 in fleet_sizes  # AGVs parked or left one by one, predict got only the live ones
 
 
-def test_predict_on_a_dict_matches_act_and_arrays_still_work():
-    model = MAPPO("MAPPOPolicy", room_env, seed=0, **SMALL)
-    model.learn(total_timesteps=256)
+def test_predict_on_a_dict_matches_act_and_arrays_still_work(room_model):
+    model = room_model
     env = room_env()
     observations, _ = env.reset()
     stacked = np.stack([observations[agent] for agent in env.possible_agents])
@@ -400,8 +407,7 @@ def test_short_training_runs_with_stay():
 def test_act_with_zero_rows_for_parked_agvs_under_stay():
     model = MAPPO("MAPPOPolicy", lambda: room_env(on_target="stay"), seed=0, **SMALL)
     env = make_env(ROOM, task=STAGGERED, on_target="stay", max_steps=100)
-    observations, _ = env.reset()
-    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    observations = reset_rows(env)
     episode_start = True
     while env.agents:
         actions, _, _ = model.act(observations, env.state(), None, episode_start)
@@ -418,8 +424,7 @@ def test_save_load_round_trip(tmp_path):
     model.save(tmp_path / "mappo")
 
     env = room_env()
-    observations, _ = env.reset()
-    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    observations = reset_rows(env)
     with pytest.raises(ValueError, match="drives 2 AGVs"):
         MAPPO.load(tmp_path / "mappo", env=make_env("simple"))
     loaded = MAPPO.load(tmp_path / "mappo", env=room_env())
@@ -459,8 +464,7 @@ def test_the_evaluation_harness_runs_a_saved_model(tmp_path):
     result = evaluate(loaded, room_env(), n_episodes=2)
 
     env = room_env()
-    observations, _ = env.reset()
-    observations = np.stack([observations[agent] for agent in env.possible_agents])
+    observations = reset_rows(env)
     while env.agents:
         observations, _, _, _, info = env.step_arrays(*loaded.act(observations, env.state())[:2])
     assert (result.n_episodes, result.n_agents) == (2, 2)
