@@ -49,6 +49,7 @@ from sb3_agv.experiments.plans import (
     estimate_sweep,
     one_shot_test_seconds,
     run_cpu_seconds,
+    training_cpu_seconds,
 )
 from sb3_agv.experiments.runs import COMPLETE_FILE, CONFIG_FILE, load_run, upgrade_evaluation, write_run_files
 from sb3_agv.methods import get_method
@@ -332,6 +333,12 @@ def test_cost_table_and_sweep_estimate():
     assert run_cpu_seconds(learned) == pytest.approx(training + tests)
     double = replace(learned, env_kwargs={**learned.env_kwargs, "n_agents": 32}, test_fleets=(64,))
     assert run_cpu_seconds(double) == pytest.approx(2 * training + 2 * tests)
+    # MAPPO's training grows with a quarter of its fleet alone (measured: 1.25x for twice the AGVs)
+    mappo = random_tasks["mappo"]
+    mappo_training = RANDOM_TASK_RUN_CPU_SECONDS[("congested", "mappo")] * mappo.episodes / MEASURED_EPISODES
+    assert training_cpu_seconds(RANDOM_TASK_RUN_CPU_SECONDS, mappo) == pytest.approx(mappo_training)
+    doubled = replace(mappo, env_kwargs={**mappo.env_kwargs, "n_agents": 32}, test_fleets=(64,))
+    assert training_cpu_seconds(RANDOM_TASK_RUN_CPU_SECONDS, doubled) == pytest.approx(1.25 * mappo_training)
     # a re-test costs the tests its run lacks
     assert run_cpu_seconds(learned, retest_of=replace(learned, test_fleets=())) == pytest.approx(
         one_shot_test_seconds(learned, [("congested", 32, False), ("congested", 32, True)]))

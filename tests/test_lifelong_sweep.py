@@ -17,7 +17,7 @@ from sb3_agv.experiments.plans import (
     LIFELONG_ENV,
     LIFELONG_PROGRESS_PATIENCE,
     LIFELONG_RUN_CPU_SECONDS,
-    LIFELONG_TEST_SECONDS_PER_AGV_STEP,
+    LIFELONG_TEST_SECONDS_PER_STEP,
     estimate_sweep,
     get_plan,
     run_cpu_seconds,
@@ -122,9 +122,12 @@ def test_a_lifelong_run_costs_its_training_and_its_test_agv_steps():
     assert run_cpu_seconds(learned) > run_cpu_seconds(control) > 1.0 and run_cpu_seconds(pibt) > 1.0
     longer = replace(control, eval_episodes=200)
     assert run_cpu_seconds(longer) == pytest.approx(2 * run_cpu_seconds(control))
-    # MAPPO's training costs its own family's rate; its tests are the learned fleet's
-    cheaper = 1.5 * (LIFELONG_RUN_CPU_SECONDS["congested", "qmix"] - LIFELONG_RUN_CPU_SECONDS["congested", "mappo"])
-    assert mappo.tests == learned.tests and run_cpu_seconds(mappo) == pytest.approx(run_cpu_seconds(learned) - cheaper)
+    # each family's training (3,000 episodes: 1.5 times the measured 2,000) and the same tests at its own rates
+    assert mappo.tests == learned.tests
+    for spec, family in ((learned, "qmix"), (mappo, "mappo")):
+        per_step, per_agent_step = LIFELONG_TEST_SECONDS_PER_STEP[family]
+        tests = 100 * 500 * sum(per_step + test[1] * per_agent_step for test in spec.tests)
+        assert run_cpu_seconds(spec) == pytest.approx(1.5 * LIFELONG_RUN_CPU_SECONDS["congested", family] + tests)
     cpu, wall = estimate_sweep(plan.runs(["congested"]), workers=2, cores=2)
     assert cpu == pytest.approx(sum(run_cpu_seconds(run) for run in plan.runs(["congested"]))) and wall < cpu
 
@@ -192,9 +195,10 @@ def test_a_lifelong_run_asked_more_tests_is_retested_from_its_model_as_if_made_w
     assert [run.status for run in planned] == ["retest", "retest"]
     # the dry run's estimate: a re-test costs its missing tests alone (no training)
     spec, stored = planned[0].spec, read_spec(planned[0].folder)
-    missing_agv_steps = 2 * 20 * (5 + 2 * 10 + 3 * 20)
+    per_step, per_agent_step = LIFELONG_TEST_SECONDS_PER_STEP["qmix"]
+    missing = [5, 10, 10, 20, 20, 20]  # the fleets of the missing tests
     assert run_cpu_seconds(spec, retest_of=stored) == pytest.approx(
-        max(1.0, missing_agv_steps * LIFELONG_TEST_SECONDS_PER_AGV_STEP["learned"]))
+        max(1.0, 2 * 20 * (len(missing) * per_step + sum(missing) * per_agent_step)))
     result = run_sweep(smoke_lifelong_plan(), root, workers=1, layouts=["simple"], methods=methods, seeds=[0])
     assert len(result.completed) == 2 and not result.failed
     for method in methods:
@@ -241,10 +245,11 @@ def test_a_lifelong_sweep_tests_its_runs_on_another_map_as_on_their_layout(lifel
     assert spec.lifelong_tests[-3:] == (("empty-8-8", 4, False, None), ("empty-8-8", 4, True, None),
                                         ("empty-8-8", 4, True, LIFELONG_PROGRESS_PATIENCE))
     assert planned["pibt"].spec.lifelong_tests[-1:] == (("empty-8-8", 4, False, None),)
-    # a re-test costs the new map's AGV-steps alone: three tests of 4 AGVs on 1,000 streams of 20 steps
+    # a re-test costs the new map's tests alone: three tests of 4 AGVs on 1,000 streams of 20 steps
     stored = read_spec(planned["astar-qmix"].folder)
+    per_step, per_agent_step = LIFELONG_TEST_SECONDS_PER_STEP["qmix"]
     assert run_cpu_seconds(replace(spec, eval_episodes=1000), retest_of=replace(stored, eval_episodes=1000)) == (
-        pytest.approx(1000 * 20 * 4 * 3 * LIFELONG_TEST_SECONDS_PER_AGV_STEP["learned"]))
+        pytest.approx(1000 * 20 * 3 * (per_step + 4 * per_agent_step)))
     before = {m: json.loads((root / "simple" / m / "seed_0" / EVAL_FILE).read_text())["lifelong"] for m in methods}
     assert len(run_sweep(plan, root, workers=1, layouts=["simple"], methods=methods, seeds=[0]).completed) == 3
     for method in methods:

@@ -299,7 +299,7 @@ def _print_estimate(console: Console, planned, workers: int) -> None:
                   "tasks RANDOM_TASK_RUN_CPU_SECONDS; both scaled to the fleet), for untrained random-task runs "
                   "RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP (LaCAM LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP, around parked "
                   "AGVs LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP), for shielded tests SHIELDED_TEST_SECONDS_PER_AGV_STEP, "
-                  "and for lifelong runs LIFELONG_RUN_CPU_SECONDS and LIFELONG_TEST_SECONDS_PER_AGV_STEP, measured)")
+                  "and for lifelong runs LIFELONG_RUN_CPU_SECONDS and LIFELONG_TEST_SECONDS_PER_STEP, measured)")
 
 
 def report_command(args: argparse.Namespace) -> int:

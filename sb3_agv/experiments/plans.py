@@ -46,7 +46,7 @@ epsilon 0.57.
 
 :data:`RUN_CPU_SECONDS` holds the measured cost of a run, from which ``sb3-agv sweep
 --dry-run`` estimates a plan's CPU time and wall time (:func:`estimate_sweep`), and
-:data:`LIFELONG_RUN_CPU_SECONDS` and :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP` that of a
+:data:`LIFELONG_RUN_CPU_SECONDS` and :data:`LIFELONG_TEST_SECONDS_PER_STEP` that of a
 lifelong run.
 """
 
@@ -169,19 +169,33 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
         ("large", "mappo"): 335.0,
     }
 )
-#: CPU seconds per AGV-step of one lifelong test (one entry of
-#: :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests`), per method kind, from that sweep's
-#: tests (100 streams of 500 steps with 16, 32 and 64 AGVs, a fleet without and with the shield,
-#: whose mean this is): on congested A*-QMIX 39-53 us, the control 24-29 us and PIBT 32-38 us
-#: (before the faster PIBT actions and distance lookups), on large the control 19-24 us and
-#: PIBT 19-20 us (after them); the shield with its progress patience, tested alone (a re-test),
-#: A*-QMIX 39-43 us and the control 21-24 us on both layouts. On the MovingAI warehouse
-#: (:attr:`~sb3_agv.experiments.runs.RunSpec.test_maps`, 32 and 64 AGVs, 2026-12-24, two runs on
-#: the two cores) the rates run about 1.5x high: the re-tests took 391-469 s per A*-QMIX run,
-#: 223-238 s per control run and 78-87 s per PIBT run (17-52 us, 8-26 us and 14-24 us per
-#: AGV-step, less with 64 AGVs than with 32), 4,491 s in all against the dry run's 6,912 s.
-LIFELONG_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
-    {"learned": 45e-6, "control": 25e-6, "step planner": 30e-6}
+#: Share of a learned run's training cost that grows with its fleet, per method family (the
+#: rest, such as the gradient steps of MAPPO's fixed-size rollouts, does not): MAPPO trained
+#: lifelong on congested with 32 AGVs took 645-668 s of CPU for 3,000 episodes, with 16 AGVs
+#: 502-547 s (docs/results/lifelong_fleet32 and lifelong; 1.25x for twice the fleet); A*-QMIX
+#: trained on congested's random tasks through the one-shot shield with 32 AGVs took 6,382 s for
+#: 4,000 episodes, with 16 2,400-2,425 s (docs/results/random_tasks_guided; 2.6x, its episodes
+#: longer too), so all of QMIX's counts.
+TRAINING_FLEET_SHARE: Mapping[str, float] = MappingProxyType({"qmix": 1.0, "mappo": 0.25})
+#: CPU seconds per step of one lifelong test (one entry of
+#: :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests`) as ``(per step, per AGV-step)``: a
+#: fleet step costs the first plus the second times its AGVs. Per cost family (a learned method's
+#: family, else the method's kind), fitted by least squares to the wall time of every test of
+#: docs/results/lifelong (100 streams of 500 steps with 16, 32 and 64 AGVs on congested and
+#: large, 32 and 64 on the MovingAI warehouse, without and with the shield; two runs on the two
+#: cores) and docs/results/lifelong_fleet32 (32, 64 and 128 AGVs): 90 A*-QMIX tests, 117 MAPPO,
+#: 90 control and 39 PIBT ones. The fit's run totals are 0.87-1.58 times the measured ones
+#: (A*-QMIX 0.91-1.08, the control 0.92-1.11, PIBT 0.70-1.66), where one rate per AGV-step
+#: (45, 25 and 30 us for learned, control and PIBT) had made the 32-AGV MAPPO runs' tests 3.5
+#: times dearer than measured: a fleet step's cost grows far more slowly than its fleet (MAPPO
+#: as it is: 0.83 ms per step with 16 AGVs, 0.65 ms with 128).
+LIFELONG_TEST_SECONDS_PER_STEP: Mapping[str, tuple[float, float]] = MappingProxyType(
+    {
+        "qmix": (1.00e-3, 11.3e-6),
+        "mappo": (1.15e-3, 3.5e-6),
+        "control": (0.42e-3, 11.1e-6),
+        "step planner": (0.61e-3, 5.0e-6),
+    }
 )
 #: CPU seconds per AGV-step of a random-task run's test (one core), per method kind, over the
 #: test's upper bound of AGV-steps (tasks x episode limit x AGVs), from the runs of
@@ -452,9 +466,18 @@ def training_cpu_seconds(table: Mapping[tuple[str, str], float], spec: RunSpec) 
     """Estimated CPU seconds of training ``spec``: ``table``'s cost of :data:`MEASURED_EPISODES`
     episodes for its (layout, method family) (``"mappo"`` or ``"qmix"``; a pair missing from the
     table counts as the family's dearest), scaled by :func:`training_scale`."""
-    family = "mappo" if spec.method_entry.algorithm == "MAPPO" else "qmix"
+    family = cost_family(spec)
     known = [seconds for (_, name), seconds in table.items() if name == family]
     return table.get((spec.layout, family), max(known)) * training_scale(spec)
+
+
+def cost_family(spec: RunSpec) -> str:
+    """What a run's costs are measured by: ``"mappo"`` or ``"qmix"`` (QMIX and VDN) for a learned
+    run, else its method's kind (``"control"``, ``"step planner"``, ``"planner"``)."""
+    entry = spec.method_entry
+    if not entry.learned:
+        return entry.kind
+    return "mappo" if entry.algorithm == "MAPPO" else "qmix"
 
 
 def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:
@@ -481,8 +504,11 @@ def test_seconds_per_agent_step(spec: RunSpec) -> float:
 
 def training_scale(spec: RunSpec) -> float:
     """A learned run's training cost over the measured run's: its episodes over
-    :data:`MEASURED_EPISODES` times its AGVs over the layout's own fleet."""
-    return spec.episodes / MEASURED_EPISODES * spec.training_fleet / fleet_size(spec.layout, {})
+    :data:`MEASURED_EPISODES`, times its AGVs over the layout's own fleet for its family's
+    :data:`TRAINING_FLEET_SHARE` of the cost."""
+    share = TRAINING_FLEET_SHARE[cost_family(spec)]
+    fleet = spec.training_fleet / fleet_size(spec.layout, {})
+    return spec.episodes / MEASURED_EPISODES * (1.0 - share + share * fleet)
 
 
 def test_agent_steps(spec: RunSpec, n_agents: Optional[int] = None, test_map: Optional[str] = None) -> int:
@@ -502,14 +528,16 @@ def test_agent_steps(spec: RunSpec, n_agents: Optional[int] = None, test_map: Op
 
 def lifelong_run_cpu_seconds(spec: RunSpec, retest_of: Optional[RunSpec] = None) -> float:
     """Estimated CPU seconds of a lifelong run: training at :data:`LIFELONG_RUN_CPU_SECONDS`
-    (:func:`training_cpu_seconds`) for a learned run, plus its tests' AGV-steps at
-    :data:`LIFELONG_TEST_SECONDS_PER_AGV_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`. A
-    re-test of the complete run ``retest_of`` costs the tests it lacks alone."""
+    (:func:`training_cpu_seconds`) for a learned run, plus its tests' steps at
+    :data:`LIFELONG_TEST_SECONDS_PER_STEP`, at least :data:`UNTRAINED_RUN_SECONDS`. A re-test
+    of the complete run ``retest_of`` costs the tests it lacks alone."""
     training = training_cpu_seconds(LIFELONG_RUN_CPU_SECONDS, spec) if spec.is_trained and retest_of is None else 0.0
     recorded = set(retest_of.tests) if retest_of is not None else set()
-    # a test is (map, AGVs, shield, progress patience); a stream costs about the same per AGV-step on any map
-    agent_steps = spec.eval_episodes * spec.lifelong_steps * sum(test[1] for test in spec.tests if test not in recorded)
-    return max(UNTRAINED_RUN_SECONDS, training + agent_steps * LIFELONG_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind])
+    per_step, per_agent_step = LIFELONG_TEST_SECONDS_PER_STEP[cost_family(spec)]
+    # a test is (map, AGVs, shield, progress patience); a stream costs about the same per step on any map
+    fleets = [test[1] for test in spec.tests if test not in recorded]
+    steps = spec.eval_episodes * spec.lifelong_steps
+    return max(UNTRAINED_RUN_SECONDS, training + steps * (per_step * len(fleets) + per_agent_step * sum(fleets)))
 
 
 def available_cores() -> int:
