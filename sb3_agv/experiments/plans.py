@@ -170,7 +170,7 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
     }
 )
 #: Share of a learned run's training cost that grows with its fleet, per method family (the
-#: rest, such as the gradient steps of MAPPO's fixed-size rollouts, does not): MAPPO trained
+#: rest does not), measured: MAPPO trained
 #: lifelong on congested with 32 AGVs took 645-668 s of CPU for 3,000 episodes, with 16 AGVs
 #: 502-547 s (docs/results/lifelong_fleet32 and lifelong; 1.25x for twice the fleet); A*-QMIX
 #: trained on congested's random tasks through the one-shot shield with 32 AGVs took 6,382 s for
@@ -184,8 +184,9 @@ TRAINING_FLEET_SHARE: Mapping[str, float] = MappingProxyType({"qmix": 1.0, "mapp
 #: docs/results/lifelong (100 streams of 500 steps with 16, 32 and 64 AGVs on congested and
 #: large, 32 and 64 on the MovingAI warehouse, without and with the shield; two runs on the two
 #: cores) and docs/results/lifelong_fleet32 (32, 64 and 128 AGVs): 90 A*-QMIX tests, 117 MAPPO,
-#: 90 control and 39 PIBT ones. The fit's run totals are 0.87-1.58 times the measured ones
-#: (A*-QMIX 0.91-1.08, the control 0.92-1.11, PIBT 0.70-1.66), where one rate per AGV-step
+#: 90 control and 39 PIBT ones. The fit's run totals are 0.91-1.08 times the measured ones for
+#: A*-QMIX, 0.87-1.58 for MAPPO, 0.92-1.11 for the control and 0.70-1.66 for PIBT (the 32-AGV
+#: root's runs the high ends), where one rate per AGV-step
 #: (45, 25 and 30 us for learned, control and PIBT) had made the 32-AGV MAPPO runs' tests 3.5
 #: times dearer than measured: a fleet step's cost grows far more slowly than its fleet (MAPPO
 #: as it is: 0.83 ms per step with 16 AGVs, 0.65 ms with 128).
