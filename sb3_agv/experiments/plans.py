@@ -170,12 +170,11 @@ LIFELONG_RUN_CPU_SECONDS: Mapping[tuple[str, str], float] = MappingProxyType(
     }
 )
 #: Share of a learned run's training cost that grows with its fleet, per method family (the
-#: rest does not), measured: MAPPO trained
-#: lifelong on congested with 32 AGVs took 645-668 s of CPU for 3,000 episodes, with 16 AGVs
-#: 502-547 s (docs/results/lifelong_fleet32 and lifelong; 1.25x for twice the fleet); A*-QMIX
-#: trained on congested's random tasks through the one-shot shield with 32 AGVs took 6,382 s for
-#: 4,000 episodes, with 16 2,400-2,425 s (docs/results/random_tasks_guided; 2.6x, its episodes
-#: longer too), so all of QMIX's counts.
+#: rest does not), measured: MAPPO trained lifelong on congested with 32 AGVs took 645-668 s of
+#: CPU for 3,000 episodes, with 16 AGVs 502-547 s (docs/results/lifelong_fleet32 and lifelong;
+#: 1.25x for twice the fleet); A*-QMIX trained on congested's random tasks through the one-shot
+#: shield with 32 AGVs took 6,382 s for 4,000 episodes, with 16 2,400-2,425 s
+#: (docs/results/random_tasks_guided; 2.6x, its episodes longer too), so all of QMIX's counts.
 TRAINING_FLEET_SHARE: Mapping[str, float] = MappingProxyType({"qmix": 1.0, "mappo": 0.25})
 #: CPU seconds per step of one lifelong test (one entry of
 #: :attr:`~sb3_agv.experiments.runs.RunSpec.lifelong_tests`) as ``(per step, per AGV-step)``: a
