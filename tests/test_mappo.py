@@ -342,6 +342,18 @@ def test_act_follows_the_fleet_policy_protocol():
         model.act(observations[:1], env.state())
 
 
+def test_greedy_actions_are_the_mode_of_sb3s_predict(room_model):
+    """greedy_actions skips SB3's distribution object; it must still pick predict's action."""
+    policy = room_model.policy
+    policy.set_training_mode(True)  # as learn leaves it
+    rng = np.random.default_rng(0)
+    full = rng.normal(scale=3.0, size=(256, policy.observation_space.shape[0])).astype(np.float32)
+    full[:8] = 0.0  # the all-zero rows of parked AGVs
+    expected, _ = policy.predict(full, deterministic=True)
+    np.testing.assert_array_equal(policy.greedy_actions(full[:, :policy.local_obs_dim]), expected)
+    assert not policy.training
+
+
 def test_policy_for_drives_another_fleet_on_another_map(room_model):
     from sb3_agv.evaluation import evaluate
 

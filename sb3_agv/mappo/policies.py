@@ -119,10 +119,15 @@ class MAPPOPolicy(ActorCriticPolicy):
         """The actor's most likely action ``int64 (n,)`` for each of ``n`` AGVs' local
         observations ``(n, local_obs_dim)``: SB3's deterministic ``predict``, which reads no more
         of an observation than its local part."""
-        self.set_training_mode(False)
+        if self.training:  # as predict does, but once: setting the mode walks every module
+            self.set_training_mode(False)
         with th.no_grad():
             observations = th.as_tensor(local_observations, dtype=th.float32, device=self.device)
-            actions = self.get_distribution(observations).get_actions(deterministic=True)
+            features = self.extract_features(observations, self.pi_features_extractor)
+            logits = self.action_net(self.mlp_extractor.forward_actor(features))
+            # The mode of SB3's categorical distribution (the first argmax of torch's Categorical
+            # probabilities, the same arithmetic), without building one each step.
+            actions = th.softmax(logits - logits.logsumexp(dim=-1, keepdim=True), dim=-1).argmax(dim=-1)
         return actions.cpu().numpy().astype(np.int64)
 
     def _build_mlp_extractor(self) -> None:
