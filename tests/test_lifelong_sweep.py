@@ -116,7 +116,7 @@ def test_any_plan_runs_lifelong_with_on_target_restart(tmp_path, capsys):
     assert "a planner solves one-shot tasks" in " ".join(capsys.readouterr().out.split())
 
 
-def test_a_lifelong_run_costs_its_training_and_its_test_agv_steps():
+def test_a_lifelong_run_costs_its_training_and_its_test_steps():
     plan = get_plan("lifelong")
     learned, mappo, control, pibt = plan.runs(["congested"], seeds=[0])
     assert run_cpu_seconds(learned) > run_cpu_seconds(control) > 1.0 and run_cpu_seconds(pibt) > 1.0
