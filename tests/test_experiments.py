@@ -637,6 +637,9 @@ def test_sweep_set_overrides_the_settings_of_learned_runs_and_names_a_setting_a_
     assert "qmix (QMIX) takes no setting 'td_lambd'" in " ".join(capsys.readouterr().out.split())
     assert cli_main([*args, "--methods", "qmix", "--set", "seed=3"]) == 2  # a run's seed is its own
     assert "takes no setting 'seed'" in " ".join(capsys.readouterr().out.split())
+    assert cli_main([*args, "--methods", "qmix", "--set", "_init_setup_model=false"]) == 2  # SB3's own, not a setting
+    out = " ".join(capsys.readouterr().out.split())
+    assert "takes no setting '_init_setup_model'" in out and "_init_setup_model," not in out
     assert cli_main([*args, "--methods", "qmix", "--set", "td_lambda"]) == 2
     assert "--set takes KEY=VALUE pairs" in capsys.readouterr().out
 

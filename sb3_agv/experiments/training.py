@@ -195,9 +195,10 @@ def _reset_queries(env: WarehouseEnv) -> int:
 def accepted_settings(method: str) -> frozenset[str]:
     """The settings a learned method's run takes: its algorithm's constructor arguments
     (VDN's are QMIX's, whose mixer it replaces by the sum), less the policy, the env and the
-    seed, which the run gives (the seed is the run's own, ``--seeds``)."""
+    seed, which the run gives (the seed is the run's own, ``--seeds``), and SB3's private ones."""
     algorithm = MAPPO if get_method(method).algorithm == "MAPPO" else QMIX
-    return frozenset(inspect.signature(algorithm.__init__).parameters) - {"self", "policy", "env", "seed"}
+    names = inspect.signature(algorithm.__init__).parameters
+    return frozenset(name for name in names if not name.startswith("_")) - {"self", "policy", "env", "seed"}
 
 
 def check_settings(spec: RunSpec) -> None:
