@@ -44,6 +44,7 @@ class Method:
             (``"astar"`` or ``"manhattan"``); None for planners and controls.
         guided_exploration: whether action selection adds the A*-distance guidance G
             (the QMIX family only).
+        beyond_paper: a learned variant the paper does not have; the paper plan leaves it out.
     """
 
     name: str
@@ -52,6 +53,7 @@ class Method:
     algorithm: str
     reward_distance: Optional[str] = None
     guided_exploration: bool = False
+    beyond_paper: bool = False
 
     @property
     def learned(self) -> bool:
@@ -84,6 +86,9 @@ METHODS: Mapping[str, Method] = MappingProxyType(
             Method("astar-greedy", "A*-greedy (no learning)", "control", "AStarGreedy"),
             # Lifelong operation's yardstick (not in the paper): PIBT, one fleet step at a time.
             Method("pibt", "PIBT", "step planner", "LifelongPIBT"),
+            # MAPPO on the A*-distance reward (not in the paper): on random tasks the Manhattan
+            # reward lures AGVs into the shelves' pockets.
+            Method("astar-mappo", "A*-MAPPO", "learned", "MAPPO", "astar", False, beyond_paper=True),
         )
     }
 )
@@ -99,12 +104,16 @@ CONTROL_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items(
 STEP_PLANNER_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.kind == "step planner")
 #: The methods of the paper plan's comparison, where AGVs park at their goals
 #: (``on_target="stay"``): every method but the step planners (which drive that world too, but
-#: the random-task plan is where they are compared).
-PARKING_METHODS: tuple[str, ...] = tuple(name for name in METHOD_NAMES if name not in STEP_PLANNER_METHODS)
+#: the random-task plan is where they are compared) and the learned variants beyond the paper.
+PARKING_METHODS: tuple[str, ...] = tuple(
+    name for name, method in METHODS.items() if name not in STEP_PLANNER_METHODS and not method.beyond_paper
+)
 #: Methods run once per seed (learned methods and controls).
 SEEDED_METHODS: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.seeded)
 #: The QMIX family: what ``QMIX.from_preset`` builds.
 QMIX_FAMILY: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.algorithm in ("QMIX", "VDN"))
+#: The MAPPO family: what ``sb3_agv.mappo.MAPPO_SETTINGS`` builds.
+MAPPO_FAMILY: tuple[str, ...] = tuple(name for name, method in METHODS.items() if method.algorithm == "MAPPO")
 #: The four configurations of the ablation (Table 2, Figures 8-27).
 ABLATION_METHODS: tuple[str, ...] = ("qmix", "astar-reward", "astar-selection", "astar-qmix")
 #: The methods of the comparison figures (Figures 28-31).

@@ -771,7 +771,8 @@ def test_random_task_plan_tests_every_method_on_the_same_unseen_tasks(tmp_path, 
 
     plan = get_plan("random-tasks")
     learned = [r for r in plan.runs() if r.is_trained]
-    assert {r.method for r in learned} == {"astar-qmix", "mappo"} and all(r.episodes == RANDOM_TASK_EPISODES for r in learned)
+    assert {r.method for r in learned} == {"astar-qmix", "mappo", "astar-mappo"}
+    assert all(r.episodes == RANDOM_TASK_EPISODES for r in learned)
     assert all(r.env_kwargs == RANDOM_TASK_ENV and r.eval_episodes == 100 for r in plan.runs())
     assert [r.hyperparameters["time_limit"] for r in plan.runs() if r.is_planner][0] == 10.0
     small = SweepPlan(name="unseen", description="", layouts=("simple",), methods=("cbs", "lacam", "astar-greedy"),

@@ -465,6 +465,21 @@ def test_mappo_settings_match_the_papers_budget():
     assert (model.critic, model.gamma, model.n_epochs, model.ent_coef, model.seed) == ("central", 0.95, 4, 0.001, 1)
 
 
+@pytest.mark.parametrize("method, reward_distance", [("mappo", "manhattan"), ("astar-mappo", "astar")])
+def test_a_mappo_run_trains_on_its_methods_reward_distance(tmp_path, method, reward_distance):
+    from sb3_agv.experiments.plans import smoke_hyperparameters
+    from sb3_agv.experiments.runs import RunSpec
+    from sb3_agv.experiments.training import train_and_record
+    from sb3_agv.mappo import fleet_copies
+
+    spec = RunSpec(layout="simple", method=method, seed=0, episodes=2, eval_episodes=1,
+                   hyperparameters=smoke_hyperparameters("simple", method),
+                   env_kwargs={"task": "random", "on_target": "stay", "max_steps": 20})
+    model = train_and_record(spec, tmp_path)
+    assert {copy.unwrapped.reward_distance for copy in fleet_copies(model.env).copies} == {reward_distance}
+    assert (tmp_path / "model.zip").exists() and model.critic == "central"
+
+
 def test_the_evaluation_harness_runs_a_saved_model(tmp_path):
     from sb3_agv.evaluation import evaluate, load_model
 

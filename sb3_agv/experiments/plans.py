@@ -62,7 +62,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 from sb3_agv.envs.layouts import LAYOUTS
 from sb3_agv.envs.warehouse import load_map
 from sb3_agv.experiments.runs import SHIELDED_TEST_KINDS, OneShotTest, RunSpec, fleet_size
-from sb3_agv.methods import PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
+from sb3_agv.methods import MAPPO_FAMILY, PARKING_METHODS, PLANNER_METHODS, QMIX_FAMILY, get_method
 
 #: CPU seconds of one run (train 2000 episodes, save, test) per (layout, method family), one
 #: core, the paper plan's settings (PAPER_ENV: AGVs park, 100-step episodes). Measured on the
@@ -585,7 +585,7 @@ def paper_hyperparameters(layout: str, method: str) -> dict:
 _SMOKE_OVERRIDES: Mapping[str, Mapping[str, Any]] = MappingProxyType(
     {
         **{method: {"batch_size": 2, "buffer_size": 16, "target_update_interval": 2} for method in QMIX_FAMILY},
-        "mappo": {"n_steps": 32, "batch_size": 32, "n_epochs": 1},
+        **{method: {"n_steps": 32, "batch_size": 32, "n_epochs": 1} for method in MAPPO_FAMILY},
         "cbs": {"time_limit": 20.0},
         "lacam": {"time_limit": 20.0},
     }
@@ -631,7 +631,7 @@ SWEEP_PLANS: Mapping[str, SweepPlan] = MappingProxyType(
             "LaCAM, PIBT and the A*-greedy control, the fleets once more through the PIBT shield, and all of it again "
             "with twice the AGVs",
             layouts=LAYOUTS,
-            methods=("astar-qmix", "mappo", "cbs", "lacam", "pibt", "astar-greedy"),
+            methods=("astar-qmix", "mappo", "astar-mappo", "cbs", "lacam", "pibt", "astar-greedy"),
             seeds=(0, 1, 2),
             episodes=RANDOM_TASK_EPISODES,
             eval_episodes=100,

@@ -454,7 +454,7 @@ class MAPPOSettings:
     """Named MAPPO hyperparameters with their training budget (see :data:`MAPPO_SETTINGS`).
 
     Args:
-        name: the settings' name (``"mappo"``, ``"ippo"``).
+        name: the settings' name (``"mappo"``, ``"ippo"``, ``"astar-mappo"``).
         model_kwargs: :class:`MAPPO` keyword arguments.
         episodes: the budget as a number of episodes' worth of env steps.
     """
@@ -493,10 +493,13 @@ _PAPER_HYPERPARAMETERS = MappingProxyType(
 )
 
 #: ``"mappo"``: the paper's MAPPO comparison (centralised critic, 2000 episodes' worth of env
-#: steps); ``"ippo"``: the same with a local critic.
+#: steps); ``"ippo"``: the same with a local critic; ``"astar-mappo"``: the settings of the
+#: registry's A*-MAPPO, the same as ``"mappo"`` (it differs in the env's reward distance, which
+#: the run's env carries: ``sb3_agv.methods.METHODS["astar-mappo"].reward_distance``).
 MAPPO_SETTINGS: Mapping[str, MAPPOSettings] = MappingProxyType(
     {
         "mappo": MAPPOSettings("mappo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})),
         "ippo": MAPPOSettings("ippo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "local"})),
+        "astar-mappo": MAPPOSettings("astar-mappo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})),
     }
 )
