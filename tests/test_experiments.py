@@ -610,7 +610,8 @@ def test_sweep_env_options_reach_every_run_and_bad_ones_are_named(tmp_path, caps
 def test_sweep_episodes_sets_the_budget_of_learned_runs_only(tmp_path, capsys):
     plan = get_plan("random-tasks").with_episodes(10000)
     by_method = {run.method: run.episodes for run in plan.runs(["large"], seeds=[0])}
-    assert by_method == {"astar-qmix": 10000, "mappo": 10000, "cbs": 0, "lacam": 0, "pibt": 0, "astar-greedy": 0}
+    assert by_method == {"astar-qmix": 10000, "mappo": 10000, "astar-mappo": 10000, "cbs": 0, "lacam": 0, "pibt": 0,
+                         "astar-greedy": 0}
     assert get_plan("random-tasks").runs(["large"], ["astar-qmix"], [0])[0].episodes == 4000  # the plan is unchanged
     args = ["sweep", "--preset", "random-tasks", "--out", str(tmp_path), "--dry-run", "--layouts", "large",
             "--methods", "astar-qmix", "cbs", "--seeds", "0"]
