@@ -37,8 +37,11 @@ from sb3_agv.methods import ABLATION_METHODS, COMPARISON_METHODS, METHOD_NAMES, 
 
 #: Episodes in the trailing mean of the reward and loss curves.
 SMOOTHING = 20
-#: One colour per method, the same in every figure.
-METHOD_COLORS = dict(zip(METHOD_NAMES, (*plt.get_cmap("tab10").colors, *plt.get_cmap("Dark2").colors), strict=False))
+#: One colour per method, the same in every figure: tab10's ten, then black and Dark2's for the
+#: methods after them.
+METHOD_COLORS = dict(
+    zip(METHOD_NAMES, (*plt.get_cmap("tab10").colors, (0.0, 0.0, 0.0), *plt.get_cmap("Dark2").colors), strict=False)
+)
 #: The panels of a training figure: (progress column, y label, trailing window).
 PANELS = (
     ("team_reward", f"team reward ({SMOOTHING}-episode mean)", SMOOTHING),
