@@ -211,7 +211,8 @@ def measured(values: dict) -> dict:
 
 def test_the_random_task_plan_tests_its_fleets_once_more_through_the_shield():
     runs = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
-    assert {method for method, run in runs.items() if run.test_pibt_shield} == {"astar-qmix", "mappo", "astar-greedy"}
+    assert {method for method, run in runs.items() if run.test_pibt_shield} == {"astar-qmix", "mappo", "astar-mappo",
+                                                                                 "astar-greedy"}
     assert RunSpec.from_dict(json.loads(json.dumps(runs["astar-qmix"].to_dict()))) == runs["astar-qmix"]
     assert "test_pibt_shield" not in runs["pibt"].to_dict()  # so configs written before the shielded test still match
     nothing = get_plan("random-tasks").with_env_options({"on_target": "nothing"})
