@@ -279,7 +279,8 @@ def test_a_one_shot_sweep_adds_the_shielded_test_to_its_complete_runs_as_if_made
 def test_the_random_task_plan_tests_every_fleet_with_twice_its_agvs():
     runs = {run.method: run for run in get_plan("random-tasks").runs(["congested"], seeds=[0])}
     assert {method: run.test_fleets for method, run in runs.items()} == {
-        "astar-qmix": (32,), "mappo": (32,), "cbs": (32,), "lacam": (32,), "pibt": (32,), "astar-greedy": (32,)}
+        "astar-qmix": (32,), "mappo": (32,), "astar-mappo": (32,), "cbs": (32,), "lacam": (32,), "pibt": (32,),
+        "astar-greedy": (32,)}
     assert runs["astar-qmix"].one_shot_tests == (("congested", 16, False), ("congested", 16, True),
                                                  ("congested", 32, False), ("congested", 32, True))
     assert runs["cbs"].fleet_tests == (("congested", 32, False),)  # a planner's plan is never shielded
@@ -309,7 +310,7 @@ def test_test_maps_add_tests_on_other_maps_after_the_test_fleets(tmp_path, capsy
     assert "test_maps" not in get_plan("random-tasks").runs(["simple"], ["pibt"], [0])[0].to_dict()
     # the cost of a test on another map: its AGVs for up to three times the map's height plus width
     assert one_shot_test_seconds(spec, [(warehouse, 32, False)]) == pytest.approx(
-        100 * 3 * (63 + 161) * 32 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["learned"])
+        100 * 3 * (63 + 161) * 32 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["qmix"])
     # on another map the episode limit is the env's own, not the one of the run's layout
     env = evaluation_env(spec, "empty-8-8", n_agents=4)
     env.reset(seed=UNSEEN_TASK_SEED)

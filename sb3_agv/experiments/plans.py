@@ -218,8 +218,13 @@ LIFELONG_TEST_SECONDS_PER_STEP: Mapping[str, tuple[float, float]] = MappingProxy
 #: three runs' four tests each, estimated at 3,871 s); the congested root's PIBT, CBS and LaCAM
 #: there with 32 and 64 AGVs 334-364 s a PIBT seed, 1,286 s and 582 s (about 2,900 s in all,
 #: estimated at 7,516 s). LaCAM has rates of its own (below).
+#: Per cost family (:func:`cost_family`: a learned method's family, else the method's kind): the
+#: rates above are the QMIX family's; MAPPO's tests beyond the first in that root (MAPPO and
+#: A*-MAPPO, seeds 0-2 on each layout, 84 of them, with twice the fleets, on the MovingAI
+#: warehouse and on congested; two runs on the two cores) took 2,489 s, 27.6 us per AGV-step of
+#: their bound (11-134 us), A*-QMIX's there 61.5 us (42 tests).
 RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
-    {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "learned": 100e-6}
+    {"planner": 500e-6, "control": 90e-6, "step planner": 55e-6, "qmix": 100e-6, "mappo": 30e-6}
 )
 #: CPU seconds per AGV-step of LaCAM's random-task tests around the parked AGVs
 #: (``distance_map="parked"``, whose search reads the distances round them and seldom runs into
@@ -240,8 +245,13 @@ LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP = 1.2e-3
 #: ``python benchmarks/bench_shield.py`` (the shielded control; 2026-12-24, beside two other
 #: processes on the two cores): 82 us on congested with 16 AGVs, 64 us with 32, 148 us on the
 #: MovingAI warehouse with 64 (an idle machine before the control shared the env's oracle: 95,
-#: 77 and 164 us).
-SHIELDED_TEST_SECONDS_PER_AGV_STEP = 100e-6
+#: 77 and 164 us). Per cost family of the fleets the shield drives (learned and control): the
+#: same rate but MAPPO's, whose 60 shielded tests in docs/results/random_tasks_guided/parked/runs
+#: (MAPPO and A*-MAPPO, two runs on the two cores) took 4,093 s, 46.6 us per AGV-step of their
+#: bound (15-76 us; A*-QMIX's there 64.3 us, the control's 31.0 us).
+SHIELDED_TEST_SECONDS_PER_AGV_STEP: Mapping[str, float] = MappingProxyType(
+    {"qmix": 100e-6, "control": 100e-6, "mappo": 50e-6}
+)
 #: The PIBT shield's progress patience of the lifelong plan's third test per fleet size (see
 #: :class:`sb3_agv.planners.CollisionShield`): 8 ended seed 2's jams with 64 AGVs on congested
 #: (docs/results/lifelong).
@@ -483,10 +493,11 @@ def cost_family(spec: RunSpec) -> str:
 def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:
     """Estimated CPU seconds of one-shot tests of ``spec`` (entries of
     :attr:`~sb3_agv.experiments.runs.RunSpec.one_shot_tests`): their AGV-steps, at
-    :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` through the shield, else at
+    :data:`SHIELDED_TEST_SECONDS_PER_AGV_STEP` of its cost family through the shield, else at
     :func:`test_seconds_per_agent_step`."""
     rate = test_seconds_per_agent_step(spec)
-    return sum(test_agent_steps(spec, n_agents, test_map) * (SHIELDED_TEST_SECONDS_PER_AGV_STEP if shielded else rate)
+    family = cost_family(spec)
+    return sum(test_agent_steps(spec, n_agents, test_map) * (SHIELDED_TEST_SECONDS_PER_AGV_STEP[family] if shielded else rate)
                for test_map, n_agents, shielded in tests)
 
 
@@ -494,12 +505,12 @@ def test_seconds_per_agent_step(spec: RunSpec) -> float:
     """CPU seconds per AGV-step of a random-task run's tests as its method makes them (not through
     the shield): LaCAM's own, :data:`LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP` around the
     parked AGVs and :data:`LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP` on the static distances, else
-    its method kind's :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
+    its cost family's :data:`RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP`."""
     if spec.method == "lacam":
         if spec.env_kwargs.get("distance_map") == "parked":
             return LACAM_AROUND_PARKED_TEST_SECONDS_PER_AGV_STEP
         return LACAM_STATIC_TEST_SECONDS_PER_AGV_STEP
-    return RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[spec.method_entry.kind]
+    return RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP[cost_family(spec)]
 
 
 def training_scale(spec: RunSpec) -> float:
