@@ -496,10 +496,11 @@ _PAPER_HYPERPARAMETERS = MappingProxyType(
 #: steps); ``"ippo"``: the same with a local critic; ``"astar-mappo"``: the settings of the
 #: registry's A*-MAPPO, the same as ``"mappo"`` (it differs in the env's reward distance, which
 #: the run's env carries: ``sb3_agv.methods.METHODS["astar-mappo"].reward_distance``).
+_CENTRAL_CRITIC = MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})
 MAPPO_SETTINGS: Mapping[str, MAPPOSettings] = MappingProxyType(
     {
-        "mappo": MAPPOSettings("mappo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})),
+        "mappo": MAPPOSettings("mappo", _CENTRAL_CRITIC),
         "ippo": MAPPOSettings("ippo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "local"})),
-        "astar-mappo": MAPPOSettings("astar-mappo", MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})),
+        "astar-mappo": MAPPOSettings("astar-mappo", _CENTRAL_CRITIC),
     }
 )
