@@ -492,11 +492,12 @@ _PAPER_HYPERPARAMETERS = MappingProxyType(
     )
 )
 
+_CENTRAL_CRITIC = MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})
+
 #: ``"mappo"``: the paper's MAPPO comparison (centralised critic, 2000 episodes' worth of env
 #: steps); ``"ippo"``: the same with a local critic; ``"astar-mappo"``: the settings of the
 #: registry's A*-MAPPO, the same as ``"mappo"`` (it differs in the env's reward distance, which
 #: the run's env carries: ``sb3_agv.methods.METHODS["astar-mappo"].reward_distance``).
-_CENTRAL_CRITIC = MappingProxyType({**_PAPER_HYPERPARAMETERS, "critic": "central"})
 MAPPO_SETTINGS: Mapping[str, MAPPOSettings] = MappingProxyType(
     {
         "mappo": MAPPOSettings("mappo", _CENTRAL_CRITIC),
