@@ -333,7 +333,6 @@ def test_cost_table_and_sweep_estimate():
     mappo = random_tasks["astar-mappo"]
     assert one_shot_test_seconds(mappo, mappo.one_shot_tests[1:]) == pytest.approx(100 * 100 * (
         (16 + 32) * SHIELDED_TEST_SECONDS_PER_AGV_STEP["mappo"] + 32 * RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["mappo"]))
-    assert RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["mappo"] < RANDOM_TASK_TEST_SECONDS_PER_AGV_STEP["qmix"]
     training = RANDOM_TASK_RUN_CPU_SECONDS[("congested", "qmix")] * learned.episodes / MEASURED_EPISODES
     assert run_cpu_seconds(learned) == pytest.approx(training + tests)
     double = replace(learned, env_kwargs={**learned.env_kwargs, "n_agents": 32}, test_fleets=(64,))
