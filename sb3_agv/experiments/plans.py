@@ -487,7 +487,7 @@ def cost_family(spec: RunSpec) -> str:
     entry = spec.method_entry
     if not entry.learned:
         return entry.kind
-    return "mappo" if entry.algorithm == "MAPPO" else "qmix"
+    return "mappo" if spec.method in MAPPO_FAMILY else "qmix"
 
 
 def one_shot_test_seconds(spec: RunSpec, tests: Sequence[OneShotTest]) -> float:

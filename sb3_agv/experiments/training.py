@@ -35,7 +35,7 @@ from sb3_agv.envs.warehouse import WarehouseEnv, make_env
 from sb3_agv.experiments.metrics import PROGRESS_COLUMNS
 from sb3_agv.experiments.runs import MODEL_FILE, PROGRESS_FILE, RunSpec
 from sb3_agv.mappo import MAPPO, MAPPO_SETTINGS, fleet_copies
-from sb3_agv.methods import get_method
+from sb3_agv.methods import MAPPO_FAMILY, get_method
 from sb3_agv.qmix import QMIX
 
 #: Torch device of a run unless its hyperparameters name one: these small networks train
@@ -196,7 +196,8 @@ def accepted_settings(method: str) -> frozenset[str]:
     """The settings a learned method's run takes: its algorithm's constructor arguments
     (VDN's are QMIX's, whose mixer it replaces by the sum), less the policy, the env and the
     seed, which the run gives (the seed is the run's own, ``--seeds``), and SB3's private ones."""
-    algorithm = MAPPO if get_method(method).algorithm == "MAPPO" else QMIX
+    get_method(method)  # raises ValueError for an unknown name
+    algorithm = MAPPO if method in MAPPO_FAMILY else QMIX
     names = inspect.signature(algorithm.__init__).parameters
     return frozenset(name for name in names if not name.startswith("_")) - {"self", "policy", "env", "seed"}
 
@@ -221,7 +222,7 @@ def train_and_record(spec: RunSpec, folder: Path):
     torch.set_num_threads(1)
     writer = ProgressWriter(folder / PROGRESS_FILE)
     try:
-        if spec.method_entry.algorithm == "MAPPO":
+        if spec.method in MAPPO_FAMILY:
             model = _train_mappo(spec, writer)
         else:
             model = _train_qmix(spec, writer)
